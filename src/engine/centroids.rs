@@ -1,0 +1,259 @@
+//! `centroids.csv`: the unlabeled 2-D blob centroids every camera reports in every frame (§3, the
+//! paper's Figure 2(b)), including ghosts, merged blobs and noise.
+//!
+//! In: `frame,camera,x,y` rows in any order (extra columns ignored). Out: one columnar store,
+//! [`Centroids`], with the points of (frame, camera) contiguous: `x[start..end]`, `y[start..end]`
+//! where `start..end = cell(frame, camera)`. Rows are bucketed with a counting sort, so reading is
+//! one pass to parse plus one pass to place, with no per-point allocation.
+
+use std::path::Path;
+
+use glam::DVec2;
+
+use crate::engine::take::TakeError;
+
+/// Every camera's centroids for every frame, columnar.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Centroids {
+    camera_count: usize,
+    /// `cell_start[frame * camera_count + camera]`; one extra entry at the end.
+    cell_start: Vec<u32>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Centroids {
+    /// Build from rows (frame, camera, x, y) in any order.
+    pub fn from_rows(camera_count: usize, frames: &[u32], cameras: &[u16], xs: &[f64], ys: &[f64]) -> Self {
+        let frame_count = frames.iter().map(|&f| f as usize + 1).max().unwrap_or(0);
+        let cells = frame_count * camera_count;
+        let mut cell_start = vec![0u32; cells + 1];
+        for (&f, &c) in frames.iter().zip(cameras) {
+            cell_start[f as usize * camera_count + c as usize + 1] += 1;
+        }
+        for i in 0..cells {
+            cell_start[i + 1] += cell_start[i];
+        }
+        let mut cursor = cell_start.clone();
+        let mut x = vec![0.0; xs.len()];
+        let mut y = vec![0.0; ys.len()];
+        for i in 0..frames.len() {
+            let cell = frames[i] as usize * camera_count + cameras[i] as usize;
+            let at = cursor[cell] as usize;
+            cursor[cell] += 1;
+            x[at] = xs[i];
+            y[at] = ys[i];
+        }
+        Self { camera_count, cell_start, x, y }
+    }
+
+    /// An empty store with `frame_count` frames, to be filled frame by frame with [`Self::push`].
+    pub fn with_capacity(camera_count: usize, points: usize) -> Self {
+        Self { camera_count, cell_start: vec![0], x: Vec::with_capacity(points), y: Vec::with_capacity(points) }
+    }
+
+    /// Append the points of the next (frame, camera) cell; cells must be pushed in frame-major order.
+    pub fn push_cell(&mut self, points: impl IntoIterator<Item = DVec2>) {
+        for p in points {
+            self.x.push(p.x);
+            self.y.push(p.y);
+        }
+        self.cell_start.push(self.x.len() as u32);
+    }
+
+    pub fn camera_count(&self) -> usize {
+        self.camera_count
+    }
+
+    pub fn frame_count(&self) -> usize {
+        if self.camera_count == 0 {
+            0
+        } else {
+            (self.cell_start.len() - 1) / self.camera_count
+        }
+    }
+
+    /// Total number of centroids.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Index range of (frame, camera) into [`Self::xs`] / [`Self::ys`]; empty past the last frame.
+    #[inline]
+    pub fn cell(&self, frame: usize, camera: usize) -> std::ops::Range<usize> {
+        let i = frame * self.camera_count + camera;
+        if i + 1 >= self.cell_start.len() {
+            return 0..0;
+        }
+        self.cell_start[i] as usize..self.cell_start[i + 1] as usize
+    }
+
+    /// All x coordinates (pixels, distorted, as the sensor reports them).
+    pub fn xs(&self) -> &[f64] {
+        &self.x
+    }
+    pub fn ys(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// Centroid `i` as a point.
+    #[inline]
+    pub fn point(&self, i: usize) -> DVec2 {
+        DVec2::new(self.x[i], self.y[i])
+    }
+
+    /// The points of (frame, camera).
+    pub fn points(&self, frame: usize, camera: usize) -> impl Iterator<Item = DVec2> + '_ {
+        self.cell(frame, camera).map(|i| self.point(i))
+    }
+
+    /// Frames `range` only, renumbered from 0.
+    pub fn slice_frames(&self, range: std::ops::Range<usize>) -> Self {
+        let first = range.start * self.camera_count;
+        let last = (range.end * self.camera_count).min(self.cell_start.len() - 1);
+        let base = self.cell_start[first];
+        let cell_start: Vec<u32> = self.cell_start[first..=last].iter().map(|s| s - base).collect();
+        let (a, b) = (self.cell_start[first] as usize, self.cell_start[last] as usize);
+        Self { camera_count: self.camera_count, cell_start, x: self.x[a..b].to_vec(), y: self.y[a..b].to_vec() }
+    }
+
+    /// Read `centroids.csv`; `camera_count` bounds the camera column.
+    pub fn read_csv(path: &Path, camera_count: usize) -> Result<Self, TakeError> {
+        let bytes = std::fs::read(path).map_err(|e| TakeError::io(path, e))?;
+        Self::parse_csv(path, &bytes, camera_count)
+    }
+
+    /// Parse the bytes of a `centroids.csv`.
+    pub fn parse_csv(path: &Path, bytes: &[u8], camera_count: usize) -> Result<Self, TakeError> {
+        let text = std::str::from_utf8(bytes).map_err(|e| {
+            let line = bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
+            TakeError::syntax(path, Some(line), "not UTF-8 text")
+        })?;
+        let mut lines = text.split('\n').enumerate();
+        let header = loop {
+            match lines.next() {
+                Some((_, l)) if l.trim().is_empty() => continue,
+                Some((_, l)) => break l.trim_end_matches('\r'),
+                None => return Err(TakeError::syntax(path, None, "empty file (expected a header frame,camera,x,y)")),
+            }
+        };
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let column = |name: &str| {
+            names
+                .iter()
+                .position(|n| *n == name)
+                .ok_or_else(|| TakeError::field(path, Some(1), name, format!("column missing from header `{header}`")))
+        };
+        let (fc, cc, xc, yc) = (column("frame")?, column("camera")?, column("x")?, column("y")?);
+        let width = names.len();
+        let needed = fc.max(cc).max(xc).max(yc) + 1;
+        let estimate = bytes.len() / 24;
+        let (mut frames, mut cameras) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
+        let (mut xs, mut ys) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
+        let mut fields: [&str; 16] = [""; 16];
+        for (index, line) in lines {
+            let line = line.trim_end_matches('\r');
+            if line.is_empty() {
+                continue;
+            }
+            let line_no = Some(index + 1);
+            let mut count = 0;
+            for (i, field) in line.split(',').enumerate() {
+                if i < needed && i < fields.len() {
+                    fields[i] = field;
+                }
+                count += 1;
+            }
+            if count < needed || needed > fields.len() {
+                return Err(TakeError::syntax(path, line_no, format!("expected {width} fields, found {count}")));
+            }
+            let frame: u32 = fields[fc].trim().parse().map_err(|_| {
+                TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", fields[fc]))
+            })?;
+            let camera: u16 = fields[cc].trim().parse().map_err(|_| {
+                TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", fields[cc]))
+            })?;
+            if camera as usize >= camera_count {
+                return Err(TakeError::field(
+                    path,
+                    line_no,
+                    "camera",
+                    format!("camera {camera} is not in the calibration ({camera_count} cameras: 0..{})", camera_count.saturating_sub(1)),
+                ));
+            }
+            let x = parse_coordinate(fields[xc]).ok_or_else(|| {
+                TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", fields[xc]))
+            })?;
+            let y = parse_coordinate(fields[yc]).ok_or_else(|| {
+                TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", fields[yc]))
+            })?;
+            frames.push(frame);
+            cameras.push(camera);
+            xs.push(x);
+            ys.push(y);
+        }
+        Ok(Self::from_rows(camera_count, &frames, &cameras, &xs, &ys))
+    }
+
+    /// Write as `centroids.csv` text.
+    pub fn to_csv(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::with_capacity(self.len() * 24 + 32);
+        s.push_str("frame,camera,x,y\n");
+        for frame in 0..self.frame_count() {
+            for camera in 0..self.camera_count {
+                for i in self.cell(frame, camera) {
+                    let _ = writeln!(s, "{frame},{camera},{:.4},{:.4}", self.x[i], self.y[i]);
+                }
+            }
+        }
+        s
+    }
+}
+
+fn parse_coordinate(field: &str) -> Option<f64> {
+    let v: f64 = field.trim().parse().ok()?;
+    v.is_finite().then_some(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_in_any_order_are_bucketed_by_frame_and_camera() {
+        let csv = "frame,camera,x,y,extra\n1,0,5,6,a\n0,1,3,4,b\n0,0,1,2,c\n\n1,0,7,8,d\n";
+        let c = Centroids::parse_csv(Path::new("c.csv"), csv.as_bytes(), 2).unwrap();
+        assert_eq!(c.frame_count(), 2);
+        assert_eq!(c.points(0, 0).collect::<Vec<_>>(), vec![DVec2::new(1.0, 2.0)]);
+        assert_eq!(c.points(0, 1).collect::<Vec<_>>(), vec![DVec2::new(3.0, 4.0)]);
+        assert_eq!(c.points(1, 0).count(), 2);
+        assert_eq!(c.points(1, 1).count(), 0);
+        assert_eq!(c.points(7, 1).count(), 0);
+        let again = Centroids::parse_csv(Path::new("c.csv"), c.to_csv().as_bytes(), 2).unwrap();
+        assert_eq!(again, c);
+        let tail = c.slice_frames(1..2);
+        assert_eq!(tail.frame_count(), 1);
+        assert_eq!(tail.points(0, 0).count(), 2);
+    }
+
+    #[test]
+    fn malformed_rows_name_line_and_field() {
+        let cases = [
+            ("frame,camera,x\n0,0,1\n", "c.csv:1: field `y`: column missing from header `frame,camera,x`"),
+            ("frame,camera,x,y\n0,0,1,2\n-1,0,1,2\n", "c.csv:3: field `frame`: `-1` is not a frame number (0, 1, 2, ...)"),
+            ("frame,camera,x,y\n0,5,1,2\n", "c.csv:2: field `camera`: camera 5 is not in the calibration (2 cameras: 0..1)"),
+            ("frame,camera,x,y\n0,0,NaN,2\n", "c.csv:2: field `x`: `NaN` is not a finite pixel coordinate"),
+            ("frame,camera,x,y\n0,0,1\n", "c.csv:2: expected 4 fields, found 3"),
+            ("", "c.csv: empty file (expected a header frame,camera,x,y)"),
+        ];
+        for (csv, message) in cases {
+            let e = Centroids::parse_csv(Path::new("c.csv"), csv.as_bytes(), 2).unwrap_err();
+            assert_eq!(e.to_string(), message);
+        }
+    }
+}

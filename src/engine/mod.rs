@@ -1,0 +1,15 @@
+//! The reconstruction engine: everything from take files to labeled trajectories, with no GUI
+//! dependency (a test greps these sources to keep it so).
+//!
+//! Modules follow the method's order (Herda et al. 2000, Figure 1(b)):
+//! take I/O ([`take`], [`calibration_file`], [`centroids`], [`labels`]) → [`camera`] models →
+//! [`triangulation`] (§3.1.1 stereo matching) → [`tracking`] (§3.1.1 2-D/3-D tracking) →
+//! outputs ([`trajectories`], [`output_dir`]).
+
+pub mod calibration_file;
+pub mod camera;
+pub mod centroids;
+pub mod labels;
+pub mod output_dir;
+pub mod take;
+pub mod trajectories;
