@@ -1,1 +1,51 @@
-fn main(){}
+//! The `skelcap` binary: parses the command line and starts a batch command (the GUI comes with
+//! the application issue). Every failure is one line on stderr and exit status 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use skelcap::commands;
+
+#[derive(Parser)]
+#[command(name = "skelcap", version, about = "Skeleton-based optical motion capture (Herda et al. 2000)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
+    Track(commands::track::TrackArgs),
+    /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file).
+    Simulate(commands::simulate::SimulateArgs),
+    /// Score an output folder against a simulated take's ground truth.
+    Evaluate(commands::evaluate::EvaluateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
+        }
+    };
+    let result = match cli.command {
+        None => {
+            use clap::CommandFactory;
+            let _ = Cli::command().print_help();
+            return ExitCode::SUCCESS;
+        }
+        Some(Command::Track(args)) => commands::track::run(&args),
+        Some(Command::Simulate(args)) => commands::simulate::run(&args),
+        Some(Command::Evaluate(args)) => commands::evaluate::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("skelcap: error: {}", commands::one_line(&e));
+            ExitCode::from(2)
+        }
+    }
+}

@@ -6,6 +6,7 @@
 //! [`triangulation`] (§3.1.1 stereo matching) → [`tracking`] (§3.1.1 2-D/3-D tracking) →
 //! outputs ([`trajectories`], [`output_dir`]).
 
+pub mod c3d;
 pub mod calibration_file;
 pub mod camera;
 pub mod centroids;

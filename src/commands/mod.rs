@@ -1,0 +1,12 @@
+//! The batch commands of take-format.md ("Commands"): thin layers that read files, call the
+//! engine and write outputs through a staging folder. Errors carry the file and field (anyhow
+//! context); `main` prints them on one line with exit status 2.
+
+pub mod evaluate;
+pub mod simulate;
+pub mod track;
+
+/// An error chain on one line (`outer: inner: innermost`), newlines folded.
+pub fn one_line(error: &anyhow::Error) -> String {
+    format!("{error:#}").replace(['\n', '\r'], " ")
+}

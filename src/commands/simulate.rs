@@ -1,0 +1,8 @@
+//! `skelcap simulate` (in progress).
+
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {}
+
+pub fn run(_args: &SimulateArgs) -> anyhow::Result<()> {
+    anyhow::bail!("simulate: not built yet")
+}
