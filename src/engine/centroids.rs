@@ -121,6 +121,31 @@ impl Centroids {
         Self { camera_count: self.camera_count, cell_start, x: self.x[a..b].to_vec(), y: self.y[a..b].to_vec() }
     }
 
+    /// A store with the same cells whose points are `map(camera, point)` (e.g. undistorted).
+    pub fn map_points(&self, mut map: impl FnMut(usize, DVec2) -> DVec2) -> Self {
+        let mut out = self.clone();
+        for frame in 0..self.frame_count() {
+            for camera in 0..self.camera_count {
+                for i in self.cell(frame, camera) {
+                    let p = map(camera, self.point(i));
+                    out.x[i] = p.x;
+                    out.y[i] = p.y;
+                }
+            }
+        }
+        out
+    }
+
+    /// Index range of all cameras' points in `frame` (cells are frame-major, so it is contiguous).
+    #[inline]
+    pub fn frame_range(&self, frame: usize) -> std::ops::Range<usize> {
+        let first = frame * self.camera_count;
+        if first + self.camera_count >= self.cell_start.len() {
+            return 0..0;
+        }
+        self.cell_start[first] as usize..self.cell_start[first + self.camera_count] as usize
+    }
+
     /// Read `centroids.csv`; `camera_count` bounds the camera column.
     pub fn read_csv(path: &Path, camera_count: usize) -> Result<Self, TakeError> {
         let bytes = std::fs::read(path).map_err(|e| TakeError::io(path, e))?;

@@ -6,11 +6,15 @@
 //! [`triangulation`] (§3.1.1 stereo matching) → [`tracking`] (§3.1.1 2-D/3-D tracking) →
 //! outputs ([`trajectories`], [`output_dir`]).
 
+pub mod assignment;
 pub mod c3d;
 pub mod calibration_file;
 pub mod camera;
 pub mod centroids;
 pub mod labels;
 pub mod output_dir;
+pub mod report;
 pub mod take;
+pub mod tracking;
 pub mod trajectories;
+pub mod triangulation;

@@ -1,0 +1,672 @@
+//! Skeleton-free 2-D and 3-D tracking (§3.1.1): the baseline the skeleton-based capture improves on.
+//!
+//! In: cameras, the take's undistorted centroids, first-frame labels. Out: per frame, for every
+//! labeled marker still tracked, its 3-D position, source and support ([`FrameResult`]), plus the
+//! decisions and losses a user would want to review.
+//!
+//! Per frame f, with each marker's own past positions:
+//! 1. **Predict** its position from f-1 (constant acceleration from f-3..f-1, or constant velocity
+//!    when younger) and a search radius that grows with its recent acceleration (the dynamic
+//!    neighbourhoods of §4.3.1).
+//! 2. **2-D tracking seeds reconstruction**: in every camera the centroid nearest the predicted
+//!    image position is linked to the marker (when two are alike, the one whose motion continues
+//!    into f+1 wins, else none); the linked centroids are triangulated and reprojected into the
+//!    remaining views to collect their support. Competing seeds are accepted best first.
+//! 3. The centroids left over go through full stereo matching ([`reconstruct_free`]): anonymous
+//!    trinocular and binocular points.
+//! 4. **3-D tracking with the four-frame window** (Malik et al. 1993, the paper's [8]): f-1 → f
+//!    predicts f+1; a candidate point is taken only when it is clearly the best for its marker and
+//!    the marker clearly the best for the point; when alternatives are alike, each is extrapolated to
+//!    f+1 and the one the f+1 centroids confirm wins. When nothing decides, the marker is **lost**:
+//!    the baseline never guesses, and a lost marker never comes back (take-format "track").
+//!
+//! Binocular points are used only when they came from the marker's own 2-D links.
+
+use glam::{DVec2, DVec3};
+
+use crate::engine::assignment::assign;
+use crate::engine::camera::Camera;
+use crate::engine::centroids::Centroids;
+use crate::engine::labels::Label;
+use crate::engine::trajectories::{Ident, MarkerSample, Source};
+use crate::engine::triangulation::{
+    accept_best_first, collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig,
+    ViewList,
+};
+
+/// Tracking tolerances. Distances in mm, accelerations in mm per frame².
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackingConfig {
+    pub triangulation: TriangulationConfig,
+    /// Search radius around the prediction for a marker moving smoothly (mm). Prediction errors of
+    /// constant-acceleration extrapolation at 100-120 Hz are a few mm for human motion.
+    pub search_radius_mm: f64,
+    /// Added radius per mm/frame² of the marker's last measured acceleration (§4.3.1 dynamic
+    /// neighbourhoods: the faster the motion changes, the wider the search).
+    pub radius_per_acceleration: f64,
+    /// Upper bound of the dynamic radius (mm); about the spacing of neighbouring markers.
+    pub max_search_radius_mm: f64,
+    /// Radius while a marker has no velocity yet (the frame after the labels), mm.
+    pub initial_search_radius_mm: f64,
+    /// A candidate is unambiguous when its distance (plus `distance_floor_mm`) is at most this
+    /// fraction of the next alternative's. 0.5: the alternative must be twice as far.
+    pub ambiguity_ratio: f64,
+    /// Added to distances in ambiguity tests so that sub-millimetre noise never decides (mm).
+    pub distance_floor_mm: f64,
+    /// Pixels added to the projected 3-D radius when gating 2-D links.
+    pub link_margin_px: f64,
+    /// Largest distance between a first-frame label and the marker it names (mm); take-format says
+    /// a click is within about 30 mm.
+    pub label_gate_mm: f64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        Self {
+            triangulation: TriangulationConfig::default(),
+            search_radius_mm: 12.0,
+            radius_per_acceleration: 2.0,
+            max_search_radius_mm: 60.0,
+            initial_search_radius_mm: 40.0,
+            ambiguity_ratio: 0.5,
+            distance_floor_mm: 2.0,
+            link_margin_px: 2.0,
+            label_gate_mm: 45.0,
+        }
+    }
+}
+
+/// A choice the program made that a user could have been asked about.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Decision {
+    pub frame: usize,
+    pub marker: String,
+    /// `binocular_label`, `ambiguous_label`, `lost`.
+    pub kind: String,
+    pub reason: String,
+    /// 0 (sure) .. 1 (a coin toss): how much a human should look.
+    pub doubt: f64,
+}
+
+/// How many markers each identification step identified in a frame (the paper's Figure 6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IdentCounts {
+    pub label: usize,
+    pub tracked: usize,
+    pub joint: usize,
+    pub predicted: usize,
+}
+
+/// Per-frame counts (the data of the paper's Figures 4-5).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameStats {
+    pub frame: usize,
+    pub identified: usize,
+    pub trinocular: usize,
+    pub binocular: usize,
+    /// Reconstructed points no marker claimed (ghosts, lost markers).
+    pub anonymous: usize,
+    /// Markers lost in this frame.
+    pub lost: usize,
+    /// Identified markers by identification step.
+    pub by_ident: IdentCounts,
+}
+
+/// The outcome of one frame.
+#[derive(Debug, Clone, Default)]
+pub struct FrameResult {
+    /// Indexed by marker.
+    pub samples: Vec<Option<MarkerSample>>,
+    pub stats: FrameStats,
+    pub decisions: Vec<Decision>,
+    /// Every reconstructed point of the frame (identified and anonymous).
+    pub points: Vec<Point3>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MarkerState {
+    /// history[0] = f-1, [1] = f-2, [2] = f-3.
+    history: [DVec3; 3],
+    known: u8,
+    alive: bool,
+}
+
+impl MarkerState {
+    fn new(p: DVec3) -> Self {
+        Self { history: [p, p, p], known: 1, alive: true }
+    }
+
+    fn push(&mut self, p: DVec3) {
+        self.history = [p, self.history[0], self.history[1]];
+        self.known = (self.known + 1).min(3);
+    }
+
+    /// Predicted position at f and search radius.
+    fn predict(&self, config: &TrackingConfig) -> (DVec3, f64) {
+        let [x1, x2, x3] = self.history;
+        match self.known {
+            0 | 1 => (x1, config.initial_search_radius_mm),
+            2 => (2.0 * x1 - x2, config.initial_search_radius_mm.min(config.search_radius_mm + (x1 - x2).length())),
+            _ => {
+                let acceleration = x1 - 2.0 * x2 + x3;
+                let radius = (config.search_radius_mm + config.radius_per_acceleration * acceleration.length())
+                    .min(config.max_search_radius_mm);
+                (x1 + (x1 - x2) + acceleration, radius)
+            }
+        }
+    }
+}
+
+/// Frame-at-a-time tracker. Call [`Tracker::start`] on the labeled frame, then [`Tracker::step`] on
+/// each following frame in order.
+pub struct Tracker<'a> {
+    cameras: &'a [Camera],
+    undistorted: &'a Centroids,
+    rig: StereoRig,
+    config: TrackingConfig,
+    names: Vec<String>,
+    markers: Vec<MarkerState>,
+    /// One past the last frame that may be looked at (for the f+1 confirmation).
+    end_frame: usize,
+    now: FrameIndex,
+    next: FrameIndex,
+    next_built: bool,
+}
+
+impl<'a> Tracker<'a> {
+    /// Reconstruct `frame` and identify each labeled marker (nearest reconstruction to its label,
+    /// one marker per point, globally optimal assignment). `end_frame` bounds the look-ahead.
+    pub fn start(
+        cameras: &'a [Camera],
+        undistorted: &'a Centroids,
+        labels: &[Label],
+        frame: usize,
+        end_frame: usize,
+        config: TrackingConfig,
+    ) -> (Self, FrameResult) {
+        let mut tracker = Self {
+            cameras,
+            undistorted,
+            rig: StereoRig::new(cameras),
+            config,
+            names: labels.iter().map(|l| l.marker.clone()).collect(),
+            markers: Vec::new(),
+            end_frame,
+            now: FrameIndex::default(),
+            next: FrameIndex::default(),
+            next_built: false,
+        };
+        tracker.now.build(cameras, undistorted, frame);
+        let points = reconstruct_free(cameras, &tracker.rig, undistorted, &mut tracker.now, &config.triangulation);
+        let mut result = FrameResult { samples: vec![None; labels.len()], ..Default::default() };
+        result.stats.frame = frame;
+        let mut taken = vec![false; points.len()];
+        // Trinocular first (the paper: binocular only when trinocular falls short).
+        for pass_binocular in [false, true] {
+            let pending: Vec<usize> = (0..labels.len()).filter(|&m| result.samples[m].is_none()).collect();
+            let candidates: Vec<usize> =
+                (0..points.len()).filter(|&k| !taken[k] && points[k].is_trinocular() != pass_binocular).collect();
+            if pending.is_empty() || candidates.is_empty() {
+                continue;
+            }
+            let mut cost = vec![f64::INFINITY; pending.len() * candidates.len()];
+            for (r, &m) in pending.iter().enumerate() {
+                for (c, &k) in candidates.iter().enumerate() {
+                    let d = (points[k].position - labels[m].position).length();
+                    if d <= config.label_gate_mm {
+                        cost[r * candidates.len() + c] = d;
+                    }
+                }
+            }
+            for (r, choice) in assign(pending.len(), candidates.len(), &cost).into_iter().enumerate() {
+                let Some(c) = choice else { continue };
+                let (m, k) = (pending[r], candidates[c]);
+                taken[k] = true;
+                let d = cost[r * candidates.len() + c];
+                // How alike is the next-nearest point? (A doubt for the review queue.)
+                let second = points
+                    .iter()
+                    .enumerate()
+                    .filter(|&(j, p)| j != k && (p.is_trinocular() || pass_binocular))
+                    .map(|(_, p)| (p.position - labels[m].position).length())
+                    .fold(f64::INFINITY, f64::min);
+                let floor = config.distance_floor_mm;
+                if pass_binocular {
+                    result.decisions.push(Decision {
+                        frame,
+                        marker: labels[m].marker.clone(),
+                        kind: "binocular_label".into(),
+                        reason: format!(
+                            "no trinocular point within {:.0} mm of the label; accepted the binocular match {d:.1} mm from it (needs confirmation)",
+                            config.label_gate_mm
+                        ),
+                        doubt: 0.5 + 0.5 * ((d + floor) / (second + floor)).min(1.0),
+                    });
+                } else if (d + floor) > config.ambiguity_ratio * (second + floor) {
+                    result.decisions.push(Decision {
+                        frame,
+                        marker: labels[m].marker.clone(),
+                        kind: "ambiguous_label".into(),
+                        reason: format!("label is {d:.1} mm from its marker but another point is {second:.1} mm away"),
+                        doubt: ((d + floor) / (second + floor)).min(1.0),
+                    });
+                }
+                result.samples[m] = Some(sample_of(&points[k], Ident::Label));
+            }
+        }
+        tracker.markers = result.samples.iter().map(|s| match s {
+            Some(s) => MarkerState::new(s.position),
+            None => MarkerState { history: [DVec3::ZERO; 3], known: 0, alive: false },
+        }).collect();
+        for (m, s) in result.samples.iter().enumerate() {
+            if s.is_none() {
+                result.decisions.push(Decision {
+                    frame,
+                    marker: labels[m].marker.clone(),
+                    kind: "lost".into(),
+                    reason: format!("no reconstructed point within {:.0} mm of the label", config.label_gate_mm),
+                    doubt: 1.0,
+                });
+                result.stats.lost += 1;
+            }
+        }
+        result.stats.anonymous = taken.iter().filter(|t| !**t).count();
+        finish_stats(&mut result);
+        result.points = points;
+        (tracker, result)
+    }
+
+    pub fn marker_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Track every live marker into `frame` (the frame after the previous call).
+    pub fn step(&mut self, frame: usize) -> FrameResult {
+        let (cameras, undistorted, config) = (self.cameras, self.undistorted, self.config);
+        if self.next_built && self.next.frame() == frame {
+            std::mem::swap(&mut self.now, &mut self.next);
+        } else {
+            self.now.build(cameras, undistorted, frame);
+        }
+        self.next_built = frame + 1 < self.end_frame;
+        if self.next_built {
+            self.next.build(cameras, undistorted, frame + 1);
+        }
+        let n = self.markers.len();
+        let predictions: Vec<(DVec3, f64)> = self.markers.iter().map(|m| m.predict(&config)).collect();
+
+        // Stage 1: seeded reconstruction from each live marker's 2-D links.
+        let mut seeded = Vec::with_capacity(n);
+        for m in 0..n {
+            if !self.markers[m].alive {
+                continue;
+            }
+            let (prediction, radius) = predictions[m];
+            let mut views = self.link_views(&self.markers[m], prediction, radius);
+            if views.len() < 2 {
+                continue;
+            }
+            let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            collect_support(cameras, undistorted, &self.now, first.position, &mut views, &config.triangulation);
+            let Some(mut point) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            point.seed = Some(m as u16);
+            seeded.push(point);
+        }
+        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded, &config.triangulation);
+        // Stage 2: everything the links did not explain.
+        points.extend(reconstruct_free(cameras, &self.rig, undistorted, &mut self.now, &config.triangulation));
+
+        // Stage 3: 3-D tracking, marker <-> point, with ambiguity tests and the f+1 confirmation.
+        let mut result = FrameResult { samples: vec![None; n], ..Default::default() };
+        result.stats.frame = frame;
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for m in 0..n {
+            if !self.markers[m].alive {
+                continue;
+            }
+            let (prediction, radius) = predictions[m];
+            for (k, p) in points.iter().enumerate() {
+                if !p.is_trinocular() && p.seed != Some(m as u16) {
+                    continue;
+                }
+                let d = (p.position - prediction).length();
+                if d <= radius {
+                    pairs.push((d, m, k));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut marker_done = vec![false; n];
+        let mut point_taken = vec![false; points.len()];
+        let mut point_blocked = vec![false; points.len()];
+        let mut lost_reason: Vec<Option<String>> = vec![None; n];
+        let floor = config.distance_floor_mm;
+        for &(d, m, k) in &pairs {
+            if marker_done[m] || point_taken[k] || point_blocked[k] {
+                continue;
+            }
+            // Alternatives still open: other points for m, other markers for k.
+            let rivals: Vec<(usize, usize, f64)> = pairs
+                .iter()
+                .filter(|&&(d2, m2, k2)| {
+                    (m2 == m) != (k2 == k)
+                        && !marker_done[m2]
+                        && !point_taken[k2]
+                        && !point_blocked[k2]
+                        && (d + floor) > config.ambiguity_ratio * (d2 + floor)
+                })
+                .map(|&(d2, m2, k2)| (m2, k2, d2))
+                .collect();
+            if rivals.is_empty() {
+                marker_done[m] = true;
+                point_taken[k] = true;
+                result.samples[m] = Some(sample_of(&points[k], Ident::Tracked));
+                continue;
+            }
+            // Four-frame window: extrapolate each alternative into f+1 and let those centroids decide.
+            let ours = d + self.confirmation_mm(&self.markers[m], points[k].position, predictions[m].1);
+            let mut decided = true;
+            let mut closest_rival = f64::INFINITY;
+            for &(m2, k2, d2) in &rivals {
+                let theirs = d2 + self.confirmation_mm(&self.markers[m2], points[k2].position, predictions[m2].1);
+                closest_rival = closest_rival.min(theirs);
+                if (ours + floor) > config.ambiguity_ratio * (theirs + floor) {
+                    decided = false;
+                }
+            }
+            if decided {
+                marker_done[m] = true;
+                point_taken[k] = true;
+                result.samples[m] = Some(sample_of(&points[k], Ident::Tracked));
+            } else {
+                marker_done[m] = true;
+                point_blocked[k] = true;
+                lost_reason[m] = Some(format!(
+                    "ambiguous: candidate {d:.1} mm from the prediction, an alternative scores {closest_rival:.1} mm against {ours:.1} mm even with frame {} confirming",
+                    frame + 1
+                ));
+            }
+        }
+        for m in 0..n {
+            if !self.markers[m].alive {
+                continue;
+            }
+            match result.samples[m] {
+                Some(s) => self.markers[m].push(s.position),
+                None => {
+                    self.markers[m].alive = false;
+                    result.stats.lost += 1;
+                    let reason = lost_reason[m].take().unwrap_or_else(|| {
+                        format!("no reconstructed point within {:.1} mm of the prediction", predictions[m].1)
+                    });
+                    result.decisions.push(Decision { frame, marker: self.names[m].clone(), kind: "lost".into(), reason, doubt: 1.0 });
+                }
+            }
+        }
+        result.stats.anonymous = point_taken.iter().filter(|t| !**t).count();
+        finish_stats(&mut result);
+        result.points = points;
+        result
+    }
+
+    /// 2-D tracking: in each camera, the centroid nearest the marker's predicted image position,
+    /// within the projected search radius; ties broken by the f+1 confirmation, else no link.
+    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64) -> ViewList {
+        let mut views = ViewList::default();
+        let config = &self.config;
+        let previous = marker.history[0];
+        for (c, camera) in self.cameras.iter().enumerate() {
+            let Some(uv) = camera.project_undistorted(prediction) else { continue };
+            let depth = camera.camera_from_world(prediction).z;
+            let focal = camera.intrinsics.col(0).x;
+            let radius_px = radius * focal / depth + config.link_margin_px;
+            let mut best = (usize::MAX, f64::INFINITY);
+            let mut second = (usize::MAX, f64::INFINITY);
+            self.now.for_each_near(self.undistorted, c, uv, radius_px, |i, d| {
+                if d < best.1 {
+                    second = best;
+                    best = (i, d);
+                } else if d < second.1 {
+                    second = (i, d);
+                }
+            });
+            if best.0 == usize::MAX {
+                continue;
+            }
+            let floor_px = config.distance_floor_mm * focal / depth;
+            let mut choice = Some(best.0);
+            if second.0 != usize::MAX && best.1 + floor_px > config.ambiguity_ratio * (second.1 + floor_px) {
+                // Predict-and-confirm in 2-D: continue each candidate's image motion into f+1.
+                let previous_uv = camera.project_undistorted(previous).unwrap_or(uv);
+                let cost = |i: usize, d: f64| {
+                    let here = self.undistorted.point(i);
+                    let ahead = here + (here - previous_uv);
+                    d + self.nearest_next_px(c, ahead, radius_px)
+                };
+                let (a, b) = (cost(best.0, best.1), cost(second.0, second.1));
+                choice = if a + floor_px <= config.ambiguity_ratio * (b + floor_px) {
+                    Some(best.0)
+                } else if b + floor_px <= config.ambiguity_ratio * (a + floor_px) {
+                    Some(second.0)
+                } else {
+                    None
+                };
+            }
+            if let Some(i) = choice {
+                views.push(c, i);
+            }
+        }
+        views
+    }
+
+    /// Distance (px) from `p` to the nearest centroid of camera `c` in frame f+1, capped at `cap`.
+    fn nearest_next_px(&self, c: usize, p: DVec2, cap: f64) -> f64 {
+        if !self.next_built {
+            return cap;
+        }
+        let mut best = cap;
+        self.next.for_each_near(self.undistorted, c, p, cap, |_, d| best = best.min(d));
+        best
+    }
+
+    /// How well frame f+1 confirms that `marker` is at `candidate` now: the candidate's motion is
+    /// continued into f+1 and projected; the result is the mean image distance (converted to mm at
+    /// the point's depth) to the nearest f+1 centroid over the two best-agreeing cameras. Without
+    /// a next frame, or without agreement, it is `cap_mm`.
+    fn confirmation_mm(&self, marker: &MarkerState, candidate: DVec3, cap_mm: f64) -> f64 {
+        if !self.next_built {
+            return cap_mm;
+        }
+        let ahead = candidate + (candidate - marker.history[0]);
+        let mut best = [cap_mm; 2];
+        for (c, camera) in self.cameras.iter().enumerate() {
+            let Some(uv) = camera.project_undistorted(ahead) else { continue };
+            let mm_per_px = camera.camera_from_world(ahead).z / camera.intrinsics.col(0).x;
+            let d = self.nearest_next_px(c, uv, cap_mm / mm_per_px) * mm_per_px;
+            if d < best[1] {
+                best[1] = d;
+                if best[1] < best[0] {
+                    best.swap(0, 1);
+                }
+            }
+        }
+        0.5 * (best[0] + best[1])
+    }
+}
+
+fn sample_of(point: &Point3, ident: Ident) -> MarkerSample {
+    MarkerSample {
+        position: point.position,
+        source: if point.is_trinocular() { Source::Trinocular } else { Source::Binocular },
+        ident,
+        views: point.views.len() as u8,
+    }
+}
+
+fn finish_stats(result: &mut FrameResult) {
+    for s in result.samples.iter().flatten() {
+        result.stats.identified += 1;
+        match s.source {
+            Source::Trinocular => result.stats.trinocular += 1,
+            _ => result.stats.binocular += 1,
+        }
+        let counts = &mut result.stats.by_ident;
+        match s.ident {
+            Ident::Label => counts.label += 1,
+            Ident::Tracked => counts.tracked += 1,
+            Ident::Joint => counts.joint += 1,
+            Ident::Predicted => counts.predicted += 1,
+        }
+    }
+}
+
+/// The whole skeleton-free run over a frame range.
+#[derive(Debug, Clone)]
+pub struct TrackRun {
+    pub trajectories: crate::engine::trajectories::Trajectories,
+    pub stats: Vec<FrameStats>,
+    pub decisions: Vec<Decision>,
+    /// Processing time, seconds (undistortion, reconstruction and tracking).
+    pub seconds: f64,
+}
+
+/// Track frames `start..end` of a take; `labels` name the markers at `start`. `progress(done, total)`
+/// is called every few frames and may return false to cancel (then the run stops where it is).
+pub fn track_frames(
+    cameras: &[Camera],
+    centroids: &Centroids,
+    labels: &[Label],
+    start: usize,
+    end: usize,
+    frame_rate: f64,
+    config: TrackingConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> TrackRun {
+    let clock = std::time::Instant::now();
+    let undistorted = crate::engine::triangulation::undistort_all(cameras, centroids);
+    let (mut tracker, first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
+    let mut trajectories =
+        crate::engine::trajectories::Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
+    let mut stats = Vec::with_capacity(end - start);
+    let mut decisions = Vec::new();
+    let mut record = |offset: usize, result: FrameResult, trajectories: &mut crate::engine::trajectories::Trajectories| {
+        for (m, s) in result.samples.into_iter().enumerate() {
+            trajectories.set(offset, m, s);
+        }
+        stats.push(result.stats);
+        decisions.extend(result.decisions);
+    };
+    record(0, first, &mut trajectories);
+    for frame in start + 1..end {
+        if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
+            break;
+        }
+        let result = tracker.step(frame);
+        record(frame - start, result, &mut trajectories);
+    }
+    progress(end - start, end - start);
+    TrackRun { trajectories, stats, decisions, seconds: clock.elapsed().as_secs_f64() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::camera::tests::look_at_camera;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal, Poisson};
+
+    fn ring(n: usize) -> Vec<Camera> {
+        (0..n)
+            .map(|i| {
+                let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                look_at_camera(&format!("c{i}"), DVec3::new(4000.0 * a.cos(), 4000.0 * a.sin(), 2500.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [0.0; 5])
+            })
+            .collect()
+    }
+
+    /// 41 markers on a swaying cloud: smooth motion up to ~2.5 m/s at 120 Hz, no two closer than 40 mm.
+    fn truth(frames: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<DVec3>> {
+        let mut base: Vec<DVec3> = Vec::new();
+        while base.len() < 41 {
+            let p = DVec3::new(rng.random_range(-300.0..300.0), rng.random_range(-200.0..200.0), rng.random_range(100.0..1800.0));
+            if base.iter().all(|q| (*q - p).length() > 60.0) {
+                base.push(p);
+            }
+        }
+        let phases: Vec<(f64, f64)> = base.iter().map(|_| (rng.random_range(0.0..6.28), rng.random_range(0.5..1.5))).collect();
+        (0..frames)
+            .map(|f| {
+                let t = f as f64 / 120.0;
+                base.iter()
+                    .zip(&phases)
+                    .map(|(b, (phase, freq))| {
+                        *b + DVec3::new(200.0 * (t * 1.3).sin(), 150.0 * (t * 0.7).cos(), 0.0)
+                            + DVec3::new(0.0, 0.0, 20.0) * (t * freq * 6.28 + phase).sin()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn tracks_noisy_frames_with_ghosts_without_a_single_wrong_label() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let cameras = ring(8);
+        let frames = 240;
+        let truth = truth(frames, &mut rng);
+        let noise = Normal::new(0.0, 0.25).unwrap();
+        let ghosts = Poisson::new(1.0).unwrap();
+        let mut centroids = Centroids::with_capacity(8, frames * 8 * 45);
+        for positions in &truth {
+            for cam in &cameras {
+                let mut pts: Vec<DVec2> = Vec::new();
+                for p in positions {
+                    if let (true, Some(px)) = (rng.random_bool(0.98), cam.project(*p)) {
+                        pts.push(px + DVec2::new(noise.sample(&mut rng), noise.sample(&mut rng)));
+                    }
+                }
+                for _ in 0..ghosts.sample(&mut rng) as usize {
+                    pts.push(DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0)));
+                }
+                // Input order must not matter.
+                for i in (1..pts.len()).rev() {
+                    pts.swap(i, rng.random_range(0..=i));
+                }
+                centroids.push_cell(pts);
+            }
+        }
+        let jitter = Normal::new(0.0, 8.0).unwrap();
+        let labels: Vec<Label> = truth[0]
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Label {
+                marker: format!("M{i}"),
+                joint: "sacroiliac".into(),
+                position: *p + DVec3::new(jitter.sample(&mut rng), jitter.sample(&mut rng), jitter.sample(&mut rng)),
+            })
+            .collect();
+        let run = track_frames(&cameras, &centroids, &labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true);
+        let mut wrong = 0;
+        let mut present = 0;
+        let mut sq = 0.0;
+        for f in 0..frames {
+            for m in 0..41 {
+                if let Some(s) = run.trajectories.get(f, m) {
+                    present += 1;
+                    let e = (s.position - truth[f][m]).length();
+                    if e > 20.0 {
+                        wrong += 1;
+                    } else {
+                        sq += e * e;
+                    }
+                }
+            }
+        }
+        let rms = (sq / present as f64).sqrt();
+        let survival = present as f64 / (frames * 41) as f64;
+        assert_eq!(wrong, 0, "wrong labels");
+        assert!(rms < 1.0, "rms {rms}");
+        assert!(survival > 0.97, "survival {survival}: {:?}", run.decisions.iter().take(5).collect::<Vec<_>>());
+    }
+}
