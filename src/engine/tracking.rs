@@ -25,7 +25,7 @@
 use glam::{DVec2, DVec3};
 
 use crate::engine::assignment::assign;
-use crate::engine::camera::Camera;
+use crate::engine::camera::{epipolar_distance, Camera};
 use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
@@ -58,6 +58,15 @@ pub struct TrackingConfig {
     /// Largest distance between a first-frame label and the marker it names (mm); take-format says
     /// a click is within about 30 mm.
     pub label_gate_mm: f64,
+    /// A binocular point is taken for the marker whose links built it only this close to the
+    /// prediction (mm): two views cannot outvote a wrong correspondence, and along a narrow stereo
+    /// baseline a merged blob moves the point by centimetres.
+    pub binocular_gate_mm: f64,
+    /// A lost marker keeps competing for points near where it was lost during this many frames, so
+    /// that a neighbour passing by cannot inherit its trajectory (a lost marker is still on the body).
+    pub lost_rival_frames: usize,
+    /// How fast the region a lost marker may have moved to grows, mm per frame since it was lost.
+    pub lost_rival_growth_mm: f64,
 }
 
 impl Default for TrackingConfig {
@@ -72,6 +81,9 @@ impl Default for TrackingConfig {
             distance_floor_mm: 2.0,
             link_margin_px: 2.0,
             label_gate_mm: 45.0,
+            binocular_gate_mm: 10.0,
+            lost_rival_frames: 240,
+            lost_rival_growth_mm: 1.0,
         }
     }
 }
@@ -129,11 +141,13 @@ struct MarkerState {
     history: [DVec3; 3],
     known: u8,
     alive: bool,
+    /// Frame at which the marker was lost, and its search radius then.
+    lost: Option<(usize, f64)>,
 }
 
 impl MarkerState {
     fn new(p: DVec3) -> Self {
-        Self { history: [p, p, p], known: 1, alive: true }
+        Self { history: [p, p, p], known: 1, alive: true, lost: None }
     }
 
     fn push(&mut self, p: DVec3) {
@@ -256,7 +270,7 @@ impl<'a> Tracker<'a> {
         }
         tracker.markers = result.samples.iter().map(|s| match s {
             Some(s) => MarkerState::new(s.position),
-            None => MarkerState { history: [DVec3::ZERO; 3], known: 0, alive: false },
+            None => MarkerState { history: [DVec3::ZERO; 3], known: 0, alive: false, lost: None },
         }).collect();
         for (m, s) in result.samples.iter().enumerate() {
             if s.is_none() {
@@ -297,12 +311,14 @@ impl<'a> Tracker<'a> {
 
         // Stage 1: seeded reconstruction from each live marker's 2-D links.
         let mut seeded = Vec::with_capacity(n);
+        let mut links = vec![0usize; n];
         for m in 0..n {
             if !self.markers[m].alive {
                 continue;
             }
             let (prediction, radius) = predictions[m];
             let mut views = self.link_views(&self.markers[m], prediction, radius);
+            links[m] = views.len();
             if views.len() < 2 {
                 continue;
             }
@@ -326,11 +342,15 @@ impl<'a> Tracker<'a> {
             }
             let (prediction, radius) = predictions[m];
             for (k, p) in points.iter().enumerate() {
-                if !p.is_trinocular() && p.seed != Some(m as u16) {
-                    continue;
-                }
                 let d = (p.position - prediction).length();
-                if d <= radius {
+                let gate = if p.is_trinocular() {
+                    radius
+                } else if p.seed == Some(m as u16) && self.binocular_is_unique(p, prediction, radius) {
+                    radius.min(config.binocular_gate_mm)
+                } else {
+                    continue;
+                };
+                if d <= gate {
                     pairs.push((d, m, k));
                 }
             }
@@ -357,6 +377,17 @@ impl<'a> Tracker<'a> {
                 })
                 .map(|&(d2, m2, k2)| (m2, k2, d2))
                 .collect();
+            // A recently lost marker near this point may be what it is.
+            let lost_rival = self.lost_rival_near(points[k].position, d, frame);
+            if let Some((rival, gap)) = lost_rival {
+                marker_done[m] = true;
+                point_blocked[k] = true;
+                lost_reason[m] = Some(format!(
+                    "ambiguous: candidate {d:.1} mm from the prediction is {gap:.1} mm from where {} was lost",
+                    self.names[rival]
+                ));
+                continue;
+            }
             if rivals.is_empty() {
                 marker_done[m] = true;
                 point_taken[k] = true;
@@ -395,9 +426,14 @@ impl<'a> Tracker<'a> {
                 Some(s) => self.markers[m].push(s.position),
                 None => {
                     self.markers[m].alive = false;
+                    self.markers[m].lost = Some((frame, predictions[m].1));
                     result.stats.lost += 1;
                     let reason = lost_reason[m].take().unwrap_or_else(|| {
-                        format!("no reconstructed point within {:.1} mm of the prediction", predictions[m].1)
+                        if links[m] < 2 {
+                            format!("seen in {} view{} only (occluded or dropped)", links[m], if links[m] == 1 { "" } else { "s" })
+                        } else {
+                            format!("no reconstructed point within {:.1} mm of the prediction", predictions[m].1)
+                        }
                     });
                     result.decisions.push(Decision { frame, marker: self.names[m].clone(), kind: "lost".into(), reason, doubt: 1.0 });
                 }
@@ -407,6 +443,50 @@ impl<'a> Tracker<'a> {
         finish_stats(&mut result);
         result.points = points;
         result
+    }
+
+    /// Whether a two-view point is the *only* stereo match near the prediction (§3.1.1: "for each
+    /// non-ambiguous stereo match, that is when there is only one possible candidate"): in each of
+    /// its two views, exactly one centroid lies both inside the projected search region and on
+    /// the epipolar line of its partner.
+    fn binocular_is_unique(&self, point: &Point3, prediction: DVec3, radius: f64) -> bool {
+        let [(a, ia), (b, ib)] = [point.views.as_slice()[0], point.views.as_slice()[1]];
+        let tolerance = self.config.triangulation.epipolar_tolerance_px;
+        [(a as usize, ia as usize, b as usize), (b as usize, ib as usize, a as usize)].into_iter().all(|(here, partner, there)| {
+            let camera = &self.cameras[there];
+            let Some(centre) = camera.project_undistorted(prediction) else { return false };
+            let radius_px = radius * camera.intrinsics.col(0).x / camera.camera_from_world(prediction).z + self.config.link_margin_px;
+            let f = &self.rig.fundamentals[here][there];
+            let partner_uv = self.undistorted.point(partner);
+            let mut on_line = 0;
+            self.now.for_each_near(self.undistorted, there, centre, radius_px, |j, _| {
+                if epipolar_distance(f, partner_uv, self.undistorted.point(j)) <= tolerance {
+                    on_line += 1;
+                }
+            });
+            on_line == 1
+        })
+    }
+
+    /// The recently lost marker, if any, that could just as well be at `position` as the marker
+    /// whose prediction is `distance` away from it; with the gap between them.
+    fn lost_rival_near(&self, position: DVec3, distance: f64, frame: usize) -> Option<(usize, f64)> {
+        let config = &self.config;
+        let floor = config.distance_floor_mm;
+        self.markers
+            .iter()
+            .enumerate()
+            .filter_map(|(r, state)| {
+                let (lost_at, radius) = state.lost?;
+                let age = frame - lost_at;
+                if age > config.lost_rival_frames {
+                    return None;
+                }
+                let reach = (radius + config.lost_rival_growth_mm * age as f64).min(config.max_search_radius_mm);
+                let gap = (position - state.history[0]).length();
+                (gap <= reach && distance + floor > config.ambiguity_ratio * (gap + floor)).then_some((r, gap))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// 2-D tracking: in each camera, the centroid nearest the marker's predicted image position,
