@@ -1,5 +1,6 @@
-//! The `skelcap` binary: parses the command line and starts a batch command (the GUI comes with
-//! the application issue). Every failure is one line on stderr and exit status 2.
+//! The `skelcap` binary: parses the command line and starts a batch command or the GUI (no
+//! arguments: the demo; `open TAKE_DIR`: a take). Every failure is one line on stderr and exit
+//! status 2.
 
 use std::process::ExitCode;
 
@@ -15,6 +16,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Open the GUI on a take folder.
+    Open {
+        /// The take folder (take.toml, calibration.toml, centroids.csv).
+        take_dir: std::path::PathBuf,
+    },
     /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
     Track(commands::track::TrackArgs),
     /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file).
@@ -32,11 +38,8 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
-        None => {
-            use clap::CommandFactory;
-            let _ = Cli::command().print_help();
-            return ExitCode::SUCCESS;
-        }
+        None => skelcap::gui::run(None),
+        Some(Command::Open { take_dir }) => skelcap::gui::run(Some(take_dir)),
         Some(Command::Track(args)) => commands::track::run(&args),
         Some(Command::Simulate(args)) => commands::simulate::run(&args),
         Some(Command::Evaluate(args)) => commands::evaluate::run(&args),

@@ -1,0 +1,1008 @@
+//! The application: one take, the user's decisions, the views, dialogs and jobs.
+//!
+//! Each frame: poll the running job, build the frame's view of the current frame (a few hundred
+//! array reads: scrubbing never reconstructs), draw the panels (which only emit [`Command`]s or
+//! small actions), then apply the commands. Decisions go through [`History`] so they can be
+//! undone; verdicts re-derive the shown run from the job's raw result at once, labels need a new
+//! tracking run (started automatically when the labelling dialog closes).
+
+use std::path::{Path, PathBuf};
+
+use egui::Color32;
+use glam::{DVec2, DVec3};
+
+use crate::engine::output_dir::write_atomically;
+use crate::engine::take::Take;
+use crate::engine::trajectories::{Ident, Source};
+use crate::gui::body::{BodyPose, SegmentSpec};
+use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
+use crate::gui::commands::Command;
+use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
+use crate::gui::files::FileDialogs;
+use crate::gui::jobs::{JobOutcome, RunningJob, TrackJob};
+use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
+use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
+use crate::gui::session::{FrameStatus, Session};
+use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
+use crate::gui::viewport::eye::Eye;
+use crate::gui::viewport::renderer::ViewportRenderer;
+use crate::gui::viewport::scene::{bounds, MarkerDraw, SceneInput, SceneStyle};
+use crate::gui::viewport::viewport_ui;
+
+/// Seconds between autosaves of a changed project to its recovery file.
+const AUTOSAVE_SECS: f64 = 30.0;
+/// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
+const MARKER_RADIUS_MM: f32 = 12.0;
+
+/// How the application starts.
+pub struct StartOptions {
+    pub take_dir: Option<PathBuf>,
+    /// Segments the body is drawn from (a marker set's).
+    pub body_segments: Vec<SegmentSpec>,
+    /// The subject model's markers offered by the labelling dialog (empty: a gym take, label joints).
+    pub model_markers: Vec<LabelChoice>,
+    pub dialogs: Box<dyn FileDialogs>,
+    /// Run tracking as soon as a take with labels is open.
+    pub autostart_tracking: bool,
+}
+
+/// How markers are coloured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColourBy {
+    Source,
+    Ident,
+}
+
+/// What a drawn marker is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Item {
+    /// A labeled marker of the run.
+    Marker(usize),
+    /// A reconstructed point of the shown frame that no marker claimed (or an unlabeled
+    /// first-frame point before any run).
+    Point(usize),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Message {
+    text: String,
+    error: bool,
+}
+
+pub fn source_colour(source: Source) -> Color32 {
+    match source {
+        Source::Trinocular => Color32::from_rgb(80, 220, 110),
+        Source::Binocular => Color32::from_rgb(80, 190, 255),
+        Source::Bound => Color32::from_rgb(240, 220, 70),
+        Source::Predicted => Color32::from_rgb(255, 140, 50),
+    }
+}
+
+pub fn ident_colour(ident: Ident) -> Color32 {
+    match ident {
+        Ident::Label => Color32::from_rgb(250, 250, 250),
+        Ident::Tracked => Color32::from_rgb(80, 220, 110),
+        Ident::Joint => Color32::from_rgb(200, 120, 255),
+        Ident::Predicted => Color32::from_rgb(255, 140, 50),
+    }
+}
+
+pub const UNLABELED_COLOUR: Color32 = Color32::from_gray(130);
+pub const LABELLED_COLOUR: Color32 = Color32::from_rgb(250, 250, 250);
+
+/// The markers of one frame as drawn, with what each one is.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct FrameView {
+    pub draws: Vec<MarkerDraw>,
+    pub items: Vec<Item>,
+}
+
+pub struct SkelcapApp {
+    session: Option<Session>,
+    project_path: Option<PathBuf>,
+    decisions: Decisions,
+    history: History,
+    playback: Playback,
+    eye: Eye,
+    style: SceneStyle,
+    colour_by: ColourBy,
+    selection: Option<Item>,
+    label_dialog: Option<LabelMarkersDialog>,
+    binocular_dialog: Option<usize>,
+    job: Option<RunningJob>,
+    messages: Vec<Message>,
+    pending: Vec<Command>,
+    gpu: bool,
+    dialogs: Box<dyn FileDialogs>,
+    model_markers: Vec<LabelChoice>,
+    body_segments: Vec<SegmentSpec>,
+    autostart_tracking: bool,
+    /// Labels changed since the shown run.
+    labels_stale: bool,
+    dirty: bool,
+    last_autosave: Option<f64>,
+    frame_all_pending: bool,
+    last_time: Option<f64>,
+}
+
+impl SkelcapApp {
+    pub fn new(cc: &eframe::CreationContext<'_>, options: StartOptions) -> Self {
+        let gpu = match cc.wgpu_render_state.as_ref() {
+            Some(render_state) => {
+                ViewportRenderer::install(render_state);
+                true
+            }
+            None => false,
+        };
+        let mut app = Self {
+            session: None,
+            project_path: None,
+            decisions: Decisions::default(),
+            history: History::default(),
+            playback: Playback::default(),
+            eye: Eye::default(),
+            style: SceneStyle::default(),
+            colour_by: ColourBy::Source,
+            selection: None,
+            label_dialog: None,
+            binocular_dialog: None,
+            job: None,
+            messages: Vec::new(),
+            pending: Vec::new(),
+            gpu,
+            dialogs: options.dialogs,
+            model_markers: options.model_markers,
+            body_segments: options.body_segments,
+            autostart_tracking: options.autostart_tracking,
+            labels_stale: false,
+            dirty: false,
+            last_autosave: None,
+            frame_all_pending: false,
+            last_time: None,
+        };
+        if let Some(dir) = options.take_dir {
+            app.open_take(&dir);
+        }
+        app
+    }
+
+    fn info(&mut self, text: impl Into<String>) {
+        self.messages.push(Message { text: text.into(), error: false });
+    }
+
+    fn error(&mut self, text: impl Into<String>) {
+        self.messages.push(Message { text: text.into(), error: true });
+    }
+
+    /// Open a take folder, with its project file when there is one.
+    pub fn open_take(&mut self, dir: &Path) {
+        let take = match Take::load(dir) {
+            Ok(take) => take,
+            Err(e) => return self.error(format!("cannot open the take: {e}")),
+        };
+        for warning in &take.warnings {
+            self.messages.push(Message { text: warning.clone(), error: false });
+        }
+        let project_path = default_project_path(dir);
+        let mut decisions = Decisions {
+            labels: take
+                .labels
+                .iter()
+                .map(|l| LabelDecision { marker: l.marker.clone(), joint: l.joint.clone(), position: l.position.to_array() })
+                .collect(),
+            verdicts: Vec::new(),
+        };
+        let mut eye = None;
+        if project_path.exists() {
+            match ProjectFile::load(&project_path) {
+                Ok(project) => {
+                    decisions = project.decisions;
+                    eye = project.eye;
+                    self.info(format!("Project {} loaded", project_path.display()));
+                }
+                Err(e) => self.error(format!("project not loaded, starting from the take's files: {e}")),
+            }
+        }
+        let name = take.manifest.name.clone();
+        let session = Session::new(take, self.body_segments.clone());
+        self.info(format!(
+            "Opened take {name}: {} cameras, {} frames at {} Hz",
+            session.take.cameras.len(),
+            session.frame_count(),
+            session.take.manifest.frame_rate
+        ));
+        self.session = Some(session);
+        self.project_path = Some(project_path);
+        self.decisions = decisions;
+        self.history = History::default();
+        self.playback = Playback::default();
+        self.selection = None;
+        self.label_dialog = None;
+        self.binocular_dialog = None;
+        self.labels_stale = false;
+        self.dirty = false;
+        match eye {
+            Some(eye) => self.eye = eye,
+            None => self.frame_all_pending = true,
+        }
+        if self.autostart_tracking && !self.decisions.labels.is_empty() {
+            self.start_tracking();
+        }
+    }
+
+    fn start_tracking(&mut self) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        if self.job.is_some() {
+            return self.error("a job is already running");
+        }
+        let job = TrackJob {
+            take: session.take.clone(),
+            undistorted: session.undistorted.clone(),
+            labels: self.decisions.labels(),
+            config: session.tracking,
+        };
+        self.job = Some(RunningJob::start(Box::new(job)));
+    }
+
+    fn poll_job(&mut self) {
+        let Some(job) = &self.job else { return };
+        let Some(outcome) = job.poll() else { return };
+        let name = job.name.clone();
+        self.job = None;
+        self.job_finished(name, outcome);
+    }
+
+    fn job_finished(&mut self, name: String, outcome: JobOutcome) {
+        match outcome {
+            JobOutcome::Done(run) => {
+                let summary = format!(
+                    "{name} finished: {} frames, {:.1}% of marker-frames identified, {} decisions to review ({:.2} s)",
+                    run.report.frames,
+                    run.report.identified_percent_overall,
+                    run.decisions.iter().filter(|d| d.doubt > 0.0).count(),
+                    run.report.seconds
+                );
+                if let Some(session) = &mut self.session {
+                    session.set_run(*run, &self.decisions.verdicts);
+                }
+                self.labels_stale = false;
+                self.info(summary);
+            }
+            JobOutcome::Cancelled => self.info(format!("{name} cancelled")),
+            JobOutcome::Failed(message) => self.error(format!("{name} failed: {message}")),
+        }
+    }
+
+    /// Wait for the running job (tests; the UI itself never blocks).
+    pub fn wait_for_job(&mut self) {
+        if let Some(job) = self.job.take() {
+            let name = job.name.clone();
+            let outcome = job.wait();
+            self.job_finished(name, outcome);
+        }
+    }
+
+    pub fn frame(&self) -> usize {
+        self.playback.frame
+    }
+
+    /// The open take, if any.
+    pub fn session(&self) -> Option<&Session> {
+        self.session.as_ref()
+    }
+
+    pub fn decisions(&self) -> &Decisions {
+        &self.decisions
+    }
+
+    /// No job running.
+    pub fn is_idle(&self) -> bool {
+        self.job.is_none()
+    }
+
+    /// Where the point the labelling dialog highlights is, mm (None when the dialog is closed or done).
+    pub fn labelling_position(&self) -> Option<glam::Vec3> {
+        let point = self.label_dialog.as_ref()?.current()?;
+        Some(self.session.as_ref()?.first_frame_points.frame(0).get(point)?.position)
+    }
+
+    fn frame_count(&self) -> usize {
+        self.session.as_ref().map_or(0, |s| s.frame_count())
+    }
+
+    /// The markers drawn at the current frame.
+    pub fn frame_view(&self) -> FrameView {
+        let mut view = FrameView::default();
+        let Some(session) = &self.session else { return view };
+        let f = self.playback.frame;
+        if let Some(run) = &session.run {
+            if f < run.trajectories.frame_count() {
+                for (m, sample) in run.trajectories.frame(f).iter().enumerate() {
+                    let Some(s) = sample else { continue };
+                    let colour = match self.colour_by {
+                        ColourBy::Source => source_colour(s.source),
+                        ColourBy::Ident => ident_colour(s.ident),
+                    };
+                    view.draws.push(MarkerDraw { position: s.position.as_vec3(), colour, radius_mm: MARKER_RADIUS_MM });
+                    view.items.push(Item::Marker(m));
+                }
+                let claimed: Vec<glam::Vec3> = run.trajectories.frame(f).iter().flatten().map(|s| s.position.as_vec3()).collect();
+                for (i, p) in run.points.frame(f).iter().enumerate() {
+                    if claimed.iter().all(|q| (*q - p.position).length_squared() > 1e-4) {
+                        view.draws.push(MarkerDraw { position: p.position, colour: UNLABELED_COLOUR, radius_mm: MARKER_RADIUS_MM * 0.8 });
+                        view.items.push(Item::Point(i));
+                    }
+                }
+                return view;
+            }
+        }
+        if f == 0 {
+            let labels = self.decisions.labels();
+            let unlabeled = session.unlabeled_first_frame_points(&labels);
+            for (i, p) in session.first_frame_points.frame(0).iter().enumerate() {
+                let colour = if unlabeled.contains(&i) { UNLABELED_COLOUR } else { LABELLED_COLOUR };
+                view.draws.push(MarkerDraw { position: p.position, colour, radius_mm: MARKER_RADIUS_MM });
+                view.items.push(Item::Point(i));
+            }
+        }
+        view
+    }
+
+    /// The selection's supporting views (camera, raw pixel) and 3-D position in the current frame.
+    fn selection_geometry(&self, item: Item) -> (Vec<(usize, DVec2)>, Option<DVec3>) {
+        let Some(session) = &self.session else { return (Vec::new(), None) };
+        let f = self.playback.frame;
+        let (store, frame, point) = match (item, &session.run) {
+            (Item::Marker(m), Some(run)) => (&run.points, f, run.point_of(f, m).copied()),
+            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => (&run.points, f, run.points.frame(f).get(i).copied()),
+            (Item::Point(i), _) => (&session.first_frame_points, 0, session.first_frame_points.frame(0).get(i).copied()),
+            _ => return (Vec::new(), None),
+        };
+        let _ = frame;
+        let Some(point) = point else { return (Vec::new(), None) };
+        let views = store
+            .views(&point)
+            .iter()
+            .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
+            .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
+            .collect();
+        (views, Some(point.position.as_dvec3()))
+    }
+
+    fn overlays(&self, view: &FrameView) -> Vec<ViewOverlay> {
+        let Some(session) = &self.session else { return Vec::new() };
+        let cameras = &session.take.cameras;
+        let f = self.playback.frame;
+        let mut overlays = vec![ViewOverlay::default(); cameras.len()];
+        for (c, overlay) in overlays.iter_mut().enumerate() {
+            if f < session.take.centroids.frame_count() {
+                overlay.centroids = session.take.centroids.points(f, c).collect();
+            }
+            for (draw, item) in view.draws.iter().zip(&view.items) {
+                if let Item::Marker(_) = item {
+                    if let Some(px) = cameras[c].project(draw.position.as_dvec3()) {
+                        overlay.reprojected.push((px, draw.colour));
+                    }
+                }
+            }
+        }
+        if let Some(item) = self.selection {
+            let (views, position) = self.selection_geometry(item);
+            add_selection(cameras, &mut overlays, &views, position);
+        }
+        overlays
+    }
+
+    /// The status line of the current frame (tests read it).
+    pub fn frame_status_text(&self) -> String {
+        let f = self.playback.frame;
+        let Some(session) = &self.session else { return "No take open".into() };
+        match &session.run {
+            Some(run) if f < run.stats.len() => {
+                let status = run.status.get(f).copied().unwrap_or(FrameStatus::Missing);
+                format!(
+                    "Frame {}: {}/{} identified, {}",
+                    run.trajectories.first_frame + f,
+                    run.stats[f].identified,
+                    run.trajectories.marker_count(),
+                    status.as_str()
+                )
+            }
+            _ => format!("Frame {f}: not reconstructed yet"),
+        }
+    }
+
+    /// Pending binocular decisions (no verdict yet), most doubtful first.
+    fn pending_binocular(&self) -> Vec<usize> {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return Vec::new() };
+        run.decisions
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| is_binocular(d) && self.decisions.verdict(d.frame, &d.marker, &d.kind).is_none())
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    fn apply(&mut self, command: Command, ctx: &egui::Context) {
+        let count = self.frame_count();
+        match command {
+            Command::OpenTake => {
+                if let Some(dir) = self.dialogs.pick_folder("Open a take folder") {
+                    self.open_take(&dir);
+                }
+            }
+            Command::OpenC3d => self.error("Open C3D: not available in this build yet (the C3D reader lands with the engine's c3d module)"),
+            Command::OpenProject => {
+                if let Some(path) = self.dialogs.pick_file("Open a skelcap project", &["json"]) {
+                    match ProjectFile::load(&path) {
+                        Ok(project) => {
+                            self.open_take(&project.take_dir.clone());
+                            self.decisions = project.decisions;
+                            self.eye = project.eye.unwrap_or(self.eye);
+                            self.playback.set_frame(project.frame, self.frame_count());
+                            self.project_path = Some(path);
+                            self.labels_stale = true;
+                        }
+                        Err(e) => self.error(e.to_string()),
+                    }
+                }
+            }
+            Command::SaveProject => self.save_project(),
+            Command::ExportCsv | Command::ExportBvh | Command::ExportC3d => self.export(command),
+            Command::Undo => {
+                let before = self.decisions.clone();
+                match self.history.undo(&mut self.decisions) {
+                    Some(what) => {
+                        self.info(format!("Undid: {what}"));
+                        self.after_decisions_changed(&before);
+                    }
+                    None => self.info("Nothing to undo"),
+                }
+            }
+            Command::Redo => {
+                let before = self.decisions.clone();
+                if let Some(what) = self.history.redo(&mut self.decisions) {
+                    self.info(format!("Redid: {what}"));
+                    self.after_decisions_changed(&before);
+                }
+            }
+            Command::PlayPause => {
+                if self.playback.frame + 1 >= count {
+                    self.playback.set_frame(0, count);
+                }
+                self.playback.playing = !self.playback.playing && count > 0;
+            }
+            Command::StepForward => self.playback.set_frame(self.playback.frame + 1, count),
+            Command::StepBackward => self.playback.set_frame(self.playback.frame.saturating_sub(1), count),
+            Command::FirstFrame => self.playback.set_frame(0, count),
+            Command::LastFrame => self.playback.set_frame(count.saturating_sub(1), count),
+            Command::NextReview => {
+                let target = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|run| {
+                    next_review_frame(&run.decisions, self.playback.frame, run.trajectories.first_frame)
+                });
+                match target {
+                    Some(f) => self.playback.set_frame(f, count),
+                    None => self.info("Nothing left to review"),
+                }
+            }
+            Command::FrameAll => self.frame_all_pending = true,
+            Command::LabelMarkers => self.open_label_dialog(),
+            Command::ConfirmBinocular => self.binocular_dialog = Some(0),
+            Command::RunTracking => self.start_tracking(),
+            Command::CancelJob => {
+                if let Some(job) = &self.job {
+                    job.progress.cancel();
+                }
+            }
+        }
+        ctx.request_repaint();
+    }
+
+    fn after_decisions_changed(&mut self, before: &Decisions) {
+        self.dirty = true;
+        if before.labels != self.decisions.labels {
+            self.labels_stale = true;
+        }
+        if before.verdicts != self.decisions.verdicts {
+            if let Some(session) = &mut self.session {
+                session.reapply(&self.decisions.verdicts);
+            }
+        }
+    }
+
+    fn open_label_dialog(&mut self) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        let queue = session.unlabeled_first_frame_points(&self.decisions.labels());
+        self.playback.set_frame(0, self.frame_count());
+        // Before any run, frame 0 shows the first-frame points themselves.
+        if let Some(session) = &mut self.session {
+            if session.run.is_some() && !queue.is_empty() {
+                session.run = None;
+                session.raw_run = None;
+            }
+        }
+        self.label_dialog = Some(LabelMarkersDialog::new(queue));
+    }
+
+    fn available_choices(&self) -> Vec<LabelChoice> {
+        label_choices(&self.model_markers)
+            .into_iter()
+            .filter(|c| self.model_markers.is_empty() || !self.decisions.labels.iter().any(|l| l.marker == c.marker))
+            .collect()
+    }
+
+    /// The model's suggestion for a first-frame point: the model marker whose earlier label lies
+    /// nearest (a take relabelled), else the first choice.
+    fn suggestion(&self, point: usize, choices: &[LabelChoice]) -> usize {
+        let Some(session) = &self.session else { return 0 };
+        let Some(p) = session.first_frame_points.frame(0).get(point) else { return 0 };
+        let reference = session.take.labels.iter().filter(|l| (l.position.as_vec3() - p.position).length() < 45.0);
+        reference
+            .min_by(|a, b| (a.position.as_vec3() - p.position).length().total_cmp(&(b.position.as_vec3() - p.position).length()))
+            .and_then(|l| choices.iter().position(|c| c.marker == l.marker || (c.joint == l.joint && self.model_markers.is_empty())))
+            .unwrap_or(0)
+    }
+
+    fn label_dialog_ui(&mut self, ctx: &egui::Context) {
+        let Some(mut dialog) = self.label_dialog.take() else { return };
+        let choices = self.available_choices();
+        let describe = match (dialog.current(), &self.session) {
+            (Some(point), Some(session)) => {
+                if dialog.filter.is_empty() && dialog.cursor == 0 {
+                    dialog.preselect(self.suggestion(point, &choices));
+                }
+                self.selection = Some(Item::Point(point));
+                match session.first_frame_points.frame(0).get(point) {
+                    Some(p) => format!("at ({:.0}, {:.0}, {:.0}) mm, {} views", p.position.x, p.position.y, p.position.z, session.first_frame_points.views(p).len()),
+                    None => String::new(),
+                }
+            }
+            _ => String::new(),
+        };
+        let action = label_markers_dialog(ctx, &mut dialog, &choices, &describe);
+        match action {
+            Some(LabelAction::Accept { point, choice }) => {
+                let position = self
+                    .session
+                    .as_ref()
+                    .and_then(|s| s.first_frame_points.frame(0).get(point).map(|p| p.position.as_dvec3().to_array()));
+                if let Some(position) = position {
+                    let marker = unique_marker_name(&choice, &self.decisions.labels);
+                    let before = self.decisions.clone();
+                    self.history.edit(&mut self.decisions, &format!("label {marker}"), |d| {
+                        d.labels.push(LabelDecision { marker: marker.clone(), joint: choice.joint.clone(), position })
+                    });
+                    self.after_decisions_changed(&before);
+                }
+                dialog.advance();
+                self.label_dialog = Some(dialog);
+            }
+            Some(LabelAction::Skip) => {
+                dialog.advance();
+                self.label_dialog = Some(dialog);
+            }
+            Some(LabelAction::Close) => {
+                self.selection = None;
+                self.finish_labelling();
+            }
+            None => self.label_dialog = Some(dialog),
+        }
+    }
+
+    /// Write labels.csv into the take (naming it in take.toml when needed) and re-run tracking.
+    fn finish_labelling(&mut self) {
+        let Some(session) = &self.session else { return };
+        if self.decisions.labels.is_empty() {
+            return;
+        }
+        let take = &session.take;
+        let mm = take.manifest.units.mm_per_unit();
+        let name = take.manifest.labels.clone().unwrap_or_else(|| "labels.csv".into());
+        let path = take.dir.join(&name);
+        let text = crate::engine::labels::to_csv(&self.decisions.labels(), mm);
+        let mut result = write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string());
+        if result.is_ok() && take.manifest.labels.is_none() {
+            let manifest_path = take.dir.join("take.toml");
+            result = std::fs::read_to_string(&manifest_path)
+                .map_err(|e| format!("{}: {e}", manifest_path.display()))
+                .and_then(|text| {
+                    // A flat manifest takes one more line; one with tables is rewritten whole.
+                    let updated = if text.lines().any(|l| l.trim_start().starts_with('[')) {
+                        let mut manifest = take.manifest.clone();
+                        manifest.labels = Some(name.clone());
+                        manifest.to_toml()
+                    } else {
+                        format!("{}\nlabels = \"{name}\"\n", text.trim_end())
+                    };
+                    write_atomically(&manifest_path, updated.as_bytes()).map_err(|e| e.to_string())
+                });
+        }
+        match result {
+            Ok(()) => self.info(format!("Wrote {} ({} labels)", path.display(), self.decisions.labels.len())),
+            Err(e) => self.error(format!("labels not written: {e}")),
+        }
+        self.start_tracking();
+    }
+
+    fn binocular_dialog_ui(&mut self, ctx: &egui::Context) {
+        let Some(cursor) = self.binocular_dialog else { return };
+        let pending = self.pending_binocular();
+        let cursor = if pending.is_empty() { 0 } else { cursor % pending.len() };
+        let candidate_index = pending.get(cursor).copied();
+        let mut verdict: Option<(Verdict, String)> = None;
+        let action = {
+            let session = self.session.as_ref();
+            let run = session.and_then(|s| s.run.as_ref());
+            let candidate = match (session, run, candidate_index) {
+                (Some(session), Some(run), Some(k)) => {
+                    let decision = &run.decisions[k];
+                    let f = decision.frame.saturating_sub(run.trajectories.first_frame);
+                    let m = run.trajectories.marker_index(&decision.marker);
+                    let point = m.and_then(|m| run.point_of(f, m));
+                    let mut views = Vec::new();
+                    if let Some(p) = point {
+                        let cameras = &session.take.cameras;
+                        let supporting: Vec<(usize, DVec2)> = run
+                            .points
+                            .views(p)
+                            .iter()
+                            .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
+                            .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
+                            .collect();
+                        let mut overlays = vec![ViewOverlay::default(); cameras.len()];
+                        for (c, o) in overlays.iter_mut().enumerate() {
+                            o.centroids = session.take.centroids.points(decision.frame, c).collect();
+                        }
+                        add_selection(cameras, &mut overlays, &supporting, Some(p.position.as_dvec3()));
+                        for &(c, _) in supporting.iter().take(2) {
+                            views.push((&cameras[c], overlays[c].clone()));
+                        }
+                    }
+                    Some(BinocularCandidate {
+                        decision,
+                        position: (cursor, pending.len()),
+                        rms_px: point.map(|p| p.rms_px),
+                        views,
+                        skeleton_opinion: match &session.body {
+                            Some(_) => "no fitted skeleton yet: the drawn body comes from the markers themselves and cannot judge".into(),
+                            None => "no skeleton for this take".into(),
+                        },
+                    })
+                }
+                _ => None,
+            };
+            if let (Some(c), Some(run)) = (&candidate, run) {
+                // Show the candidate in the 3-D view: jump to its frame and select it.
+                let f = c.decision.frame.saturating_sub(run.trajectories.first_frame);
+                if self.playback.frame != f {
+                    self.playback.set_frame(f, run.trajectories.frame_count());
+                }
+            }
+            let action = confirm_binocular_dialog(ctx, candidate.as_ref());
+            if let (Some(c), Some(a @ (BinocularAction::Accept | BinocularAction::Reject))) = (&candidate, action) {
+                let accepted = a == BinocularAction::Accept;
+                verdict = Some((
+                    Verdict { frame: c.decision.frame, marker: c.decision.marker.clone(), kind: c.decision.kind.clone(), accepted },
+                    format!("{} {} at frame {}", if accepted { "accept" } else { "reject" }, c.decision.marker, c.decision.frame),
+                ));
+            }
+            action
+        };
+        if let (Some(k), Some(run)) = (candidate_index, self.session.as_ref().and_then(|s| s.run.as_ref())) {
+            self.selection = run.trajectories.marker_index(&run.decisions[k].marker).map(Item::Marker);
+        }
+        if let Some((v, what)) = verdict {
+            let before = self.decisions.clone();
+            self.history.edit(&mut self.decisions, &what, |d| d.set_verdict(v));
+            self.after_decisions_changed(&before);
+            self.info(format!("Decision recorded: {what}"));
+        }
+        self.binocular_dialog = match action {
+            Some(BinocularAction::Close) => None,
+            Some(BinocularAction::Next) => Some(cursor + 1),
+            _ => Some(cursor),
+        };
+    }
+
+    fn save_project(&mut self) {
+        let (Some(session), Some(path)) = (&self.session, self.project_path.clone()) else {
+            return self.error("open a take first");
+        };
+        let project = self.project_file(session);
+        match project.save(&path) {
+            Ok(()) => {
+                self.dirty = false;
+                let _ = std::fs::remove_file(recovery_path(&path));
+                self.info(format!("Saved {}", path.display()));
+            }
+            Err(e) => self.error(format!("project not saved: {e}")),
+        }
+    }
+
+    fn project_file(&self, session: &Session) -> ProjectFile {
+        ProjectFile {
+            format_version: PROJECT_FORMAT_VERSION,
+            take_dir: session.take.dir.clone(),
+            decisions: self.decisions.clone(),
+            eye: Some(self.eye),
+            frame: self.playback.frame,
+        }
+    }
+
+    fn autosave(&mut self, now: f64) {
+        if !self.dirty {
+            return;
+        }
+        let last = *self.last_autosave.get_or_insert(now);
+        if now - last < AUTOSAVE_SECS {
+            return;
+        }
+        self.last_autosave = Some(now);
+        if let (Some(session), Some(path)) = (&self.session, &self.project_path) {
+            if let Err(e) = self.project_file(session).save(&recovery_path(path)) {
+                let text = format!("autosave failed: {e}");
+                self.error(text);
+            }
+        }
+    }
+
+    fn export(&mut self, command: Command) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        let Some(run) = &session.run else { return self.error("nothing to export: run tracking first") };
+        let mm = session.take.manifest.units.mm_per_unit();
+        let (title, default_name, extension) = match command {
+            Command::ExportCsv => ("Export markers.csv", "markers.csv", "csv"),
+            Command::ExportBvh => ("Export BVH", "motion.bvh", "bvh"),
+            _ => ("Export C3D", "markers.c3d", "c3d"),
+        };
+        let bytes: Result<Vec<u8>, String> = match command {
+            Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
+            Command::ExportBvh => match &session.body {
+                Some(body) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
+                None => Err("no body to export: this take has no marker set segments".into()),
+            },
+            _ => Err("C3D export: not available in this build yet (the C3D writer lands with the engine's c3d module)".into()),
+        };
+        let bytes = match bytes {
+            Ok(b) => b,
+            Err(e) => return self.error(e),
+        };
+        let Some(path) = self.dialogs.save_file(title, default_name, &[extension]) else { return };
+        match write_atomically(&path, &bytes) {
+            Ok(()) => self.info(format!("Exported {}", path.display())),
+            Err(e) => self.error(format!("export failed: {e}")),
+        }
+    }
+
+    fn menu_ui(&mut self, ui: &mut egui::Ui) {
+        let button = |ui: &mut egui::Ui, pending: &mut Vec<Command>, command: Command, enabled: bool| {
+            let mut b = egui::Button::new(command.label());
+            if let Some(s) = command.shortcut() {
+                b = b.shortcut_text(ui.ctx().format_shortcut(&s));
+            }
+            if ui.add_enabled(enabled, b).clicked() {
+                pending.push(command);
+                ui.close();
+            }
+        };
+        let has_take = self.session.is_some();
+        let has_run = self.session.as_ref().is_some_and(|s| s.run.is_some());
+        let (can_undo, can_redo, running) = (self.history.can_undo(), self.history.can_redo(), self.job.is_some());
+        let pending = &mut self.pending;
+        egui::MenuBar::new().ui(ui, |ui| {
+            ui.menu_button("File", |ui| {
+                button(ui, pending, Command::OpenTake, true);
+                button(ui, pending, Command::OpenC3d, true);
+                button(ui, pending, Command::OpenProject, true);
+                button(ui, pending, Command::SaveProject, has_take);
+                ui.separator();
+                button(ui, pending, Command::ExportC3d, has_run);
+                button(ui, pending, Command::ExportBvh, has_run);
+                button(ui, pending, Command::ExportCsv, has_run);
+            });
+            ui.menu_button("Edit", |ui| {
+                button(ui, pending, Command::Undo, can_undo);
+                button(ui, pending, Command::Redo, can_redo);
+            });
+            ui.menu_button("Process", |ui| {
+                button(ui, pending, Command::LabelMarkers, has_take);
+                button(ui, pending, Command::ConfirmBinocular, has_run);
+                button(ui, pending, Command::RunTracking, has_take && !running);
+                button(ui, pending, Command::CancelJob, running);
+                button(ui, pending, Command::NextReview, has_run);
+            });
+            ui.menu_button("View", |ui| {
+                button(ui, pending, Command::FrameAll, has_take);
+                ui.checkbox(&mut self.style.show_body, "Body cylinders");
+                ui.checkbox(&mut self.style.show_skeleton, "Skeleton");
+                ui.checkbox(&mut self.style.show_rays, "Rays to the selection");
+                ui.radio_value(&mut self.colour_by, ColourBy::Source, "Colour by source");
+                ui.radio_value(&mut self.colour_by, ColourBy::Ident, "Colour by ident");
+            });
+        });
+    }
+
+    fn side_ui(&mut self, ui: &mut egui::Ui) {
+        ui.horizontal(|ui| {
+            for command in [Command::LabelMarkers, Command::RunTracking, Command::ConfirmBinocular, Command::Undo] {
+                if ui.button(command.label()).clicked() {
+                    self.pending.push(command);
+                }
+            }
+        });
+        if let Some(job) = &self.job {
+            ui.horizontal(|ui| {
+                ui.add(egui::ProgressBar::new(job.progress.fraction()).show_percentage().text(format!("{}…", job.name)));
+                if ui.button(Command::CancelJob.label()).clicked() {
+                    self.pending.push(Command::CancelJob);
+                }
+            });
+        }
+        if self.labels_stale {
+            ui.colored_label(Color32::YELLOW, "Labels changed since the last run: run tracking to update.");
+        }
+        ui.separator();
+        ui.label(self.frame_status_text());
+        if let Some(item) = self.selection {
+            ui.label(self.describe(item));
+        }
+        ui.separator();
+        if let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) {
+            if let Some(f) = review_queue_ui(ui, &run.decisions, run.trajectories.first_frame) {
+                let count = run.trajectories.frame_count();
+                self.playback.set_frame(f, count);
+            }
+            if ui.button(Command::NextReview.label()).clicked() {
+                self.pending.push(Command::NextReview);
+            }
+            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| plots_ui(ui, run));
+        }
+        ui.separator();
+        egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
+            for m in self.messages.iter().rev().take(30).rev() {
+                if m.error {
+                    ui.colored_label(Color32::from_rgb(255, 110, 100), &m.text);
+                } else {
+                    ui.label(&m.text);
+                }
+            }
+        });
+    }
+
+    fn describe(&self, item: Item) -> String {
+        let Some(session) = &self.session else { return String::new() };
+        match (item, &session.run) {
+            (Item::Marker(m), Some(run)) => {
+                let f = self.playback.frame;
+                let name = run.trajectories.marker_names.get(m).cloned().unwrap_or_default();
+                match run.trajectories.get(f, m) {
+                    Some(s) => format!(
+                        "Selected {name}: {} / {}, {} views, ({:.0}, {:.0}, {:.0}) mm",
+                        s.source.as_str(),
+                        s.ident.as_str(),
+                        s.views,
+                        s.position.x,
+                        s.position.y,
+                        s.position.z
+                    ),
+                    None => format!("Selected {name}: not identified in this frame"),
+                }
+            }
+            (Item::Point(i), _) => format!("Selected unlabeled point {i}"),
+            _ => String::new(),
+        }
+    }
+
+    /// Run one UI frame (the eframe entry point calls this).
+    pub fn ui_frame(&mut self, ui: &mut egui::Ui) {
+        let ctx = ui.ctx().clone();
+        self.poll_job();
+        let now = ctx.input(|i| i.time);
+        let dt = self.last_time.map_or(0.0, |t| now - t);
+        self.last_time = Some(now);
+        let (rate, count) = self.session.as_ref().map_or((0.0, 0), |s| (s.take.manifest.frame_rate, s.frame_count()));
+        self.playback.tick(dt, rate, count);
+        if self.playback.playing || self.job.is_some() {
+            ctx.request_repaint();
+        }
+        // While a dialog is open its keys (arrows, Enter, letters) are its own.
+        if self.label_dialog.is_none() && self.binocular_dialog.is_none() {
+            self.pending.extend(Command::from_shortcuts(&ctx));
+        }
+
+        let frame_view = self.frame_view();
+        egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
+        egui::Panel::bottom("timeline").show(ui, |ui| {
+            let status: &[FrameStatus] = self.session.as_ref().and_then(|s| s.run.as_ref()).map_or(&[], |r| r.status.as_slice());
+            timeline_ui(ui, &mut self.playback, count, status, &mut self.pending);
+        });
+        egui::Panel::right("side").default_size(340.0).resizable(true).show(ui, |ui| self.side_ui(ui));
+        egui::Panel::bottom("camera views").default_size(230.0).resizable(true).show(ui, |ui| {
+            match &self.session {
+                Some(s) if !s.take.cameras.is_empty() => camera_views_ui(ui, &s.take.cameras, &self.overlays(&frame_view)),
+                Some(_) => {
+                    empty_views_ui(ui);
+                }
+                None => {
+                    ui.label("Open a take (File ▸ Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
+                }
+            }
+        });
+
+        // The 3-D view last: it takes what the panels left.
+        let mut pose = BodyPose::default();
+        let has_body = self.session.as_ref().is_some_and(|s| {
+            let f = self.playback.frame;
+            match (&s.run, &s.body) {
+                (Some(run), Some(body)) if f < run.trajectories.frame_count() => {
+                    body.pose(run.trajectories.frame(f), &mut pose);
+                    true
+                }
+                _ => false,
+            }
+        });
+        let selected = self.selection.and_then(|item| frame_view.items.iter().position(|i| *i == item));
+        let glyphs: &[_] = self.session.as_ref().map_or(&[], |s| s.glyphs.as_slice());
+        let input = SceneInput {
+            cameras: glyphs,
+            markers: &frame_view.draws,
+            selected,
+            body: has_body.then_some(&pose),
+            style: self.style,
+        };
+        if self.frame_all_pending {
+            if let Some((lo, hi)) = bounds(&input) {
+                self.eye.frame_all(lo, hi);
+            }
+            self.frame_all_pending = false;
+        }
+        let gpu = self.gpu;
+        let mut eye = self.eye;
+        let response = egui::CentralPanel::no_frame().show(ui, |ui| viewport_ui(ui, &mut eye, &input, gpu)).inner;
+        self.eye = eye;
+        if let Some(hit) = response.clicked {
+            self.selection = hit.and_then(|i| frame_view.items.get(i).copied());
+        }
+
+        self.label_dialog_ui(&ctx);
+        self.binocular_dialog_ui(&ctx);
+        for command in std::mem::take(&mut self.pending) {
+            self.apply(command, &ctx);
+        }
+        self.autosave(now);
+    }
+}
+
+impl eframe::App for SkelcapApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.ui_frame(ui);
+    }
+}
+
+fn unique_marker_name(choice: &LabelChoice, labels: &[LabelDecision]) -> String {
+    if !labels.iter().any(|l| l.marker == choice.marker) {
+        return choice.marker.clone();
+    }
+    (2..).map(|k| format!("{}_{k}", choice.marker)).find(|n| !labels.iter().any(|l| &l.marker == n)).unwrap_or_default()
+}
+
+/// Identification counts per step, and the identified percentage of each run (egui_plot).
+fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult) {
+    use egui_plot::{Legend, Line, Plot, PlotPoints};
+    let series = |f: &dyn Fn(&crate::engine::tracking::FrameStats) -> usize| -> PlotPoints {
+        run.stats.iter().enumerate().map(|(i, s)| [i as f64, f(s) as f64]).collect()
+    };
+    ui.label("Markers identified per step");
+    Plot::new("steps").height(140.0).legend(Legend::default()).show(ui, |plot| {
+        plot.line(Line::new("trinocular", series(&|s| s.trinocular)));
+        plot.line(Line::new("binocular", series(&|s| s.binocular)));
+        plot.line(Line::new("tracked", series(&|s| s.by_ident.tracked + s.by_ident.label)));
+        plot.line(Line::new("joint", series(&|s| s.by_ident.joint)));
+        plot.line(Line::new("predicted", series(&|s| s.by_ident.predicted)));
+    });
+    ui.label("Markers identified, % (baseline vs skeleton)");
+    Plot::new("survival").height(140.0).legend(Legend::default()).include_y(0.0).include_y(100.0).show(ui, |plot| {
+        let points: PlotPoints = run.report.identified_percent.iter().enumerate().map(|(i, p)| [i as f64, *p]).collect();
+        plot.line(Line::new(format!("{} (baseline)", run.report.command), points));
+    });
+}

@@ -1,0 +1,239 @@
+//! Engine jobs in a background thread: progress, cancel, results back to the UI, errors as text.
+//!
+//! A [`Job`] is one engine command run on the take and the user's decisions ([`TrackJob`] today;
+//! calibrate and capture plug in as further implementations when the engine has them). The UI
+//! polls [`RunningJob::poll`] each frame; a panic inside a job becomes a readable error, never a
+//! crash of the application.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc};
+
+use crate::engine::centroids::Centroids;
+use crate::engine::labels::Label;
+use crate::engine::report::Report;
+use crate::engine::take::Take;
+use crate::engine::tracking::{FrameStats, Tracker, TrackingConfig};
+use crate::engine::trajectories::{Ident, Source, Trajectories};
+use crate::gui::project::Verdict;
+use crate::gui::session::{frame_statuses, FramePoints, RunResult};
+
+/// Shared between the UI and a job's thread.
+#[derive(Debug, Default)]
+pub struct Progress {
+    done: AtomicUsize,
+    total: AtomicUsize,
+    cancel: AtomicBool,
+}
+
+impl Progress {
+    pub fn set(&self, done: usize, total: usize) {
+        self.total.store(total, Ordering::Relaxed);
+        self.done.store(done, Ordering::Relaxed);
+    }
+    /// 0..1.
+    pub fn fraction(&self) -> f32 {
+        let total = self.total.load(Ordering::Relaxed);
+        if total == 0 {
+            0.0
+        } else {
+            self.done.load(Ordering::Relaxed) as f32 / total as f32
+        }
+    }
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+    pub fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+}
+
+/// How a job ended.
+#[derive(Debug)]
+pub enum JobOutcome {
+    Done(Box<RunResult>),
+    Cancelled,
+    Failed(String),
+}
+
+/// An engine command the application can run in the background.
+pub trait Job: Send + 'static {
+    /// What the progress bar says ("Tracking").
+    fn name(&self) -> String;
+    fn run(self: Box<Self>, progress: &Progress) -> JobOutcome;
+}
+
+/// A job in flight.
+pub struct RunningJob {
+    pub name: String,
+    pub progress: Arc<Progress>,
+    receiver: mpsc::Receiver<JobOutcome>,
+}
+
+impl RunningJob {
+    pub fn start(job: Box<dyn Job>) -> Self {
+        let name = job.name();
+        let progress = Arc::new(Progress::default());
+        let (sender, receiver) = mpsc::channel();
+        let shared = Arc::clone(&progress);
+        let spawned = std::thread::Builder::new().name(format!("skelcap job: {name}")).spawn(move || {
+            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job.run(&shared))).unwrap_or_else(|panic| {
+                let message = panic
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "unknown panic".into());
+                JobOutcome::Failed(format!("internal error: {message}"))
+            });
+            let _ = sender.send(outcome);
+        });
+        if let Err(e) = spawned {
+            let (sender, failed) = mpsc::channel();
+            let _ = sender.send(JobOutcome::Failed(format!("cannot start a thread: {e}")));
+            return Self { name, progress, receiver: failed };
+        }
+        Self { name, progress, receiver }
+    }
+
+    /// The outcome once the job has finished.
+    pub fn poll(&self) -> Option<JobOutcome> {
+        match self.receiver.try_recv() {
+            Ok(outcome) => Some(outcome),
+            Err(mpsc::TryRecvError::Empty) => None,
+            Err(mpsc::TryRecvError::Disconnected) => Some(JobOutcome::Failed("the job stopped without a result".into())),
+        }
+    }
+
+    /// Block until the job ends (tests and headless use).
+    pub fn wait(self) -> JobOutcome {
+        self.receiver.recv().unwrap_or_else(|_| JobOutcome::Failed("the job stopped without a result".into()))
+    }
+}
+
+/// Skeleton-free tracking (`skelcap track`) of the whole take from the first-frame labels. Its
+/// result is raw: the user's verdicts are applied by the session ([`apply_verdicts`]), so changing
+/// one never needs a re-run.
+pub struct TrackJob {
+    pub take: Arc<Take>,
+    pub undistorted: Arc<Centroids>,
+    pub labels: Vec<Label>,
+    pub config: TrackingConfig,
+}
+
+impl Job for TrackJob {
+    fn name(&self) -> String {
+        "Tracking".into()
+    }
+
+    fn run(self: Box<Self>, progress: &Progress) -> JobOutcome {
+        let take = &self.take;
+        let (start, end) = (0, take.frame_count());
+        if self.labels.is_empty() {
+            return JobOutcome::Failed("no first-frame labels: label the first frame (Label markers) before tracking".into());
+        }
+        if end == 0 {
+            return JobOutcome::Failed(format!("{}: the take has no frames", take.dir.display()));
+        }
+        let clock = std::time::Instant::now();
+        // The engine's Tracker directly (rather than track_frames) because the viewer keeps every
+        // frame's reconstructed points, anonymous ones included, for display.
+        let (mut tracker, first) = Tracker::start(&take.cameras, &self.undistorted, &self.labels, start, end, self.config);
+        let names = tracker.marker_names().to_vec();
+        let mut trajectories = Trajectories::new(names.clone(), start, end - start, take.manifest.frame_rate);
+        let mut stats = Vec::with_capacity(end - start);
+        let mut decisions = Vec::new();
+        let mut points = FramePoints::default();
+        let mut record = |offset: usize, result: crate::engine::tracking::FrameResult, t: &mut Trajectories| {
+            for (m, s) in result.samples.into_iter().enumerate() {
+                t.set(offset, m, s);
+            }
+            stats.push(result.stats);
+            decisions.extend(result.decisions);
+            points.push_frame(&result.points);
+        };
+        record(0, first, &mut trajectories);
+        for frame in start + 1..end {
+            if (frame - start) % 16 == 0 {
+                progress.set(frame - start, end - start);
+                if progress.cancelled() {
+                    return JobOutcome::Cancelled;
+                }
+            }
+            let result = tracker.step(frame);
+            record(frame - start, result, &mut trajectories);
+        }
+        progress.set(end - start, end - start);
+        let seconds = clock.elapsed().as_secs_f64();
+        let config = serde_json::to_value(self.config).unwrap_or_default();
+        let report = Report::new(
+            "track",
+            &take.manifest.name,
+            start,
+            take.manifest.frame_rate,
+            names,
+            seconds,
+            stats.clone(),
+            decisions.clone(),
+            take.warnings.clone(),
+            config,
+        );
+        let status = frame_statuses(&trajectories);
+        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status }))
+    }
+}
+
+/// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a
+/// rejected one un-identifies its marker from that frame on (the baseline tracker followed the
+/// marker from that match, so everything after it rests on it). Per-frame counts are recounted.
+pub fn apply_verdicts(
+    verdicts: &[Verdict],
+    trajectories: &mut Trajectories,
+    stats: &mut [FrameStats],
+    decisions: &mut [crate::engine::tracking::Decision],
+) {
+    let first = trajectories.first_frame;
+    for decision in decisions.iter_mut() {
+        let Some(verdict) =
+            verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
+        else {
+            continue;
+        };
+        decision.doubt = 0.0;
+        if verdict.accepted {
+            decision.reason = format!("accepted by the user; {}", decision.reason);
+            continue;
+        }
+        decision.reason = format!("rejected by the user; {}", decision.reason);
+        let (Some(m), Some(offset)) = (trajectories.marker_index(&decision.marker), decision.frame.checked_sub(first)) else {
+            continue;
+        };
+        if offset < trajectories.frame_count() {
+            if trajectories.get(offset, m).is_some() {
+                if let Some(s) = stats.get_mut(offset) {
+                    s.lost += 1;
+                }
+            }
+            for f in offset..trajectories.frame_count() {
+                trajectories.set(f, m, None);
+            }
+        }
+    }
+    for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
+        let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
+        let mut by_ident = crate::engine::tracking::IdentCounts::default();
+        for sample in trajectories.frame(f).iter().flatten() {
+            identified += 1;
+            match sample.source {
+                Source::Trinocular => trinocular += 1,
+                Source::Binocular => binocular += 1,
+                _ => {}
+            }
+            match sample.ident {
+                Ident::Label => by_ident.label += 1,
+                Ident::Tracked => by_ident.tracked += 1,
+                Ident::Joint => by_ident.joint += 1,
+                Ident::Predicted => by_ident.predicted += 1,
+            }
+        }
+        (s.identified, s.trinocular, s.binocular, s.by_ident) = (identified, trinocular, binocular, by_ident);
+    }
+}

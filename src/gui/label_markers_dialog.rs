@@ -1,0 +1,180 @@
+//! The first-frame labelling dialog (§3.1.1: "the user is asked to associate each marker to a
+//! joint"; §3.2 for capture takes: to a marker of the subject model).
+//!
+//! Each unlabeled point of the first frame is highlighted in turn (it becomes the selection, so
+//! the 3-D view and the camera views show it). The user picks what it is: a model marker (with its
+//! joint) when a marker model is known, otherwise one of the H-Anim joints of a calibration (gym)
+//! take, naming the marker after it. The model's suggestion is preselected. Keyboard: type to
+//! filter, Up/Down to move, Enter to accept, Tab to skip. The answers are [`LabelAction`]s the
+//! application records as decisions and writes to `labels.csv`.
+
+use egui::{Key, TextEdit};
+
+use crate::engine::labels::LABEL_JOINT_NAMES;
+
+/// One thing a point can be labelled as.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelChoice {
+    pub marker: String,
+    pub joint: String,
+}
+
+impl LabelChoice {
+    pub fn text(&self) -> String {
+        if self.marker == self.joint {
+            self.joint.clone()
+        } else {
+            format!("{} ({})", self.marker, self.joint)
+        }
+    }
+}
+
+/// The choices for a take: the model's markers, or every label joint for a gym take.
+pub fn label_choices(model: &[LabelChoice]) -> Vec<LabelChoice> {
+    if model.is_empty() {
+        LABEL_JOINT_NAMES.iter().map(|j| LabelChoice { marker: j.to_string(), joint: j.to_string() }).collect()
+    } else {
+        model.to_vec()
+    }
+}
+
+/// What the user answered for the highlighted point.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LabelAction {
+    Accept { point: usize, choice: LabelChoice },
+    Skip,
+    Close,
+}
+
+/// Dialog state: the points to label and the cursor in the filtered list.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelMarkersDialog {
+    /// First-frame point indices, in the order they are offered.
+    pub queue: Vec<usize>,
+    pub position: usize,
+    pub filter: String,
+    /// Index into the filtered choices.
+    pub cursor: usize,
+    /// Whether the filter still has to take the keyboard focus.
+    focus_pending: bool,
+}
+
+impl LabelMarkersDialog {
+    pub fn new(queue: Vec<usize>) -> Self {
+        Self { queue, position: 0, filter: String::new(), cursor: 0, focus_pending: true }
+    }
+
+    /// The point highlighted now.
+    pub fn current(&self) -> Option<usize> {
+        self.queue.get(self.position).copied()
+    }
+
+    /// Move to the next point, preselecting `suggestion` (an index into all choices).
+    pub fn advance(&mut self) {
+        self.position += 1;
+        self.filter.clear();
+        self.cursor = 0;
+        self.focus_pending = true;
+    }
+
+    pub fn preselect(&mut self, suggestion: usize) {
+        if self.filter.is_empty() {
+            self.cursor = suggestion;
+        }
+    }
+}
+
+fn matches(choice: &LabelChoice, filter: &str) -> bool {
+    let f = filter.trim().to_lowercase();
+    f.is_empty() || choice.text().to_lowercase().contains(&f)
+}
+
+/// Draw the dialog. `available` are the choices not yet used; `describe` tells where the point is.
+pub fn label_markers_dialog(
+    ctx: &egui::Context,
+    dialog: &mut LabelMarkersDialog,
+    available: &[LabelChoice],
+    describe: &str,
+) -> Option<LabelAction> {
+    let mut action = None;
+    let filtered: Vec<&LabelChoice> = available.iter().filter(|c| matches(c, &dialog.filter)).collect();
+    dialog.cursor = dialog.cursor.min(filtered.len().saturating_sub(1));
+    let (up, down, enter, tab) = ctx.input_mut(|i| {
+        (
+            i.consume_key(egui::Modifiers::NONE, Key::ArrowUp),
+            i.consume_key(egui::Modifiers::NONE, Key::ArrowDown),
+            i.consume_key(egui::Modifiers::NONE, Key::Enter),
+            i.consume_key(egui::Modifiers::NONE, Key::Tab),
+        )
+    });
+    if up {
+        dialog.cursor = dialog.cursor.saturating_sub(1);
+    }
+    if down && dialog.cursor + 1 < filtered.len() {
+        dialog.cursor += 1;
+    }
+    egui::Window::new("Label markers").collapsible(false).default_width(300.0).show(ctx, |ui| {
+        let Some(point) = dialog.current() else {
+            ui.label("Every first-frame point is labelled.");
+            if ui.button("Close").clicked() {
+                action = Some(LabelAction::Close);
+            }
+            return;
+        };
+        ui.label(format!("Point {} of {}", dialog.position + 1, dialog.queue.len()));
+        ui.label(describe);
+        let filter = ui.add(TextEdit::singleline(&mut dialog.filter).hint_text("type to filter").id_salt("label filter"));
+        if dialog.focus_pending {
+            filter.request_focus();
+            dialog.focus_pending = false;
+        }
+        if filter.changed() {
+            dialog.cursor = 0;
+        }
+        egui::ScrollArea::vertical().max_height(260.0).show(ui, |ui| {
+            for (k, choice) in filtered.iter().enumerate() {
+                let selected = k == dialog.cursor;
+                let r = ui.selectable_label(selected, choice.text());
+                if selected && (up || down) {
+                    r.scroll_to_me(None);
+                }
+                if r.clicked() {
+                    dialog.cursor = k;
+                }
+                if r.double_clicked() {
+                    action = Some(LabelAction::Accept { point, choice: (*choice).clone() });
+                }
+            }
+        });
+        ui.horizontal(|ui| {
+            let chosen = filtered.get(dialog.cursor).map(|c| (*c).clone());
+            if ui.add_enabled(chosen.is_some(), egui::Button::new("Accept label")).clicked() || (enter && chosen.is_some()) {
+                if let Some(choice) = chosen {
+                    action = Some(LabelAction::Accept { point, choice });
+                }
+            }
+            if ui.button("Skip").clicked() || tab {
+                action = Some(LabelAction::Skip);
+            }
+            if ui.button("Done").clicked() {
+                action = Some(LabelAction::Close);
+            }
+        });
+    });
+    action
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gym_choices_are_the_label_joints_and_filtering_is_case_blind() {
+        let choices = label_choices(&[]);
+        assert_eq!(choices.len(), 20);
+        let hits: Vec<String> = choices.iter().filter(|c| matches(c, "L_KN")).map(|c| c.text()).collect();
+        assert_eq!(hits, vec!["l_knee".to_string()]);
+        let model = [LabelChoice { marker: "LKNE".into(), joint: "l_knee".into() }];
+        assert_eq!(label_choices(&model)[0].text(), "LKNE (l_knee)");
+    }
+}

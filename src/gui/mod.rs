@@ -1,0 +1,54 @@
+//! The desktop application (eframe with the wgpu renderer) around the engine.
+//!
+//! [`app::SkelcapApp`] holds one take ([`session`]), the user's decisions ([`project`]) and the
+//! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue, and
+//! the two dialogs the method needs ([`label_markers_dialog`], [`confirm_binocular_dialog`]).
+//! Engine commands run as background [`jobs`]. UI code emits [`commands::Command`]s that the app
+//! applies after the frame. Nothing under `src/engine` depends on this module.
+
+pub mod app;
+pub mod body;
+pub mod camera_views;
+pub mod commands;
+pub mod confirm_binocular_dialog;
+pub mod export;
+pub mod files;
+pub mod jobs;
+pub mod label_markers_dialog;
+pub mod project;
+pub mod session;
+pub mod timeline;
+pub mod viewport;
+
+use std::path::PathBuf;
+
+pub use app::{SkelcapApp, StartOptions};
+
+/// Open the application window on `take_dir` (or on nothing) and run until it is closed.
+pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
+    let options = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default().with_title("skelcap").with_inner_size([1500.0, 950.0]),
+        // The viewport's composite pass assumes egui's pass is single-sampled; the 3-D view
+        // multisamples its own target.
+        multisampling: 0,
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    eframe::run_native(
+        "skelcap",
+        options,
+        Box::new(move |cc| {
+            Ok(Box::new(SkelcapApp::new(
+                cc,
+                StartOptions {
+                    take_dir,
+                    body_segments: Vec::new(),
+                    model_markers: Vec::new(),
+                    dialogs: Box::new(files::RfdDialogs),
+                    autostart_tracking: true,
+                },
+            )))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("cannot start the window: {e}"))
+}

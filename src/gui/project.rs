@@ -1,0 +1,217 @@
+//! The user's decisions on a take, their undo history, and the project file.
+//!
+//! The reconstruction is a pure function of the take and these decisions (first-frame labels,
+//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them
+//! alone. The project file is versioned JSON written atomically; an autosave goes to a recovery
+//! file beside it.
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+
+use crate::engine::labels::Label;
+use crate::engine::output_dir::write_atomically;
+use crate::gui::viewport::eye::Eye;
+
+/// Version of the project file format; bumped on incompatible changes.
+pub const PROJECT_FORMAT_VERSION: u32 = 1;
+
+/// One first-frame label the user gave.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LabelDecision {
+    pub marker: String,
+    pub joint: String,
+    /// Position of the labelled point, mm.
+    pub position: [f64; 3],
+}
+
+impl LabelDecision {
+    pub fn to_label(&self) -> Label {
+        Label { marker: self.marker.clone(), joint: self.joint.clone(), position: DVec3::from_array(self.position) }
+    }
+}
+
+/// The user's answer to a binocular match the program asked about.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Verdict {
+    pub frame: usize,
+    pub marker: String,
+    /// The decision's kind (`binocular_label`, ...).
+    pub kind: String,
+    pub accepted: bool,
+}
+
+/// Everything the user decided.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Decisions {
+    pub labels: Vec<LabelDecision>,
+    pub verdicts: Vec<Verdict>,
+}
+
+impl Decisions {
+    pub fn labels(&self) -> Vec<Label> {
+        self.labels.iter().map(LabelDecision::to_label).collect()
+    }
+
+    pub fn verdict(&self, frame: usize, marker: &str, kind: &str) -> Option<bool> {
+        self.verdicts.iter().find(|v| v.frame == frame && v.marker == marker && v.kind == kind).map(|v| v.accepted)
+    }
+
+    /// Record (or replace) a verdict.
+    pub fn set_verdict(&mut self, verdict: Verdict) {
+        self.verdicts.retain(|v| !(v.frame == verdict.frame && v.marker == verdict.marker && v.kind == verdict.kind));
+        self.verdicts.push(verdict);
+    }
+}
+
+/// Undo/redo over [`Decisions`] snapshots (they are small: tens of labels and verdicts).
+#[derive(Debug, Clone, Default)]
+pub struct History {
+    past: Vec<(String, Decisions)>,
+    future: Vec<(String, Decisions)>,
+}
+
+impl History {
+    /// Apply `edit` to `current`, remembering the state before it under `what`.
+    pub fn edit(&mut self, current: &mut Decisions, what: &str, edit: impl FnOnce(&mut Decisions)) {
+        let before = current.clone();
+        edit(current);
+        if *current != before {
+            self.past.push((what.to_string(), before));
+            self.future.clear();
+        }
+    }
+
+    /// Undo the last edit; returns what it was.
+    pub fn undo(&mut self, current: &mut Decisions) -> Option<String> {
+        let (what, before) = self.past.pop()?;
+        self.future.push((what.clone(), std::mem::replace(current, before)));
+        Some(what)
+    }
+
+    pub fn redo(&mut self, current: &mut Decisions) -> Option<String> {
+        let (what, after) = self.future.pop()?;
+        self.past.push((what.clone(), std::mem::replace(current, after)));
+        Some(what)
+    }
+
+    pub fn can_undo(&self) -> bool {
+        !self.past.is_empty()
+    }
+    pub fn can_redo(&self) -> bool {
+        !self.future.is_empty()
+    }
+    pub fn undo_label(&self) -> Option<&str> {
+        self.past.last().map(|(w, _)| w.as_str())
+    }
+}
+
+/// Errors reading a project file.
+#[derive(Debug, thiserror::Error)]
+pub enum ProjectError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: not a skelcap project: {message}", path.display())]
+    Syntax { path: PathBuf, message: String },
+    #[error("{}: field `format_version`: project format {found} is newer than this skelcap reads ({PROJECT_FORMAT_VERSION})", path.display())]
+    TooNew { path: PathBuf, found: u32 },
+    #[error("{}: {message}", path.display())]
+    Write { path: PathBuf, message: String },
+}
+
+/// The project file.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ProjectFile {
+    pub format_version: u32,
+    /// The take folder.
+    pub take_dir: PathBuf,
+    pub decisions: Decisions,
+    #[serde(default)]
+    pub eye: Option<Eye>,
+    #[serde(default)]
+    pub frame: usize,
+}
+
+impl ProjectFile {
+    pub fn save(&self, path: &Path) -> Result<(), ProjectError> {
+        let json = serde_json::to_string_pretty(self).map_err(|e| ProjectError::Write { path: path.into(), message: e.to_string() })?;
+        write_atomically(path, json.as_bytes()).map_err(|e| ProjectError::Write { path: path.into(), message: e.to_string() })
+    }
+
+    pub fn load(path: &Path) -> Result<Self, ProjectError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ProjectError::Io { path: path.into(), source })?;
+        // Read the version first so a newer file gets a clear message, not a field error.
+        #[derive(serde::Deserialize)]
+        struct Version {
+            format_version: u32,
+        }
+        let version: Version =
+            serde_json::from_str(&text).map_err(|e| ProjectError::Syntax { path: path.into(), message: e.to_string() })?;
+        if version.format_version > PROJECT_FORMAT_VERSION {
+            return Err(ProjectError::TooNew { path: path.into(), found: version.format_version });
+        }
+        serde_json::from_str(&text).map_err(|e| ProjectError::Syntax { path: path.into(), message: e.to_string() })
+    }
+}
+
+/// Where the autosave of a project at `path` goes.
+pub fn recovery_path(project: &Path) -> PathBuf {
+    let mut name = project.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "project.skelcap.json".into());
+    name.push(".recovery");
+    project.with_file_name(name)
+}
+
+/// The project file a take folder gets by default.
+pub fn default_project_path(take_dir: &Path) -> PathBuf {
+    take_dir.join("project.skelcap.json")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn label(name: &str) -> LabelDecision {
+        LabelDecision { marker: name.into(), joint: "vc7".into(), position: [1.0, 2.0, 3.0] }
+    }
+
+    #[test]
+    fn undo_and_redo_walk_the_decisions_and_a_new_edit_drops_the_redo() {
+        let mut d = Decisions::default();
+        let mut h = History::default();
+        h.edit(&mut d, "label A", |d| d.labels.push(label("A")));
+        h.edit(&mut d, "label B", |d| d.labels.push(label("B")));
+        h.edit(&mut d, "nothing", |_| {});
+        assert_eq!(h.undo_label(), Some("label B"));
+        assert_eq!(h.undo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(d.labels.len(), 1);
+        assert_eq!(h.redo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(d.labels.len(), 2);
+        h.undo(&mut d);
+        h.edit(&mut d, "reject", |d| d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: "binocular_label".into(), accepted: false }));
+        assert!(!h.can_redo());
+        assert_eq!(d.verdict(0, "A", "binocular_label"), Some(false));
+        h.undo(&mut d);
+        h.undo(&mut d);
+        assert_eq!(d, Decisions::default());
+        assert!(h.undo(&mut d).is_none());
+    }
+
+    #[test]
+    fn project_round_trips_and_a_newer_version_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.skelcap.json");
+        let project = ProjectFile {
+            format_version: PROJECT_FORMAT_VERSION,
+            take_dir: "take".into(),
+            decisions: Decisions { labels: vec![label("A")], verdicts: vec![] },
+            eye: Some(Eye::default()),
+            frame: 17,
+        };
+        project.save(&path).unwrap();
+        assert_eq!(ProjectFile::load(&path).unwrap(), project);
+        std::fs::write(&path, r#"{"format_version": 9, "take_dir": "t", "decisions": {"labels": [], "verdicts": []}}"#).unwrap();
+        let e = ProjectFile::load(&path).unwrap_err().to_string();
+        assert!(e.ends_with("field `format_version`: project format 9 is newer than this skelcap reads (1)"), "{e}");
+        assert_eq!(recovery_path(&path).file_name().unwrap(), "p.skelcap.json.recovery");
+    }
+}

@@ -1,0 +1,238 @@
+//! A take opened in the application and everything derived from it.
+//!
+//! In: a loaded [`Take`]. Out: the data the views read every frame, computed once: undistorted
+//! centroids, camera glyphs, the free reconstruction of the first frame (what the labelling dialog
+//! shows), and — once a job has run — the run's trajectories, per-frame statistics and status,
+//! decisions, and every reconstructed point of every frame. Scrubbing only indexes these arrays;
+//! nothing is reconstructed again until the user runs a job.
+
+use std::sync::Arc;
+
+use glam::{DVec3, Vec3};
+
+use crate::engine::centroids::Centroids;
+use crate::engine::labels::Label;
+use crate::engine::report::Report;
+use crate::engine::take::Take;
+use crate::engine::tracking::{Decision, FrameStats, TrackingConfig};
+use crate::engine::trajectories::{Ident, Source, Trajectories};
+use crate::engine::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
+use crate::gui::body::{BodyModel, SegmentSpec};
+use crate::gui::jobs::apply_verdicts;
+use crate::gui::project::Verdict;
+use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
+
+/// Depth of the drawn camera frusta, mm.
+const FRUSTUM_DEPTH_MM: f64 = 350.0;
+
+/// A reconstructed point kept for display: position, residual and the centroids it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoredPoint {
+    pub position: Vec3,
+    pub rms_px: f32,
+    /// Range into [`FramePoints::views`].
+    views: (u32, u32),
+}
+
+/// Every reconstructed point of every frame of a run, in flat arrays.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FramePoints {
+    /// `points[frame_start[f]..frame_start[f + 1]]` are frame f's.
+    frame_start: Vec<u32>,
+    points: Vec<StoredPoint>,
+    /// (camera, centroid index into the take's centroids).
+    views: Vec<(u16, u32)>,
+}
+
+impl FramePoints {
+    pub fn push_frame(&mut self, points: &[Point3]) {
+        if self.frame_start.is_empty() {
+            self.frame_start.push(0);
+        }
+        for p in points {
+            let start = self.views.len() as u32;
+            self.views.extend_from_slice(p.views.as_slice());
+            self.points.push(StoredPoint {
+                position: p.position.as_vec3(),
+                rms_px: p.rms_px as f32,
+                views: (start, self.views.len() as u32),
+            });
+        }
+        self.frame_start.push(self.points.len() as u32);
+    }
+
+    pub fn frame_count(&self) -> usize {
+        self.frame_start.len().saturating_sub(1)
+    }
+
+    /// The points of stored frame `f` (empty past the end).
+    pub fn frame(&self, f: usize) -> &[StoredPoint] {
+        match (self.frame_start.get(f), self.frame_start.get(f + 1)) {
+            (Some(&a), Some(&b)) => &self.points[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
+    pub fn views(&self, point: &StoredPoint) -> &[(u16, u32)] {
+        &self.views[point.views.0 as usize..point.views.1 as usize]
+    }
+}
+
+/// The worst identification outcome of a frame, for the timeline's status strip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FrameStatus {
+    /// Every labeled marker trinocular.
+    Trinocular,
+    /// Some marker rests on only two views.
+    Binocular,
+    /// Some marker identified by its joint or bound to it (§3.2.2 steps 3-4).
+    Joint,
+    /// Some marker only predicted (§3.2.2 step 5).
+    Predicted,
+    /// Some labeled marker has no position.
+    Missing,
+}
+
+impl FrameStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FrameStatus::Trinocular => "all trinocular",
+            FrameStatus::Binocular => "binocular",
+            FrameStatus::Joint => "joint",
+            FrameStatus::Predicted => "predicted",
+            FrameStatus::Missing => "markers missing",
+        }
+    }
+}
+
+/// The status of each stored frame of `trajectories`.
+pub fn frame_statuses(trajectories: &Trajectories) -> Vec<FrameStatus> {
+    (0..trajectories.frame_count())
+        .map(|f| {
+            trajectories.frame(f).iter().fold(FrameStatus::Trinocular, |worst, s| {
+                let this = match s {
+                    None => FrameStatus::Missing,
+                    Some(s) if s.source == Source::Predicted || s.ident == Ident::Predicted => FrameStatus::Predicted,
+                    Some(s) if s.source == Source::Bound || s.ident == Ident::Joint => FrameStatus::Joint,
+                    Some(s) if s.source == Source::Binocular => FrameStatus::Binocular,
+                    Some(_) => FrameStatus::Trinocular,
+                };
+                worst.max(this)
+            })
+        })
+        .collect()
+}
+
+/// What a job produced: a reconstruction of the take.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub trajectories: Trajectories,
+    pub stats: Vec<FrameStats>,
+    pub decisions: Vec<Decision>,
+    pub points: FramePoints,
+    pub report: Report,
+    pub status: Vec<FrameStatus>,
+}
+
+impl RunResult {
+    /// The reconstructed point a marker's sample came from, in stored frame `f`.
+    pub fn point_of(&self, f: usize, marker: usize) -> Option<&StoredPoint> {
+        let sample = self.trajectories.get(f, marker)?;
+        let p = sample.position.as_vec3();
+        self.points.frame(f).iter().find(|q| (q.position - p).length_squared() < 1e-4)
+    }
+}
+
+/// An opened take.
+pub struct Session {
+    pub take: Arc<Take>,
+    pub undistorted: Arc<Centroids>,
+    pub glyphs: Vec<CameraGlyph>,
+    /// Free reconstruction of the take's first frame.
+    pub first_frame_points: FramePoints,
+    /// Segments the body is drawn from (a marker set's), resolved per run into `body`.
+    pub body_segments: Vec<SegmentSpec>,
+    pub body: Option<BodyModel>,
+    /// The last job's result as it came (before the user's verdicts).
+    pub raw_run: Option<RunResult>,
+    /// What the views show: `raw_run` with the verdicts applied.
+    pub run: Option<RunResult>,
+    pub tracking: TrackingConfig,
+}
+
+impl Session {
+    pub fn new(take: Take, body_segments: Vec<SegmentSpec>) -> Self {
+        let tracking = TrackingConfig::default();
+        let undistorted = undistort_all(&take.cameras, &take.centroids);
+        let mut first_frame_points = FramePoints::default();
+        if take.frame_count() > 0 {
+            let rig = StereoRig::new(&take.cameras);
+            let mut index = FrameIndex::default();
+            index.build(&take.cameras, &undistorted, 0);
+            let points = reconstruct_free(&take.cameras, &rig, &undistorted, &mut index, &tracking.triangulation);
+            first_frame_points.push_frame(&points);
+        }
+        Self {
+            glyphs: camera_glyphs(&take.cameras, FRUSTUM_DEPTH_MM),
+            take: Arc::new(take),
+            undistorted: Arc::new(undistorted),
+            first_frame_points,
+            body_segments,
+            body: None,
+            raw_run: None,
+            run: None,
+            tracking,
+        }
+    }
+
+    pub fn frame_count(&self) -> usize {
+        self.take.frame_count()
+    }
+
+    /// Show a job's raw result with the user's verdicts applied.
+    pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict]) {
+        self.body = (!self.body_segments.is_empty()).then(|| BodyModel::new(&self.body_segments, &raw.trajectories.marker_names));
+        self.raw_run = Some(raw);
+        self.reapply(verdicts);
+    }
+
+    /// Re-derive the shown run from the raw one (after a verdict, an undo or a redo).
+    pub fn reapply(&mut self, verdicts: &[Verdict]) {
+        let Some(raw) = &self.raw_run else { return };
+        let mut run = raw.clone();
+        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions);
+        run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
+        run.status = frame_statuses(&run.trajectories);
+        run.report.identified_percent = run
+            .stats
+            .iter()
+            .map(|s| 100.0 * s.identified as f64 / run.trajectories.marker_count().max(1) as f64)
+            .collect();
+        self.run = Some(run);
+    }
+
+    /// The first-frame point nearest `position` within `gate_mm`.
+    pub fn first_frame_point_near(&self, position: DVec3, gate_mm: f64) -> Option<usize> {
+        let p = position.as_vec3();
+        self.first_frame_points
+            .frame(0)
+            .iter()
+            .enumerate()
+            .map(|(i, q)| (i, (q.position - p).length()))
+            .filter(|&(_, d)| d as f64 <= gate_mm)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    }
+
+    /// First-frame points no label names (within the tracking's label gate), in a stable order.
+    pub fn unlabeled_first_frame_points(&self, labels: &[Label]) -> Vec<usize> {
+        let gate = self.tracking.label_gate_mm;
+        let mut claimed = vec![false; self.first_frame_points.frame(0).len()];
+        for label in labels {
+            if let Some(i) = self.first_frame_point_near(label.position, gate) {
+                claimed[i] = true;
+            }
+        }
+        (0..claimed.len()).filter(|&i| !claimed[i]).collect()
+    }
+}

@@ -1,0 +1,149 @@
+//! The real application driven by its labels (egui_kittest, no GPU needed): open a take, label the
+//! first frame through the dialog, run tracking, confirm or reject a binocular match, undo it,
+//! scrub and read a frame's status, export BVH and CSV to a temporary folder. File dialogs are
+//! answered by a fake behind the app's `FileDialogs` trait.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use egui_kittest::kittest::Queryable;
+use egui_kittest::Harness;
+use skelcap::gui::files::FileDialogs;
+use skelcap::gui::{SkelcapApp, StartOptions};
+
+/// Answers every save dialog with a file of the suggested name in `dir`.
+struct FolderDialogs {
+    dir: PathBuf,
+}
+
+impl FileDialogs for FolderDialogs {
+    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
+        None
+    }
+    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        Some(self.dir.join(default_name))
+    }
+}
+
+fn harness(take: &Path, exports: &Path) -> Harness<'static, SkelcapApp> {
+    let (take, exports) = (take.to_path_buf(), exports.to_path_buf());
+    Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(take),
+                body_segments: common::segments(),
+                model_markers: Vec::new(),
+                dialogs: Box::new(FolderDialogs { dir: exports }),
+                autostart_tracking: true,
+            },
+        )
+    })
+}
+
+fn nearest_joint(p: glam::Vec3) -> (&'static str, f32) {
+    common::JOINTS
+        .iter()
+        .zip(common::truth(0))
+        .map(|(j, q)| (*j, (q.as_vec3() - p).length()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap()
+}
+
+#[test]
+fn label_track_confirm_undo_scrub_and_export() {
+    let take = tempfile::tempdir().unwrap();
+    let exports = tempfile::tempdir().unwrap();
+    common::write_take(take.path(), false);
+    let mut h = harness(take.path(), exports.path());
+    h.run();
+    h.get_by_label("Frame 0: not reconstructed yet");
+
+    // Label every first-frame point: type its joint, Enter.
+    h.get_by_label("Label markers…").click();
+    h.run();
+    let mut labelled = 0;
+    while let Some(p) = h.state().labelling_position() {
+        let (joint, distance) = nearest_joint(p);
+        assert!(distance < 2.0, "point {p} is {distance} mm from the nearest marker {joint}");
+        h.event(egui::Event::Text(joint.to_string()));
+        h.run();
+        h.key_press(egui::Key::Enter);
+        h.run();
+        labelled += 1;
+        assert!(labelled <= 20, "the dialog does not advance");
+    }
+    assert_eq!(labelled, common::JOINTS.len(), "every marker, the binocular wrist included, is offered");
+    h.get_by_label("Done").click();
+    h.run();
+    h.state_mut().wait_for_job();
+    h.run();
+
+    let labels = std::fs::read_to_string(take.path().join("labels.csv")).unwrap();
+    assert_eq!(labels.lines().count(), 1 + common::JOINTS.len(), "{labels}");
+    assert!(std::fs::read_to_string(take.path().join("take.toml")).unwrap().contains("labels = \"labels.csv\""));
+    // The wrist rests on two views in frame 0.
+    h.get_by_label("Frame 0: 13/13 identified, binocular");
+
+    // Reject the binocular match: the wrist is no longer identified.
+    h.get_by_label("Confirm matches…").click();
+    h.run();
+    h.get_by_label(&format!("Marker {} at frame 0", common::BINOCULAR_MARKER));
+    h.get_by_label_contains("Residual: ");
+    h.get_by_label("Reject match").click();
+    h.run();
+    h.get_by_label("Frame 0: 12/13 identified, markers missing");
+    h.get_by_label("Close").click();
+    h.run();
+    // Undo the decision: back to 13 without re-running.
+    h.get_by_label("Undo").click();
+    h.run();
+    h.get_by_label("Frame 0: 13/13 identified, binocular");
+    assert!(h.state().is_idle(), "undoing a verdict must not start a job");
+
+    // Scrub to the last frame and read its status.
+    h.get_by_label("Last frame").click();
+    h.run();
+    h.get_by_label(&format!("Frame {}: 13/13 identified, all trinocular", common::FRAMES - 1));
+
+    // Export BVH and CSV through the File menu.
+    for (item, file) in [("Export BVH…", "motion.bvh"), ("Export CSV…", "markers.csv")] {
+        h.get_by_label("File").click();
+        h.run();
+        h.get_by_label(item).click();
+        h.run();
+        assert!(exports.path().join(file).exists(), "{file} not written");
+    }
+    let bvh = std::fs::read_to_string(exports.path().join("motion.bvh")).unwrap();
+    assert!(bvh.contains(&format!("Frames: {}\n", common::FRAMES)));
+    assert_eq!(bvh.matches("JOINT").count(), 13, "one BVH joint per body joint");
+    let csv = std::fs::read_to_string(exports.path().join("markers.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + common::FRAMES * common::JOINTS.len(), "every marker in every frame");
+}
+
+#[test]
+fn a_labelled_take_tracks_at_once_and_a_broken_take_is_a_message() {
+    let take = tempfile::tempdir().unwrap();
+    let exports = tempfile::tempdir().unwrap();
+    common::write_take(take.path(), true);
+    let mut h = harness(take.path(), exports.path());
+    h.state_mut().wait_for_job();
+    h.run();
+    h.get_by_label_contains("Tracking finished: 120 frames");
+    h.get_by_label("Next review").click();
+    h.run();
+    // The only decision to review is the binocular wrist label of frame 0.
+    h.get_by_label("Frame 0: 13/13 identified, binocular");
+
+    let broken = tempfile::tempdir().unwrap();
+    std::fs::write(broken.path().join("take.toml"), "name = \"x\"\nframe_rate = \"fast\"\n").unwrap();
+    h.state_mut().open_take(broken.path());
+    h.run();
+    h.get_by_label_contains("cannot open the take: ");
+    // The take that was open stays open.
+    h.get_by_label("Frame 0: 13/13 identified, binocular");
+}
