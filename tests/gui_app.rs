@@ -73,13 +73,13 @@ fn label_track_confirm_undo_scrub_and_export() {
         h.event(egui::Event::Text(joint.to_string()));
         h.run();
         h.key_press(egui::Key::Enter);
-        h.run();
+        // Not run(): after the last point a tracking job starts and keeps the UI repainting.
+        h.run_steps(2);
         labelled += 1;
         assert!(labelled <= 20, "the dialog does not advance");
     }
     assert_eq!(labelled, common::JOINTS.len(), "every marker, the binocular wrist included, is offered");
-    h.get_by_label("Done").click();
-    h.run();
+    // After the last point the dialog closes, writes labels.csv and starts tracking.
     h.state_mut().wait_for_job();
     h.run();
 

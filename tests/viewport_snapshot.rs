@@ -57,7 +57,7 @@ fn viewport_renders_cameras_markers_skeleton_and_body() {
     // SAFETY: set before any thread of this test binary reads the environment for wgpu.
     unsafe { std::env::set_var("WGPU_BACKEND", std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "vulkan".into())) };
     let size = egui::vec2(640.0, 480.0);
-    let mut h = Harness::builder().with_size(size).wgpu().build_eframe(ViewportOnly::new);
+    let mut h = Harness::builder().with_size(size).wgpu().build_eframe(|cc| ViewportOnly::new(cc));
     h.run();
     let image = h.render().expect("render");
     let app = h.state();

@@ -574,18 +574,25 @@ impl SkelcapApp {
                     });
                     self.after_decisions_changed(&before);
                 }
-                dialog.advance();
-                self.label_dialog = Some(dialog);
+                self.advance_label_dialog(dialog);
             }
-            Some(LabelAction::Skip) => {
-                dialog.advance();
-                self.label_dialog = Some(dialog);
-            }
+            Some(LabelAction::Skip) => self.advance_label_dialog(dialog),
             Some(LabelAction::Close) => {
                 self.selection = None;
                 self.finish_labelling();
             }
             None => self.label_dialog = Some(dialog),
+        }
+    }
+
+    /// Next point; after the last one the dialog closes and the labels are written.
+    fn advance_label_dialog(&mut self, mut dialog: LabelMarkersDialog) {
+        dialog.advance();
+        if dialog.current().is_some() {
+            self.label_dialog = Some(dialog);
+        } else {
+            self.selection = None;
+            self.finish_labelling();
         }
     }
 
