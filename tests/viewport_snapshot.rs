@@ -37,6 +37,9 @@ impl ViewportOnly {
         let mut app = Self { glyphs: camera_glyphs(&common::cameras(), 350.0), markers, pose, eye: Eye::default() };
         let (lo, hi) = bounds(&app.input()).unwrap();
         app.eye.frame_all(lo, hi);
+        // Closer than frame-all (which includes the cameras 4 m away), so the body fills the view.
+        app.eye.target = glam::Vec3::new(0.0, 0.0, 900.0);
+        app.eye.distance_mm = 3800.0;
         app
     }
 

@@ -263,7 +263,7 @@ impl SkelcapApp {
                     run.report.seconds
                 );
                 if let Some(session) = &mut self.session {
-                    session.set_run(*run, &self.decisions.verdicts);
+                    session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
                 self.info(summary);

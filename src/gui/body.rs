@@ -9,7 +9,63 @@
 
 use glam::Vec3;
 
+use crate::engine::labels::Label;
 use crate::engine::trajectories::MarkerSample;
+
+/// The H-Anim bones between the label joints (parent, child) and the drawn radius of the body
+/// around each, mm (adult anthropometry, as the simulator's body radii).
+const LABEL_BONES: [(&str, &str, f32); 19] = [
+    ("humanoid_root", "sacroiliac", 90.0),
+    ("sacroiliac", "vl5", 120.0),
+    ("vl5", "vt10", 125.0),
+    ("sacroiliac", "vt10", 125.0),
+    ("vt10", "vc7", 130.0),
+    ("vc7", "l_sternoclavicular", 50.0),
+    ("vc7", "r_sternoclavicular", 50.0),
+    ("l_sternoclavicular", "l_shoulder", 50.0),
+    ("r_sternoclavicular", "r_shoulder", 50.0),
+    ("vc7", "l_shoulder", 50.0),
+    ("vc7", "r_shoulder", 50.0),
+    ("l_shoulder", "l_elbow", 45.0),
+    ("l_elbow", "l_radiocarpal", 38.0),
+    ("r_shoulder", "r_elbow", 45.0),
+    ("r_elbow", "r_radiocarpal", 38.0),
+    ("l_hip", "l_knee", 75.0),
+    ("l_knee", "l_talocrural", 50.0),
+    ("r_hip", "r_knee", 75.0),
+    ("r_knee", "r_talocrural", 50.0),
+];
+
+/// Segments from first-frame labels alone: each label joint is the mean of the markers labelled
+/// with it, joined along the H-Anim tree (a bone whose parent has no markers is skipped; the hips
+/// hang from the sacrum and a missing intermediate vertebra is bridged); `skullbase` markers give
+/// the head sphere. Every labelled take can draw a body this way, before any skeleton is fitted.
+pub fn segments_from_labels(labels: &[Label]) -> Vec<SegmentSpec> {
+    let markers_of = |joint: &str| -> Vec<String> {
+        labels.iter().filter(|l| l.joint == joint).map(|l| l.marker.clone()).collect()
+    };
+    let has = |joint: &str| labels.iter().any(|l| l.joint == joint);
+    let mut segments = Vec::new();
+    for (parent, child, radius_mm) in LABEL_BONES {
+        // Skip the bridging bones when the intermediate joint exists.
+        let bridged = (parent, child) == ("sacroiliac", "vt10") && has("vl5")
+            || (parent == "vc7" && child.ends_with("_shoulder") && has(&child.replace("shoulder", "sternoclavicular")));
+        if bridged || !has(parent) || !has(child) {
+            continue;
+        }
+        segments.push(SegmentSpec { name: format!("{parent}-{child}"), from: markers_of(parent), to: markers_of(child), radius_mm });
+    }
+    for side in ["l", "r"] {
+        let hip = format!("{side}_hip");
+        if has("sacroiliac") && has(&hip) {
+            segments.push(SegmentSpec { name: format!("pelvis-{hip}"), from: markers_of("sacroiliac"), to: markers_of(&hip), radius_mm: 90.0 });
+        }
+    }
+    if has("skullbase") {
+        segments.push(SegmentSpec { name: "head".into(), from: markers_of("skullbase"), to: Vec::new(), radius_mm: 100.0 });
+    }
+    segments
+}
 
 /// One segment, by marker names.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -108,6 +164,28 @@ impl BodyModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn label_joints_give_the_h_anim_chain_and_a_head() {
+        let label = |m: &str, j: &str| Label { marker: m.into(), joint: j.into(), position: glam::DVec3::ZERO };
+        let labels = [
+            label("LFHD", "skullbase"),
+            label("RFHD", "skullbase"),
+            label("C7", "vc7"),
+            label("T10", "vt10"),
+            label("LBWT", "sacroiliac"),
+            label("RBWT", "sacroiliac"),
+            label("LSHO", "l_shoulder"),
+            label("LELB", "l_elbow"),
+            label("LKNE", "l_knee"),
+        ];
+        let segments = segments_from_labels(&labels);
+        let names: Vec<&str> = segments.iter().map(|s| s.name.as_str()).collect();
+        // No hip labelled: the knee hangs from nothing; no vl5: sacrum joins vt10 directly.
+        assert_eq!(names, ["sacroiliac-vt10", "vt10-vc7", "vc7-l_shoulder", "l_shoulder-l_elbow", "head"]);
+        assert_eq!(segments[0].from, ["LBWT", "RBWT"]);
+        assert_eq!(segments.last().unwrap().from, ["LFHD", "RFHD"]);
+    }
     use crate::engine::trajectories::{Ident, Source};
     use glam::DVec3;
 

@@ -190,8 +190,11 @@ impl Session {
     }
 
     /// Show a job's raw result with the user's verdicts applied.
-    pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict]) {
-        self.body = (!self.body_segments.is_empty()).then(|| BodyModel::new(&self.body_segments, &raw.trajectories.marker_names));
+    /// With no marker-set segments the body comes from the labels' joints.
+    pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict], labels: &[Label]) {
+        let segments =
+            if self.body_segments.is_empty() { crate::gui::body::segments_from_labels(labels) } else { self.body_segments.clone() };
+        self.body = (!segments.is_empty()).then(|| BodyModel::new(&segments, &raw.trajectories.marker_names));
         self.raw_run = Some(raw);
         self.reapply(verdicts);
     }
