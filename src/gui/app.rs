@@ -839,7 +839,10 @@ impl SkelcapApp {
         });
         if let Some(job) = &self.job {
             ui.horizontal(|ui| {
-                ui.add(egui::ProgressBar::new(job.progress.fraction()).show_percentage().text(format!("{}…", job.name)));
+                // A fixed share of the width: a bar that takes all of it would push the Cancel
+                // button out and grow the panel every frame.
+                let width = (ui.available_width() - 110.0).max(60.0);
+                ui.add(egui::ProgressBar::new(job.progress.fraction()).desired_width(width).text(format!("{}…", job.name)));
                 if ui.button(Command::CancelJob.label()).clicked() {
                     self.pending.push(Command::CancelJob);
                 }
@@ -923,7 +926,7 @@ impl SkelcapApp {
             let status: &[FrameStatus] = self.session.as_ref().and_then(|s| s.run.as_ref()).map_or(&[], |r| r.status.as_slice());
             timeline_ui(ui, &mut self.playback, count, status, &mut self.pending);
         });
-        egui::Panel::right("side").default_size(340.0).resizable(true).show(ui, |ui| self.side_ui(ui));
+        egui::Panel::right("side").default_size(360.0).size_range(260.0..=560.0).resizable(true).show(ui, |ui| self.side_ui(ui));
         egui::Panel::bottom("camera views").default_size(230.0).resizable(true).show(ui, |ui| {
             match &self.session {
                 Some(s) if !s.take.cameras.is_empty() => camera_views_ui(ui, &s.take.cameras, &self.overlays(&frame_view)),
