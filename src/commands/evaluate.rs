@@ -1,8 +1,37 @@
-//! `skelcap evaluate` (in progress).
+//! `skelcap evaluate OUT_DIR --truth TRUTH_DIR`: score a command's `markers.csv` against the
+//! ground truth `skelcap simulate` wrote (see [`crate::engine::evaluate`]); prints a summary and
+//! writes `OUT_DIR/evaluation.json`.
+
+use std::path::PathBuf;
+
+use crate::engine::evaluate::{self, EvaluateConfig};
+use crate::engine::take::FrameRange;
 
 #[derive(Debug, clap::Args)]
-pub struct EvaluateArgs {}
+pub struct EvaluateArgs {
+    /// Output folder of a command (holding markers.csv); evaluation.json is written there.
+    #[arg(value_name = "OUT_DIR")]
+    pub out_dir: PathBuf,
+    /// Truth folder written by `skelcap simulate --truth`.
+    #[arg(long, value_name = "TRUTH_DIR")]
+    pub truth: PathBuf,
+    /// Score only frames A (inclusive) to B (exclusive) of the take.
+    #[arg(long, value_name = "A..B")]
+    pub frames: Option<String>,
+    /// Distance within which a row counts as correct, mm (default 20).
+    #[arg(long, value_name = "F")]
+    pub tolerance_mm: Option<f64>,
+}
 
-pub fn run(_args: &EvaluateArgs) -> anyhow::Result<()> {
-    anyhow::bail!("evaluate: not built yet")
+pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
+    let frames = args.frames.as_deref().map(FrameRange::parse).transpose().map_err(anyhow::Error::msg)?;
+    let mut config = EvaluateConfig::default();
+    if let Some(tolerance) = args.tolerance_mm {
+        config.tolerance_mm = tolerance;
+    }
+    let evaluation = evaluate::evaluate(&args.out_dir, &args.truth, frames, &config)?;
+    let path = evaluation.write_json(&args.out_dir)?;
+    print!("{}", evaluation.summary());
+    println!("wrote {}", path.display());
+    Ok(())
 }

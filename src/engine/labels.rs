@@ -102,9 +102,11 @@ pub fn parse_csv(path: &Path, text: &str, mm_per_unit: f64) -> Result<Vec<Label>
 /// Labels as `labels.csv` text in the take's unit.
 pub fn to_csv(labels: &[Label], mm_per_unit: f64) -> String {
     let mut s = String::from("marker,joint,x,y,z\n");
+    // A micrometre in either unit.
+    let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
     for l in labels {
         let p = l.position / mm_per_unit;
-        s += &format!("{},{},{:.3},{:.3},{:.3}\n", l.marker, l.joint, p.x, p.y, p.z);
+        s += &format!("{},{},{:.*},{:.*},{:.*}\n", l.marker, l.joint, decimals, p.x, decimals, p.y, decimals, p.z);
     }
     s
 }

@@ -133,17 +133,22 @@ impl Trajectories {
         use std::fmt::Write;
         let mut s = String::with_capacity(self.samples.len() * 48 + 64);
         s.push_str("frame,marker,x,y,z,source,ident,views\n");
+        // A micrometre in either unit.
+        let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
         for f in 0..self.frame_count {
             for (m, sample) in self.frame(f).iter().enumerate() {
                 if let Some(sample) = sample {
                     let p = sample.position / mm_per_unit;
                     let _ = writeln!(
                         s,
-                        "{},{},{:.3},{:.3},{:.3},{},{},{}",
+                        "{},{},{:.*},{:.*},{:.*},{},{},{}",
                         self.first_frame + f,
                         self.marker_names[m],
+                        decimals,
                         p.x,
+                        decimals,
                         p.y,
+                        decimals,
                         p.z,
                         sample.source.as_str(),
                         sample.ident.as_str(),
