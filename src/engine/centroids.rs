@@ -179,29 +179,44 @@ impl Centroids {
         let estimate = bytes.len() / 24;
         let (mut frames, mut cameras) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
         let (mut xs, mut ys) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
-        let mut fields: [&str; 16] = [""; 16];
+        // Byte-level scan of the rows: a row is split at commas once, and only the four columns we
+        // need are parsed (the header fixed their positions).
+        let mut fields: [&[u8]; 16] = [&[]; 16];
+        if needed > fields.len() {
+            return Err(TakeError::syntax(path, Some(1), format!("the needed columns lie beyond column {}", fields.len())));
+        }
         for (index, line) in lines {
-            let line = line.trim_end_matches('\r');
+            let line = line.as_bytes();
+            let line = line.strip_suffix(b"\r").unwrap_or(line);
             if line.is_empty() {
                 continue;
             }
-            let line_no = Some(index + 1);
             let mut count = 0;
-            for (i, field) in line.split(',').enumerate() {
-                if i < needed && i < fields.len() {
-                    fields[i] = field;
+            let mut field_start = 0;
+            for (i, &b) in line.iter().enumerate() {
+                if b == b',' {
+                    if count < needed {
+                        fields[count] = &line[field_start..i];
+                    }
+                    count += 1;
+                    field_start = i + 1;
                 }
-                count += 1;
             }
-            if count < needed || needed > fields.len() {
+            if count < needed {
+                fields[count] = &line[field_start..];
+            }
+            count += 1;
+            let line_no = Some(index + 1);
+            if count < needed {
                 return Err(TakeError::syntax(path, line_no, format!("expected {width} fields, found {count}")));
             }
-            let frame: u32 = fields[fc].trim().parse().map_err(|_| {
-                TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", fields[fc]))
-            })?;
-            let camera: u16 = fields[cc].trim().parse().map_err(|_| {
-                TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", fields[cc]))
-            })?;
+            let shown = |f: &[u8]| String::from_utf8_lossy(f).into_owned();
+            let frame = parse_index(fields[fc]).filter(|&v| v <= u32::MAX as u64).ok_or_else(|| {
+                TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", shown(fields[fc])))
+            })? as u32;
+            let camera = parse_index(fields[cc]).filter(|&v| v <= u16::MAX as u64).ok_or_else(|| {
+                TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", shown(fields[cc])))
+            })? as u16;
             if camera as usize >= camera_count {
                 return Err(TakeError::field(
                     path,
@@ -211,10 +226,10 @@ impl Centroids {
                 ));
             }
             let x = parse_coordinate(fields[xc]).ok_or_else(|| {
-                TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", fields[xc]))
+                TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", shown(fields[xc])))
             })?;
             let y = parse_coordinate(fields[yc]).ok_or_else(|| {
-                TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", fields[yc]))
+                TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", shown(fields[yc])))
             })?;
             frames.push(frame);
             cameras.push(camera);
@@ -240,8 +255,60 @@ impl Centroids {
     }
 }
 
-fn parse_coordinate(field: &str) -> Option<f64> {
-    let v: f64 = field.trim().parse().ok()?;
+/// A non-negative decimal integer (surrounding spaces allowed).
+fn parse_index(field: &[u8]) -> Option<u64> {
+    let field = field.trim_ascii();
+    if field.is_empty() || field.len() > 19 {
+        return None;
+    }
+    let mut v: u64 = 0;
+    for &b in field {
+        if !b.is_ascii_digit() {
+            return None;
+        }
+        v = v * 10 + (b - b'0') as u64;
+    }
+    Some(v)
+}
+
+/// A finite decimal number. Plain `[-]digits[.digits]` whose digits form an integer below 2^53
+/// takes the exact fast path (integer mantissa and power of ten both exactly representable, so
+/// one division rounds correctly: Clinger 1990); anything else goes to the standard parser.
+fn parse_coordinate(field: &[u8]) -> Option<f64> {
+    let field = field.trim_ascii();
+    let (negative, digits) = match field.first() {
+        Some(b'-') => (true, &field[1..]),
+        Some(b'+') => (false, &field[1..]),
+        _ => (false, field),
+    };
+    let n = digits.len();
+    let mut mantissa: u64 = 0;
+    let mut i = 0;
+    while i < n && digits[i].is_ascii_digit() {
+        mantissa = mantissa.wrapping_mul(10).wrapping_add((digits[i] - b'0') as u64);
+        i += 1;
+    }
+    let integer_digits = i;
+    let mut fraction_digits = 0;
+    if i < n && digits[i] == b'.' {
+        i += 1;
+        let start = i;
+        while i < n && digits[i].is_ascii_digit() {
+            mantissa = mantissa.wrapping_mul(10).wrapping_add((digits[i] - b'0') as u64);
+            i += 1;
+        }
+        fraction_digits = i - start;
+    }
+    let total_digits = integer_digits + fraction_digits;
+    if i == n && total_digits > 0 && total_digits <= 19 && fraction_digits <= 22 && mantissa <= 1 << 53 {
+        const POW10: [f64; 23] = [
+            1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20,
+            1e21, 1e22,
+        ];
+        let v = mantissa as f64 / POW10[fraction_digits];
+        return Some(if negative { -v } else { v });
+    }
+    let v: f64 = std::str::from_utf8(field).ok()?.parse().ok()?;
     v.is_finite().then_some(v)
 }
 
@@ -264,6 +331,24 @@ mod tests {
         let tail = c.slice_frames(1..2);
         assert_eq!(tail.frame_count(), 1);
         assert_eq!(tail.points(0, 0).count(), 2);
+    }
+
+    #[test]
+    fn fast_decimal_parsing_agrees_with_the_standard_parser() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..20000 {
+            let v: f64 = rng.random_range(-5000.0..5000.0);
+            for text in [format!("{v:.4}"), format!("{v}"), format!("{v:.0}"), format!("{v:e}"), format!(" {v:.2} ")] {
+                assert_eq!(parse_coordinate(text.as_bytes()), text.trim().parse::<f64>().ok(), "{text}");
+            }
+        }
+        for bad in ["", "-", ".", "1.2.3", "nan", "inf", "1e999", "0x10", "1,5"] {
+            assert_eq!(parse_coordinate(bad.as_bytes()), None, "{bad}");
+        }
+        assert_eq!(parse_index(b" 12 "), Some(12));
+        assert_eq!(parse_index(b"-1"), None);
+        assert_eq!(parse_index(b"1.0"), None);
     }
 
     #[test]

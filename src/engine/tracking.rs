@@ -323,8 +323,16 @@ impl<'a> Tracker<'a> {
                 continue;
             }
             let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            let linked = views.len();
             collect_support(cameras, undistorted, &self.now, first.position, &mut views, &config.triangulation);
-            let Some(mut point) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            let mut point = if views.len() == linked {
+                first
+            } else {
+                match solve_robust(cameras, undistorted, &mut views, &config.triangulation) {
+                    Some(point) => point,
+                    None => continue,
+                }
+            };
             point.seed = Some(m as u16);
             seeded.push(point);
         }
@@ -361,22 +369,25 @@ impl<'a> Tracker<'a> {
         let mut point_blocked = vec![false; points.len()];
         let mut lost_reason: Vec<Option<String>> = vec![None; n];
         let floor = config.distance_floor_mm;
+        let mut rivals: Vec<(usize, usize, f64)> = Vec::new();
         for &(d, m, k) in &pairs {
             if marker_done[m] || point_taken[k] || point_blocked[k] {
                 continue;
             }
             // Alternatives still open: other points for m, other markers for k.
-            let rivals: Vec<(usize, usize, f64)> = pairs
-                .iter()
-                .filter(|&&(d2, m2, k2)| {
-                    (m2 == m) != (k2 == k)
-                        && !marker_done[m2]
-                        && !point_taken[k2]
-                        && !point_blocked[k2]
-                        && (d + floor) > config.ambiguity_ratio * (d2 + floor)
-                })
-                .map(|&(d2, m2, k2)| (m2, k2, d2))
-                .collect();
+            rivals.clear();
+            rivals.extend(
+                pairs
+                    .iter()
+                    .filter(|&&(d2, m2, k2)| {
+                        (m2 == m) != (k2 == k)
+                            && !marker_done[m2]
+                            && !point_taken[k2]
+                            && !point_blocked[k2]
+                            && (d + floor) > config.ambiguity_ratio * (d2 + floor)
+                    })
+                    .map(|&(d2, m2, k2)| (m2, k2, d2)),
+            );
             // A recently lost marker near this point may be what it is.
             let lost_rival = self.lost_rival_near(points[k].position, d, frame);
             if let Some((rival, gap)) = lost_rival {

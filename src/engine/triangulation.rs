@@ -43,6 +43,9 @@ impl Default for TriangulationConfig {
     }
 }
 
+/// Gauss-Newton iterations after the linear solution (each stops early below a micrometre).
+const REFINE_ITERATIONS: usize = 2;
+
 /// Most views recorded per point; more cameras than this keep the best-fitting ones.
 pub const MAX_VIEWS: usize = 16;
 
@@ -251,14 +254,8 @@ impl FrameIndex {
 
 #[inline]
 fn strip_of(x: f64, width: f64) -> usize {
-    let s = (x / width).floor();
-    if s <= 0.0 {
-        0
-    } else if s >= (STRIPS - 1) as f64 {
-        STRIPS - 1
-    } else {
-        s as usize
-    }
+    // `as` saturates: negative and NaN go to 0.
+    ((x / width) as usize).min(STRIPS - 1)
 }
 
 /// Linear (inhomogeneous DLT) triangulation of undistorted pixels seen by the given cameras:
@@ -325,7 +322,8 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3,
         }
         let step = solve3(jtj, jtr)?;
         x -= step;
-        if step.length_squared() < 1e-10 {
+        // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
+        if step.length_squared() < 1e-6 {
             break;
         }
     }
@@ -351,7 +349,7 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
         for (k, &(c, i)) in views.as_slice().iter().enumerate() {
             obs[k] = (c as usize, undistorted.point(i as usize));
         }
-        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine(cameras, &obs[..n], x, 4));
+        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine(cameras, &obs[..n], x, REFINE_ITERATIONS));
         let Some(x) = solved else {
             if n == 2 {
                 return None;
@@ -418,33 +416,36 @@ impl StereoRig {
     }
 }
 
-/// A queued hypothesis, ordered best first: more views, then lower RMS residual.
-struct Queued(Point3);
+/// Ordering key of a hypothesis, best first: more views, then lower RMS residual, then (only to
+/// be deterministic, never by input order) the position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rank {
+    views: usize,
+    rms_px: f64,
+    x: f64,
+    y: f64,
+    index: usize,
+}
 
-impl Queued {
-    fn key(&self) -> (usize, f64) {
-        (self.0.views.len(), -self.0.rms_px)
+impl Rank {
+    fn of(point: &Point3, index: usize) -> Self {
+        Self { views: point.views.len(), rms_px: point.rms_px, x: point.position.x, y: point.position.y, index }
     }
 }
-impl PartialEq for Queued {
-    fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
-    }
-}
-impl Eq for Queued {}
-impl PartialOrd for Queued {
+impl Eq for Rank {}
+impl PartialOrd for Rank {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }
 }
-impl Ord for Queued {
+impl Ord for Rank {
     fn cmp(&self, other: &Self) -> Ordering {
-        let (a, b) = (self.key(), other.key());
-        a.0.cmp(&b.0)
-            .then(a.1.total_cmp(&b.1))
-            // Deterministic tie-break on the position, not on the order the hypotheses were found.
-            .then(self.0.position.x.total_cmp(&other.0.position.x))
-            .then(self.0.position.y.total_cmp(&other.0.position.y))
+        self.views
+            .cmp(&other.views)
+            .then(other.rms_px.total_cmp(&self.rms_px))
+            .then(self.x.total_cmp(&other.x))
+            .then(self.y.total_cmp(&other.y))
+            .then(other.index.cmp(&self.index))
     }
 }
 
@@ -474,11 +475,17 @@ pub fn reconstruct_free(
                     if index.is_claimed(ib) || epipolar_distance(f, xa, undistorted.point(ib)) > config.epipolar_tolerance_px {
                         continue;
                     }
+                    let xb = undistorted.point(ib);
+                    // The linear solution is close enough to look for support; the full solve
+                    // comes once all views are known.
+                    let Some(pair) = triangulate_linear(cameras, &[(a, xa), (b, xb)]) else { continue };
+                    if residual_px(&cameras[a], pair, xa) > config.max_residual_px || residual_px(&cameras[b], pair, xb) > config.max_residual_px {
+                        continue;
+                    }
                     let mut views = ViewList::default();
                     views.push(a, ia);
                     views.push(b, ib);
-                    let Some(pair) = solve_robust(cameras, undistorted, &mut views, config) else { continue };
-                    collect_support(cameras, undistorted, index, pair.position, &mut views, config);
+                    collect_support(cameras, undistorted, index, pair, &mut views, config);
                     if let Some(point) = solve_robust(cameras, undistorted, &mut views, config) {
                         hypotheses.push(point);
                     }
@@ -499,19 +506,24 @@ pub fn accept_best_first(
     candidates: impl IntoIterator<Item = Point3>,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
-    let mut heap: BinaryHeap<Queued> = candidates.into_iter().map(Queued).collect();
-    let mut accepted = Vec::new();
-    while let Some(Queued(mut point)) = heap.pop() {
+    // The heap holds small keys; the points stay in place.
+    let mut points: Vec<Point3> = candidates.into_iter().collect();
+    let mut heap: BinaryHeap<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
+    let mut accepted = Vec::with_capacity(points.len());
+    while let Some(rank) = heap.pop() {
+        let mut point = points[rank.index];
         let before = point.views.len();
         point.views.retain(|_, i| !index.is_claimed(i));
         if point.views.len() == before {
             index.claim_views(&point.views);
             accepted.push(point);
         } else if point.views.len() >= 2 {
+            // Lost a centroid to a better point: re-solve with what is left and compete again.
             let seed = point.seed;
             if let Some(mut resolved) = solve_robust(cameras, undistorted, &mut point.views, config) {
                 resolved.seed = seed;
-                heap.push(Queued(resolved));
+                points[rank.index] = resolved;
+                heap.push(Rank::of(&resolved, rank.index));
             }
         }
     }
