@@ -110,8 +110,8 @@ fn label_track_confirm_undo_scrub_and_export() {
     h.run();
     h.get_by_label(&format!("Frame {}: 13/13 identified, all trinocular", common::FRAMES - 1));
 
-    // Export BVH and CSV through the File menu.
-    for (item, file) in [("Export BVH…", "motion.bvh"), ("Export CSV…", "markers.csv")] {
+    // Export C3D, BVH and CSV through the File menu.
+    for (item, file) in [("Export C3D…", "markers.c3d"), ("Export BVH…", "motion.bvh"), ("Export CSV…", "markers.csv")] {
         h.get_by_label("File").click();
         h.run();
         h.get_by_label(item).click();
@@ -121,6 +121,12 @@ fn label_track_confirm_undo_scrub_and_export() {
     let bvh = std::fs::read_to_string(exports.path().join("motion.bvh")).unwrap();
     assert!(bvh.contains(&format!("Frames: {}\n", common::FRAMES)));
     assert_eq!(bvh.matches("JOINT").count(), 13, "one BVH joint per body joint");
+    let c3d = skelcap::engine::c3d::C3dPoints::read(&exports.path().join("markers.c3d")).unwrap();
+    assert_eq!((c3d.labels.len(), c3d.frame_count, c3d.frame_rate), (13, common::FRAMES, 120.0));
+    let truth = common::truth(60);
+    let wrist = c3d.labels.iter().position(|l| l == common::BINOCULAR_MARKER).unwrap();
+    let error = (c3d.positions[60 * 13 + wrist] - truth[5]).length();
+    assert!(error < 1.0, "the exported wrist at frame 60 is {error} mm from the truth");
     let csv = std::fs::read_to_string(exports.path().join("markers.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + common::FRAMES * common::JOINTS.len(), "every marker in every frame");
 }
@@ -146,4 +152,34 @@ fn a_labelled_take_tracks_at_once_and_a_broken_take_is_a_message() {
     h.get_by_label_contains("cannot open the take: ");
     // The take that was open stays open.
     h.get_by_label("Frame 0: 13/13 identified, binocular");
+}
+
+#[test]
+fn the_demo_opens_tracked_with_markers_skeleton_and_body() {
+    let root = tempfile::tempdir().unwrap();
+    let (take, segments) = skelcap::gui::demo::demo_take(root.path()).unwrap();
+    let exports = tempfile::tempdir().unwrap();
+    let (take_dir, dir) = (take.clone(), exports.path().to_path_buf());
+    let mut h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(take_dir),
+                body_segments: segments,
+                model_markers: Vec::new(),
+                dialogs: Box::new(FolderDialogs { dir }),
+                autostart_tracking: true,
+            },
+        )
+    });
+    h.state_mut().wait_for_job();
+    h.run();
+    let session = h.state().session().unwrap();
+    let run = session.run.as_ref().unwrap();
+    assert_eq!(run.trajectories.marker_count(), 41);
+    let body = session.body.as_ref().unwrap();
+    assert!(body.bones.len() >= 12 && body.head.is_some(), "{} bones", body.bones.len());
+    let identified = run.stats[0].identified;
+    assert!(identified >= 38, "only {identified} of 41 demo markers identified in frame 0");
+    h.get_by_label_contains(&format!("Frame 0: {identified}/41 identified"));
 }

@@ -768,7 +768,9 @@ impl SkelcapApp {
                 Some(body) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
                 None => Err("no body to export: this take has no marker set segments".into()),
             },
-            _ => Err("C3D export: not available in this build yet (the C3D writer lands with the engine's c3d module)".into()),
+            _ => crate::engine::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
+                .to_bytes()
+                .map_err(|e| format!("C3D export: {e}")),
         };
         let bytes = match bytes {
             Ok(b) => b,

@@ -11,6 +11,7 @@ pub mod body;
 pub mod camera_views;
 pub mod commands;
 pub mod confirm_binocular_dialog;
+pub mod demo;
 pub mod export;
 pub mod files;
 pub mod jobs;
@@ -24,8 +25,17 @@ use std::path::PathBuf;
 
 pub use app::{SkelcapApp, StartOptions};
 
-/// Open the application window on `take_dir` (or on nothing) and run until it is closed.
+/// Open the application window on `take_dir` (None: the bundled demo) and run until it is closed.
 pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
+    // The CMU 41-marker set's body for any take whose markers it names (else the labels' joints).
+    let set_segments = crate::engine::simulate::MarkerSet::cmu41().map(|set| demo::segments_of(&set)).unwrap_or_default();
+    let (take_dir, body_segments) = match take_dir {
+        Some(dir) => (Some(dir), set_segments),
+        None => {
+            let (dir, segments) = demo::demo_take(&demo::default_demo_root())?;
+            (Some(dir), segments)
+        }
+    };
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default().with_title("skelcap").with_inner_size([1500.0, 950.0]),
         // The viewport's composite pass assumes egui's pass is single-sampled; the 3-D view
@@ -42,7 +52,7 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 cc,
                 StartOptions {
                     take_dir,
-                    body_segments: Vec::new(),
+                    body_segments,
                     model_markers: Vec::new(),
                     dialogs: Box::new(files::RfdDialogs),
                     autostart_tracking: true,

@@ -190,11 +190,17 @@ impl Session {
     }
 
     /// Show a job's raw result with the user's verdicts applied.
-    /// With no marker-set segments the body comes from the labels' joints.
+    /// When the marker-set segments name none of the run's markers the body comes from the
+    /// labels' joints.
     pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict], labels: &[Label]) {
-        let segments =
-            if self.body_segments.is_empty() { crate::gui::body::segments_from_labels(labels) } else { self.body_segments.clone() };
-        self.body = (!segments.is_empty()).then(|| BodyModel::new(&segments, &raw.trajectories.marker_names));
+        let names = &raw.trajectories.marker_names;
+        let from_set = BodyModel::new(&self.body_segments, names);
+        self.body = if !from_set.bones.is_empty() {
+            Some(from_set)
+        } else {
+            let segments = crate::gui::body::segments_from_labels(labels);
+            (!segments.is_empty()).then(|| BodyModel::new(&segments, names))
+        };
         self.raw_run = Some(raw);
         self.reapply(verdicts);
     }
