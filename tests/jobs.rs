@@ -1,0 +1,78 @@
+//! Background jobs: a tracking job on the demo take gives the same trajectories as the batch
+//! tracker, a cancelled job stops, and a failing or panicking job becomes a message, not a crash.
+
+use std::sync::Arc;
+
+use skelcap::engine::take::Take;
+use skelcap::engine::tracking::{track_frames, TrackingConfig};
+use skelcap::engine::triangulation::undistort_all;
+use skelcap::gui::jobs::{Job, JobOutcome, Progress, RunningJob, TrackJob};
+
+fn demo_job() -> (TrackJob, Take, tempfile::TempDir) {
+    let root = tempfile::tempdir().unwrap();
+    let (dir, _) = skelcap::gui::demo::demo_take(root.path()).unwrap();
+    let take = Take::load(&dir).unwrap();
+    let job = TrackJob {
+        take: Arc::new(take.clone()),
+        undistorted: Arc::new(undistort_all(&take.cameras, &take.centroids)),
+        labels: take.labels.clone(),
+        config: TrackingConfig::default(),
+    };
+    (job, take, root)
+}
+
+#[test]
+fn tracking_job_matches_the_batch_tracker_and_reports_progress() {
+    let (job, take, _root) = demo_job();
+    let running = RunningJob::start(Box::new(job));
+    let progress = Arc::clone(&running.progress);
+    let JobOutcome::Done(run) = running.wait() else { panic!("the job did not finish") };
+    assert_eq!(progress.fraction(), 1.0);
+    let batch = track_frames(
+        &take.cameras,
+        &take.centroids,
+        &take.labels,
+        0,
+        take.frame_count(),
+        take.manifest.frame_rate,
+        TrackingConfig::default(),
+        &mut |_, _| true,
+    );
+    assert_eq!(run.trajectories, batch.trajectories, "the GUI's job must be the batch command's computation");
+    assert_eq!(run.points.frame_count(), take.frame_count());
+    assert_eq!(run.status.len(), take.frame_count());
+}
+
+struct Panics;
+impl Job for Panics {
+    fn name(&self) -> String {
+        "Panicking".into()
+    }
+    fn run(self: Box<Self>, _progress: &Progress) -> JobOutcome {
+        let v: Vec<u8> = Vec::new();
+        JobOutcome::Done(Box::new(unreachable_with(&v)))
+    }
+}
+
+fn unreachable_with(v: &[u8]) -> skelcap::gui::session::RunResult {
+    panic!("index {} out of range", v.len() + 3)
+}
+
+#[test]
+fn cancel_failure_and_panic_are_outcomes() {
+    let (job, _, _root) = demo_job();
+    let progress = Progress::default();
+    progress.cancel();
+    assert!(matches!(Box::new(job).run(&progress), JobOutcome::Cancelled));
+
+    let (mut job, _, _root2) = demo_job();
+    job.labels.clear();
+    match RunningJob::start(Box::new(job)).wait() {
+        JobOutcome::Failed(m) => assert!(m.starts_with("no first-frame labels"), "{m}"),
+        other => panic!("{other:?}"),
+    }
+    match RunningJob::start(Box::new(Panics)).wait() {
+        JobOutcome::Failed(m) => assert_eq!(m, "internal error: index 3 out of range"),
+        other => panic!("{other:?}"),
+    }
+}
