@@ -183,3 +183,57 @@ fn the_demo_opens_tracked_with_markers_skeleton_and_body() {
     assert!(identified >= 38, "only {identified} of 41 demo markers identified in frame 0");
     h.get_by_label_contains(&format!("Frame 0: {identified}/41 identified"));
 }
+
+#[test]
+fn verdicts_survive_a_rerun_a_save_and_a_reopen_and_are_autosaved() {
+    let take = tempfile::tempdir().unwrap();
+    let exports = tempfile::tempdir().unwrap();
+    common::write_take(take.path(), true);
+    let project = take.path().join("project.skelcap.json");
+    let recovery = take.path().join("project.skelcap.json.recovery");
+    {
+        let (dir, out) = (take.path().to_path_buf(), exports.path().to_path_buf());
+        let mut h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+            SkelcapApp::new(
+                cc,
+                StartOptions {
+                    take_dir: Some(dir),
+                    body_segments: common::segments(),
+                    model_markers: Vec::new(),
+                    dialogs: Box::new(FolderDialogs { dir: out }),
+                    autostart_tracking: true,
+                },
+            )
+        });
+        h.state_mut().wait_for_job();
+        h.run();
+        h.get_by_label("Confirm matches…").click();
+        h.run();
+        h.get_by_label("Reject match").click();
+        h.run();
+        h.get_by_label("Close").click();
+        h.run();
+        assert!(!recovery.exists(), "no autosave before its interval");
+        // The frame loop's clock, 10 minutes on.
+        let later = h.ctx.input(|i| i.time) + 600.0;
+        h.state_mut().autosave(later);
+        assert!(recovery.exists(), "a changed project is autosaved");
+        // Re-running keeps the verdict.
+        h.get_by_label("Run tracking").click();
+        h.run_steps(1);
+        h.state_mut().wait_for_job();
+        h.run();
+        h.get_by_label("Frame 0: 12/13 identified, markers missing");
+        h.get_by_label("File").click();
+        h.run();
+        h.get_by_label_contains("Save project").click();
+        h.run();
+        assert!(project.exists() && !recovery.exists(), "saving writes the project and retires the recovery file");
+    }
+    // Reopening the take reads the project: the verdict holds after the automatic run.
+    let mut h = harness(take.path(), exports.path());
+    h.state_mut().wait_for_job();
+    h.run();
+    assert_eq!(h.state().decisions().verdicts.len(), 1);
+    h.get_by_label("Frame 0: 12/13 identified, markers missing");
+}

@@ -736,7 +736,9 @@ impl SkelcapApp {
         }
     }
 
-    fn autosave(&mut self, now: f64) {
+    /// Write the recovery file when the project changed and the interval has passed (`now` is the
+    /// UI clock, seconds; called every frame).
+    pub fn autosave(&mut self, now: f64) {
         if !self.dirty {
             return;
         }
