@@ -129,6 +129,15 @@ fn label_track_confirm_undo_scrub_and_export() {
     assert!(error < 1.0, "the exported wrist at frame 60 is {error} mm from the truth");
     let csv = std::fs::read_to_string(exports.path().join("markers.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + common::FRAMES * common::JOINTS.len(), "every marker in every frame");
+
+    // The exported C3D opens on its own: markers and body, no cameras.
+    h.state_mut().open_c3d(&exports.path().join("markers.c3d"));
+    h.run();
+    h.get_by_label("Step forward").click();
+    h.run();
+    h.get_by_label("Frame 1: 13/13 present (imported C3D)");
+    h.get_by_label_contains("No camera views: this take has no cameras");
+    assert!(h.state().session().unwrap().body.as_ref().is_some_and(|b| b.bones.len() == 9 && b.head.is_some()));
 }
 
 #[test]

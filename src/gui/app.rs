@@ -89,6 +89,8 @@ pub fn ident_colour(ident: Ident) -> Color32 {
 
 pub const UNLABELED_COLOUR: Color32 = Color32::from_gray(130);
 pub const LABELLED_COLOUR: Color32 = Color32::from_rgb(250, 250, 250);
+/// Points read from a C3D file (their source is unknown).
+pub const IMPORTED_COLOUR: Color32 = Color32::from_rgb(230, 200, 255);
 
 /// The markers of one frame as drawn, with what each one is.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -230,6 +232,28 @@ impl SkelcapApp {
         }
     }
 
+    /// Open a C3D file on its own: its labeled points, no cameras (view, scrub and export only).
+    pub fn open_c3d(&mut self, path: &Path) {
+        let points = match crate::engine::c3d::C3dPoints::read(path) {
+            Ok(points) => points,
+            Err(e) => return self.error(format!("cannot open the C3D: {e}")),
+        };
+        let session = crate::gui::session::session_from_c3d(path, &points, self.body_segments.clone());
+        self.info(format!("Opened {}: {} markers, {} frames at {} Hz", path.display(), points.labels.len(), points.frame_count, points.frame_rate));
+        self.session = Some(session);
+        // A C3D is not a take: no project file beside it, no decisions.
+        self.project_path = None;
+        self.decisions = Decisions::default();
+        self.history = History::default();
+        self.playback = Playback::default();
+        self.selection = None;
+        self.label_dialog = None;
+        self.binocular_dialog = None;
+        self.labels_stale = false;
+        self.dirty = false;
+        self.frame_all_pending = true;
+    }
+
     fn start_tracking(&mut self) {
         let Some(session) = &self.session else { return self.error("open a take first") };
         if self.job.is_some() {
@@ -320,6 +344,7 @@ impl SkelcapApp {
                 for (m, sample) in run.trajectories.frame(f).iter().enumerate() {
                     let Some(s) = sample else { continue };
                     let colour = match self.colour_by {
+                        _ if run.imported => IMPORTED_COLOUR,
                         ColourBy::Source => source_colour(s.source),
                         ColourBy::Ident => ident_colour(s.ident),
                     };
@@ -398,6 +423,9 @@ impl SkelcapApp {
         let f = self.playback.frame;
         let Some(session) = &self.session else { return "No take open".into() };
         match &session.run {
+            Some(run) if run.imported && f < run.stats.len() => {
+                format!("Frame {f}: {}/{} present (imported C3D)", run.stats[f].identified, run.trajectories.marker_count())
+            }
             Some(run) if f < run.stats.len() => {
                 let status = run.status.get(f).copied().unwrap_or(FrameStatus::Missing);
                 format!(
@@ -431,7 +459,11 @@ impl SkelcapApp {
                     self.open_take(&dir);
                 }
             }
-            Command::OpenC3d => self.error("Open C3D: not available in this build yet (the C3D reader lands with the engine's c3d module)"),
+            Command::OpenC3d => {
+                if let Some(path) = self.dialogs.pick_file("Open a C3D file", &["c3d"]) {
+                    self.open_c3d(&path);
+                }
+            }
             Command::OpenProject => {
                 if let Some(path) = self.dialogs.pick_file("Open a skelcap project", &["json"]) {
                     match ProjectFile::load(&path) {
@@ -758,6 +790,9 @@ impl SkelcapApp {
     fn export(&mut self, command: Command) {
         let Some(session) = &self.session else { return self.error("open a take first") };
         let Some(run) = &session.run else { return self.error("nothing to export: run tracking first") };
+        if let (Command::ExportCsv, true) = (command, run.imported) {
+            return self.error("markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH");
+        }
         let mm = session.take.manifest.units.mm_per_unit();
         let (title, default_name, extension) = match command {
             Command::ExportCsv => ("Export markers.csv", "markers.csv", "csv"),

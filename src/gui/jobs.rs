@@ -177,7 +177,7 @@ impl Job for TrackJob {
             config,
         );
         let status = frame_statuses(&trajectories);
-        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status }))
+        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status, imported: false }))
     }
 }
 

@@ -132,6 +132,8 @@ pub struct RunResult {
     pub points: FramePoints,
     pub report: Report,
     pub status: Vec<FrameStatus>,
+    /// Read from a C3D file: positions only, no source, identification or views.
+    pub imported: bool,
 }
 
 impl RunResult {
@@ -185,8 +187,9 @@ impl Session {
         }
     }
 
+    /// Frames of the take, or of the run when it is longer (a C3D opened alone has no centroids).
     pub fn frame_count(&self) -> usize {
-        self.take.frame_count()
+        self.take.frame_count().max(self.run.as_ref().map_or(0, |r| r.trajectories.frame_count()))
     }
 
     /// Show a job's raw result with the user's verdicts applied.
@@ -244,4 +247,54 @@ impl Session {
         }
         (0..claimed.len()).filter(|&i| !claimed[i]).collect()
     }
+}
+
+/// A C3D file as a session: no cameras or centroids, its points as an imported run.
+pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3dPoints, body_segments: Vec<SegmentSpec>) -> Session {
+    use crate::engine::take::{TakeManifest, Units};
+    use crate::engine::trajectories::MarkerSample;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "c3d".into());
+    let manifest = TakeManifest {
+        name: name.clone(),
+        frame_rate: points.frame_rate,
+        units: Units::Millimetres,
+        marker_count: points.labels.len(),
+        calibration: String::new(),
+        centroids: String::new(),
+        labels: None,
+    };
+    let take = Take {
+        dir: path.parent().map(|p| p.to_path_buf()).unwrap_or_default(),
+        manifest,
+        cameras: Vec::new(),
+        centroids: Centroids::with_capacity(0, 0),
+        labels: Vec::new(),
+        warnings: Vec::new(),
+    };
+    let mut trajectories = Trajectories::new(points.labels.clone(), 0, points.frame_count, points.frame_rate);
+    let mut stats = Vec::with_capacity(points.frame_count);
+    for f in 0..points.frame_count {
+        let mut s = FrameStats { frame: f, ..Default::default() };
+        for m in 0..points.labels.len() {
+            if let Some(p) = points.position(f, m) {
+                // Source and identification are unknown for imported points; the views show
+                // them as imported, and markers.csv export is refused.
+                trajectories.set(f, m, Some(MarkerSample { position: p, source: Source::Trinocular, ident: Ident::Label, views: 0 }));
+                s.identified += 1;
+            }
+        }
+        stats.push(s);
+    }
+    let report = Report::new("import", &name, 0, points.frame_rate, points.labels.clone(), 0.0, stats.clone(), Vec::new(), Vec::new(), serde_json::Value::Null);
+    let mut points_store = FramePoints::default();
+    for _ in 0..points.frame_count {
+        points_store.push_frame(&[]);
+    }
+    let status = (0..points.frame_count)
+        .map(|f| if trajectories.frame(f).iter().all(Option::is_some) { FrameStatus::Trinocular } else { FrameStatus::Missing })
+        .collect();
+    let run = RunResult { trajectories, stats, decisions: Vec::new(), points: points_store, report, status, imported: true };
+    let mut session = Session::new(take, body_segments);
+    session.set_run(run, &[], &[]);
+    session
 }
