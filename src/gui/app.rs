@@ -556,10 +556,26 @@ impl SkelcapApp {
         self.label_dialog = Some(LabelMarkersDialog::new(queue));
     }
 
+    /// Whether the subject model's markers are the labels (a capture take whose marker names the
+    /// model knows, or an unlabeled take with as many markers as the model) rather than joints.
+    fn model_applies(&self) -> bool {
+        let Some(session) = &self.session else { return false };
+        let labels = &self.decisions.labels;
+        !self.model_markers.is_empty()
+            && if labels.is_empty() {
+                session.take.manifest.marker_count == self.model_markers.len()
+            } else {
+                labels.iter().all(|l| self.model_markers.iter().any(|m| m.marker == l.marker))
+            }
+    }
+
     fn available_choices(&self) -> Vec<LabelChoice> {
+        if !self.model_applies() {
+            return label_choices(&[]);
+        }
         label_choices(&self.model_markers)
             .into_iter()
-            .filter(|c| self.model_markers.is_empty() || !self.decisions.labels.iter().any(|l| l.marker == c.marker))
+            .filter(|c| !self.decisions.labels.iter().any(|l| l.marker == c.marker))
             .collect()
     }
 
@@ -571,7 +587,7 @@ impl SkelcapApp {
         let reference = session.take.labels.iter().filter(|l| (l.position.as_vec3() - p.position).length() < 45.0);
         reference
             .min_by(|a, b| (a.position.as_vec3() - p.position).length().total_cmp(&(b.position.as_vec3() - p.position).length()))
-            .and_then(|l| choices.iter().position(|c| c.marker == l.marker || (c.joint == l.joint && self.model_markers.is_empty())))
+            .and_then(|l| choices.iter().position(|c| c.marker == l.marker || c.joint == l.joint))
             .unwrap_or(0)
     }
 
@@ -904,7 +920,8 @@ impl SkelcapApp {
             if ui.button(Command::NextReview.label()).clicked() {
                 self.pending.push(Command::NextReview);
             }
-            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| plots_ui(ui, run));
+            let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
+            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| plots_ui(ui, run, curves));
         }
         ui.separator();
         egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
@@ -1035,8 +1052,9 @@ fn unique_marker_name(choice: &LabelChoice, labels: &[LabelDecision]) -> String 
     (2..).map(|k| format!("{}_{k}", choice.marker)).find(|n| !labels.iter().any(|l| &l.marker == n)).unwrap_or_default()
 }
 
-/// Identification counts per step, and the identified percentage of each run (egui_plot).
-fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult) {
+/// Identification counts per step, and the identified percentage of each command's latest run
+/// (the baseline against the skeleton-based capture, the paper's Figures 4-5) (egui_plot).
+fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult, curves: &[(String, Vec<f64>)]) {
     use egui_plot::{Legend, Line, Plot, PlotPoints};
     let series = |f: &dyn Fn(&crate::engine::tracking::FrameStats) -> usize| -> PlotPoints {
         run.stats.iter().enumerate().map(|(i, s)| [i as f64, f(s) as f64]).collect()
@@ -1051,7 +1069,10 @@ fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult) {
     });
     ui.label("Markers identified, % (baseline vs skeleton)");
     Plot::new("survival").height(140.0).legend(Legend::default()).include_y(0.0).include_y(100.0).show(ui, |plot| {
-        let points: PlotPoints = run.report.identified_percent.iter().enumerate().map(|(i, p)| [i as f64, *p]).collect();
-        plot.line(Line::new(format!("{} (baseline)", run.report.command), points));
+        for (command, curve) in curves {
+            let name = if command == "track" { "track (baseline)".to_string() } else { command.clone() };
+            let points: PlotPoints = curve.iter().enumerate().map(|(i, p)| [i as f64, *p]).collect();
+            plot.line(Line::new(name, points));
+        }
     });
 }

@@ -27,8 +27,15 @@ pub use app::{SkelcapApp, StartOptions};
 
 /// Open the application window on `take_dir` (None: the bundled demo) and run until it is closed.
 pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
-    // The CMU 41-marker set's body for any take whose markers it names (else the labels' joints).
-    let set_segments = crate::engine::simulate::MarkerSet::cmu41().map(|set| demo::segments_of(&set)).unwrap_or_default();
+    // The CMU 41-marker set: its body for any take whose markers it names (else the labels'
+    // joints), and its markers as the labelling dialog's model.
+    let set = crate::engine::simulate::MarkerSet::cmu41().ok();
+    let set_segments = set.as_ref().map(demo::segments_of).unwrap_or_default();
+    let model_markers: Vec<label_markers_dialog::LabelChoice> = set
+        .iter()
+        .flat_map(|s| &s.markers)
+        .map(|m| label_markers_dialog::LabelChoice { marker: m.marker.clone(), joint: m.joint.clone() })
+        .collect();
     let (take_dir, body_segments) = match take_dir {
         Some(dir) => (Some(dir), set_segments),
         None => {
@@ -53,7 +60,7 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
                 StartOptions {
                     take_dir,
                     body_segments,
-                    model_markers: Vec::new(),
+                    model_markers,
                     dialogs: Box::new(files::RfdDialogs),
                     autostart_tracking: true,
                 },

@@ -159,6 +159,9 @@ pub struct Session {
     pub raw_run: Option<RunResult>,
     /// What the views show: `raw_run` with the verdicts applied.
     pub run: Option<RunResult>,
+    /// The identified-percentage curve of the latest run of each command (`track` is the
+    /// baseline; `capture` will add the skeleton's), for the comparison plot.
+    pub curves: Vec<(String, Vec<f64>)>,
     pub tracking: TrackingConfig,
 }
 
@@ -183,6 +186,7 @@ impl Session {
             body: None,
             raw_run: None,
             run: None,
+            curves: Vec::new(),
             tracking,
         }
     }
@@ -220,6 +224,12 @@ impl Session {
             .iter()
             .map(|s| 100.0 * s.identified as f64 / run.trajectories.marker_count().max(1) as f64)
             .collect();
+        let command = run.report.command.clone();
+        let curve = run.report.identified_percent.clone();
+        match self.curves.iter_mut().find(|(c, _)| *c == command) {
+            Some(slot) => slot.1 = curve,
+            None => self.curves.push((command, curve)),
+        }
         self.run = Some(run);
     }
 
