@@ -246,3 +246,41 @@ fn verdicts_survive_a_rerun_a_save_and_a_reopen_and_are_autosaved() {
     assert_eq!(h.state().decisions().verdicts.len(), 1);
     h.get_by_label("Frame 0: 12/13 identified, markers missing");
 }
+
+#[test]
+fn labelling_dialog_is_keyboard_driven() {
+    use skelcap::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelMarkersDialog};
+    let choices = label_choices(&[]);
+    let state = (LabelMarkersDialog::new(vec![7, 9]), Vec::<LabelAction>::new());
+    let mut h = Harness::new_ui_state(
+        move |ui, state: &mut (LabelMarkersDialog, Vec<LabelAction>)| {
+            if let Some(action) = label_markers_dialog(ui.ctx(), &mut state.0, &choices, "at (0, 0, 1000) mm") {
+                if matches!(action, LabelAction::Accept { .. } | LabelAction::Skip) {
+                    state.0.advance();
+                }
+                state.1.push(action);
+            }
+        },
+        state,
+    );
+    h.run();
+    h.get_by_label("Point 1 of 2");
+    // Type to filter, move down one, accept: the second left-side joint.
+    h.event(egui::Event::Text("l_".into()));
+    h.run();
+    h.key_press(egui::Key::ArrowDown);
+    h.run();
+    h.key_press(egui::Key::Enter);
+    h.run();
+    // Tab skips the second point.
+    h.get_by_label("Point 2 of 2");
+    h.key_press(egui::Key::Tab);
+    h.run();
+    let actions = &h.state().1;
+    assert_eq!(actions.len(), 2, "{actions:?}");
+    match &actions[0] {
+        LabelAction::Accept { point, choice } => assert_eq!((*point, choice.joint.as_str()), (7, "l_knee")),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(actions[1], LabelAction::Skip);
+}
