@@ -8,14 +8,19 @@
 
 pub mod assignment;
 pub mod c3d;
+pub mod calibration;
 pub mod calibration_file;
 pub mod camera;
 pub mod centroids;
 pub mod evaluate;
+pub mod fitting;
+pub mod kinematics;
+pub mod joint_localisation;
 pub mod labels;
 pub mod output_dir;
 pub mod report;
 pub mod simulate;
+pub mod skeleton;
 pub mod take;
 pub mod tracking;
 pub mod trajectories;

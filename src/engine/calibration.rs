@@ -1,0 +1,357 @@
+//! Subject calibration from a gym take: skeleton initialisation and global fitting (§3.1.3-3.1.4,
+//! with the rigid marker offsets of §4.3.5).
+//!
+//! In: labeled gym trajectories (mm), each marker's label joint, the generic skeleton template and
+//! its anthropometric table. Out: a [`Calibration`]: the skeleton scaled to the performer, the
+//! marker model (per marker: its joint sphere radius, and its rigid offset in the segment that
+//! carries it, with their spreads), and the fitted posture of every frame.
+//!
+//! Steps, as in the paper:
+//! 1. **Joint localisation** (§3.1.2, [`locate_joints`]): the 13 key joints per frame.
+//! 2. **Skeleton initialisation** (§3.1.3): median distances between located joints give the limb
+//!    lengths; the anthropometric table gives the rest ([`Skeleton::scaled`]). The ten active
+//!    joints are fitted to the located centres frame by frame, each frame warm-started from the
+//!    previous one.
+//! 3. **Global fitting** (§3.1.4): initial marker-to-joint distances are the medians over those
+//!    postures; every frame is refitted to the markers (spheres) and the located centres, with all
+//!    joints active, the spine regulariser and joint limits; the final marker model is the median of
+//!    the fitted distances. Beyond the paper, each marker's offset in the segment carrying it (its
+//!    joint's segment or the parent's, whichever holds it more rigidly) is the median of its
+//!    positions in that segment's frame.
+
+use glam::DVec3;
+
+use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
+use crate::engine::joint_localisation::{locate_joints, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
+use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
+use crate::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton, SkeletonError};
+use crate::engine::trajectories::Trajectories;
+
+/// Errors of a calibration.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationError {
+    #[error("marker `{marker}` is labeled with joint `{joint}`, which the skeleton template lacks")]
+    UnknownJoint { marker: String, joint: String },
+    #[error("too few key joints located to scale the skeleton ({located} of 13; need the hips or shoulders and one limb): {detail}")]
+    TooFewJoints { located: usize, detail: String },
+    #[error("no frame has enough located joints to start the fit")]
+    NoStartFrame,
+    #[error(transparent)]
+    Skeleton(#[from] SkeletonError),
+    #[error(transparent)]
+    Fit(#[from] FitError),
+}
+
+/// Settings of the calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationConfig {
+    pub localisation: LocalisationConfig,
+    pub fit: FitConfig,
+    /// Weight of a located joint centre in the global fit, relative to a marker (1): the centres
+    /// hold the bones where spheres alone leave a marker free to slide.
+    pub centre_weight: f64,
+    /// Key joints a frame needs before the initial fit uses it.
+    pub min_joints_per_frame: usize,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self { localisation: LocalisationConfig::default(), fit: FitConfig::default(), centre_weight: 1.0, min_joints_per_frame: 6 }
+    }
+}
+
+/// One marker of the subject's marker model.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MarkerModel {
+    pub name: String,
+    /// The joint whose sphere the marker lives on (the label joint).
+    pub joint: String,
+    /// Median marker-to-joint distance, mm (the paper's marker model).
+    pub sphere_radius_mm: f64,
+    /// Spread (median absolute deviation) of that distance over the take, mm.
+    pub sphere_spread_mm: f64,
+    /// The joint whose segment carries the marker rigidly (the label joint or its parent).
+    pub segment_joint: String,
+    /// Median position in that segment's frame, mm (§4.3.5's rigid offset).
+    pub offset_in_segment_mm: [f64; 3],
+    /// RMS distance of the marker from that offset over the take, mm.
+    pub offset_spread_mm: f64,
+    /// Frames in which the marker was seen and fitted.
+    pub frames: usize,
+}
+
+/// A measured limb.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LimbLength {
+    pub from: String,
+    pub to: String,
+    /// Median over frames, mm.
+    pub length_mm: f64,
+    /// Interquartile range over frames, mm: how well the take determined it.
+    pub spread_mm: f64,
+    pub frames: usize,
+}
+
+/// The result of a calibration.
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    pub skeleton: Skeleton,
+    pub markers: Vec<MarkerModel>,
+    pub limbs: Vec<LimbLength>,
+    pub joint_fits: Vec<JointFit>,
+    /// Fitted posture per frame (None where a frame could not be fitted).
+    pub poses: Vec<Option<Pose>>,
+    /// Per frame, RMS marker residual of the global fit against the final sphere model, mm.
+    pub marker_rms_mm: Vec<Option<f64>>,
+    pub localisation: Localisation,
+}
+
+/// Index of `sacroiliac` in [`KEY_JOINTS`]. Its located "centre" (where pelvis and trunk turn
+/// about each other) is reported, but the fit does not pull the skeleton's sacroiliac onto it: the
+/// lumbar spine bends over several joints, so no single point is fixed in both segments; the
+/// pelvis markers and the hips place the pelvis instead.
+const SPINE_BASE: usize = 0;
+
+/// Limbs measured between located key joints (§3.1.3: "the median distances between them").
+const LIMBS: [(&str, &str); 10] = [
+    ("l_hip", "l_knee"),
+    ("l_knee", "l_talocrural"),
+    ("r_hip", "r_knee"),
+    ("r_knee", "r_talocrural"),
+    ("l_shoulder", "l_elbow"),
+    ("l_elbow", "l_radiocarpal"),
+    ("r_shoulder", "r_elbow"),
+    ("r_elbow", "r_radiocarpal"),
+    ("l_hip", "r_hip"),
+    ("l_shoulder", "r_shoulder"),
+];
+
+fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let n = values.len();
+    if n % 2 == 1 { values[n / 2] } else { 0.5 * (values[n / 2 - 1] + values[n / 2]) }
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Calibrate a subject from labeled gym trajectories. `marker_joints[m]` is marker m's label joint.
+pub fn calibrate(
+    trajectories: &Trajectories,
+    marker_joints: &[String],
+    template: &Skeleton,
+    table: &Anthropometry,
+    config: &CalibrationConfig,
+    progress: &mut dyn FnMut(&str, usize, usize) -> bool,
+) -> Result<Calibration, CalibrationError> {
+    let frames = trajectories.frame_count();
+    let marker_joint_index: Vec<usize> = marker_joints
+        .iter()
+        .enumerate()
+        .map(|(m, j)| {
+            template.joint_index(j).ok_or_else(|| CalibrationError::UnknownJoint { marker: trajectories.marker_names[m].clone(), joint: j.clone() })
+        })
+        .collect::<Result<_, _>>()?;
+
+    // §3.1.2
+    progress("locating joints", 0, frames);
+    let localisation = locate_joints(trajectories, marker_joints, &config.localisation);
+    let key_index = |name: &str| KEY_JOINTS.iter().position(|k| *k == name).expect("key joint");
+
+    // §3.1.3: limb lengths and the scaled skeleton.
+    let mut limbs = Vec::new();
+    for (from, to) in LIMBS {
+        let (a, b) = (key_index(from), key_index(to));
+        let mut lengths: Vec<f64> = localisation
+            .centres
+            .iter()
+            .filter_map(|c| match (c[a], c[b]) {
+                (Some(p), Some(q)) => Some((p - q).length()),
+                _ => None,
+            })
+            .collect();
+        if lengths.len() < config.localisation.min_fit_frames {
+            continue;
+        }
+        let length_mm = median(&mut lengths);
+        let spread_mm = quantile(&lengths, 0.75) - quantile(&lengths, 0.25);
+        limbs.push(LimbLength { from: from.into(), to: to.into(), length_mm, spread_mm, frames: lengths.len() });
+    }
+    let located = localisation.fits.iter().filter(|f| f.method != "not_located").count();
+    if limbs.is_empty() {
+        let detail = localisation
+            .fits
+            .iter()
+            .filter_map(|f| f.problem.as_ref().map(|p| format!("{}: {p}", f.joint)))
+            .collect::<Vec<_>>()
+            .join("; ");
+        return Err(CalibrationError::TooFewJoints { located, detail });
+    }
+    let measured: Vec<SegmentLength> =
+        limbs.iter().map(|l| SegmentLength { from: l.from.clone(), to: l.to.clone(), length_mm: l.length_mm }).collect();
+    let skeleton = template.scaled(table, &measured, None)?;
+    let key_joint_in_skeleton: Vec<usize> = KEY_JOINTS.iter().map(|k| skeleton.require_joint(k)).collect::<Result<_, _>>()?;
+
+    // Initial fit: the ten active joints to the located centres, warm-started frame to frame.
+    let mut initial_fitter = Fitter::new(&skeleton, &skeleton.initial_fit_mask())?;
+    let mut initial: Vec<Option<Pose>> = vec![None; frames];
+    let mut pose = Pose::rest(&skeleton);
+    let mut started = false;
+    let mut targets: Vec<Target> = Vec::new();
+    for f in 0..frames {
+        if f % 64 == 0 && !progress("fitting the skeleton to the joints", f, frames) {
+            break;
+        }
+        targets.clear();
+        for (k, centre) in localisation.centres[f].iter().enumerate() {
+            if let (Some(c), true) = (centre, k != SPINE_BASE) {
+                targets.push(Target::joint(key_joint_in_skeleton[k], *c));
+            }
+        }
+        if targets.len() < config.min_joints_per_frame {
+            continue;
+        }
+        if !started {
+            pose.root_translation = targets.iter().map(|t| t.position).sum::<DVec3>() / targets.len() as f64;
+            initial_fitter.fit_cold(&targets, &mut pose, &config.fit)?;
+            started = true;
+        } else {
+            initial_fitter.fit(&targets, &mut pose, &config.fit)?;
+        }
+        initial[f] = Some(pose.clone());
+    }
+    if !started {
+        return Err(CalibrationError::NoStartFrame);
+    }
+
+    // §3.1.4: initial marker model (median distances to the label joints), then the global fit.
+    let mut frames_fk = JointFrames::default();
+    let sphere_radius = |poses: &[Option<Pose>], frames_fk: &mut JointFrames| -> Vec<(f64, f64, usize)> {
+        let mut distances: Vec<Vec<f64>> = vec![Vec::new(); marker_joint_index.len()];
+        for (f, pose) in poses.iter().enumerate() {
+            let Some(pose) = pose else { continue };
+            if forward_kinematics_into(&skeleton, pose, frames_fk).is_err() {
+                continue;
+            }
+            for (m, &j) in marker_joint_index.iter().enumerate() {
+                if let Some(s) = trajectories.get(f, m) {
+                    distances[m].push((s.position - frames_fk.positions[j]).length());
+                }
+            }
+        }
+        distances
+            .into_iter()
+            .map(|mut d| {
+                let n = d.len();
+                let med = median(&mut d);
+                let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+                (med, median(&mut dev), n)
+            })
+            .collect()
+    };
+    let initial_radii = sphere_radius(&initial, &mut frames_fk);
+    let mut global_fitter = Fitter::new(&skeleton, &skeleton.full_mask())?;
+    let mut poses: Vec<Option<Pose>> = vec![None; frames];
+    let mut last: Option<Pose> = None;
+    for f in 0..frames {
+        if f % 64 == 0 && !progress("fitting the skeleton to the markers", f, frames) {
+            break;
+        }
+        let start = match (&initial[f], &last) {
+            (_, Some(previous)) => previous.clone(),
+            (Some(initial_pose), None) => initial_pose.clone(),
+            (None, None) => continue,
+        };
+        targets.clear();
+        for (m, &j) in marker_joint_index.iter().enumerate() {
+            let (radius, _, count) = initial_radii[m];
+            if let (Some(s), true) = (trajectories.get(f, m), count > 0 && radius.is_finite()) {
+                targets.push(Target::sphere(j, radius, s.position));
+            }
+        }
+        for (k, centre) in localisation.centres[f].iter().enumerate() {
+            if let (Some(c), true) = (centre, k != SPINE_BASE) {
+                let mut t = Target::joint(key_joint_in_skeleton[k], *c);
+                t.weight = config.centre_weight;
+                targets.push(t);
+            }
+        }
+        if targets.len() < config.min_joints_per_frame {
+            continue;
+        }
+        let mut pose = start;
+        global_fitter.fit(&targets, &mut pose, &config.fit)?;
+        poses[f] = Some(pose.clone());
+        last = Some(pose);
+    }
+    progress("building the marker model", frames, frames);
+
+    // Final marker model: medians of the fitted distances, and rigid offsets.
+    let final_radii = sphere_radius(&poses, &mut frames_fk);
+    let mut offsets_own: Vec<Vec<DVec3>> = vec![Vec::new(); marker_joint_index.len()];
+    let mut offsets_parent: Vec<Vec<DVec3>> = vec![Vec::new(); marker_joint_index.len()];
+    let mut marker_rms_mm = vec![None; frames];
+    for (f, pose) in poses.iter().enumerate() {
+        let Some(pose) = pose else { continue };
+        if forward_kinematics_into(&skeleton, pose, &mut frames_fk).is_err() {
+            continue;
+        }
+        let (mut sq, mut n) = (0.0, 0usize);
+        for (m, &j) in marker_joint_index.iter().enumerate() {
+            let Some(s) = trajectories.get(f, m) else { continue };
+            let to_joint = s.position - frames_fk.positions[j];
+            let e = to_joint.length() - final_radii[m].0;
+            sq += e * e;
+            n += 1;
+            offsets_own[m].push(frames_fk.rotations[j].inverse() * to_joint);
+            if let Some(p) = skeleton.joints()[j].parent {
+                offsets_parent[m].push(frames_fk.rotations[p].inverse() * (s.position - frames_fk.positions[p]));
+            }
+        }
+        if n > 0 {
+            marker_rms_mm[f] = Some((sq / n as f64).sqrt());
+        }
+    }
+    let robust_offset = |samples: &[DVec3]| -> (DVec3, f64) {
+        if samples.is_empty() {
+            return (DVec3::ZERO, f64::INFINITY);
+        }
+        let mut xs: Vec<f64> = samples.iter().map(|p| p.x).collect();
+        let mut ys: Vec<f64> = samples.iter().map(|p| p.y).collect();
+        let mut zs: Vec<f64> = samples.iter().map(|p| p.z).collect();
+        let centre = DVec3::new(median(&mut xs), median(&mut ys), median(&mut zs));
+        let rms = (samples.iter().map(|p| (*p - centre).length_squared()).sum::<f64>() / samples.len() as f64).sqrt();
+        (centre, rms)
+    };
+    let markers = marker_joint_index
+        .iter()
+        .enumerate()
+        .map(|(m, &j)| {
+            let (own, own_spread) = robust_offset(&offsets_own[m]);
+            let (parent, parent_spread) = robust_offset(&offsets_parent[m]);
+            let parent_joint = skeleton.joints()[j].parent;
+            let (segment_joint, offset, spread) = match parent_joint {
+                Some(p) if parent_spread < own_spread => (p, parent, parent_spread),
+                _ => (j, own, own_spread),
+            };
+            MarkerModel {
+                name: trajectories.marker_names[m].clone(),
+                joint: marker_joints[m].clone(),
+                sphere_radius_mm: final_radii[m].0,
+                sphere_spread_mm: final_radii[m].1,
+                segment_joint: skeleton.joints()[segment_joint].name.clone(),
+                offset_in_segment_mm: offset.to_array(),
+                offset_spread_mm: spread,
+                frames: final_radii[m].2,
+            }
+        })
+        .collect();
+    Ok(Calibration { skeleton, markers, limbs, joint_fits: localisation.fits.clone(), poses, marker_rms_mm, localisation })
+}
