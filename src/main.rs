@@ -21,9 +21,11 @@ enum Command {
         /// The take folder (take.toml, calibration.toml, centroids.csv).
         take_dir: std::path::PathBuf,
     },
+    /// Calibrate a subject (skeleton and marker model) from a gym take (§3.1).
+    Calibrate(commands::calibrate::CalibrateArgs),
     /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
     Track(commands::track::TrackArgs),
-    /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file).
+    /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file) or a subject skeleton and a routine.
     Simulate(commands::simulate::SimulateArgs),
     /// Score an output folder against a simulated take's ground truth.
     Evaluate(commands::evaluate::EvaluateArgs),
@@ -47,6 +49,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         None => skelcap::gui::run(None),
         Some(Command::Open { take_dir }) => skelcap::gui::run(Some(take_dir)),
+        Some(Command::Calibrate(args)) => commands::calibrate::run(&args),
         Some(Command::Track(args)) => commands::track::run(&args),
         Some(Command::Simulate(args)) => commands::simulate::run(&args),
         Some(Command::Evaluate(args)) => commands::evaluate::run(&args),

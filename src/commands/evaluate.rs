@@ -1,6 +1,8 @@
 //! `skelcap evaluate OUT_DIR --truth TRUTH_DIR`: score a command's `markers.csv` against the
-//! ground truth `skelcap simulate` wrote (see [`crate::engine::evaluate`]); prints a summary and
-//! writes `OUT_DIR/evaluation.json`.
+//! ground truth `skelcap simulate` wrote (see [`crate::engine::evaluate`]); for a skeleton's take
+//! also OUT_DIR's `joints.csv` (RMS per joint, key joints) and bone lengths (`subject.json`, else
+//! joints.csv medians) against the true skeleton; prints a summary and writes
+//! `OUT_DIR/evaluation.json`.
 
 use std::path::PathBuf;
 
@@ -9,7 +11,8 @@ use crate::engine::take::FrameRange;
 
 #[derive(Debug, clap::Args)]
 pub struct EvaluateArgs {
-    /// Output folder of a command (holding markers.csv); evaluation.json is written there.
+    /// Output folder of a command (holding markers.csv, and optionally joints.csv and
+    /// subject.json); evaluation.json is written there.
     #[arg(value_name = "OUT_DIR")]
     pub out_dir: PathBuf,
     /// Truth folder written by `skelcap simulate --truth`.
@@ -18,6 +21,10 @@ pub struct EvaluateArgs {
     /// Score only frames A (inclusive) to B (exclusive) of the take.
     #[arg(long, value_name = "A..B")]
     pub frames: Option<String>,
+    /// Subject file whose bone lengths are scored against the truth's skeleton (default:
+    /// OUT_DIR/subject.json when it exists; else the median joint distances of OUT_DIR/joints.csv).
+    #[arg(long, value_name = "SUBJECT.json")]
+    pub subject: Option<PathBuf>,
     /// Distance within which a row counts as correct, mm (default 20).
     #[arg(long, value_name = "F")]
     pub tolerance_mm: Option<f64>,
@@ -29,7 +36,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     if let Some(tolerance) = args.tolerance_mm {
         config.tolerance_mm = tolerance;
     }
-    let evaluation = evaluate::evaluate(&args.out_dir, &args.truth, frames, &config)?;
+    let evaluation = evaluate::evaluate_with_subject(&args.out_dir, &args.truth, args.subject.as_deref(), frames, &config)?;
     let path = evaluation.write_json(&args.out_dir)?;
     print!("{}", evaluation.summary());
     println!("wrote {}", path.display());

@@ -2,6 +2,7 @@
 //! engine and write outputs through a staging folder. Errors carry the file and field (anyhow
 //! context); `main` prints them on one line with exit status 2.
 
+pub mod calibrate;
 pub mod evaluate;
 pub mod simulate;
 pub mod track;

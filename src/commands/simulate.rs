@@ -1,28 +1,45 @@
-//! `skelcap simulate`: film real labeled motion (a C3D file) with a virtual camera rig and write a
-//! take folder plus, separately, its ground truth (see [`crate::engine::simulate`]).
+//! `skelcap simulate`: film real labeled motion (a C3D file) or a subject skeleton performing a
+//! routine (`--skeleton FILE.asf --routine gym|fast`) with a virtual camera rig and write a take
+//! folder plus, separately, its ground truth (see [`crate::engine::simulate`]; a skeleton's truth
+//! adds joints.csv, skeleton.json and motion.bvh).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 
+use crate::engine::asf::{subject_from_asf, AsfSkeleton};
 use crate::engine::c3d::C3dPoints;
-use crate::engine::simulate::{self, MarkerSet, Rig, SimulationConfig, SimulationSetup, TakeInfo};
+use crate::engine::simulate::{
+    self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
+};
+use crate::engine::skeleton::Skeleton;
 use crate::engine::take::{FrameRange, Units};
 
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// Labeled motion to film: a C3D file whose marker names the marker set knows (CMU / Vicon 41).
-    #[arg(long, value_name = "FILE")]
-    pub c3d: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "skeleton", conflicts_with = "skeleton")]
+    pub c3d: Option<PathBuf>,
+    /// Instead of a C3D: an Acclaim ASF skeleton (e.g. CMU's 135.asf); the built-in H-Anim
+    /// template scaled to it performs `--routine` with the Vicon 41 markers rigidly attached.
+    #[arg(long, value_name = "ASF_FILE", requires = "routine")]
+    pub skeleton: Option<PathBuf>,
+    /// With --skeleton: gym (the slow calibration sequence, 80.5 s) or fast (karate-speed
+    /// kicks, punches and turns, 6.2 s).
+    #[arg(long, value_name = "gym|fast", requires = "skeleton")]
+    pub routine: Option<String>,
     /// Take folder to write (take.toml, calibration.toml, centroids.csv, labels.csv).
     #[arg(long, value_name = "TAKE_DIR")]
     pub out: PathBuf,
-    /// Folder for the ground truth (markers.csv, centroids.csv, truth.json); not inside the take.
+    /// Folder for the ground truth (markers.csv, centroids.csv, truth.json; with --skeleton also
+    /// joints.csv, skeleton.json and motion.bvh); not inside the take.
     #[arg(long, value_name = "TRUTH_DIR")]
     pub truth: PathBuf,
-    /// Frames of the C3D to film, A (inclusive) to B (exclusive), counting the file's stored frames
-    /// from 0 (whatever its first frame number); the take numbers them from 0 again.
-    #[arg(long, value_name = "A..B")]
+    /// With --c3d: frames of the C3D to film, A..B (A inclusive, B exclusive), counting the file's
+    /// stored frames from 0 (whatever its first frame number); the take numbers them from 0 again.
+    /// With --skeleton: a frame count N, the routine stretched or compressed in time to N frames
+    /// at 120 Hz (default: its natural length).
+    #[arg(long, value_name = "A..B|N")]
     pub frames: Option<String>,
     /// Camera rig: ring8, ring12 or uneven6.
     #[arg(long, value_name = "RIG", default_value = "ring8")]
@@ -42,7 +59,7 @@ pub struct SimulateArgs {
     /// Seed of every random draw; the same seed gives the same take.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
-    /// Take name (default: the C3D file's stem and the rig).
+    /// Take name (default: the C3D or ASF file's stem, the routine and the rig).
     #[arg(long, value_name = "S")]
     pub name: Option<String>,
     /// Unit of the take's lengths: mm or m.
@@ -70,7 +87,6 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         "m" => Units::Metres,
         other => anyhow::bail!("--units: expected mm or m, got `{other}`"),
     };
-    let frames = args.frames.as_deref().map(FrameRange::parse).transpose().map_err(anyhow::Error::msg)?;
     let mut config = SimulationConfig::default();
     if let Some(v) = args.noise_px {
         config.noise_px = v;
@@ -97,22 +113,56 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         None => MarkerSet::cmu41()?,
     };
 
-    let points = C3dPoints::read(&args.c3d)?;
-    let frames = FrameRange::resolve(frames, points.frame_count).map_err(|e| anyhow::anyhow!("{}: {e}", args.c3d.display()))?;
-    let setup = SimulationSetup { rig, frames, seed: args.seed, projection_form: args.projection_form };
-    let started = std::time::Instant::now();
-    let simulation = simulate::simulate(&points, &set, &setup, &config).with_context(|| args.c3d.display().to_string())?;
+    let (input, stem_suffix, started, simulation) = match (&args.c3d, &args.skeleton) {
+        (Some(c3d), _) => {
+            let frames = args.frames.as_deref().map(FrameRange::parse).transpose().map_err(anyhow::Error::msg)?;
+            let points = C3dPoints::read(c3d)?;
+            let frames = FrameRange::resolve(frames, points.frame_count).map_err(|e| anyhow::anyhow!("{}: {e}", c3d.display()))?;
+            let setup = SimulationSetup { rig, frames, seed: args.seed, projection_form: args.projection_form };
+            let started = std::time::Instant::now();
+            let simulation = simulate::simulate(&points, &set, &setup, &config).with_context(|| c3d.display().to_string())?;
+            (c3d, String::new(), started, simulation)
+        }
+        (None, Some(asf_path)) => {
+            let name = args.routine.as_deref().unwrap_or_default();
+            let routine = Routine::parse(name).with_context(|| format!("--routine: unknown routine `{name}` (expected gym or fast)"))?;
+            let frames = match args.frames.as_deref() {
+                None => None,
+                Some(text) => Some(
+                    text.parse::<usize>()
+                        .ok()
+                        .filter(|n| *n >= 2)
+                        .with_context(|| format!("--frames: with --skeleton, expected a frame count of at least 2, got `{text}`"))?,
+                ),
+            };
+            let asf = AsfSkeleton::read(asf_path)?;
+            let template = Skeleton::default_template()?;
+            let subject = subject_from_asf(&template, &asf)?;
+            let markers = subject_markers(&template, &subject, &template.default_rigid_markers()?);
+            let motion = routines::generate(&subject, routine, frames, &RoutineConfig::default())?;
+            let take = SkeletonTake::new(subject, markers, motion, asf_path.display().to_string())?;
+            let frames = FrameRange { start: 0, end: take.frame_count() };
+            let setup = SimulationSetup { rig, frames, seed: args.seed, projection_form: args.projection_form };
+            let started = std::time::Instant::now();
+            let simulation = simulate::simulate_skeleton(&take, &set, &setup, &config).with_context(|| asf_path.display().to_string())?;
+            (asf_path, format!("_{}", routine.as_str()), started, simulation)
+        }
+        (None, None) => anyhow::bail!("give --c3d FILE or --skeleton ASF_FILE --routine gym|fast"),
+    };
     let seconds = started.elapsed().as_secs_f64();
-    let stem = args.c3d.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "take".into());
+    let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "take".into());
     let info = TakeInfo {
-        name: args.name.clone().unwrap_or_else(|| format!("{stem}_{}", rig.as_str())),
+        name: args.name.clone().unwrap_or_else(|| format!("{stem}{stem_suffix}_{}", rig.as_str())),
         units,
-        source: args.c3d.display().to_string(),
+        source: match &simulation.skeleton {
+            Some(truth) => format!("{} ({} routine)", input.display(), truth.routine.as_str()),
+            None => input.display().to_string(),
+        },
     };
     simulation.write(&args.out, &args.truth, &info)?;
 
     for warning in &simulation.warnings {
-        eprintln!("skelcap: warning: {}: {warning}", args.c3d.display());
+        eprintln!("skelcap: warning: {}: {warning}", input.display());
     }
     let total = simulation.total_stats();
     let seen = |n: usize| 100.0 * n as f64 / total.marker_views.max(1) as f64;

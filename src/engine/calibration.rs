@@ -34,8 +34,8 @@ pub enum CalibrationError {
     UnknownJoint { marker: String, joint: String },
     #[error("too few key joints located to scale the skeleton ({located} of 13; need the hips or shoulders and one limb): {detail}")]
     TooFewJoints { located: usize, detail: String },
-    #[error("no frame has enough located joints to start the fit")]
-    NoStartFrame,
+    #[error("no frame has {needed} located key joints to start the fit: {detail}")]
+    NoStartFrame { needed: usize, detail: String },
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
     #[error(transparent)]
@@ -228,7 +228,13 @@ pub fn calibrate(
         initial[f] = Some(pose.clone());
     }
     if !started {
-        return Err(CalibrationError::NoStartFrame);
+        let detail = localisation
+            .fits
+            .iter()
+            .map(|f| format!("{} {}{}", f.joint, f.method, f.problem.as_deref().map(|p| format!(" ({p})")).unwrap_or_default()))
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(CalibrationError::NoStartFrame { needed: config.min_joints_per_frame, detail });
     }
 
     // §3.1.4: initial marker model (median distances to the label joints), then the global fit.

@@ -18,6 +18,15 @@
 //!   frame 50 is one swap;
 //! - **missing**: a truth marker-frame with no row for that marker.
 //!
+//! Joints (when the truth folder has a skeleton's `joints.csv` and `skeleton.json`, written by
+//! `skelcap simulate --skeleton`): when OUT_DIR has `joints.csv` (`frame,joint,x,y,z`, take
+//! units, take frames), the RMS distance of each output joint from the true one over the frames
+//! both have, over all joints and over the 13 key joints ([`KEY_JOINTS`]); and the bone lengths:
+//! from a subject file (given, or OUT_DIR's `subject.json` when it exists: the joint records
+//! `{"name", "bone_length_mm"}` of `skeleton.joints`, as `skelcap calibrate` writes them, or of
+//! `joints` as in skeleton.json), else the median distance between each output joint and its
+//! parent over the scored frames; each against skeleton.json's true length, in % of it.
+//!
 //! Not part of the paper's method; this measures what the paper reports qualitatively (§4: the
 //! share of markers identified, and the errors that remain).
 
@@ -29,6 +38,23 @@ use glam::DVec3;
 use crate::engine::output_dir::{write_atomically, OutputError};
 use crate::engine::take::{read_text, FrameRange, TakeError, Units};
 use crate::engine::trajectories::{Source, Trajectories};
+
+/// The 13 key joints located during calibration (take-format.md, "Joint names").
+pub const KEY_JOINTS: [&str; 13] = [
+    "sacroiliac",
+    "l_shoulder",
+    "r_shoulder",
+    "l_elbow",
+    "r_elbow",
+    "l_radiocarpal",
+    "r_radiocarpal",
+    "l_hip",
+    "r_hip",
+    "l_knee",
+    "r_knee",
+    "l_talocrural",
+    "r_talocrural",
+];
 
 /// Scoring thresholds.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -224,6 +250,13 @@ pub struct Evaluation {
     pub worst_frames: Vec<FrameScore>,
     /// Per frame scored: % of its truth markers labeled correctly (100 for a frame with none).
     pub per_frame_percent_correct: Vec<f64>,
+    /// OUT_DIR's joints.csv against the true joints (when both exist).
+    pub joint_positions: Option<JointPositionScore>,
+    /// Bone lengths against the true skeleton (when the truth has one and OUT_DIR has
+    /// subject.json or joints.csv).
+    pub bone_lengths: Option<BoneLengthScore>,
+    /// What could not be scored, and why.
+    pub warnings: Vec<String>,
 }
 
 /// A row's verdict, for the swap runs.
@@ -236,18 +269,340 @@ enum Verdict {
     Confused(usize),
 }
 
-/// Read `out_dir/markers.csv` and the truth folder, and score frames `frames` (all truth frames
-/// when `None`; the same `A..B` syntax as `--frames`).
+/// Read `out_dir/markers.csv` (and joints.csv, subject.json when there) and the truth folder, and
+/// score frames `frames` (all truth frames when `None`; the same `A..B` syntax as `--frames`).
 pub fn evaluate(
     out_dir: &Path,
     truth_dir: &Path,
     frames: Option<(usize, Option<usize>)>,
     config: &EvaluateConfig,
 ) -> Result<Evaluation, EvaluateError> {
+    evaluate_with_subject(out_dir, truth_dir, None, frames, config)
+}
+
+/// [`evaluate`] with the bone lengths of the subject file `subject` (default: OUT_DIR's
+/// `subject.json` when it exists).
+pub fn evaluate_with_subject(
+    out_dir: &Path,
+    truth_dir: &Path,
+    subject: Option<&Path>,
+    frames: Option<(usize, Option<usize>)>,
+    config: &EvaluateConfig,
+) -> Result<Evaluation, EvaluateError> {
     let truth = Truth::read(truth_dir)?;
     let output = Trajectories::read_csv(&out_dir.join("markers.csv"), truth.units.mm_per_unit(), truth.frame_rate)?;
     let frames = FrameRange::resolve(frames, truth.frame_count).map_err(EvaluateError::Frames)?;
-    score(&output, &truth, frames, config)
+    let mut evaluation = score(&output, &truth, frames, config)?;
+
+    let joints_path = out_dir.join("joints.csv");
+    let default_subject = out_dir.join("subject.json");
+    let subject_path = subject.map(Path::to_path_buf).or_else(|| default_subject.exists().then_some(default_subject));
+    let output_joints = if joints_path.exists() { Some(JointTrack::read_csv(&joints_path, truth.units.mm_per_unit())?) } else { None };
+    let subject_bones = subject_path.as_deref().map(read_bone_lengths).transpose()?;
+    let subject_name = subject_path.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
+    match JointTruth::read(truth_dir, truth.units)? {
+        Some(joint_truth) => {
+            if let Some(output) = &output_joints {
+                evaluation.joint_positions = Some(score_joint_positions(output, &joint_truth, frames));
+            }
+            evaluation.bone_lengths = match (subject_bones, &output_joints) {
+                (Some(bones), _) => Some(score_bone_lengths(&subject_name, &bones, &joint_truth)),
+                (None, Some(output)) => Some(score_bone_lengths("joints.csv", &median_bone_lengths(output, &joint_truth, frames), &joint_truth)),
+                (None, None) => None,
+            };
+        }
+        None if output_joints.is_some() || subject_bones.is_some() => evaluation
+            .warnings
+            .push(format!("{} has no joints.csv (not a skeleton's take): joints and bones not scored", truth_dir.display())),
+        None => {}
+    }
+    Ok(evaluation)
+}
+
+/// Joint centres per frame (an output's or the truth's), mm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTrack {
+    pub joint_names: Vec<String>,
+    pub frame_count: usize,
+    /// `positions[frame * joints + joint]`, NaN where the joint has no row.
+    positions: Vec<DVec3>,
+}
+
+impl JointTrack {
+    /// A track from positions (mm, frame-major, NaN where absent).
+    pub fn new(joint_names: Vec<String>, frame_count: usize, positions: Vec<DVec3>) -> Option<Self> {
+        (positions.len() == joint_names.len() * frame_count).then_some(Self { joint_names, frame_count, positions })
+    }
+
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joint_names.iter().position(|n| n == name)
+    }
+
+    /// Position of joint `joint` in frame `frame`, when it has one.
+    pub fn position(&self, frame: usize, joint: usize) -> Option<DVec3> {
+        let n = self.joint_names.len();
+        (frame < self.frame_count && joint < n).then(|| self.positions[frame * n + joint]).filter(|p| p.is_finite())
+    }
+
+    /// Read a `frame,joint,x,y,z` file (extra columns ignored), converting to mm.
+    pub fn read_csv(path: &Path, mm_per_unit: f64) -> Result<Self, EvaluateError> {
+        let text = read_text(path)?;
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, header)) = lines.next() else {
+            return Err(TakeError::syntax(path, None, "empty file (expected a header frame,joint,x,y,z)").into());
+        };
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let mut columns = [0usize; 5];
+        for (slot, name) in columns.iter_mut().zip(["frame", "joint", "x", "y", "z"]) {
+            *slot = names.iter().position(|n| *n == name).ok_or_else(|| TakeError::field(path, Some(1), name, "column missing"))?;
+        }
+        let mut joint_names: Vec<String> = Vec::new();
+        let mut rows: Vec<(usize, usize, DVec3)> = Vec::new();
+        for (index, line) in lines {
+            let line_no = Some(index + 1);
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() < names.len() {
+                return Err(TakeError::syntax(path, line_no, format!("expected {} fields, found {}", names.len(), fields.len())).into());
+            }
+            let frame: usize = fields[columns[0]]
+                .parse()
+                .map_err(|_| TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number", fields[columns[0]])))?;
+            let mut xyz = [0.0; 3];
+            for (k, axis) in ["x", "y", "z"].into_iter().enumerate() {
+                let field = fields[columns[2 + k]];
+                xyz[k] = field
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| TakeError::field(path, line_no, axis, format!("`{field}` is not a finite coordinate")))?;
+            }
+            let name = fields[columns[1]];
+            let joint = match joint_names.iter().position(|n| n == name) {
+                Some(i) => i,
+                None => {
+                    joint_names.push(name.to_string());
+                    joint_names.len() - 1
+                }
+            };
+            rows.push((frame, joint, DVec3::from_array(xyz) * mm_per_unit));
+        }
+        let frame_count = rows.iter().map(|r| r.0 + 1).max().unwrap_or(0);
+        let n = joint_names.len();
+        let mut positions = vec![DVec3::NAN; n * frame_count];
+        for (frame, joint, p) in rows {
+            positions[frame * n + joint] = p;
+        }
+        Ok(Self { joint_names, frame_count, positions })
+    }
+}
+
+/// One true bone: a joint, its parent and the distance between them, mm.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Bone {
+    pub joint: String,
+    pub parent: String,
+    pub length_mm: f64,
+}
+
+/// A skeleton take's joint truth: `joints.csv` and `skeleton.json`'s bones.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTruth {
+    pub joints: JointTrack,
+    pub bones: Vec<Bone>,
+}
+
+impl JointTruth {
+    /// Read `truth_dir/joints.csv` (in `units`) and `truth_dir/skeleton.json`; `None` when the
+    /// truth has no joints.csv (a take filmed from a C3D file).
+    pub fn read(truth_dir: &Path, units: Units) -> Result<Option<Self>, EvaluateError> {
+        let joints_path = truth_dir.join("joints.csv");
+        if !joints_path.exists() {
+            return Ok(None);
+        }
+        let joints = JointTrack::read_csv(&joints_path, units.mm_per_unit())?;
+        let skeleton_path = truth_dir.join("skeleton.json");
+        let text = read_text(&skeleton_path)?;
+        let bad = |message: String| EvaluateError::Truth { path: skeleton_path.clone(), message };
+        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
+        let list = json.get("joints").and_then(|j| j.as_array()).ok_or_else(|| bad("field `joints`: missing or not a list".into()))?;
+        let mut bones = Vec::new();
+        for (i, entry) in list.iter().enumerate() {
+            let joint = entry.get("name").and_then(|v| v.as_str());
+            let length = entry.get("bone_length_mm").and_then(|v| v.as_f64()).filter(|l| l.is_finite() && *l >= 0.0);
+            let (Some(joint), Some(length_mm)) = (joint, length) else {
+                return Err(bad(format!("field `joints[{i}]`: needs `name` and a length `bone_length_mm` >= 0")));
+            };
+            if let Some(parent) = entry.get("parent").and_then(|v| v.as_str()) {
+                bones.push(Bone { joint: joint.to_string(), parent: parent.to_string(), length_mm });
+            }
+        }
+        Ok(Some(Self { joints, bones }))
+    }
+}
+
+/// `joint -> bone length (mm)` from a subject file: the `{"name", "bone_length_mm"}` records of
+/// `skeleton.joints` (calibrate's subject file) or of `joints` (skeleton.json).
+fn read_bone_lengths(path: &Path) -> Result<Vec<(String, f64)>, EvaluateError> {
+    let text = read_text(path)?;
+    let bad = |message: String| EvaluateError::Truth { path: path.to_path_buf(), message };
+    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
+    let (field, list) = match json.pointer("/skeleton/joints").and_then(|j| j.as_array()) {
+        Some(list) => ("skeleton.joints", list),
+        None => match json.get("joints").and_then(|j| j.as_array()) {
+            Some(list) => ("joints", list),
+            None => return Err(bad("field `skeleton.joints`: missing or not a list of {\"name\", \"bone_length_mm\"}".into())),
+        },
+    };
+    list.iter()
+        .enumerate()
+        .map(|(i, entry)| {
+            let joint = entry.get("name").and_then(|v| v.as_str());
+            let length = entry.get("bone_length_mm").and_then(|v| v.as_f64()).filter(|l| l.is_finite());
+            match (joint, length) {
+                (Some(joint), Some(length)) => Ok((joint.to_string(), length)),
+                _ => Err(bad(format!("field `{field}[{i}]`: needs `name` and a number `bone_length_mm`"))),
+            }
+        })
+        .collect()
+}
+
+/// One joint's position error.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct JointScore {
+    pub joint: String,
+    /// Frames where both the output and the truth have the joint.
+    pub frames: usize,
+    pub rms_mm: f64,
+    pub max_mm: f64,
+}
+
+/// Output joints against the true joints.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct JointPositionScore {
+    /// Joint-frames compared.
+    pub joint_frames: usize,
+    /// True joint-frames (of joints the output names) without an output row.
+    pub missing_joint_frames: usize,
+    /// Output joints the truth does not have (not scored).
+    pub unknown_joints: Vec<String>,
+    /// RMS over every joint-frame compared, mm.
+    pub rms_mm: f64,
+    /// RMS over the key joints' frames, mm (0 when the output has none of them).
+    pub key_joint_rms_mm: f64,
+    /// Every true joint the output names, in truth order.
+    pub per_joint: Vec<JointScore>,
+    /// The key joints' rows of `per_joint`, in [`KEY_JOINTS`] order.
+    pub key_joints: Vec<JointScore>,
+}
+
+/// Score output joint positions against the truth over `frames` (take numbering).
+pub fn score_joint_positions(output: &JointTrack, truth: &JointTruth, frames: FrameRange) -> JointPositionScore {
+    let t = &truth.joints;
+    let mut per_joint = Vec::new();
+    let (mut sum2, mut count, mut key_sum2, mut key_count, mut missing) = (0.0, 0, 0.0, 0, 0);
+    for (tj, name) in t.joint_names.iter().enumerate() {
+        let Some(oj) = output.joint_index(name) else { continue };
+        let (mut s2, mut n, mut max) = (0.0, 0, 0.0f64);
+        for frame in frames.start..frames.end.min(t.frame_count) {
+            let Some(p) = t.position(frame, tj) else { continue };
+            match output.position(frame, oj) {
+                Some(q) => {
+                    let d2 = p.distance_squared(q);
+                    s2 += d2;
+                    n += 1;
+                    max = max.max(d2.sqrt());
+                }
+                None => missing += 1,
+            }
+        }
+        sum2 += s2;
+        count += n;
+        if KEY_JOINTS.contains(&name.as_str()) {
+            key_sum2 += s2;
+            key_count += n;
+        }
+        per_joint.push(JointScore { joint: name.clone(), frames: n, rms_mm: rms(s2, n), max_mm: max });
+    }
+    let key_joints = KEY_JOINTS.iter().filter_map(|k| per_joint.iter().find(|s| s.joint == *k).cloned()).collect();
+    let unknown_joints = output.joint_names.iter().filter(|n| t.joint_index(n).is_none()).cloned().collect();
+    JointPositionScore {
+        joint_frames: count,
+        missing_joint_frames: missing,
+        unknown_joints,
+        rms_mm: rms(sum2, count),
+        key_joint_rms_mm: rms(key_sum2, key_count),
+        per_joint,
+        key_joints,
+    }
+}
+
+/// The median distance between each output joint and its true parent over `frames`, per true
+/// bone both ends of which the output has.
+pub fn median_bone_lengths(output: &JointTrack, truth: &JointTruth, frames: FrameRange) -> Vec<(String, f64)> {
+    let mut lengths = Vec::new();
+    for bone in &truth.bones {
+        let (Some(a), Some(b)) = (output.joint_index(&bone.parent), output.joint_index(&bone.joint)) else { continue };
+        let mut d: Vec<f64> = (frames.start..frames.end.min(output.frame_count))
+            .filter_map(|f| Some(output.position(f, a)?.distance(output.position(f, b)?)))
+            .collect();
+        if d.is_empty() {
+            continue;
+        }
+        d.sort_by(f64::total_cmp);
+        let median = if d.len() % 2 == 1 { d[d.len() / 2] } else { 0.5 * (d[d.len() / 2 - 1] + d[d.len() / 2]) };
+        lengths.push((bone.joint.clone(), median));
+    }
+    lengths
+}
+
+/// One bone's length error.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BoneScore {
+    /// The bone's child joint (the bone runs from `parent` to it).
+    pub joint: String,
+    pub parent: String,
+    pub true_mm: f64,
+    pub measured_mm: f64,
+    /// `100 * (measured - true) / true`; 0 for a true length of 0.
+    pub error_percent: f64,
+}
+
+/// Bone lengths against the true skeleton.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BoneLengthScore {
+    /// Where the measured lengths come from: the subject file's path, or `joints.csv` (medians).
+    pub from: String,
+    pub per_bone: Vec<BoneScore>,
+    pub mean_abs_error_percent: f64,
+    pub max_abs_error_percent: f64,
+    /// True bones with no measured length.
+    pub unmeasured: Vec<String>,
+}
+
+/// Score measured bone lengths (`joint -> mm`) against the truth's.
+pub fn score_bone_lengths(from: &str, measured: &[(String, f64)], truth: &JointTruth) -> BoneLengthScore {
+    let mut per_bone = Vec::new();
+    let mut unmeasured = Vec::new();
+    for bone in &truth.bones {
+        match measured.iter().find(|(j, _)| *j == bone.joint) {
+            Some((_, length)) => per_bone.push(BoneScore {
+                joint: bone.joint.clone(),
+                parent: bone.parent.clone(),
+                true_mm: bone.length_mm,
+                measured_mm: *length,
+                error_percent: if bone.length_mm > 0.0 { 100.0 * (length - bone.length_mm) / bone.length_mm } else { 0.0 },
+            }),
+            None => unmeasured.push(bone.joint.clone()),
+        }
+    }
+    let abs: Vec<f64> = per_bone.iter().map(|b| b.error_percent.abs()).collect();
+    BoneLengthScore {
+        from: from.to_string(),
+        mean_abs_error_percent: if abs.is_empty() { 0.0 } else { abs.iter().sum::<f64>() / abs.len() as f64 },
+        max_abs_error_percent: abs.iter().copied().fold(0.0, f64::max),
+        per_bone,
+        unmeasured,
+    }
 }
 
 /// Score labeled trajectories (mm) against the truth over `frames`.
@@ -409,6 +764,9 @@ pub fn score(output: &Trajectories, truth: &Truth, frames: FrameRange, config: &
         per_marker,
         worst_frames: worst,
         per_frame_percent_correct,
+        joint_positions: None,
+        bone_lengths: None,
+        warnings: Vec::new(),
     })
 }
 
@@ -439,6 +797,29 @@ impl Evaluation {
             .collect();
         if !sources.is_empty() {
             s += &format!("by source: {}\n", sources.join("; "));
+        }
+        if let Some(j) = &self.joint_positions {
+            let worst = j.per_joint.iter().max_by(|a, b| a.rms_mm.total_cmp(&b.rms_mm));
+            s += &format!(
+                "joints: RMS {:.2} mm over {} joint-frames (key joints {:.2} mm), {} missing",
+                j.rms_mm, j.joint_frames, j.key_joint_rms_mm, j.missing_joint_frames
+            );
+            if let Some(w) = worst {
+                s += &format!("; worst {} {:.2} mm", w.joint, w.rms_mm);
+            }
+            s.push('\n');
+        }
+        if let Some(b) = &self.bone_lengths {
+            s += &format!(
+                "bone lengths ({}): mean |error| {:.2}%, max {:.2}% over {} bones\n",
+                b.from,
+                b.mean_abs_error_percent,
+                b.max_abs_error_percent,
+                b.per_bone.len()
+            );
+        }
+        for warning in &self.warnings {
+            s += &format!("warning: {warning}\n");
         }
         if let Some(worst) = self.worst_frames.first().filter(|w| w.percent_correct < 100.0) {
             s += &format!(

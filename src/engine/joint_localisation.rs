@@ -93,7 +93,7 @@ pub struct LocalisationConfig {
 
 impl Default for LocalisationConfig {
     fn default() -> Self {
-        Self { rigid_std_mm: 1.5, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004 }
+        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004 }
     }
 }
 
@@ -359,7 +359,7 @@ struct CentreFit {
 
 /// The rigid motion (rotation, translation) taking `reference` points onto `current`, least
 /// squares (Arun, Huang and Blostein 1987); None with fewer than 3 points or a degenerate shape.
-fn register(reference: &[DVec3], current: &[DVec3]) -> Option<(DQuat, DVec3)> {
+pub(crate) fn register(reference: &[DVec3], current: &[DVec3]) -> Option<(DQuat, DVec3)> {
     if reference.len() < 3 {
         return None;
     }

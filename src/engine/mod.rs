@@ -6,7 +6,9 @@
 //! [`triangulation`] (§3.1.1 stereo matching) → [`tracking`] (§3.1.1 2-D/3-D tracking) →
 //! outputs ([`trajectories`], [`output_dir`]).
 
+pub mod asf;
 pub mod assignment;
+pub mod bvh;
 pub mod c3d;
 pub mod calibration;
 pub mod calibration_file;
@@ -15,6 +17,7 @@ pub mod centroids;
 pub mod evaluate;
 pub mod fitting;
 pub mod kinematics;
+pub mod gym_tracking;
 pub mod joint_localisation;
 pub mod labels;
 pub mod output_dir;

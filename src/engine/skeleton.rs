@@ -267,7 +267,8 @@ impl Dofs {
     }
 
     /// The local rotation after an increment of the joint's rotation parameters (`delta` has
-    /// [`Dofs::count`] entries; for the root, the 3 rotation parameters).
+    /// [`Dofs::count`] entries; for the root, the 3 rotation parameters). Panics if `delta` is
+    /// shorter.
     pub fn increment(&self, q: DQuat, delta: &[f64]) -> DQuat {
         match self {
             Dofs::Root | Dofs::Ball { .. } => {

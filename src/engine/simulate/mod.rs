@@ -16,6 +16,12 @@
 //! the setup's seed, one stream per effect, so a take is reproducible and changing one effect (say
 //! the ghost rate) leaves the others' draws unchanged.
 //!
+//! A take can also be driven by a skeleton ([`simulate_skeleton`]): a subject skeleton performs a
+//! procedural routine ([`routines`]: the calibration gym or a fast karate-like sequence) with
+//! markers rigidly attached ([`skeleton_take`]); the truth folder then also holds `joints.csv`
+//! (every joint's true centre per frame), `skeleton.json` (true bone lengths and marker offsets)
+//! and `motion.bvh` (the true animation), and truth.json a `skeleton` section naming them.
+//!
 //! This produces the input the paper's method starts from (§3: 2-D centroids from eight
 //! calibrated cameras, "noisy, incomplete, with ghost markers"), with the answer kept aside for
 //! `skelcap evaluate`.
@@ -24,6 +30,8 @@ pub mod markerset;
 pub mod occlusion;
 pub mod realism;
 pub mod rig;
+pub mod routines;
+pub mod skeleton_take;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -34,6 +42,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 
+use crate::engine::bvh::BvhError;
 use crate::engine::c3d::C3dPoints;
 use crate::engine::calibration_file;
 use crate::engine::camera::Camera;
@@ -44,6 +53,8 @@ use crate::engine::take::{FrameRange, TakeManifest, Units};
 pub use markerset::{MarkerSet, MarkerSetError};
 pub use occlusion::{BodyModel, BodyPose, BodyRadii, OcclusionConfig, Visibility};
 pub use rig::{Rig, RigConfig, RigError, Volume};
+pub use routines::{Routine, RoutineConfig, RoutineError, RoutineMotion};
+pub use skeleton_take::{subject_markers, SkeletonTake, SkeletonTakeError, SkeletonTruth};
 
 /// The artefacts of a simulated capture. Defaults are "default realism": what a well-set-up
 /// optical system delivers on a fast take.
@@ -185,6 +196,8 @@ pub enum SimulateError {
     Rig(#[from] RigError),
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error(transparent)]
+    Bvh(#[from] BvhError),
 }
 
 /// The ground truth of one centroid row.
@@ -282,6 +295,8 @@ pub struct Simulation {
     pub recorded_views_histogram: Vec<usize>,
     /// Remarks for the user (unknown point labels left out, ...).
     pub warnings: Vec<String>,
+    /// The skeleton's truth when the motion was a skeleton's ([`simulate_skeleton`]).
+    pub skeleton: Option<SkeletonTruth>,
 }
 
 /// How the take is written: its name, unit, and a description of the motion's source.
@@ -417,7 +432,21 @@ pub fn simulate(
         marker_stats: film.marker_stats,
         recorded_views_histogram: film.histogram,
         warnings,
+        skeleton: None,
     })
+}
+
+/// Film a skeleton-driven take: its markers as [`simulate`] films any motion, plus the skeleton's
+/// truth over the same frames.
+pub fn simulate_skeleton(
+    take: &SkeletonTake,
+    set: &MarkerSet,
+    setup: &SimulationSetup,
+    config: &SimulationConfig,
+) -> Result<Simulation, SimulateError> {
+    let mut simulation = simulate(&take.marker_points(), set, setup, config)?;
+    simulation.skeleton = Some(take.truth(setup.frames));
+    Ok(simulation)
 }
 
 /// The cameras' recording state over the take: random streams, reflections, reused buffers.
@@ -647,13 +676,20 @@ impl Simulation {
         ]
     }
 
-    /// The truth folder's files: markers.csv, centroids.csv, truth.json.
-    pub fn truth_files(&self, info: &TakeInfo) -> Vec<(&'static str, Vec<u8>)> {
-        vec![
+    /// The truth folder's files: markers.csv, centroids.csv, truth.json, and for a skeleton's
+    /// take joints.csv, skeleton.json and motion.bvh.
+    pub fn truth_files(&self, info: &TakeInfo) -> Result<Vec<(&'static str, Vec<u8>)>, SimulateError> {
+        let mut files = vec![
             ("markers.csv", self.truth_markers_csv(info.units).into_bytes()),
             ("centroids.csv", self.centroids_csv(true).into_bytes()),
             ("truth.json", self.truth_json(info).into_bytes()),
-        ]
+        ];
+        if let Some(skeleton) = &self.skeleton {
+            files.push(("joints.csv", skeleton.joints_csv(info.units).into_bytes()));
+            files.push(("skeleton.json", skeleton.skeleton_json().into_bytes()));
+            files.push(("motion.bvh", skeleton.motion_bvh(self.frame_rate, info.units)?.into_bytes()));
+        }
+        Ok(files)
     }
 
     /// Write the take into `take_dir` and the truth into `truth_dir` (different folders), each
@@ -663,7 +699,7 @@ impl Simulation {
         if absolute(take_dir) == absolute(truth_dir) {
             return Err(SimulateError::SameFolder(take_dir.to_path_buf()));
         }
-        let (take_files, truth_files) = (self.take_files(info), self.truth_files(info));
+        let (take_files, truth_files) = (self.take_files(info), self.truth_files(info)?);
         let mut take = StagedOutput::new(take_dir)?;
         let mut truth = StagedOutput::new(truth_dir)?;
         for (name, bytes) in &take_files {
@@ -730,7 +766,7 @@ impl Simulation {
                 value
             })
             .collect();
-        let json = serde_json::json!({
+        let mut json = serde_json::json!({
             "source": info.source,
             "take_name": info.name,
             "units": info.units.as_str(),
@@ -767,6 +803,9 @@ impl Simulation {
             "labels": self.labels.len(),
             "warnings": self.warnings,
         });
+        if let (Some(skeleton), Some(object)) = (&self.skeleton, json.as_object_mut()) {
+            object.insert("skeleton".into(), skeleton.truth_json_section());
+        }
         serde_json::to_string_pretty(&json).unwrap_or_default() + "\n"
     }
 }

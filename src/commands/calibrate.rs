@@ -1,0 +1,223 @@
+//! `skelcap calibrate GYM_TAKE_DIR -o SUBJECT.json [--out-dir DIR] [--frames A..B]` (§3.1):
+//! track the gym take skeleton-free, locate the key joints, scale and fit the skeleton, derive the
+//! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
+//! `markers.csv`, `markers.c3d` and `report.json` through a staging folder.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::engine::bvh::{to_bvh, BvhConfig};
+use crate::engine::c3d::C3dPoints;
+use crate::engine::calibration::{calibrate, Calibration, CalibrationConfig};
+use crate::engine::kinematics::forward_kinematics;
+use crate::engine::output_dir::{write_atomically, StagedOutput};
+use crate::engine::report::Report;
+use crate::engine::skeleton::{Anthropometry, Skeleton};
+use crate::engine::take::{FrameRange, Take};
+use crate::engine::gym_tracking::{track_gym, GymTrackingConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv).
+    pub take: PathBuf,
+    /// The subject file to write (skeleton and marker model).
+    #[arg(short = 'o', long = "output")]
+    pub subject: PathBuf,
+    /// Where to write joints.csv, motion.bvh, markers.csv, markers.c3d and report.json.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
+    #[arg(long, value_parser = FrameRange::parse)]
+    pub frames: Option<(usize, Option<usize>)>,
+}
+
+/// The subject file (`subject.json`), versioned.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct SubjectFile {
+    pub format: String,
+    pub version: u32,
+    pub name: String,
+    pub source_take: String,
+    pub frames: [usize; 2],
+    pub skeleton: SkeletonRecord,
+    pub limbs: Vec<crate::engine::calibration::LimbLength>,
+    pub markers: Vec<crate::engine::calibration::MarkerModel>,
+    pub joint_fits: Vec<crate::engine::joint_localisation::JointFit>,
+    /// RMS marker residual of the global fit over the take, mm (soft tissue and noise).
+    pub marker_residual_rms_mm: f64,
+}
+
+/// The scaled skeleton: the template's joints with the subject's offsets.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct SkeletonRecord {
+    pub template: String,
+    pub joints: Vec<JointRecord>,
+}
+
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct JointRecord {
+    pub name: String,
+    pub parent: Option<String>,
+    /// Position in the parent's frame in the neutral pose, mm.
+    pub offset_mm: [f64; 3],
+    /// Bone length (distance to the parent), mm.
+    pub bone_length_mm: f64,
+}
+
+pub const SUBJECT_FORMAT: &str = "skelcap-subject";
+pub const SUBJECT_VERSION: u32 = 1;
+
+pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
+    let take = Take::load(&args.take)?;
+    for warning in &take.warnings {
+        eprintln!("skelcap: warning: {warning}");
+    }
+    let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
+    if take.labels.is_empty() {
+        anyhow::bail!(
+            "{}: the gym take has no first-frame labels (labels.csv); label frame {} in the GUI or write labels.csv",
+            args.take.join("take.toml").display(),
+            range.start
+        );
+    }
+    let template = Skeleton::default_template()?;
+    let table = Anthropometry::default_table(&template)?;
+    let clock = std::time::Instant::now();
+    let tracking = GymTrackingConfig::default();
+    let run = track_gym(&take.cameras, &take.centroids, &take.labels, range.start, range.end, take.manifest.frame_rate, &tracking, &mut |_, _| true);
+    let marker_joints: Vec<String> = run
+        .trajectories
+        .marker_names
+        .iter()
+        .map(|name| take.labels.iter().find(|l| &l.marker == name).map(|l| l.joint.clone()).unwrap_or_default())
+        .collect();
+    let result = calibrate(&run.trajectories, &marker_joints, &template, &table, &CalibrationConfig::default(), &mut |_, _, _| true)
+        .with_context(|| format!("{}: calibration", args.take.display()))?;
+    let seconds = clock.elapsed().as_secs_f64();
+
+    let mm = take.manifest.units.mm_per_unit();
+    let residuals: Vec<f64> = result.marker_rms_mm.iter().flatten().copied().collect();
+    let marker_residual_rms_mm = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len().max(1) as f64).sqrt();
+    let subject = subject_file(&take.manifest.name, &args.take, range, &result, marker_residual_rms_mm);
+    let subject_json = serde_json::to_string_pretty(&subject)?;
+
+    let report = Report::new(
+        "calibrate",
+        &take.manifest.name,
+        range.start,
+        take.manifest.frame_rate,
+        run.trajectories.marker_names.clone(),
+        seconds,
+        run.stats,
+        run.decisions,
+        take.warnings.clone(),
+        serde_json::json!({ "tracking": tracking.tracking, "segment_frames": tracking.segment_frames }),
+    );
+    let mut report_value = serde_json::to_value(&report)?;
+    report_value["joint_fits"] = serde_json::to_value(&result.joint_fits)?;
+    report_value["limbs"] = serde_json::to_value(&result.limbs)?;
+    report_value["markers_model"] = serde_json::to_value(&result.markers)?;
+    report_value["marker_residual_rms_mm"] = serde_json::json!(marker_residual_rms_mm);
+    report_value["fitted_frames"] = serde_json::json!(result.poses.iter().filter(|p| p.is_some()).count());
+
+    if let Some(out_dir) = &args.out_dir {
+        let mut out = StagedOutput::new(out_dir)?;
+        out.write("joints.csv", joints_csv(&result, range.start, mm).as_bytes())?;
+        let poses = filled_poses(&result);
+        if !poses.is_empty() {
+            let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;
+            out.write("motion.bvh", bvh.as_bytes())?;
+        }
+        out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
+        let c3d = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units).to_bytes().context("markers.c3d")?;
+        out.write("markers.c3d", &c3d)?;
+        out.write("report.json", serde_json::to_string_pretty(&report_value)?.as_bytes())?;
+        write_atomically(&args.subject, subject_json.as_bytes())?;
+        out.commit()?;
+    } else {
+        write_atomically(&args.subject, subject_json.as_bytes())?;
+    }
+    let located = result.joint_fits.iter().filter(|f| f.method != "not_located").count();
+    println!(
+        "calibrated {} from {} frames in {:.2} s: {located} of 13 key joints located, {} limbs measured, marker residual {:.2} mm RMS",
+        take.manifest.name,
+        range.len(),
+        seconds,
+        result.limbs.len(),
+        marker_residual_rms_mm
+    );
+    for fit in &result.joint_fits {
+        println!(
+            "  {:14} {:11} {:5} frames  residual {:5.2} mm  range of motion {:5.1}°{}",
+            fit.joint,
+            fit.method,
+            fit.frames_used,
+            fit.residual_rms_mm,
+            fit.range_of_motion_deg,
+            fit.problem.as_deref().map(|p| format!("  ({p})")).unwrap_or_default()
+        );
+    }
+    Ok(())
+}
+
+fn subject_file(name: &str, take: &std::path::Path, range: FrameRange, result: &Calibration, marker_residual_rms_mm: f64) -> SubjectFile {
+    let joints = result.skeleton.joints();
+    SubjectFile {
+        format: SUBJECT_FORMAT.into(),
+        version: SUBJECT_VERSION,
+        name: name.to_string(),
+        source_take: take.display().to_string(),
+        frames: [range.start, range.end],
+        skeleton: SkeletonRecord {
+            template: "hanim_human".into(),
+            joints: joints
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| JointRecord {
+                    name: joint.name.clone(),
+                    parent: joint.parent.map(|p| joints[p].name.clone()),
+                    offset_mm: joint.offset.to_array(),
+                    bone_length_mm: result.skeleton.bone_length(j),
+                })
+                .collect(),
+        },
+        limbs: result.limbs.clone(),
+        markers: result.markers.clone(),
+        joint_fits: result.joint_fits.clone(),
+        marker_residual_rms_mm,
+    }
+}
+
+/// Every frame's pose, a frame without a fit repeating the nearest earlier one (the first fitted
+/// pose before it), so the animation has one pose per frame.
+fn filled_poses(result: &Calibration) -> Vec<crate::engine::skeleton::Pose> {
+    let Some(first) = result.poses.iter().flatten().next().cloned() else { return Vec::new() };
+    let mut last = first;
+    result
+        .poses
+        .iter()
+        .map(|p| {
+            if let Some(p) = p {
+                last = p.clone();
+            }
+            last.clone()
+        })
+        .collect()
+}
+
+fn joints_csv(result: &Calibration, first_frame: usize, mm_per_unit: f64) -> String {
+    let mut s = String::from("frame,joint,x,y,z\n");
+    let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
+    let joints = result.skeleton.joints();
+    for (f, pose) in result.poses.iter().enumerate() {
+        let Some(pose) = pose else { continue };
+        let Ok(fk) = forward_kinematics(&result.skeleton, pose) else { continue };
+        for (j, joint) in joints.iter().enumerate() {
+            let p = fk.positions[j] / mm_per_unit;
+            let _ = writeln!(s, "{},{},{:.*},{:.*},{:.*}", first_frame + f, joint.name, decimals, p.x, decimals, p.y, decimals, p.z);
+        }
+    }
+    s
+}
