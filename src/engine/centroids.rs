@@ -136,6 +136,30 @@ impl Centroids {
         out
     }
 
+    /// A store with the same frame and camera numbering that holds only the cells of `frames`,
+    /// their points mapped by `map(camera, point)`; every other cell is empty. (Tracking a range of
+    /// a long take then undistorts and copies only that range.)
+    pub fn map_frames(&self, frames: std::ops::Range<usize>, mut map: impl FnMut(usize, DVec2) -> DVec2) -> Self {
+        if self.cell_start.is_empty() {
+            return self.clone();
+        }
+        let cells = self.cell_start.len() - 1;
+        let first = (frames.start * self.camera_count).min(cells);
+        let last = (frames.end * self.camera_count).clamp(first, cells);
+        let (a, b) = (self.cell_start[first], self.cell_start[last]);
+        let cell_start = self.cell_start.iter().map(|&s| s.clamp(a, b) - a).collect();
+        let (mut x, mut y) = (Vec::with_capacity((b - a) as usize), Vec::with_capacity((b - a) as usize));
+        for cell in first..last {
+            let camera = cell % self.camera_count;
+            for i in self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize {
+                let p = map(camera, self.point(i));
+                x.push(p.x);
+                y.push(p.y);
+            }
+        }
+        Self { camera_count: self.camera_count, cell_start, x, y }
+    }
+
     /// Index range of all cameras' points in `frame` (cells are frame-major, so it is contiguous).
     #[inline]
     pub fn frame_range(&self, frame: usize) -> std::ops::Range<usize> {
@@ -331,6 +355,26 @@ mod tests {
         let tail = c.slice_frames(1..2);
         assert_eq!(tail.frame_count(), 1);
         assert_eq!(tail.points(0, 0).count(), 2);
+    }
+
+    #[test]
+    fn map_frames_keeps_numbering_and_empties_other_frames() {
+        let mut c = Centroids::with_capacity(2, 8);
+        for f in 0..4 {
+            c.push_cell((0..f + 1).map(|k| DVec2::new(f as f64, k as f64)));
+            c.push_cell([DVec2::new(10.0 + f as f64, 0.0)]);
+        }
+        let m = c.map_frames(1..3, |camera, p| p + DVec2::new(camera as f64 * 100.0, 0.5));
+        assert_eq!(m.frame_count(), 4);
+        assert_eq!(m.len(), 2 + 1 + 3 + 1);
+        assert_eq!(m.points(0, 0).count(), 0);
+        assert_eq!(m.points(3, 1).count(), 0);
+        assert_eq!(m.points(1, 0).collect::<Vec<_>>(), vec![DVec2::new(1.0, 0.5), DVec2::new(1.0, 1.5)]);
+        assert_eq!(m.points(2, 1).collect::<Vec<_>>(), vec![DVec2::new(112.0, 0.5)]);
+        assert_eq!(m.frame_range(2), 3..7);
+        // Ranges past the end are clipped.
+        assert_eq!(c.map_frames(3..9, |_, p| p).len(), 5);
+        assert!(c.map_frames(7..9, |_, p| p).is_empty());
     }
 
     #[test]

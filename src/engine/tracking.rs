@@ -21,6 +21,10 @@
 //!    the baseline never guesses, and a lost marker never comes back (take-format "track").
 //!
 //! Binocular points are used only when they came from the marker's own 2-D links.
+//!
+//! A step keeps its working lists in the tracker between frames, and the step-4 decisions look
+//! at each pair's alternatives through per-marker and per-point groups of the candidate pairs
+//! (instead of scanning all pairs for each), so a frame costs about linear time in its markers.
 
 use glam::{DVec2, DVec3};
 
@@ -30,8 +34,8 @@ use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
 use crate::engine::triangulation::{
-    accept_best_first, collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig,
-    ViewList,
+    accept_best_first, collect_support, reconstruct_free, solve_robust, sort_small_by, FrameIndex, Point3, StereoRig,
+    TriangulationConfig, ViewList,
 };
 
 /// Tracking tolerances. Distances in mm, accelerations in mm per frame².
@@ -185,6 +189,70 @@ pub struct Tracker<'a> {
     now: FrameIndex,
     next: FrameIndex,
     next_built: bool,
+    /// Markers that have a `lost` frame and may still compete as lost rivals, ascending.
+    recently_lost: Vec<usize>,
+    scratch: Scratch,
+}
+
+/// Per-frame working memory of [`Tracker::step`], kept between frames so that a step allocates
+/// little beyond what it returns.
+#[derive(Debug, Default)]
+struct Scratch {
+    predictions: Vec<(DVec3, f64)>,
+    links: Vec<usize>,
+    seeded: Vec<Point3>,
+    /// Candidate (distance mm, marker, point) pairs, nearest first.
+    pairs: Vec<(f64, usize, usize)>,
+    /// Indices into `pairs` grouped by marker: group m is `by_marker[by_marker_start[m]..by_marker_start[m + 1]]`.
+    by_marker_start: Vec<u32>,
+    by_marker: Vec<u32>,
+    /// The same grouped by point.
+    by_point_start: Vec<u32>,
+    by_point: Vec<u32>,
+    marker_done: Vec<bool>,
+    point_taken: Vec<bool>,
+    point_blocked: Vec<bool>,
+    lost_reason: Vec<Option<String>>,
+    /// (marker, point, distance mm) alternatives of the pair being decided.
+    rivals: Vec<(usize, usize, f64)>,
+    /// x of each point of the frame, and the points near one marker's prediction.
+    point_xs: Vec<f64>,
+    near: Vec<u32>,
+}
+
+/// `values = [value; len]`, reusing the allocation.
+fn reset<T: Clone>(values: &mut Vec<T>, len: usize, value: T) {
+    values.clear();
+    values.resize(len, value);
+}
+
+/// Group the indices of `pairs` by `key` (< `groups`), keeping their order within a group:
+/// group g is `members[start[g]..start[g + 1]]` (a counting sort).
+fn group_pairs(
+    pairs: &[(f64, usize, usize)],
+    groups: usize,
+    key: impl Fn(&(f64, usize, usize)) -> usize,
+    start: &mut Vec<u32>,
+    members: &mut Vec<u32>,
+) {
+    reset(start, groups + 1, 0);
+    for p in pairs {
+        start[key(p) + 1] += 1;
+    }
+    for g in 0..groups {
+        start[g + 1] += start[g];
+    }
+    reset(members, pairs.len(), 0);
+    // Fill using start[g] as group g's cursor; it then holds group g + 1's start, so shift back.
+    for (j, p) in pairs.iter().enumerate() {
+        let g = key(p);
+        members[start[g] as usize] = j as u32;
+        start[g] += 1;
+    }
+    for g in (1..=groups).rev() {
+        start[g] = start[g - 1];
+    }
+    start[0] = 0;
 }
 
 impl<'a> Tracker<'a> {
@@ -209,6 +277,8 @@ impl<'a> Tracker<'a> {
             now: FrameIndex::default(),
             next: FrameIndex::default(),
             next_built: false,
+            recently_lost: Vec::new(),
+            scratch: Scratch::default(),
         };
         tracker.now.build(cameras, undistorted, frame);
         let points = reconstruct_free(cameras, &tracker.rig, undistorted, &mut tracker.now, &config.triangulation);
@@ -306,12 +376,37 @@ impl<'a> Tracker<'a> {
         if self.next_built {
             self.next.build(cameras, undistorted, frame + 1);
         }
+        // Markers lost longer ago than `lost_rival_frames` never compete again.
+        let markers = &self.markers;
+        self.recently_lost.retain(|&r| markers[r].lost.is_some_and(|(at, _)| frame.saturating_sub(at) <= config.lost_rival_frames));
+        // The working memory is taken out of `self` for the frame so that `self`'s look-ups can
+        // be called while it is filled.
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let Scratch {
+            predictions,
+            links,
+            seeded,
+            pairs,
+            by_marker_start,
+            by_marker,
+            by_point_start,
+            by_point,
+            marker_done,
+            point_taken,
+            point_blocked,
+            lost_reason,
+            rivals,
+            point_xs,
+            near,
+        } = &mut scratch;
         let n = self.markers.len();
-        let predictions: Vec<(DVec3, f64)> = self.markers.iter().map(|m| m.predict(&config)).collect();
+        predictions.clear();
+        predictions.extend(self.markers.iter().map(|m| m.predict(&config)));
 
         // Stage 1: seeded reconstruction from each live marker's 2-D links.
-        let mut seeded = Vec::with_capacity(n);
-        let mut links = vec![0usize; n];
+        seeded.clear();
+        links.clear();
+        links.resize(n, 0);
         for m in 0..n {
             if !self.markers[m].alive {
                 continue;
@@ -324,7 +419,7 @@ impl<'a> Tracker<'a> {
             }
             let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
             let linked = views.len();
-            collect_support(cameras, undistorted, &self.now, first.position, &mut views, &config.triangulation);
+            collect_support(cameras, &self.now, first.position, &mut views, &config.triangulation);
             let mut point = if views.len() == linked {
                 first
             } else {
@@ -336,20 +431,33 @@ impl<'a> Tracker<'a> {
             point.seed = Some(m as u16);
             seeded.push(point);
         }
-        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded, &config.triangulation);
+        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded.drain(..), &config.triangulation);
         // Stage 2: everything the links did not explain.
         points.extend(reconstruct_free(cameras, &self.rig, undistorted, &mut self.now, &config.triangulation));
 
         // Stage 3: 3-D tracking, marker <-> point, with ambiguity tests and the f+1 confirmation.
         let mut result = FrameResult { samples: vec![None; n], ..Default::default() };
         result.stats.frame = frame;
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        pairs.clear();
+        point_xs.clear();
+        point_xs.extend(points.iter().map(|p| p.position.x));
+        reset(near, points.len(), 0);
         for m in 0..n {
             if !self.markers[m].alive {
                 continue;
             }
             let (prediction, radius) = predictions[m];
-            for (k, p) in points.iter().enumerate() {
+            // Every gate is at most `radius`, and |dx| <= d (to rounding): a point farther than
+            // that along x alone cannot pair. The points that can are listed without a branch
+            // (which would be mispredicted about as often as a point is near).
+            let reach = radius * (1.0 + 1e-9);
+            let mut count = 0;
+            for (k, &x) in point_xs.iter().enumerate() {
+                near[count] = k as u32;
+                count += ((x - prediction.x).abs() <= reach) as usize;
+            }
+            for &k in &near[..count] {
+                let (k, p) = (k as usize, &points[k as usize]);
                 let d = (p.position - prediction).length();
                 let gate = if p.is_trinocular() {
                     radius
@@ -363,31 +471,20 @@ impl<'a> Tracker<'a> {
                 }
             }
         }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        let mut marker_done = vec![false; n];
-        let mut point_taken = vec![false; points.len()];
-        let mut point_blocked = vec![false; points.len()];
-        let mut lost_reason: Vec<Option<String>> = vec![None; n];
+        // By distance, then marker, then point: the pairs were listed by marker then point and the
+        // sort is stable. (A distance is not negative, so it orders like its bits.)
+        sort_small_by(pairs, |a, b| a.0.to_bits() < b.0.to_bits());
+        group_pairs(pairs, n, |&(_, m, _)| m, by_marker_start, by_marker);
+        group_pairs(pairs, points.len(), |&(_, _, k)| k, by_point_start, by_point);
+        reset(marker_done, n, false);
+        reset(point_taken, points.len(), false);
+        reset(point_blocked, points.len(), false);
+        reset(lost_reason, n, None);
         let floor = config.distance_floor_mm;
-        let mut rivals: Vec<(usize, usize, f64)> = Vec::new();
-        for &(d, m, k) in &pairs {
+        for &(d, m, k) in pairs.iter() {
             if marker_done[m] || point_taken[k] || point_blocked[k] {
                 continue;
             }
-            // Alternatives still open: other points for m, other markers for k.
-            rivals.clear();
-            rivals.extend(
-                pairs
-                    .iter()
-                    .filter(|&&(d2, m2, k2)| {
-                        (m2 == m) != (k2 == k)
-                            && !marker_done[m2]
-                            && !point_taken[k2]
-                            && !point_blocked[k2]
-                            && (d + floor) > config.ambiguity_ratio * (d2 + floor)
-                    })
-                    .map(|&(d2, m2, k2)| (m2, k2, d2)),
-            );
             // A recently lost marker near this point may be what it is.
             let lost_rival = self.lost_rival_near(points[k].position, d, frame);
             if let Some((rival, gap)) = lost_rival {
@@ -399,6 +496,24 @@ impl<'a> Tracker<'a> {
                 ));
                 continue;
             }
+            // Alternatives still open: other points for m, other markers for k (only their set
+            // matters below, not their order).
+            rivals.clear();
+            let open = |&(d2, m2, k2): &(f64, usize, usize)| {
+                !marker_done[m2] && !point_taken[k2] && !point_blocked[k2] && (d + floor) > config.ambiguity_ratio * (d2 + floor)
+            };
+            for &j in &by_marker[by_marker_start[m] as usize..by_marker_start[m + 1] as usize] {
+                let other = pairs[j as usize];
+                if other.2 != k && open(&other) {
+                    rivals.push((other.1, other.2, other.0));
+                }
+            }
+            for &j in &by_point[by_point_start[k] as usize..by_point_start[k + 1] as usize] {
+                let other = pairs[j as usize];
+                if other.1 != m && open(&other) {
+                    rivals.push((other.1, other.2, other.0));
+                }
+            }
             if rivals.is_empty() {
                 marker_done[m] = true;
                 point_taken[k] = true;
@@ -409,7 +524,7 @@ impl<'a> Tracker<'a> {
             let ours = d + self.confirmation_mm(&self.markers[m], points[k].position, predictions[m].1);
             let mut decided = true;
             let mut closest_rival = f64::INFINITY;
-            for &(m2, k2, d2) in &rivals {
+            for &(m2, k2, d2) in rivals.iter() {
                 let theirs = d2 + self.confirmation_mm(&self.markers[m2], points[k2].position, predictions[m2].1);
                 closest_rival = closest_rival.min(theirs);
                 if (ours + floor) > config.ambiguity_ratio * (theirs + floor) {
@@ -438,6 +553,9 @@ impl<'a> Tracker<'a> {
                 None => {
                     self.markers[m].alive = false;
                     self.markers[m].lost = Some((frame, predictions[m].1));
+                    if let Err(at) = self.recently_lost.binary_search(&m) {
+                        self.recently_lost.insert(at, m);
+                    }
                     result.stats.lost += 1;
                     let reason = lost_reason[m].take().unwrap_or_else(|| {
                         if links[m] < 2 {
@@ -453,6 +571,7 @@ impl<'a> Tracker<'a> {
         result.stats.anonymous = point_taken.iter().filter(|t| !**t).count();
         finish_stats(&mut result);
         result.points = points;
+        self.scratch = scratch;
         result
     }
 
@@ -470,7 +589,7 @@ impl<'a> Tracker<'a> {
             let f = &self.rig.fundamentals[here][there];
             let partner_uv = self.undistorted.point(partner);
             let mut on_line = 0;
-            self.now.for_each_near(self.undistorted, there, centre, radius_px, |j, _| {
+            self.now.for_each_near(there, centre, radius_px, |j, _| {
                 if epipolar_distance(f, partner_uv, self.undistorted.point(j)) <= tolerance {
                     on_line += 1;
                 }
@@ -484,17 +603,17 @@ impl<'a> Tracker<'a> {
     fn lost_rival_near(&self, position: DVec3, distance: f64, frame: usize) -> Option<(usize, f64)> {
         let config = &self.config;
         let floor = config.distance_floor_mm;
-        self.markers
+        // `recently_lost` is in marker order, so ties go to the lower index as over all markers.
+        self.recently_lost
             .iter()
-            .enumerate()
-            .filter_map(|(r, state)| {
-                let (lost_at, radius) = state.lost?;
+            .filter_map(|&r| {
+                let (lost_at, radius) = self.markers[r].lost?;
                 let age = frame - lost_at;
                 if age > config.lost_rival_frames {
                     return None;
                 }
                 let reach = (radius + config.lost_rival_growth_mm * age as f64).min(config.max_search_radius_mm);
-                let gap = (position - state.history[0]).length();
+                let gap = (position - self.markers[r].history[0]).length();
                 (gap <= reach && distance + floor > config.ambiguity_ratio * (gap + floor)).then_some((r, gap))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
@@ -511,16 +630,7 @@ impl<'a> Tracker<'a> {
             let depth = camera.camera_from_world(prediction).z;
             let focal = camera.intrinsics.col(0).x;
             let radius_px = radius * focal / depth + config.link_margin_px;
-            let mut best = (usize::MAX, f64::INFINITY);
-            let mut second = (usize::MAX, f64::INFINITY);
-            self.now.for_each_near(self.undistorted, c, uv, radius_px, |i, d| {
-                if d < best.1 {
-                    second = best;
-                    best = (i, d);
-                } else if d < second.1 {
-                    second = (i, d);
-                }
-            });
+            let [best, second] = self.now.nearest_two(c, uv, radius_px);
             if best.0 == usize::MAX {
                 continue;
             }
@@ -555,9 +665,7 @@ impl<'a> Tracker<'a> {
         if !self.next_built {
             return cap;
         }
-        let mut best = cap;
-        self.next.for_each_near(self.undistorted, c, p, cap, |_, d| best = best.min(d));
-        best
+        self.next.nearest_distance(c, p, cap)
     }
 
     /// How well frame f+1 confirms that `marker` is at `candidate` now: the candidate's motion is
@@ -634,7 +742,7 @@ pub fn track_frames(
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> TrackRun {
     let clock = std::time::Instant::now();
-    let undistorted = crate::engine::triangulation::undistort_all(cameras, centroids);
+    let undistorted = crate::engine::triangulation::undistort_frames(cameras, centroids, start..end);
     let (mut tracker, first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
     let mut trajectories =
         crate::engine::trajectories::Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
@@ -698,6 +806,20 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn pairs_are_grouped_by_marker_and_by_point_in_order() {
+        let pairs = [(1.0, 2, 0), (2.0, 0, 1), (3.0, 2, 1), (4.0, 3, 0), (5.0, 2, 4)];
+        let (mut start, mut members) = (Vec::new(), Vec::new());
+        group_pairs(&pairs, 4, |&(_, m, _)| m, &mut start, &mut members);
+        assert_eq!(start, vec![0, 1, 1, 4, 5]);
+        assert_eq!(members, vec![1, 0, 2, 4, 3]);
+        group_pairs(&pairs, 5, |&(_, _, k)| k, &mut start, &mut members);
+        assert_eq!(start, vec![0, 2, 4, 4, 4, 5]);
+        assert_eq!(members, vec![0, 3, 1, 2, 4]);
+        group_pairs(&[], 3, |&(_, m, _)| m, &mut start, &mut members);
+        assert_eq!((start, members), (vec![0; 4], vec![]));
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Stereo triangulation of unlabeled centroids (§3.1.1, "3-D marker reconstruction").
 //!
-//! In: the cameras, one frame's *undistorted* centroids (see [`undistort_all`]) and which of them
+//! In: the cameras, one frame's *undistorted* centroids (see [`undistort_frames`]) and which of them
 //! are already claimed. Out: anonymous 3-D points, each with the centroids (one per camera at most)
 //! that support it; a centroid supports at most one point per frame.
 //!
@@ -11,13 +11,20 @@
 //! is *trinocular* and trusted; one with exactly 2 is *binocular* and needs confirmation. Competing
 //! hypotheses are accepted best first — more views, then lower residual — never by input order;
 //! a hypothesis that loses a centroid to a better one is re-solved without it and re-queued.
+//!
+//! Cost (tracking runs this every frame): neighbour look-ups go through a per-frame strip index
+//! ([`FrameIndex`]); views are kept in camera order, so a set of views has exactly one solution
+//! and the k(k-1)/2 pairs that propose the same marker are solved once; sums of outer products
+//! are accumulated as symmetric matrices with the same roundings as the full ones.
 
+use std::borrow::Cow;
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashSet};
+use std::ops::Range;
 
 use glam::{DMat3, DVec2, DVec3};
 
-use crate::engine::camera::{epipolar_distance, pair_fundamentals, Camera};
+use crate::engine::camera::{pair_fundamentals, Camera};
 use crate::engine::centroids::Centroids;
 
 /// Tolerances of stereo matching. Defaults suit 0.25-0.6 px centroid noise on 2-megapixel sensors.
@@ -49,8 +56,9 @@ const REFINE_ITERATIONS: usize = 2;
 /// Most views recorded per point; more cameras than this keep the best-fitting ones.
 pub const MAX_VIEWS: usize = 16;
 
-/// The centroids supporting one 3-D point: (camera, global centroid index) pairs.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The centroids supporting one 3-D point: (camera, global centroid index) pairs. Two lists are
+/// equal when they hold the same views in the same order.
+#[derive(Debug, Clone, Copy)]
 pub struct ViewList {
     views: [(u16, u32); MAX_VIEWS],
     len: u8,
@@ -101,7 +109,51 @@ impl ViewList {
         }
         self.len = w as u8;
     }
+    /// Order the views by camera (stable).
+    pub fn sort_by_camera(&mut self) {
+        let n = self.len as usize;
+        sort_small_by(&mut self.views[..n], |a, b| a.0 < b.0);
+    }
 }
+
+impl PartialEq for ViewList {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+impl Eq for ViewList {}
+impl std::hash::Hash for ViewList {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        state.write_u8(self.len);
+        for &(c, i) in self.as_slice() {
+            state.write_u64((c as u64) << 32 | i as u64);
+        }
+    }
+}
+
+/// A multiply-rotate hasher for the small integer keys of one frame (view lists): several times
+/// cheaper than the default SipHash, and nothing here comes from an adversary.
+#[derive(Debug, Default, Clone, Copy)]
+struct SmallKeyHasher(u64);
+
+impl std::hash::Hasher for SmallKeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u8(&mut self, v: u8) {
+        self.write_u64(v as u64);
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+type SmallKeyBuild = std::hash::BuildHasherDefault<SmallKeyHasher>;
 
 /// A reconstructed 3-D point and its support.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,66 +181,123 @@ pub fn undistort_all(cameras: &[Camera], centroids: &Centroids) -> Centroids {
     centroids.map_points(|camera, p| cameras[camera].undistort_pixel(p))
 }
 
-/// Number of vertical strips a camera image is bucketed into for neighbour queries.
+/// The centroids of `frames` undistorted, same frame numbering (cells of other frames empty);
+/// without lens distortion the centroids themselves, not a copy.
+pub fn undistort_frames<'c>(cameras: &[Camera], centroids: &'c Centroids, frames: Range<usize>) -> Cow<'c, Centroids> {
+    if cameras.iter().all(|c| !c.has_distortion()) {
+        return Cow::Borrowed(centroids);
+    }
+    Cow::Owned(centroids.map_frames(frames, |camera, p| cameras[camera].undistort_pixel(p)))
+}
+
+/// One centroid of an indexed frame: its undistorted pixel (copied, so that a query scans
+/// contiguous memory) and its global index into the take's [`Centroids`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IndexedCentroid {
+    pub x: f64,
+    pub y: f64,
+    pub index: u32,
+}
+
+impl IndexedCentroid {
+    #[inline]
+    pub fn pixel(&self) -> DVec2 {
+        DVec2::new(self.x, self.y)
+    }
+}
+
+/// Number of vertical strips each camera's centroids are bucketed into.
 const STRIPS: usize = 64;
 
+/// One camera's centroids in one frame, bucketed into vertical strips that span that camera's own
+/// x range (a person fills a narrow band of each image, so strips over the whole sensor would put
+/// most centroids into a handful of strips).
+#[derive(Debug, Clone, Copy)]
+struct CameraStrips {
+    /// Smallest x of the camera's centroids.
+    x0: f64,
+    /// Strips per pixel; 0 puts everything in strip 0.
+    per_px: f64,
+    /// Strip s is `entries[start[s]..start[s + 1]]` of the frame index.
+    start: [u32; STRIPS + 1],
+}
+
+impl CameraStrips {
+    /// The strip of x: non-decreasing in x (NaN goes to strip 0), so the strips of `lo..=hi`
+    /// hold every centroid whose x lies in `lo..=hi`.
+    #[inline]
+    fn of(&self, x: f64) -> usize {
+        // `as` saturates (NaN gives 0) and truncates toward zero, so this is monotonic; via i64
+        // because that conversion is several instructions cheaper than to usize.
+        (((x - self.x0) * self.per_px) as i64).clamp(0, STRIPS as i64 - 1) as usize
+    }
+}
+
 /// One frame's undistorted centroids, bucketed per camera into vertical image strips so that
-/// "centroids near this pixel" costs a few comparisons instead of a scan of the whole view.
+/// "centroids near this pixel" scans only the one to three strips the radius touches.
 #[derive(Debug, Default, Clone)]
 pub struct FrameIndex {
     frame: usize,
-    camera_count: usize,
     /// First global centroid index of the frame (the frame's centroids are contiguous).
     base: usize,
-    /// Global centroid indices, grouped per camera then per strip.
-    order: Vec<u32>,
-    /// `strip_start[camera * (STRIPS + 1) + s]` into `order`.
-    strip_start: Vec<u32>,
-    /// Strip width per camera, px.
-    strip_width: Vec<f64>,
+    /// Per camera then per strip (ascending global index within a strip).
+    entries: Vec<IndexedCentroid>,
+    cameras: Vec<CameraStrips>,
     /// Local (frame-relative) claimed flags.
     claimed: Vec<bool>,
+    /// Build scratch: the strip of each centroid of the cell being indexed.
+    strip_of: Vec<u8>,
 }
 
 impl FrameIndex {
     /// Index `frame` of `undistorted`, reusing this index's buffers.
     pub fn build(&mut self, cameras: &[Camera], undistorted: &Centroids, frame: usize) {
-        let n_cam = cameras.len();
         self.frame = frame;
-        self.camera_count = n_cam;
         let range = undistorted.frame_range(frame);
         self.base = range.start;
-        self.order.clear();
-        self.order.resize(range.len(), 0);
-        self.strip_start.clear();
-        self.strip_start.resize(n_cam * (STRIPS + 1), 0);
-        self.strip_width.clear();
         self.claimed.clear();
         self.claimed.resize(range.len(), false);
-        let xs = undistorted.xs();
-        let mut counts = [0u32; STRIPS + 1];
-        for (c, camera) in cameras.iter().enumerate() {
-            let width = (camera.size[0] as f64 / STRIPS as f64).max(1.0);
-            self.strip_width.push(width);
+        self.entries.clear();
+        self.entries.resize(range.len(), IndexedCentroid::default());
+        self.cameras.clear();
+        let (xs, ys) = (undistorted.xs(), undistorted.ys());
+        for c in 0..cameras.len() {
             let cell = undistorted.cell(frame, c);
-            counts.fill(0);
-            for i in cell.clone() {
-                counts[strip_of(xs[i], width) + 1] += 1;
+            let (cell_xs, cell_ys) = (&xs[cell.clone()], &ys[cell.clone()]);
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for &x in cell_xs {
+                if x < lo {
+                    lo = x;
+                }
+                if x > hi {
+                    hi = x;
+                }
             }
-            for s in 0..STRIPS {
-                counts[s + 1] += counts[s];
+            let per_px = STRIPS as f64 / (hi - lo);
+            let mut strips = CameraStrips {
+                x0: lo,
+                per_px: if per_px.is_finite() && per_px > 0.0 { per_px } else { 0.0 },
+                start: [0; STRIPS + 1],
+            };
+            // Counting sort of the cell by strip.
+            self.strip_of.clear();
+            self.strip_of.extend(cell_xs.iter().map(|&x| strips.of(x) as u8));
+            let mut counts = [0u32; STRIPS + 1];
+            for &s in &self.strip_of {
+                counts[s as usize + 1] += 1;
             }
-            let offset = (cell.start - self.base) as u32;
-            let starts = &mut self.strip_start[c * (STRIPS + 1)..(c + 1) * (STRIPS + 1)];
+            let mut sum = (cell.start - self.base) as u32;
             for s in 0..=STRIPS {
-                starts[s] = offset + counts[s];
+                sum += counts[s];
+                strips.start[s] = sum;
+                counts[s] = sum;
             }
-            for i in cell {
-                let s = strip_of(xs[i], width);
-                let at = (offset + counts[s]) as usize;
-                counts[s] += 1;
-                self.order[at] = i as u32;
+            for (k, &s) in self.strip_of.iter().enumerate() {
+                let at = &mut counts[s as usize];
+                self.entries[*at as usize] = IndexedCentroid { x: cell_xs[k], y: cell_ys[k], index: (cell.start + k) as u32 };
+                *at += 1;
             }
+            self.cameras.push(strips);
         }
     }
 
@@ -213,56 +322,170 @@ impl FrameIndex {
         }
     }
 
+    /// Camera `camera`'s centroids in this frame (strip by strip).
+    #[inline]
+    pub fn camera_entries(&self, camera: usize) -> &[IndexedCentroid] {
+        match self.cameras.get(camera) {
+            Some(strips) => &self.entries[strips.start[0] as usize..strips.start[STRIPS] as usize],
+            None => &[],
+        }
+    }
+
+    /// The centroids of `camera` in the strips a disc of `radius_px` around `p` touches (a
+    /// superset of those within the radius), and the squared radius to test them against.
+    #[inline]
+    fn candidates(&self, camera: usize, p: DVec2, radius_px: f64) -> (&[IndexedCentroid], f64) {
+        let Some(strips) = self.cameras.get(camera) else { return (&[], 0.0) };
+        // The strips of a hair more than the radius, so that rounding never hides a centroid
+        // the distance test would accept.
+        let reach = radius_px * (1.0 + 1e-9) + 1e-9;
+        let (first, last) = (strips.of(p.x - reach), strips.of(p.x + reach));
+        (&self.entries[strips.start[first] as usize..strips.start[last + 1] as usize], radius_px * radius_px)
+    }
+
     /// Call `visit(global_index, distance_px)` for every centroid of `camera` within `radius_px` of
     /// `p` (claimed ones included; the caller decides).
     #[inline]
-    pub fn for_each_near(&self, undistorted: &Centroids, camera: usize, p: DVec2, radius_px: f64, mut visit: impl FnMut(usize, f64)) {
-        let width = self.strip_width[camera];
-        let first = strip_of(p.x - radius_px, width);
-        let last = strip_of(p.x + radius_px, width);
-        let starts = &self.strip_start[camera * (STRIPS + 1)..(camera + 1) * (STRIPS + 1)];
-        let (xs, ys) = (undistorted.xs(), undistorted.ys());
-        let r2 = radius_px * radius_px;
-        for &i in &self.order[starts[first] as usize..starts[last + 1] as usize] {
-            let i = i as usize;
-            let (dx, dy) = (xs[i] - p.x, ys[i] - p.y);
+    pub fn for_each_near(&self, camera: usize, p: DVec2, radius_px: f64, mut visit: impl FnMut(usize, f64)) {
+        let (candidates, r2) = self.candidates(camera, p, radius_px);
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
             if d2 <= r2 {
-                visit(i, d2.sqrt());
+                visit(e.index as usize, d2.sqrt());
             }
         }
     }
 
+    // The queries below give exactly what `for_each_near` with the obvious visitor gives, but
+    // select with conditional moves instead of branches: which of a handful of candidates is
+    // inside the radius, or nearer, is a coin toss for the branch predictor.
+
+    /// The nearest and second-nearest centroid of `camera` within `radius_px` of `p`, as
+    /// (global index, distance px); `(usize::MAX, ∞)` where there is none. Of equally near ones
+    /// the first visited is nearer.
+    #[inline]
+    pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
+        let (candidates, r2) = self.candidates(camera, p, radius_px);
+        let mut best = (usize::MAX, f64::INFINITY);
+        let mut second = (usize::MAX, f64::INFINITY);
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
+            let d2 = dx * dx + dy * dy;
+            let d = if d2 <= r2 { d2.sqrt() } else { f64::INFINITY };
+            let i = e.index as usize;
+            // The two smallest so far, as min/max (the same values the if-chain
+            // `if d < best { second = best; best = d } else if d < second { second = d }` keeps;
+            // no NaN can occur).
+            second.0 = if d < best.1 { best.0 } else if d < second.1 { i } else { second.0 };
+            best.0 = if d < best.1 { i } else { best.0 };
+            second.1 = min_of(second.1, max_of(best.1, d));
+            best.1 = min_of(best.1, d);
+        }
+        [best, second]
+    }
+
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
     #[inline]
-    pub fn nearest_free(&self, undistorted: &Centroids, camera: usize, p: DVec2, radius_px: f64) -> Option<(usize, f64)> {
-        let mut best: Option<(usize, f64)> = None;
-        self.for_each_near(undistorted, camera, p, radius_px, |i, d| {
-            if !self.claimed[i - self.base] && best.is_none_or(|(_, bd)| d < bd) {
-                best = Some((i, d));
-            }
-        });
+    pub fn nearest_free(&self, camera: usize, p: DVec2, radius_px: f64) -> Option<(usize, f64)> {
+        let (candidates, r2) = self.candidates(camera, p, radius_px);
+        let (mut found, mut best) = (false, (usize::MAX, f64::INFINITY));
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
+            let d2 = dx * dx + dy * dy;
+            let d = d2.sqrt();
+            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d < best.1));
+            best = if take { (e.index as usize, d) } else { best };
+            found |= take;
+        }
+        found.then_some(best)
+    }
+
+    /// Distance (px) from `p` to the nearest centroid of `camera` within `cap_px`, else `cap_px`.
+    #[inline]
+    pub fn nearest_distance(&self, camera: usize, p: DVec2, cap_px: f64) -> f64 {
+        let (candidates, r2) = self.candidates(camera, p, cap_px);
+        let mut best = cap_px;
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
+            let d2 = dx * dx + dy * dy;
+            best = min_of(best, if d2 <= r2 { d2.sqrt() } else { f64::INFINITY });
+        }
         best
     }
 
     /// Global indices of `camera`'s centroids in this frame.
-    pub fn camera_centroids(&self, camera: usize) -> &[u32] {
-        let starts = &self.strip_start[camera * (STRIPS + 1)..(camera + 1) * (STRIPS + 1)];
-        &self.order[starts[0] as usize..starts[STRIPS] as usize]
+    pub fn camera_centroids(&self, camera: usize) -> impl ExactSizeIterator<Item = usize> + '_ {
+        self.camera_entries(camera).iter().map(|e| e.index as usize)
     }
 }
 
+/// The smaller of two numbers that are not NaN, as one `minsd` (`f64::min` adds NaN handling).
 #[inline]
-fn strip_of(x: f64, width: f64) -> usize {
-    // `as` saturates: negative and NaN go to 0.
-    ((x / width) as usize).min(STRIPS - 1)
+fn min_of(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The larger of two numbers that are not NaN.
+#[inline]
+fn max_of(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// Stable sort of `v` by the strict weak order `before`. Insertion sort for the short lists of
+/// one frame (a few dozen hypotheses or candidate pairs, where it is several times cheaper than
+/// the general sort), the standard stable sort beyond.
+pub(crate) fn sort_small_by<T: Copy>(v: &mut [T], before: impl Fn(&T, &T) -> bool) {
+    if v.len() > 64 {
+        v.sort_by(|a, b| if before(a, b) { Ordering::Less } else if before(b, a) { Ordering::Greater } else { Ordering::Equal });
+        return;
+    }
+    for i in 1..v.len() {
+        let e = v[i];
+        let mut j = i;
+        while j > 0 && before(&e, &v[j - 1]) {
+            v[j] = v[j - 1];
+            j -= 1;
+        }
+        v[j] = e;
+    }
+}
+
+/// The epipolar line of a pixel in a partner view, with its normaliser computed once: testing
+/// many partner centroids then costs a dot product and a division each. Same arithmetic, in the
+/// same order, as [`epipolar_distance`](crate::engine::camera::epipolar_distance).
+#[derive(Debug, Clone, Copy)]
+struct EpipolarLine {
+    line: DVec3,
+    norm: f64,
+}
+
+impl EpipolarLine {
+    #[inline]
+    fn new(f: &DMat3, xa: DVec2) -> Self {
+        let line = *f * DVec3::new(xa.x, xa.y, 1.0);
+        Self { line, norm: (line.x * line.x + line.y * line.y).sqrt() }
+    }
+
+    #[inline]
+    fn distance(&self, xb: DVec2) -> f64 {
+        (self.line.x * xb.x + self.line.y * xb.y + self.line.z).abs() / self.norm
+    }
 }
 
 /// Linear (inhomogeneous DLT) triangulation of undistorted pixels seen by the given cameras:
 /// least squares on `u P3 - P1 = 0`, `v P3 - P2 = 0`, each view's rows scaled by the inverse of the
 /// previous estimate's depth when one is given so that distant cameras are not over-weighted.
 pub fn triangulate_linear(cameras: &[Camera], observations: &[(usize, DVec2)]) -> Option<DVec3> {
-    let mut ata = DMat3::ZERO;
+    let mut ata = Symmetric3::default();
     let mut atb = DVec3::ZERO;
     for &(c, uv) in observations {
         let p = cameras[c].projection_rows();
@@ -276,16 +499,57 @@ pub fn triangulate_linear(cameras: &[Camera], observations: &[(usize, DVec2)]) -
                 continue;
             }
             let w = 1.0 / norm;
-            ata += outer(a, a) * w;
+            ata.add_outer_scaled(a, w);
             atb += a * (b * w);
         }
     }
-    solve3(ata, atb)
+    solve3(ata.to_mat3(), atb)
 }
 
-#[inline]
-fn outer(a: DVec3, b: DVec3) -> DMat3 {
-    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+/// The six distinct entries of a symmetric 3x3 sum of outer products. Entry (i, j) accumulates
+/// exactly what the full `outer(a, a)` would put at (i, j) and at (j, i) (a_i a_j = a_j a_i in
+/// floating point too), at half the arithmetic.
+#[derive(Debug, Clone, Copy, Default)]
+struct Symmetric3 {
+    xx: f64,
+    xy: f64,
+    xz: f64,
+    yy: f64,
+    yz: f64,
+    zz: f64,
+}
+
+impl Symmetric3 {
+    /// `+= (a a^T) * w`, each product rounded before the scaling as `outer(a, a) * w` does.
+    #[inline]
+    fn add_outer_scaled(&mut self, a: DVec3, w: f64) {
+        self.xx += (a.x * a.x) * w;
+        self.xy += (a.x * a.y) * w;
+        self.xz += (a.x * a.z) * w;
+        self.yy += (a.y * a.y) * w;
+        self.yz += (a.y * a.z) * w;
+        self.zz += (a.z * a.z) * w;
+    }
+
+    /// `+= a a^T + b b^T`, each entry summed as `outer(a, a) + outer(b, b)` does.
+    #[inline]
+    fn add_two_outers(&mut self, a: DVec3, b: DVec3) {
+        self.xx += a.x * a.x + b.x * b.x;
+        self.xy += a.x * a.y + b.x * b.y;
+        self.xz += a.x * a.z + b.x * b.z;
+        self.yy += a.y * a.y + b.y * b.y;
+        self.yz += a.y * a.z + b.y * b.z;
+        self.zz += a.z * a.z + b.z * b.z;
+    }
+
+    #[inline]
+    fn to_mat3(self) -> DMat3 {
+        DMat3::from_cols(
+            DVec3::new(self.xx, self.xy, self.xz),
+            DVec3::new(self.xy, self.yy, self.yz),
+            DVec3::new(self.xz, self.yz, self.zz),
+        )
+    }
 }
 
 #[inline]
@@ -303,7 +567,7 @@ fn solve3(a: DMat3, b: DVec3) -> Option<DVec3> {
 /// returns the refined point and the per-view residuals are left to [`residual_px`].
 pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize) -> Option<DVec3> {
     for _ in 0..iterations {
-        let mut jtj = DMat3::ZERO;
+        let mut jtj = Symmetric3::default();
         let mut jtr = DVec3::ZERO;
         for &(c, uv) in observations {
             let p = cameras[c].projection_rows();
@@ -317,10 +581,10 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3,
             let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) / w;
             let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) / w;
             let (ru, rv) = (u - uv.x, v - uv.y);
-            jtj += outer(ju, ju) + outer(jv, jv);
+            jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
         }
-        let step = solve3(jtj, jtr)?;
+        let step = solve3(jtj.to_mat3(), jtr)?;
         x -= step;
         // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
         if step.length_squared() < 1e-6 {
@@ -385,23 +649,44 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
 }
 
 /// Add to `views` the nearest unclaimed centroid of every other camera that the point reprojects
-/// onto within the support tolerance.
+/// onto within the support tolerance. When support is added the views come out in camera order,
+/// so that the solution of a point depends on its set of views, not on the order they were found.
 pub fn collect_support(
     cameras: &[Camera],
-    undistorted: &Centroids,
     index: &FrameIndex,
     position: DVec3,
     views: &mut ViewList,
     config: &TriangulationConfig,
 ) {
-    for (c, camera) in cameras.iter().enumerate() {
-        if views.has_camera(c) {
-            continue;
+    let mut added = false;
+    let mut try_camera = |c: usize, views: &mut ViewList| {
+        let Some(p) = cameras[c].project_undistorted(position) else { return };
+        if let Some((i, _)) = index.nearest_free(c, p, config.support_tolerance_px) {
+            added |= views.push(c, i);
         }
-        let Some(p) = camera.project_undistorted(position) else { continue };
-        if let Some((i, _)) = index.nearest_free(undistorted, c, p, config.support_tolerance_px) {
-            views.push(c, i);
+    };
+    if cameras.len() <= 64 {
+        // Visit the cameras without a view through the bits of a mask: a test per camera would
+        // be mispredicted for every marker occluded in a different set of views.
+        let mut missing = if cameras.len() == 64 { u64::MAX } else { (1u64 << cameras.len()) - 1 };
+        for &(c, _) in views.as_slice() {
+            missing &= !(1u64 << (c & 63));
         }
+        while missing != 0 {
+            let c = missing.trailing_zeros() as usize;
+            missing &= missing - 1;
+            try_camera(c, views);
+        }
+    } else {
+        for c in 0..cameras.len() {
+            // (Views added here are of earlier cameras, so the list still answers for camera c.)
+            if !views.has_camera(c) {
+                try_camera(c, views);
+            }
+        }
+    }
+    if added {
+        views.sort_by_camera();
     }
 }
 
@@ -420,6 +705,10 @@ impl StereoRig {
 /// be deterministic, never by input order) the position.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Rank {
+    /// Views and RMS residual packed so that one integer comparison nearly always decides: views
+    /// in the top bits, then the residual's bits (a non-negative float orders like its bits)
+    /// complemented, less its four lowest bits. Equal keys fall back to the full comparison.
+    coarse: u64,
     views: usize,
     rms_px: f64,
     x: f64,
@@ -429,7 +718,11 @@ struct Rank {
 
 impl Rank {
     fn of(point: &Point3, index: usize) -> Self {
-        Self { views: point.views.len(), rms_px: point.rms_px, x: point.position.x, y: point.position.y, index }
+        let views = point.views.len();
+        // total_cmp orders a non-negative rms (it is a root of a sum of squares) by its bits.
+        let rms_bits = point.rms_px.to_bits() & (u64::MAX >> 1);
+        let coarse = (views as u64) << 59 | ((u64::MAX >> 1) - rms_bits) >> 4;
+        Self { coarse, views, rms_px: point.rms_px, x: point.position.x, y: point.position.y, index }
     }
 }
 impl Eq for Rank {}
@@ -440,6 +733,12 @@ impl PartialOrd for Rank {
 }
 impl Ord for Rank {
     fn cmp(&self, other: &Self) -> Ordering {
+        self.coarse.cmp(&other.coarse).then_with(|| self.exact_cmp(other))
+    }
+}
+
+impl Rank {
+    fn exact_cmp(&self, other: &Self) -> Ordering {
         self.views
             .cmp(&other.views)
             .then(other.rms_px.total_cmp(&self.rms_px))
@@ -460,22 +759,30 @@ pub fn reconstruct_free(
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
     let mut hypotheses = Vec::new();
+    let mut solved: HashSet<ViewList, SmallKeyBuild> = HashSet::default();
     let n_cam = cameras.len();
+    let index_view: &FrameIndex = index;
+    // Only unclaimed centroids take part, and nothing is claimed before the end: list them once
+    // per camera, in index order (the order the loops below would meet them in anyway).
+    let mut free: Vec<IndexedCentroid> = Vec::new();
+    let mut free_start = Vec::with_capacity(n_cam + 1);
+    free_start.push(0);
+    for c in 0..n_cam {
+        free.extend(index_view.camera_entries(c).iter().filter(|e| !index_view.is_claimed(e.index as usize)));
+        free_start.push(free.len());
+    }
+    let free_of = |c: usize| &free[free_start[c]..free_start[c + 1]];
     for a in 0..n_cam {
-        for &ia in index.camera_centroids(a) {
-            let ia = ia as usize;
-            if index.is_claimed(ia) {
-                continue;
-            }
-            let xa = undistorted.point(ia);
+        for ea in free_of(a) {
+            let (ia, xa) = (ea.index as usize, ea.pixel());
             for b in a + 1..n_cam {
-                let f = &rig.fundamentals[a][b];
-                for &ib in index.camera_centroids(b) {
-                    let ib = ib as usize;
-                    if index.is_claimed(ib) || epipolar_distance(f, xa, undistorted.point(ib)) > config.epipolar_tolerance_px {
+                // The line is the same for every partner in b: compute it once.
+                let line = EpipolarLine::new(&rig.fundamentals[a][b], xa);
+                for eb in free_of(b) {
+                    let (ib, xb) = (eb.index as usize, eb.pixel());
+                    if line.distance(xb) > config.epipolar_tolerance_px {
                         continue;
                     }
-                    let xb = undistorted.point(ib);
                     // The linear solution is close enough to look for support; the full solve
                     // comes once all views are known.
                     let Some(pair) = triangulate_linear(cameras, &[(a, xa), (b, xb)]) else { continue };
@@ -485,7 +792,13 @@ pub fn reconstruct_free(
                     let mut views = ViewList::default();
                     views.push(a, ia);
                     views.push(b, ib);
-                    collect_support(cameras, undistorted, index, pair, &mut views, config);
+                    collect_support(cameras, index_view, pair, &mut views, config);
+                    // A marker seen in k views is proposed by up to k(k-1)/2 pairs, which nearly
+                    // always gather the same views; their solutions would be identical (views are
+                    // in camera order), so each set of views is solved once.
+                    if !solved.insert(views) {
+                        continue;
+                    }
                     if let Some(point) = solve_robust(cameras, undistorted, &mut views, config) {
                         hypotheses.push(point);
                     }
@@ -506,24 +819,37 @@ pub fn accept_best_first(
     candidates: impl IntoIterator<Item = Point3>,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
-    // The heap holds small keys; the points stay in place.
+    // The queue holds small keys; the points stay in place. Ranks are distinct (the index breaks
+    // ties), so one sort plus a heap for the few re-queued points pops exactly the sequence a
+    // single heap of everything would, at a fraction of the comparisons.
     let mut points: Vec<Point3> = candidates.into_iter().collect();
-    let mut heap: BinaryHeap<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
+    let mut queue: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
+    sort_small_by(&mut queue, |a, b| a > b);
+    let mut queue = queue.into_iter().peekable();
+    let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
-    while let Some(rank) = heap.pop() {
-        let mut point = points[rank.index];
-        let before = point.views.len();
-        point.views.retain(|_, i| !index.is_claimed(i));
-        if point.views.len() == before {
+    loop {
+        let rank = match (queue.peek(), requeued.peek()) {
+            (Some(q), Some(r)) if r > q => requeued.pop(),
+            (Some(_), _) => queue.next(),
+            (None, _) => requeued.pop(),
+        };
+        let Some(rank) = rank else { break };
+        let point = &points[rank.index];
+        if point.views.as_slice().iter().all(|&(_, i)| !index.is_claimed(i as usize)) {
             index.claim_views(&point.views);
-            accepted.push(point);
-        } else if point.views.len() >= 2 {
+            accepted.push(*point);
+            continue;
+        }
+        let mut point = *point;
+        point.views.retain(|_, i| !index.is_claimed(i));
+        if point.views.len() >= 2 {
             // Lost a centroid to a better point: re-solve with what is left and compete again.
             let seed = point.seed;
             if let Some(mut resolved) = solve_robust(cameras, undistorted, &mut point.views, config) {
                 resolved.seed = seed;
                 points[rank.index] = resolved;
-                heap.push(Rank::of(&resolved, rank.index));
+                requeued.push(Rank::of(&resolved, rank.index));
             }
         }
     }
@@ -533,6 +859,7 @@ pub fn accept_best_first(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::camera::epipolar_distance;
     use crate::engine::camera::tests::{look_at_camera, random_camera};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -657,5 +984,183 @@ mod tests {
         let cams = ring(3, [0.0; 5]);
         let x = cams[0].centre() + (cams[0].centre() - DVec3::new(0.0, 0.0, 1000.0)).normalize() * 500.0;
         assert!(residual_px(&cams[0], x, DVec2::new(1024.0, 1024.0)).is_infinite());
+    }
+
+    /// Every query of the index gives exactly what a scan of all the camera's centroids gives:
+    /// clustered and spread cells, a single centroid, an empty camera, a NaN, radii at the edge.
+    #[test]
+    fn index_queries_equal_a_brute_force_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let cams = ring(4, [0.0; 5]);
+        for round in 0..200 {
+            let mut c = Centroids::with_capacity(4, 200);
+            for camera in 0..4 {
+                let n = match camera {
+                    0 => 0,
+                    1 => 1,
+                    _ => rng.random_range(2..70),
+                };
+                // Round 0 puts every centroid of a camera at one x (zero width).
+                let spread = if round == 0 { 0.0 } else if camera == 2 { 40.0 } else { 2000.0 };
+                let mut pts: Vec<DVec2> =
+                    (0..n).map(|_| DVec2::new(900.0 + rng.random_range(0.0..=spread), rng.random_range(0.0..2048.0))).collect();
+                if camera == 3 && round % 3 == 0 {
+                    pts.push(DVec2::new(f64::NAN, 5.0));
+                }
+                c.push_cell(pts);
+            }
+            let mut index = FrameIndex::default();
+            index.build(&cams, &c, 0);
+            for i in c.frame_range(0) {
+                if rng.random_bool(0.3) {
+                    index.claim(i);
+                }
+            }
+            for _ in 0..50 {
+                let camera = rng.random_range(0..4);
+                let cell = c.cell(0, camera);
+                let p = if !cell.is_empty() && rng.random_bool(0.5) {
+                    // Exactly a centroid, or a radius away from one along x.
+                    let q = c.point(rng.random_range(cell.clone()));
+                    if rng.random_bool(0.5) { q } else { q + DVec2::new(7.5, 0.0) }
+                } else {
+                    DVec2::new(rng.random_range(800.0..3000.0), rng.random_range(0.0..2048.0))
+                };
+                let radius = if rng.random_bool(0.2) { 7.5 } else { rng.random_range(0.5..60.0) };
+                let mut seen: Vec<(usize, f64)> = Vec::new();
+                index.for_each_near(camera, p, radius, |i, d| seen.push((i, d)));
+                let mut brute: Vec<(usize, f64)> = cell
+                    .clone()
+                    .filter_map(|i| {
+                        let (dx, dy) = (c.xs()[i] - p.x, c.ys()[i] - p.y);
+                        let d2 = dx * dx + dy * dy;
+                        (d2 <= radius * radius).then(|| (i, d2.sqrt()))
+                    })
+                    .collect();
+                let mut sorted = seen.clone();
+                sorted.sort_by_key(|&(i, _)| i);
+                brute.sort_by_key(|&(i, _)| i);
+                assert_eq!(sorted, brute);
+                // The selections, against the visiting order of `for_each_near`.
+                let mut two = [(usize::MAX, f64::INFINITY); 2];
+                let mut free: Option<(usize, f64)> = None;
+                let mut nearest = radius;
+                for &(i, d) in &seen {
+                    if d < two[0].1 {
+                        two = [(i, d), two[0]];
+                    } else if d < two[1].1 {
+                        two[1] = (i, d);
+                    }
+                    if !index.is_claimed(i) && free.is_none_or(|(_, bd)| d < bd) {
+                        free = Some((i, d));
+                    }
+                    nearest = nearest.min(d);
+                }
+                assert_eq!(index.nearest_two(camera, p, radius), two);
+                assert_eq!(index.nearest_free(camera, p, radius), free);
+                assert_eq!(index.nearest_distance(camera, p, radius), nearest);
+            }
+            let listed: usize = (0..4).map(|camera| index.camera_centroids(camera).len()).sum();
+            assert_eq!(listed, c.len());
+        }
+    }
+
+    #[test]
+    fn epipolar_line_gives_the_same_distance_as_the_camera_module() {
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let cams = ring(5, [0.0; 5]);
+        let rig = StereoRig::new(&cams);
+        for _ in 0..2000 {
+            let (a, b) = (rng.random_range(0..5), rng.random_range(0..5));
+            if a == b {
+                continue;
+            }
+            let xa = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
+            let xb = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
+            let f = &rig.fundamentals[a][b];
+            assert_eq!(EpipolarLine::new(f, xa).distance(xb).to_bits(), epipolar_distance(f, xa, xb).to_bits());
+        }
+    }
+
+    #[test]
+    fn small_sort_is_stable_and_agrees_with_the_standard_sort() {
+        let mut rng = ChaCha8Rng::seed_from_u64(15);
+        for n in [0, 1, 2, 5, 40, 64, 65, 200] {
+            let v: Vec<(u8, usize)> = (0..n).map(|i| (rng.random_range(0..6), i)).collect();
+            let (mut ours, mut std) = (v.clone(), v);
+            sort_small_by(&mut ours, |a, b| a.0 < b.0);
+            std.sort_by_key(|e| e.0);
+            assert_eq!(ours, std, "n = {n}");
+        }
+    }
+
+    #[test]
+    fn coarse_rank_key_orders_like_the_full_comparison() {
+        let mut rng = ChaCha8Rng::seed_from_u64(16);
+        let rms_choices = [0.0, 1e-300, 0.25, 0.25 + 1e-15, 0.5, 1.999, 2.0];
+        let ranks: Vec<Rank> = (0..300)
+            .map(|index| {
+                let mut views = ViewList::default();
+                for c in 0..rng.random_range(2..=MAX_VIEWS) {
+                    views.push(c, c);
+                }
+                let rms_px = if rng.random_bool(0.5) { rms_choices[rng.random_range(0..rms_choices.len())] } else { rng.random_range(0.0..2.0) };
+                let position = DVec3::new(rng.random_range(-2.0..2.0_f64).round(), rng.random_range(-2.0..2.0), 0.0);
+                Rank::of(&Point3 { position, views, rms_px, seed: None }, index)
+            })
+            .collect();
+        for a in &ranks {
+            for b in &ranks {
+                assert_eq!(a.cmp(b), a.exact_cmp(b), "{a:?} {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn view_lists_compare_and_hash_by_their_views_only() {
+        use std::hash::{BuildHasher, Hash, Hasher};
+        let mut a = ViewList::default();
+        a.push(0, 10);
+        a.push(1, 11);
+        a.push(2, 12);
+        a.remove(2); // leaves the old third view behind the length
+        let mut b = ViewList::default();
+        b.push(0, 10);
+        b.push(1, 11);
+        assert_eq!(a, b);
+        let hash = |v: &ViewList| {
+            let mut h = SmallKeyBuild::default().build_hasher();
+            v.hash(&mut h);
+            h.finish()
+        };
+        assert_eq!(hash(&a), hash(&b));
+        b.push(3, 9);
+        b.push(2, 12);
+        b.sort_by_camera();
+        assert_eq!(b.as_slice(), &[(0, 10), (1, 11), (2, 12), (3, 9)]);
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn undistort_frames_borrows_without_distortion_and_maps_only_the_range() {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let points: Vec<DVec3> = (0..5).map(|_| DVec3::new(rng.random_range(-300.0..300.0), 0.0, 1000.0)).collect();
+        let plain = ring(3, [0.0; 5]);
+        let mut c = observe(&plain, &points, 0.0, &mut rng);
+        for _ in 0..2 {
+            let more = observe(&plain, &points, 0.3, &mut rng);
+            for camera in 0..3 {
+                c.push_cell(more.points(0, camera));
+            }
+        }
+        assert!(matches!(undistort_frames(&plain, &c, 0..3), Cow::Borrowed(_)));
+        let lens = ring(3, [-0.25, 0.08, 0.001, -0.001, -0.01]);
+        let some = undistort_frames(&lens, &c, 1..2);
+        let all = undistort_all(&lens, &c);
+        assert_eq!(some.frame_count(), 3);
+        assert_eq!(some.points(0, 1).count(), 0);
+        for camera in 0..3 {
+            assert_eq!(some.points(1, camera).collect::<Vec<_>>(), all.points(1, camera).collect::<Vec<_>>());
+        }
     }
 }
