@@ -23,6 +23,8 @@ enum Command {
     },
     /// Calibrate a subject (skeleton and marker model) from a gym take (§3.1).
     Calibrate(commands::calibrate::CalibrateArgs),
+    /// Skeleton-based capture of a take (or a C3D of 3-D points) with a calibrated subject (§3.2).
+    Capture(commands::capture::CaptureArgs),
     /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
     Track(commands::track::TrackArgs),
     /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file) or a subject skeleton and a routine.
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         None => skelcap::gui::run(None),
         Some(Command::Open { take_dir }) => skelcap::gui::run(Some(take_dir)),
         Some(Command::Calibrate(args)) => commands::calibrate::run(&args),
+        Some(Command::Capture(args)) => commands::capture::run(&args),
         Some(Command::Track(args)) => commands::track::run(&args),
         Some(Command::Simulate(args)) => commands::simulate::run(&args),
         Some(Command::Evaluate(args)) => commands::evaluate::run(&args),

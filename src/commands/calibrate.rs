@@ -3,7 +3,6 @@
 //! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
 //! `markers.csv`, `markers.c3d` and `report.json` through a staging folder.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -11,7 +10,6 @@ use anyhow::Context;
 use crate::engine::bvh::{to_bvh, BvhConfig};
 use crate::engine::c3d::C3dPoints;
 use crate::engine::calibration::{calibrate, Calibration, CalibrationConfig};
-use crate::engine::kinematics::forward_kinematics;
 use crate::engine::output_dir::{write_atomically, StagedOutput};
 use crate::engine::report::Report;
 use crate::engine::skeleton::{Anthropometry, Skeleton};
@@ -33,41 +31,12 @@ pub struct CalibrateArgs {
     pub frames: Option<(usize, Option<usize>)>,
 }
 
-/// The subject file (`subject.json`), versioned.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-pub struct SubjectFile {
-    pub format: String,
-    pub version: u32,
-    pub name: String,
-    pub source_take: String,
-    pub frames: [usize; 2],
-    pub skeleton: SkeletonRecord,
-    pub limbs: Vec<crate::engine::calibration::LimbLength>,
-    pub markers: Vec<crate::engine::calibration::MarkerModel>,
-    pub joint_fits: Vec<crate::engine::joint_localisation::JointFit>,
-    /// RMS marker residual of the global fit over the take, mm (soft tissue and noise).
-    pub marker_residual_rms_mm: f64,
-}
+use crate::engine::rigid_offsets::refine_rigid_offsets;
+pub use crate::engine::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
 
-/// The scaled skeleton: the template's joints with the subject's offsets.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-pub struct SkeletonRecord {
-    pub template: String,
-    pub joints: Vec<JointRecord>,
-}
-
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-pub struct JointRecord {
-    pub name: String,
-    pub parent: Option<String>,
-    /// Position in the parent's frame in the neutral pose, mm.
-    pub offset_mm: [f64; 3],
-    /// Bone length (distance to the parent), mm.
-    pub bone_length_mm: f64,
-}
-
-pub const SUBJECT_FORMAT: &str = "skelcap-subject";
-pub const SUBJECT_VERSION: u32 = 1;
+/// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;
+/// the third changes offsets by well under a millimetre on the skeleton-driven gym).
+const RIGID_OFFSET_ROUNDS: usize = 3;
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let take = Take::load(&args.take)?;
@@ -93,8 +62,12 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         .iter()
         .map(|name| take.labels.iter().find(|l| &l.marker == name).map(|l| l.joint.clone()).unwrap_or_default())
         .collect();
-    let result = calibrate(&run.trajectories, &marker_joints, &template, &table, &CalibrationConfig::default(), &mut |_, _, _| true)
+    let mut result = calibrate(&run.trajectories, &marker_joints, &template, &table, &CalibrationConfig::default(), &mut |_, _, _| true)
         .with_context(|| format!("{}: calibration", args.take.display()))?;
+    // The sphere model leaves segments free to turn about their bones; capture needs rigid offsets.
+    let refine_fit = crate::engine::fitting::FitConfig { max_iterations: 20, ..Default::default() };
+    refine_rigid_offsets(&result.skeleton, &run.trajectories, &mut result.markers, &mut result.poses, RIGID_OFFSET_ROUNDS, &refine_fit, &mut |_, _| true)
+        .with_context(|| format!("{}: rigid marker offsets", args.take.display()))?;
     let seconds = clock.elapsed().as_secs_f64();
 
     let mm = take.manifest.units.mm_per_unit();
@@ -124,7 +97,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
 
     if let Some(out_dir) = &args.out_dir {
         let mut out = StagedOutput::new(out_dir)?;
-        out.write("joints.csv", joints_csv(&result, range.start, mm).as_bytes())?;
+        out.write("joints.csv", crate::engine::joints_csv::to_csv(&result.skeleton, result.poses.iter().map(|p| p.as_ref()), range.start, mm).as_bytes())?;
         let poses = filled_poses(&result);
         if !poses.is_empty() {
             let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;
@@ -205,19 +178,4 @@ fn filled_poses(result: &Calibration) -> Vec<crate::engine::skeleton::Pose> {
             last.clone()
         })
         .collect()
-}
-
-fn joints_csv(result: &Calibration, first_frame: usize, mm_per_unit: f64) -> String {
-    let mut s = String::from("frame,joint,x,y,z\n");
-    let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
-    let joints = result.skeleton.joints();
-    for (f, pose) in result.poses.iter().enumerate() {
-        let Some(pose) = pose else { continue };
-        let Ok(fk) = forward_kinematics(&result.skeleton, pose) else { continue };
-        for (j, joint) in joints.iter().enumerate() {
-            let p = fk.positions[j] / mm_per_unit;
-            let _ = writeln!(s, "{},{},{:.*},{:.*},{:.*}", first_frame + f, joint.name, decimals, p.x, decimals, p.y, decimals, p.z);
-        }
-    }
-    s
 }

@@ -3,6 +3,7 @@
 //! context); `main` prints them on one line with exit status 2.
 
 pub mod calibrate;
+pub mod capture;
 pub mod evaluate;
 pub mod simulate;
 pub mod track;

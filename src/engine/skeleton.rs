@@ -658,6 +658,20 @@ impl Skeleton {
         (up, down)
     }
 
+    /// The same skeleton (joints, degrees of freedom, limits, spine prior) with new neutral-pose
+    /// offsets, e.g. a subject's calibrated proportions; `offsets[j]` replaces joint j's offset.
+    /// `None` when the count differs or an offset is not finite.
+    pub fn with_offsets(&self, offsets: &[DVec3]) -> Option<Skeleton> {
+        if offsets.len() != self.joints.len() || offsets.iter().any(|o| !o.is_finite()) {
+            return None;
+        }
+        let mut skeleton = self.clone();
+        for (joint, offset) in skeleton.joints.iter_mut().zip(offsets) {
+            joint.offset = *offset;
+        }
+        Some(skeleton)
+    }
+
     /// Active mask for the paper's initial fit (§3.1.3): the root and the joints marked
     /// `initial_fit`.
     pub fn initial_fit_mask(&self) -> Vec<bool> {

@@ -1,0 +1,179 @@
+//! `skelcap capture TAKE --subject SUBJECT.json --out-dir DIR [--frames A..B]` (§3.2): skeleton-based
+//! capture of a take with a calibrated subject. TAKE is a take folder (2-D centroids) or a C3D file
+//! of already reconstructed, unlabeled or partly labeled 3-D points (then `--labels FILE` gives the
+//! first frame's labels, else the C3D's own labels that name subject markers are used).
+//!
+//! Writes `markers.csv`, `joints.csv`, `motion.bvh`, `markers.c3d` and `report.json` (per-frame
+//! inventory counts — the paper's Figure 6 — and, for a take folder, the `track` baseline's survival
+//! curve beside the skeleton-based one, Figures 4-5) through a staging folder.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use glam::DVec3;
+
+use crate::engine::bvh::{to_bvh, BvhConfig};
+use crate::engine::c3d::C3dPoints;
+use crate::engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
+use crate::engine::labels::{self, Label};
+use crate::engine::output_dir::StagedOutput;
+use crate::engine::report::Report;
+use crate::engine::subject::Subject;
+use crate::engine::take::{FrameRange, Take, Units};
+use crate::engine::tracking::{track_frames, TrackingConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct CaptureArgs {
+    /// The take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or a C3D file of
+    /// 3-D points.
+    pub take: PathBuf,
+    /// The subject file written by `skelcap calibrate`.
+    #[arg(long)]
+    pub subject: PathBuf,
+    /// Where to write markers.csv, joints.csv, motion.bvh, markers.c3d and report.json.
+    #[arg(long)]
+    pub out_dir: PathBuf,
+    /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
+    #[arg(long, value_parser = FrameRange::parse)]
+    pub frames: Option<(usize, Option<usize>)>,
+    /// With a C3D input: first-frame labels (labels.csv form) instead of the file's own labels.
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// With a take folder: skip the skeleton-free baseline run that report.json compares with.
+    #[arg(long)]
+    pub no_baseline: bool,
+}
+
+pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
+    let subject = Subject::load(&args.subject)?;
+    let is_c3d = args.take.extension().is_some_and(|e| e.eq_ignore_ascii_case("c3d"));
+    let config = CaptureConfig::default();
+    let (run, name, units, warnings, baseline) =
+        if is_c3d { capture_c3d(args, &subject, &config)? } else { capture_take(args, &subject, &config)? };
+
+    let mm = units.mm_per_unit();
+    let inventory_totals = run.inventory.iter().fold([0usize; 5], |mut t, c| {
+        for (k, v) in [c.binocular, c.tracked, c.joint, c.bound, c.predicted].into_iter().enumerate() {
+            t[k] += v;
+        }
+        t
+    });
+    let report = Report::new(
+        "capture",
+        &name,
+        run.trajectories.first_frame,
+        run.trajectories.frame_rate,
+        run.trajectories.marker_names.clone(),
+        run.seconds,
+        run.stats.clone(),
+        run.decisions.clone(),
+        warnings,
+        serde_json::to_value(&config).unwrap_or_default(),
+    );
+    let mut value = serde_json::to_value(&report)?;
+    value["inventory"] = serde_json::to_value(&run.inventory)?;
+    let marker_frames = (run.trajectories.marker_count() * run.poses.len()).max(1) as f64;
+    value["inventory_percent"] = serde_json::json!({
+        "binocular": 100.0 * inventory_totals[0] as f64 / marker_frames,
+        "tracked": 100.0 * inventory_totals[1] as f64 / marker_frames,
+        "joint": 100.0 * inventory_totals[2] as f64 / marker_frames,
+        "bound": 100.0 * inventory_totals[3] as f64 / marker_frames,
+        "predicted": 100.0 * inventory_totals[4] as f64 / marker_frames,
+    });
+    value["fit_rms_mm"] = serde_json::to_value(run.fit_rms_mm.iter().map(|v| if v.is_finite() { *v } else { -1.0 }).collect::<Vec<_>>())?;
+    value["latency_ms"] = serde_json::json!({
+        "p50": 1e3 * run.latency_quantile(0.5),
+        "p99": 1e3 * run.latency_quantile(0.99),
+        "max": 1e3 * run.latency_quantile(1.0),
+    });
+    value["subject"] = serde_json::json!(subject.name);
+    if let Some(baseline) = &baseline {
+        value["baseline"] = serde_json::json!({
+            "command": "track",
+            "identified_percent": baseline.identified_percent,
+            "identified_percent_overall": baseline.identified_percent_overall,
+        });
+    }
+
+    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, units, &BvhConfig::default())?;
+    let c3d = C3dPoints::from_trajectories(&run.trajectories, units).to_bytes().context("markers.c3d")?;
+    let mut out = StagedOutput::new(&args.out_dir)?;
+    out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
+    out.write(
+        "joints.csv",
+        crate::engine::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm).as_bytes(),
+    )?;
+    out.write("motion.bvh", bvh.as_bytes())?;
+    out.write("markers.c3d", &c3d)?;
+    out.write("report.json", serde_json::to_string_pretty(&value)?.as_bytes())?;
+    out.commit()?;
+    let observed = report.identified_percent_overall;
+    println!(
+        "captured {} markers over {} frames in {:.2} s ({:.0} frames/s, latency p99 {:.2} ms): every marker placed in every frame, {:.2}% from observations{}",
+        report.markers,
+        report.frames,
+        report.seconds,
+        report.frames_per_second,
+        1e3 * run.latency_quantile(0.99),
+        observed,
+        baseline.map(|b| format!("; the skeleton-free baseline keeps {:.1}%", b.identified_percent_overall)).unwrap_or_default()
+    );
+    Ok(())
+}
+
+type Captured = (CaptureRun, String, Units, Vec<String>, Option<Report>);
+
+fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
+    let take = Take::load(&args.take)?;
+    for warning in &take.warnings {
+        eprintln!("skelcap: warning: {warning}");
+    }
+    let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
+    let labels_path = args.take.join("labels.csv");
+    if take.labels.is_empty() {
+        anyhow::bail!("{}: the take has no first-frame labels; label frame {} in the GUI or write labels.csv", labels_path.display(), range.start);
+    }
+    let run = capture_frames(subject, &take.cameras, &take.centroids, &take.labels, range.start, range.end, take.manifest.frame_rate, config.clone(), &mut |_, _| true)
+        .with_context(|| labels_path.display().to_string())?;
+    let baseline = (!args.no_baseline).then(|| {
+        let t = track_frames(&take.cameras, &take.centroids, &take.labels, range.start, range.end, take.manifest.frame_rate, TrackingConfig::default(), &mut |_, _| true);
+        Report::new("track", &take.manifest.name, range.start, take.manifest.frame_rate, t.trajectories.marker_names.clone(), t.seconds, t.stats, Vec::new(), Vec::new(), serde_json::Value::Null)
+    });
+    Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
+}
+
+fn capture_c3d(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
+    let points = C3dPoints::read(&args.take)?;
+    let range = FrameRange::resolve(args.frames, points.frame_count).map_err(anyhow::Error::msg)?;
+    let (labels, labels_source) = match &args.labels {
+        Some(path) => (labels::read_csv(path, 1.0)?, path.display().to_string()),
+        None => (labels_from_c3d(&points, subject, range.start), args.take.display().to_string()),
+    };
+    if labels.is_empty() {
+        anyhow::bail!(
+            "{}: no first-frame labels: none of the file's point labels names a marker of subject `{}` at frame {}; give --labels FILE",
+            args.take.display(),
+            subject.name,
+            range.start
+        );
+    }
+    let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+    let run = capture_points(subject, frame_points, &labels, range.start, range.end, points.frame_rate, config.clone(), &mut |_, _| true)
+        .with_context(|| labels_source.clone())?;
+    let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok((run, name, Units::Millimetres, Vec::new(), None))
+}
+
+/// First-frame labels from the C3D's own point labels that name subject markers.
+fn labels_from_c3d(points: &C3dPoints, subject: &Subject, frame: usize) -> Vec<Label> {
+    points
+        .labels
+        .iter()
+        .enumerate()
+        .filter_map(|(p, name)| {
+            let m = subject.marker_index(name)?;
+            let position = points.position(frame, p)?;
+            Some(Label { marker: name.clone(), joint: subject.skeleton.joints()[subject.markers[m].joint].name.clone(), position })
+        })
+        .collect()
+}

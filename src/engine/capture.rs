@@ -1,0 +1,1088 @@
+//! Skeleton-based capture (§3.2): with a calibrated [`Subject`], reconstruct and identify every
+//! marker in every frame, then fit the skeleton.
+//!
+//! In: the take's cameras, the first frame's labels (names of the subject's markers), and frame
+//! after frame either the raw 2-D centroids ([`Capture::push_frame`]) or anonymous 3-D points
+//! ([`Capture::push_points`], e.g. an unlabeled C3D). Out: per frame a [`CaptureFrame`] — a sample
+//! for every marker (with how its position and identity were obtained), the fitted posture, the
+//! per-step inventory counts (the paper's Figure 6) and the decisions a user could have been asked
+//! about. It is a streaming API: one frame in, one frame out, no look-ahead.
+//!
+//! Per frame f, with the posture predicted from f−1 and f−2 (constant joint velocities):
+//! 1. *Skeleton-based tracking (§3.2.1, step 2 of §3.2.2)*: each marker tracked in f−1 and f−2 is
+//!    looked for around its own extrapolated position, within a neighbourhood that grows with its
+//!    acceleration (§4.3.1). In every camera, the visibility check (its surface normal against
+//!    the line of sight) and the occlusion check (the line of sight against the limb cylinders and
+//!    the head sphere) decide first whether the camera can see it at all; only then is the
+//!    nearest centroid to its projection taken, unless another marker's projection claims it as
+//!    closely. The marker's point is triangulated from those views, dropping views that disagree.
+//! 2. *Reconstruction of the rest (§3.1.1, step 1)*: the unclaimed centroids are matched in
+//!    stereo; trinocular points first, binocular ones kept for markers still missing.
+//! 3. *Identification by the joint (step 3)*: missing markers and anonymous points are assigned
+//!    (Hungarian) by their distance to where the predicted skeleton carries the marker (its rigid
+//!    offset, §4.3.5), gated by the marker model's distance to its joint. An assignment that a
+//!    rival explains almost as well is not made (recorded as contested). The chosen point's views
+//!    then undergo the visibility and occlusion checks; views that fail are dropped and the point
+//!    is re-solved from the rest.
+//! 4. *Binding (step 4)*: an identified binocular or joint-identified point that lies off its
+//!    joint sphere is moved onto it; trinocular tracked points are left untouched.
+//! 5. The skeleton is fitted to the identified markers (rigid offsets where the calibration found
+//!    the marker rigid, spheres otherwise); a marker the fit cannot explain loses its identity.
+//!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
+//!    them, or, for markers without a rigid model, extrapolated from f−3..f−1 and bound to their
+//!    joint sphere.
+
+use glam::DVec3;
+
+use crate::engine::assignment::assign;
+use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
+use crate::engine::camera::Camera;
+use crate::engine::centroids::Centroids;
+use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
+use crate::engine::joint_localisation::register;
+use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
+use crate::engine::labels::Label;
+use crate::engine::skeleton::Pose;
+use crate::engine::subject::Subject;
+use crate::engine::tracking::{Decision, FrameStats, IdentCounts};
+use crate::engine::trajectories::{Ident, MarkerSample, Source};
+use crate::engine::triangulation::{reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList};
+
+/// Tolerances of skeleton-based capture. Distances in mm.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CaptureConfig {
+    #[serde(skip)]
+    pub triangulation: TriangulationConfig,
+    pub body: BodyConfig,
+    #[serde(skip)]
+    pub fit: FitConfig,
+    /// Neighbourhood of a tracked marker's extrapolated position at zero acceleration.
+    pub search_radius_mm: f64,
+    /// Growth of the neighbourhood per mm/frame² of the marker's last acceleration (§4.3.1).
+    pub radius_per_acceleration: f64,
+    pub max_search_radius_mm: f64,
+    /// Smallest pixel gate around a projected prediction (noise), px.
+    pub min_gate_px: f64,
+    /// A centroid (or point) is given to the nearer of two claimants only when the other is at
+    /// least this many times as far; otherwise to neither.
+    pub ambiguity_ratio: f64,
+    /// Gate around where the predicted skeleton carries a marker, for any identification: this
+    /// plus `model_gate_spreads` times the marker's rigid-offset spread.
+    pub model_gate_mm: f64,
+    pub model_gate_spreads: f64,
+    /// A point may be off its marker's joint sphere by this plus `sphere_gate_spreads` times the
+    /// sphere's spread before it can no longer be that marker (identification), …
+    pub sphere_gate_mm: f64,
+    pub sphere_gate_spreads: f64,
+    /// … and by this before it is bound onto the sphere (step 4).
+    pub bind_tolerance_mm: f64,
+    /// Markers whose rigid offset varied less than this over the gym take are modelled rigidly
+    /// (§4.3.5); others by their joint sphere.
+    pub rigid_max_spread_mm: f64,
+    /// A first-frame label finds its marker within this distance.
+    pub label_gate_mm: f64,
+    /// Fit weights by source.
+    pub weight_trinocular: f64,
+    pub weight_binocular: f64,
+    pub weight_bound: f64,
+    /// An identified marker farther than this (plus `model_gate_spreads` spreads) from the fitted
+    /// skeleton's position loses its identity.
+    pub fit_outlier_mm: f64,
+    /// Fewest identified markers for a frame's fit.
+    pub min_fit_markers: usize,
+    /// Recovery of markers the skeleton lost track of: a trinocular point no marker explains is
+    /// tried for a missing marker within this distance of its model position …
+    pub recovery_gate_mm: f64,
+    /// … with this weight in a trial fit, and kept when the fitted skeleton then carries the
+    /// marker within `recovery_accept_mm` (plus `model_gate_spreads` spreads) of it.
+    pub recovery_weight: f64,
+    pub recovery_accept_mm: f64,
+}
+
+impl Default for CaptureConfig {
+    fn default() -> Self {
+        Self {
+            triangulation: TriangulationConfig::default(),
+            body: BodyConfig::default(),
+            // Fast limbs move the warm start far from the answer; 12 iterations left fits 5-10 mm short
+            // in a karate kick, 60 converge (most frames still take 3-5).
+            fit: FitConfig { max_iterations: 60, ..FitConfig::default() },
+            search_radius_mm: 12.0,
+            radius_per_acceleration: 2.0,
+            max_search_radius_mm: 45.0,
+            min_gate_px: 2.0,
+            ambiguity_ratio: 1.5,
+            model_gate_mm: 35.0,
+            model_gate_spreads: 4.0,
+            sphere_gate_mm: 25.0,
+            sphere_gate_spreads: 4.0,
+            bind_tolerance_mm: 12.0,
+            rigid_max_spread_mm: 15.0,
+            label_gate_mm: 45.0,
+            weight_trinocular: 1.0,
+            weight_binocular: 0.5,
+            weight_bound: 0.25,
+            fit_outlier_mm: 30.0,
+            min_fit_markers: 6,
+            recovery_gate_mm: 300.0,
+            recovery_weight: 0.05,
+            recovery_accept_mm: 6.0,
+        }
+    }
+}
+
+/// Markers each inventory step produced in a frame (the paper's Figure 6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InventoryCounts {
+    /// Step 1: binocular points among the identified markers.
+    pub binocular: usize,
+    /// Step 2: identified by 3-D tracking from f−1.
+    pub tracked: usize,
+    /// Step 3: identified by their distance to their joint.
+    pub joint: usize,
+    /// Step 4: moved onto their joint sphere.
+    pub bound: usize,
+    /// Step 5: predicted (no observation).
+    pub predicted: usize,
+}
+
+/// What one frame produced.
+#[derive(Debug, Clone)]
+pub struct CaptureFrame {
+    pub frame: usize,
+    /// One sample per subject marker, in the subject's order.
+    pub samples: Vec<MarkerSample>,
+    pub pose: Pose,
+    pub stats: FrameStats,
+    pub inventory: InventoryCounts,
+    pub decisions: Vec<Decision>,
+    /// RMS distance of the identified markers from the fitted model, mm.
+    pub fit_rms_mm: f64,
+    /// Every reconstructed point of the frame (identified or not).
+    pub points: Vec<Point3>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    #[error("labels: marker `{marker}` is not in the subject's marker model")]
+    UnknownMarker { marker: String },
+    #[error("labels: marker `{marker}` is labelled `{label_joint}`, but the subject model attaches it to `{model_joint}`")]
+    JointMismatch { marker: String, label_joint: String, model_joint: String },
+    #[error("frame {frame}: only {found} of {labels} first-frame labels found a reconstructed marker within {gate_mm} mm (at least {needed} are needed to place the skeleton)")]
+    TooFewLabels { frame: usize, found: usize, labels: usize, gate_mm: f64, needed: usize },
+    #[error("camera count: the take has {take} cameras but {data} are in the centroids")]
+    CameraCount { take: usize, data: usize },
+    #[error(transparent)]
+    Fit(#[from] FitError),
+}
+
+/// An observation of a marker candidate in one frame.
+#[derive(Debug, Clone, Copy)]
+struct Observation {
+    position: DVec3,
+    /// Camera views (empty for 3-D input).
+    views: ViewList,
+    /// Supporting views (3 for a 3-D input point: it counts as reliably reconstructed).
+    view_count: u8,
+}
+
+impl Observation {
+    fn source(&self) -> Source {
+        if self.view_count >= 3 { Source::Trinocular } else { Source::Binocular }
+    }
+}
+
+/// Per-marker memory.
+#[derive(Debug, Clone, Default)]
+struct MarkerHistory {
+    /// Positions at f−1, f−2, f−3 (any source).
+    positions: [DVec3; 3],
+    /// Whether each was observed (reconstructed and identified, not bound or predicted).
+    observed: [bool; 3],
+}
+
+impl MarkerHistory {
+    fn push(&mut self, position: DVec3, observed: bool) {
+        self.positions = [position, self.positions[0], self.positions[1]];
+        self.observed = [observed, self.observed[0], self.observed[1]];
+    }
+    /// The extrapolated position and last acceleration (mm/frame²), when f−1 and f−2 were observed.
+    fn tracked_prediction(&self) -> Option<(DVec3, f64)> {
+        if !(self.observed[0] && self.observed[1]) {
+            return None;
+        }
+        let [x1, x2, x3] = self.positions;
+        let acceleration = if self.observed[2] { (x1 - 2.0 * x2 + x3).length() } else { 0.0 };
+        Some((2.0 * x1 - x2, acceleration))
+    }
+}
+
+/// Frame-at-a-time skeleton-based capture.
+pub struct Capture<'a> {
+    subject: &'a Subject,
+    cameras: &'a [Camera],
+    rig: StereoRig,
+    shape: BodyShape,
+    config: CaptureConfig,
+    fitter: Fitter<'a>,
+    rigid: Vec<bool>,
+    history: Vec<MarkerHistory>,
+    poses: [Pose; 2],
+    frames_seen: usize,
+    // Working memory, kept between frames.
+    undistorted: Centroids,
+    index: FrameIndex,
+    predicted_frames: JointFrames,
+    fitted_frames: JointFrames,
+    body: PosedBody,
+    targets: Vec<Target>,
+}
+
+impl<'a> Capture<'a> {
+    /// Start on 2-D `raw` centroids at `frame`, where `labels` name the subject's markers.
+    pub fn start(
+        subject: &'a Subject,
+        cameras: &'a [Camera],
+        labels: &[Label],
+        raw: &Centroids,
+        frame: usize,
+        config: CaptureConfig,
+    ) -> Result<(Self, CaptureFrame), CaptureError> {
+        if raw.camera_count() != cameras.len() {
+            return Err(CaptureError::CameraCount { take: cameras.len(), data: raw.camera_count() });
+        }
+        let mut capture = Self::new(subject, cameras, config)?;
+        capture.load_frame(raw, frame);
+        let points = reconstruct_free(cameras, &capture.rig, &capture.undistorted, &mut capture.index, &capture.config.triangulation);
+        let observations: Vec<Observation> =
+            points.iter().map(|p| Observation { position: p.position, views: p.views, view_count: p.views.len() as u8 }).collect();
+        let mut first = capture.start_from(labels, &observations, frame)?;
+        first.points = points;
+        Ok((capture, first))
+    }
+
+    /// Start on anonymous 3-D points (mm) at `frame`.
+    pub fn start_points(
+        subject: &'a Subject,
+        labels: &[Label],
+        points: &[DVec3],
+        frame: usize,
+        config: CaptureConfig,
+    ) -> Result<(Self, CaptureFrame), CaptureError> {
+        let mut capture = Self::new(subject, &[], config)?;
+        let observations: Vec<Observation> = points.iter().map(|&p| point_observation(p)).collect();
+        let first = capture.start_from(labels, &observations, frame)?;
+        Ok((capture, first))
+    }
+
+    fn new(subject: &'a Subject, cameras: &'a [Camera], config: CaptureConfig) -> Result<Self, CaptureError> {
+        let skeleton = &subject.skeleton;
+        let fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
+        let rigid = subject.markers.iter().map(|m| m.offset_spread_mm <= config.rigid_max_spread_mm).collect();
+        Ok(Self {
+            subject,
+            cameras,
+            rig: StereoRig::new(cameras),
+            shape: BodyShape::new(subject, &config.body),
+            config,
+            fitter,
+            rigid,
+            history: vec![MarkerHistory::default(); subject.markers.len()],
+            poses: [Pose::rest(skeleton), Pose::rest(skeleton)],
+            frames_seen: 0,
+            undistorted: Centroids::with_capacity(cameras.len(), 0),
+            index: FrameIndex::default(),
+            predicted_frames: JointFrames::default(),
+            fitted_frames: JointFrames::default(),
+            body: PosedBody::default(),
+            targets: Vec::new(),
+        })
+    }
+
+    pub fn subject(&self) -> &Subject {
+        self.subject
+    }
+
+    /// The body solids of the last fitted posture (for drawing).
+    pub fn body_shape(&self) -> &BodyShape {
+        &self.shape
+    }
+
+    /// Undistort frame `frame` of `raw` into the one-frame working store and index it.
+    fn load_frame(&mut self, raw: &Centroids, frame: usize) {
+        let mut store = Centroids::with_capacity(self.cameras.len(), raw.frame_range(frame).len());
+        for (c, camera) in self.cameras.iter().enumerate() {
+            store.push_cell(raw.points(frame, c).map(|p| camera.undistort_pixel(p)));
+        }
+        self.undistorted = store;
+        self.index.build(self.cameras, &self.undistorted, 0);
+    }
+
+    fn start_from(&mut self, labels: &[Label], observations: &[Observation], frame: usize) -> Result<CaptureFrame, CaptureError> {
+        let subject = self.subject;
+        let skeleton = &subject.skeleton;
+        let n = subject.markers.len();
+        let mut label_of_marker: Vec<Option<DVec3>> = vec![None; n];
+        for label in labels {
+            let m = subject.marker_index(&label.marker).ok_or_else(|| CaptureError::UnknownMarker { marker: label.marker.clone() })?;
+            let model_joint = &skeleton.joints()[subject.markers[m].joint].name;
+            if &label.joint != model_joint {
+                return Err(CaptureError::JointMismatch { marker: label.marker.clone(), label_joint: label.joint.clone(), model_joint: model_joint.clone() });
+            }
+            label_of_marker[m] = Some(label.position);
+        }
+        // Labels → nearest points (one point per label), binocular points a little worse.
+        let labelled: Vec<usize> = (0..n).filter(|&m| label_of_marker[m].is_some()).collect();
+        let gate = self.config.label_gate_mm;
+        let cost: Vec<f64> = labelled
+            .iter()
+            .flat_map(|&m| {
+                let at = label_of_marker[m].expect("labelled");
+                observations.iter().map(move |o| {
+                    let d = (o.position - at).length();
+                    if d <= gate { d + if o.view_count < 3 { 10.0 } else { 0.0 } } else { f64::INFINITY }
+                })
+            })
+            .collect();
+        let chosen = assign(labelled.len(), observations.len(), &cost);
+        let mut found: Vec<Option<Observation>> = vec![None; n];
+        for (k, c) in chosen.into_iter().enumerate() {
+            if let Some(c) = c {
+                found[labelled[k]] = Some(observations[c]);
+            }
+        }
+        let found_count = found.iter().flatten().count();
+        if found_count < self.config.min_fit_markers.max(3) {
+            return Err(CaptureError::TooFewLabels {
+                frame,
+                found: found_count,
+                labels: labels.len(),
+                gate_mm: self.config.label_gate_mm,
+                needed: self.config.min_fit_markers.max(3),
+            });
+        }
+        // Place the skeleton: register the neutral-pose markers onto the labelled ones, then fit.
+        let rest = skeleton.rest_positions();
+        let (reference, current): (Vec<DVec3>, Vec<DVec3>) = (0..n)
+            .filter_map(|m| found[m].map(|o| (rest[subject.markers[m].segment_joint] + subject.markers[m].offset_in_segment, o.position)))
+            .unzip();
+        let mut pose = Pose::rest(skeleton);
+        if let Some((rotation, translation)) = register(&reference, &current) {
+            pose.rotations[0] = rotation;
+            pose.root_translation = rotation * rest[0] + translation;
+        }
+        self.targets.clear();
+        for m in 0..n {
+            if let Some(o) = found[m] {
+                let t = self.target(m, o.position, o.source());
+                self.targets.push(t);
+            }
+        }
+        let fit_config = FitConfig { max_iterations: 100, ..self.config.fit.clone() };
+        self.fitter.fit_cold(&self.targets, &mut pose, &fit_config)?;
+        let samples: Vec<Option<MarkerSample>> = found
+            .iter()
+            .map(|o| o.map(|o| MarkerSample { position: o.position, source: o.source(), ident: Ident::Label, views: o.view_count }))
+            .collect();
+        let mut decisions = Vec::new();
+        for m in 0..n {
+            if label_of_marker[m].is_some() && found[m].is_none() {
+                decisions.push(Decision {
+                    frame,
+                    marker: subject.markers[m].name.clone(),
+                    kind: "label_not_found".into(),
+                    reason: format!("no reconstructed marker within {} mm of the label; placed by the skeleton", self.config.label_gate_mm),
+                    doubt: 0.5,
+                });
+            }
+        }
+        self.poses = [pose.clone(), pose];
+        Ok(self.finish_frame(frame, samples, InventoryCounts::default(), decisions, observations.len() - found_count))
+    }
+
+    /// Capture frame `frame` of the 2-D centroid store `raw` (a live source may push a one-frame
+    /// store each time, always `frame` 0 of it).
+    pub fn push_frame(&mut self, raw: &Centroids, frame: usize) -> CaptureFrame {
+        self.load_frame(raw, frame);
+        let predicted = self.predict();
+        let n = self.subject.markers.len();
+        let mut decisions = Vec::new();
+        let mut inventory = InventoryCounts::default();
+        let mut found: Vec<Option<(Observation, Ident)>> = vec![None; n];
+
+        // Step 2 first: tracked markers, through the cameras that can see them.
+        let tracked = self.track_in_views(&mut found);
+        // Steps 1 and 3 on what is left.
+        let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
+        let mut anonymous: Vec<Observation> =
+            rest.iter().map(|p| Observation { position: p.position, views: p.views, view_count: p.views.len() as u8 }).collect();
+        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
+        let trials = self.recovery_trials(&anonymous, &found);
+        let mut points = tracked;
+        points.extend(rest);
+        let unclaimed = anonymous.len();
+        let samples = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
+        let mut out = self.finish_frame(frame, samples, inventory, decisions, unclaimed);
+        out.points = points;
+        out
+    }
+
+    /// Capture a frame of anonymous 3-D points (mm): no triangulation, the same inventory.
+    pub fn push_points(&mut self, points: &[DVec3], frame: usize) -> CaptureFrame {
+        let predicted = self.predict();
+        let n = self.subject.markers.len();
+        let mut decisions = Vec::new();
+        let mut inventory = InventoryCounts::default();
+        let mut found: Vec<Option<(Observation, Ident)>> = vec![None; n];
+        let mut anonymous: Vec<Observation> = points.iter().map(|&p| point_observation(p)).collect();
+        // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        for (m, h) in self.history.iter().enumerate() {
+            let Some((at, acceleration)) = h.tracked_prediction() else { continue };
+            let radius = self.search_radius(acceleration);
+            for (k, o) in anonymous.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= radius * self.config.ambiguity_ratio {
+                    candidates.push((d / radius, m, k));
+                }
+            }
+        }
+        let taken = self.mutual_choices(&candidates, n, anonymous.len());
+        let mut used = vec![false; anonymous.len()];
+        for (m, k) in taken {
+            if self.fits_model(m, anonymous[k].position) {
+                found[m] = Some((anonymous[k], Ident::Tracked));
+                used[k] = true;
+            }
+        }
+        let mut k = 0;
+        anonymous.retain(|_| {
+            k += 1;
+            !used[k - 1]
+        });
+        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
+        let trials = self.recovery_trials(&anonymous, &found);
+        let unclaimed = anonymous.len();
+        let samples = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
+        self.finish_frame(frame, samples, inventory, decisions, unclaimed)
+    }
+
+    fn search_radius(&self, acceleration: f64) -> f64 {
+        (self.config.search_radius_mm + self.config.radius_per_acceleration * acceleration).min(self.config.max_search_radius_mm)
+    }
+
+    /// The posture predicted for this frame from the last two, its joint frames in
+    /// `self.predicted_frames` and its solids in `self.body`.
+    fn predict(&mut self) -> Pose {
+        let [p1, p2] = &self.poses;
+        let mut pose = p1.clone();
+        if self.frames_seen >= 2 {
+            pose.root_translation = 2.0 * p1.root_translation - p2.root_translation;
+            for (j, q) in pose.rotations.iter_mut().enumerate() {
+                let step = p2.rotations[j].inverse() * p1.rotations[j];
+                *q = (p1.rotations[j] * step).normalize();
+            }
+        }
+        forward_kinematics_into(&self.subject.skeleton, &pose, &mut self.predicted_frames).expect("a pose of the subject's skeleton");
+        self.shape.pose(&self.predicted_frames, &mut self.body);
+        pose
+    }
+
+    /// Where the predicted skeleton carries marker m.
+    fn model_position(&self, m: usize, frames: &JointFrames) -> DVec3 {
+        let marker = &self.subject.markers[m];
+        frames.point(marker.segment_joint, marker.offset_in_segment)
+    }
+
+    fn model_gate(&self, m: usize) -> f64 {
+        self.config.model_gate_mm + self.config.model_gate_spreads * self.subject.markers[m].offset_spread_mm.min(50.0)
+    }
+
+    /// Whether a point can be marker m by the predicted skeleton: near its rigid position and on
+    /// its joint sphere.
+    fn fits_model(&self, m: usize, position: DVec3) -> bool {
+        self.model_cost(m, position).is_finite()
+    }
+
+    /// Distance to the model position when within both gates, else ∞.
+    fn model_cost(&self, m: usize, position: DVec3) -> f64 {
+        let marker = &self.subject.markers[m];
+        let frames = &self.predicted_frames;
+        let off_sphere = ((position - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs();
+        if off_sphere > self.config.sphere_gate_mm + self.config.sphere_gate_spreads * marker.sphere_spread_mm {
+            return f64::INFINITY;
+        }
+        if !self.rigid[m] {
+            return off_sphere;
+        }
+        let d = (position - self.model_position(m, frames)).length();
+        if d <= self.model_gate(m) { d } else { f64::INFINITY }
+    }
+
+    /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
+    /// the visibility and occlusion checks, and triangulated. Claims its centroids. Returns the points.
+    fn track_in_views(&mut self, found: &mut [Option<(Observation, Ident)>]) -> Vec<Point3> {
+        let n = self.subject.markers.len();
+        // (pixel distance / gate, marker, camera, centroid) of every centroid near a projection.
+        let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        let mut radii = vec![0.0; n];
+        let mut centres = vec![DVec3::ZERO; n];
+        for m in 0..n {
+            let Some((at, acceleration)) = self.history[m].tracked_prediction() else { continue };
+            let radius = self.search_radius(acceleration);
+            radii[m] = radius;
+            centres[m] = at;
+            let segment = self.subject.markers[m].segment_joint;
+            for (c, camera) in self.cameras.iter().enumerate() {
+                let eye = camera.centre();
+                if !self.shape.sees(m, at, segment, &self.predicted_frames, &self.body, eye) {
+                    continue;
+                }
+                let depth = camera.camera_from_world(at).z;
+                let Some(px) = camera.project_undistorted(at) else { continue };
+                if depth <= 0.0 {
+                    continue;
+                }
+                let gate = (radius * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
+                self.index.for_each_near(c, px, gate * self.config.ambiguity_ratio, |i, d| {
+                    claims.push((d / gate, m as u32, c as u16, i as u32));
+                });
+            }
+        }
+        // Per (marker, camera) the nearest centroid, and per centroid the nearest marker, each
+        // only when clearly nearer than the runner-up.
+        let n_cam = self.cameras.len();
+        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; n * n_cam];
+        let mut best_centroid: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; self.undistorted.len()];
+        for &(d, m, c, i) in &claims {
+            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
+            keep_two(&mut best_centroid[i as usize], d);
+        }
+        let mut views: Vec<ViewList> = vec![ViewList::default(); n];
+        let ratio = self.config.ambiguity_ratio;
+        for &(d, m, c, i) in &claims {
+            let view = best_view[m as usize * n_cam + c as usize];
+            let centroid = best_centroid[i as usize];
+            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
+                views[m as usize].push(c as usize, i as usize);
+            }
+        }
+        let mut points = Vec::new();
+        for m in 0..n {
+            if views[m].len() < 2 {
+                continue;
+            }
+            views[m].sort_by_camera();
+            let mut v = views[m];
+            let Some(point) = solve_robust(self.cameras, &self.undistorted, &mut v, &self.config.triangulation) else { continue };
+            if (point.position - centres[m]).length() > radii[m] || !self.fits_model(m, point.position) {
+                continue;
+            }
+            if point.views.as_slice().iter().any(|&(_, i)| self.index.is_claimed(i as usize)) {
+                continue;
+            }
+            self.index.claim_views(&point.views);
+            found[m] = Some((Observation { position: point.position, views: point.views, view_count: point.views.len() as u8 }, Ident::Tracked));
+            points.push(point);
+        }
+        points
+    }
+
+    /// From (cost, row, column) candidates, the pairs that are each other's clear best (cost ≤ 1).
+    fn mutual_choices(&self, candidates: &[(f64, usize, usize)], rows: usize, cols: usize) -> Vec<(usize, usize)> {
+        let mut best_row: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; rows];
+        let mut best_col: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; cols];
+        for &(d, r, c) in candidates {
+            keep_two(&mut best_row[r], d);
+            keep_two(&mut best_col[c], d);
+        }
+        let ratio = self.config.ambiguity_ratio;
+        candidates
+            .iter()
+            .filter(|&&(d, r, c)| {
+                d <= 1.0 && best_row[r][0] == d && best_col[c][0] == d && best_row[r][1] > d * ratio && best_col[c][1] > d * ratio
+            })
+            .map(|&(_, r, c)| (r, c))
+            .collect()
+    }
+
+    /// Step 3: missing markers ↔ anonymous points by the skeleton (Hungarian on the distance to
+    /// the model position). With `check_views`, a chosen 2-D point's views undergo the visibility
+    /// and occlusion checks and the point is re-solved from those that pass. Identified points
+    /// leave `anonymous`.
+    fn identify_by_joint(
+        &mut self,
+        frame: usize,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+        check_views: bool,
+    ) {
+        let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none()).collect();
+        if missing.is_empty() || anonymous.is_empty() {
+            return;
+        }
+        let cols = anonymous.len();
+        let mut cost = vec![f64::INFINITY; missing.len() * cols];
+        for (r, &m) in missing.iter().enumerate() {
+            for (c, o) in anonymous.iter().enumerate() {
+                let d = self.model_cost(m, o.position);
+                // Binocular points only when nothing trinocular explains the marker (step 1).
+                cost[r * cols + c] = d + if o.view_count < 3 { 5.0 } else { 0.0 };
+            }
+        }
+        let chosen = assign(missing.len(), cols, &cost);
+        let ratio = self.config.ambiguity_ratio;
+        let mut used = vec![false; cols];
+        for (r, c) in chosen.into_iter().enumerate() {
+            let Some(c) = c else { continue };
+            let m = missing[r];
+            let d = cost[r * cols + c];
+            // A rival: another point for this marker, or another missing marker for this point,
+            // nearly as good.
+            let margin = d * ratio + 3.0;
+            let rival_point = (0..cols).any(|c2| c2 != c && cost[r * cols + c2] < margin);
+            let rival_marker = (0..missing.len()).any(|r2| r2 != r && cost[r2 * cols + c] < margin);
+            let name = &self.subject.markers[m].name;
+            if rival_point || rival_marker {
+                decisions.push(Decision {
+                    frame,
+                    marker: name.clone(),
+                    kind: "contested_identity".into(),
+                    reason: format!(
+                        "{} explains it almost as well ({:.1} mm from the skeleton's position); left to the skeleton",
+                        if rival_point { "another point" } else { "another marker" },
+                        d
+                    ),
+                    doubt: 0.6,
+                });
+                continue;
+            }
+            let mut o = anonymous[c];
+            if check_views {
+                let Some(checked) = self.checked_views(m, &o) else {
+                    decisions.push(Decision {
+                        frame,
+                        marker: name.clone(),
+                        kind: "rejected_views".into(),
+                        reason: "the point's views fail the visibility or occlusion check for this marker".into(),
+                        doubt: 0.3,
+                    });
+                    continue;
+                };
+                o = checked;
+                if !self.fits_model(m, o.position) {
+                    continue;
+                }
+            }
+            if o.view_count < 3 {
+                let gate = self.model_gate(m);
+                decisions.push(Decision {
+                    frame,
+                    marker: name.clone(),
+                    kind: "binocular_match".into(),
+                    reason: format!("binocular point {:.1} mm from where the skeleton carries the marker: accepted by the skeleton", d - 5.0),
+                    doubt: ((d - 5.0) / gate).clamp(0.0, 1.0) * 0.8,
+                });
+            }
+            used[c] = true;
+            found[m] = Some((o, Ident::Joint));
+        }
+        let mut k = 0;
+        anonymous.retain(|_| {
+            k += 1;
+            !used[k - 1]
+        });
+    }
+
+    /// Trial identifications for markers still missing: trinocular points nothing explained,
+    /// assigned (Hungarian) by distance to the model positions within the wide recovery gate. The
+    /// fit decides which to keep.
+    fn recovery_trials(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>]) -> Vec<(usize, Observation)> {
+        let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none() && self.rigid[m]).collect();
+        let candidates: Vec<&Observation> = anonymous.iter().filter(|o| o.view_count >= 3).collect();
+        if missing.is_empty() || candidates.is_empty() {
+            return Vec::new();
+        }
+        let cols = candidates.len();
+        let mut cost = vec![f64::INFINITY; missing.len() * cols];
+        for (r, &m) in missing.iter().enumerate() {
+            let at = self.model_position(m, &self.predicted_frames);
+            for (c, o) in candidates.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= self.config.recovery_gate_mm {
+                    cost[r * cols + c] = d;
+                }
+            }
+        }
+        assign(missing.len(), cols, &cost)
+            .into_iter()
+            .enumerate()
+            .filter_map(|(r, c)| c.map(|c| (missing[r], *candidates[c])))
+            .collect()
+    }
+
+    /// The observation with only the views the body lets see marker m, re-solved; None when
+    /// fewer than two remain.
+    fn checked_views(&self, m: usize, o: &Observation) -> Option<Observation> {
+        let segment = self.subject.markers[m].segment_joint;
+        let mut views = o.views;
+        views.retain(|c, _| self.shape.sees(m, o.position, segment, &self.predicted_frames, &self.body, self.cameras[c].centre()));
+        if views.len() == o.views.len() {
+            return Some(*o);
+        }
+        let point = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation)?;
+        Some(Observation { position: point.position, views: point.views, view_count: point.views.len() as u8 })
+    }
+
+    fn target(&self, m: usize, position: DVec3, source: Source) -> Target {
+        let marker = &self.subject.markers[m];
+        let mut t = if self.rigid[m] {
+            Target::rigid(marker.segment_joint, marker.offset_in_segment, position)
+        } else {
+            Target::sphere(marker.joint, marker.sphere_radius_mm, position)
+        };
+        t.weight = match source {
+            Source::Trinocular => self.config.weight_trinocular,
+            Source::Binocular => self.config.weight_binocular,
+            Source::Bound | Source::Predicted => self.config.weight_bound,
+        };
+        t
+    }
+
+    /// Step 4 (binding), the fit, the skeleton's veto, and step 5 (prediction).
+    fn inventory_and_fit(
+        &mut self,
+        frame: usize,
+        predicted: &Pose,
+        found: Vec<Option<(Observation, Ident)>>,
+        mut trials: Vec<(usize, Observation)>,
+        inventory: &mut InventoryCounts,
+        decisions: &mut Vec<Decision>,
+    ) -> Vec<Option<MarkerSample>> {
+        let subject = self.subject;
+        let n = subject.markers.len();
+        let mut samples: Vec<Option<MarkerSample>> = found
+            .iter()
+            .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
+            .collect();
+        // Step 4: bind doubtful points lying off their joint sphere.
+        for (m, sample) in samples.iter_mut().enumerate() {
+            let Some(s) = sample else { continue };
+            if s.source == Source::Trinocular && s.ident == Ident::Tracked {
+                continue;
+            }
+            let marker = &subject.markers[m];
+            let joint = self.predicted_frames.positions[marker.joint];
+            let to = s.position - joint;
+            let d = to.length();
+            if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm + 2.0 * marker.sphere_spread_mm {
+                s.position = joint + to * (marker.sphere_radius_mm / d);
+                s.source = Source::Bound;
+            }
+        }
+        // The fit, warm-started at the prediction, with the recovery trials weighted lightly;
+        // markers it cannot explain lose their identity, trials it carries close are kept.
+        let mut pose = predicted.clone();
+        for pass in 0..2 {
+            self.targets.clear();
+            for (m, s) in samples.iter().enumerate() {
+                if let Some(s) = s {
+                    let t = self.target(m, s.position, s.source);
+                    self.targets.push(t);
+                }
+            }
+            let observed = self.targets.len();
+            for &(m, o) in &trials {
+                let mut t = self.target(m, o.position, o.source());
+                t.weight = self.config.recovery_weight;
+                self.targets.push(t);
+            }
+            if observed < self.config.min_fit_markers {
+                // Too little to fit: hold the last posture rather than extrapolate into nowhere.
+                pose = self.poses[0].clone();
+                break;
+            }
+            pose = predicted.clone();
+            if self.fitter.fit(&self.targets, &mut pose, &self.config.fit).is_err() {
+                pose = self.poses[0].clone();
+                break;
+            }
+            if pass == 1 {
+                break;
+            }
+            forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+            let miss = |m: usize, p: DVec3, frames: &JointFrames| {
+                let marker = &subject.markers[m];
+                if self.rigid[m] {
+                    (p - frames.point(marker.segment_joint, marker.offset_in_segment)).length()
+                } else {
+                    ((p - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs()
+                }
+            };
+            let mut changed = false;
+            for m in 0..n {
+                let Some(s) = samples[m] else { continue };
+                let marker = &subject.markers[m];
+                let e = miss(m, s.position, &self.fitted_frames);
+                let limit = self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0);
+                if e > limit {
+                    samples[m] = None;
+                    changed = true;
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "rejected_by_skeleton".into(),
+                        reason: format!("{e:.0} mm from the fitted skeleton's position (limit {limit:.0} mm): identity withdrawn"),
+                        doubt: 0.7,
+                    });
+                }
+            }
+            for (m, o) in std::mem::take(&mut trials) {
+                let marker = &subject.markers[m];
+                let e = miss(m, o.position, &self.fitted_frames);
+                if e <= self.config.recovery_accept_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0) {
+                    samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
+                    changed = true;
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "recovered".into(),
+                        reason: format!("an unexplained point the refitted skeleton carries the marker to within {e:.1} mm"),
+                        doubt: 0.4,
+                    });
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+        // Step 5: the rest are predicted.
+        for m in 0..n {
+            if samples[m].is_some() {
+                continue;
+            }
+            let marker = &subject.markers[m];
+            let position = if self.rigid[m] {
+                self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment)
+            } else {
+                let [x1, x2, x3] = self.history[m].positions;
+                let guess = 3.0 * x1 - 3.0 * x2 + x3;
+                let joint = self.fitted_frames.positions[marker.joint];
+                let to = guess - joint;
+                let d = to.length();
+                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm { joint + to * (marker.sphere_radius_mm / d) } else { guess }
+            };
+            samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
+        }
+        for s in samples.iter().flatten() {
+            match (s.source, s.ident) {
+                (Source::Predicted, _) => inventory.predicted += 1,
+                (Source::Bound, _) => inventory.bound += 1,
+                _ => {}
+            }
+            match s.ident {
+                Ident::Tracked => inventory.tracked += 1,
+                Ident::Joint => inventory.joint += 1,
+                _ => {}
+            }
+            if s.source == Source::Binocular {
+                inventory.binocular += 1;
+            }
+        }
+        self.poses = [pose, self.poses[0].clone()];
+        samples
+    }
+
+    fn finish_frame(
+        &mut self,
+        frame: usize,
+        samples: Vec<Option<MarkerSample>>,
+        inventory: InventoryCounts,
+        decisions: Vec<Decision>,
+        anonymous: usize,
+    ) -> CaptureFrame {
+        let subject = self.subject;
+        let pose = self.poses[0].clone();
+        forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+        let mut samples: Vec<MarkerSample> = samples
+            .into_iter()
+            .enumerate()
+            .map(|(m, s)| {
+                s.unwrap_or_else(|| {
+                    let marker = &subject.markers[m];
+                    MarkerSample { position: self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment), source: Source::Predicted, ident: Ident::Predicted, views: 0 }
+                })
+            })
+            .collect();
+        let (mut sq, mut count) = (0.0, 0usize);
+        let mut stats = FrameStats { frame, anonymous, ..FrameStats::default() };
+        let mut by_ident = IdentCounts::default();
+        for (m, s) in samples.iter_mut().enumerate() {
+            let observed = s.ident != Ident::Predicted;
+            self.history[m].push(s.position, observed && s.source != Source::Bound);
+            match s.ident {
+                Ident::Label => by_ident.label += 1,
+                Ident::Tracked => by_ident.tracked += 1,
+                Ident::Joint => by_ident.joint += 1,
+                Ident::Predicted => by_ident.predicted += 1,
+            }
+            match s.source {
+                Source::Trinocular => stats.trinocular += 1,
+                Source::Binocular => stats.binocular += 1,
+                _ => {}
+            }
+            if observed {
+                stats.identified += 1;
+                let marker = &subject.markers[m];
+                let e = (s.position - self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment)).length();
+                sq += e * e;
+                count += 1;
+            } else {
+                stats.lost += 1;
+            }
+        }
+        stats.by_ident = by_ident;
+        self.frames_seen += 1;
+        CaptureFrame {
+            frame,
+            samples,
+            pose,
+            stats,
+            inventory: InventoryCounts { predicted: by_ident.predicted, ..inventory },
+            decisions,
+            fit_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { f64::NAN },
+            points: Vec::new(),
+        }
+    }
+}
+
+/// Keep the two smallest values seen.
+fn keep_two(best: &mut [f64; 2], d: f64) {
+    if d < best[0] {
+        best[1] = best[0];
+        best[0] = d;
+    } else if d < best[1] {
+        best[1] = d;
+    }
+}
+
+fn point_observation(p: DVec3) -> Observation {
+    Observation { position: p, views: ViewList::default(), view_count: 3 }
+}
+
+/// A whole capture run over a frame range.
+#[derive(Debug, Clone)]
+pub struct CaptureRun {
+    pub trajectories: crate::engine::trajectories::Trajectories,
+    pub poses: Vec<Pose>,
+    pub stats: Vec<FrameStats>,
+    pub inventory: Vec<InventoryCounts>,
+    pub fit_rms_mm: Vec<f64>,
+    pub decisions: Vec<Decision>,
+    /// Processing time, seconds.
+    pub seconds: f64,
+    /// Per-frame processing time, seconds (the streaming latency).
+    pub frame_seconds: Vec<f64>,
+}
+
+impl CaptureRun {
+    fn new(subject: &Subject, first_frame: usize, frames: usize, frame_rate: f64) -> Self {
+        Self {
+            trajectories: crate::engine::trajectories::Trajectories::new(subject.marker_names(), first_frame, frames, frame_rate),
+            poses: Vec::with_capacity(frames),
+            stats: Vec::with_capacity(frames),
+            inventory: Vec::with_capacity(frames),
+            fit_rms_mm: Vec::with_capacity(frames),
+            decisions: Vec::new(),
+            seconds: 0.0,
+            frame_seconds: Vec::with_capacity(frames),
+        }
+    }
+
+    fn record(&mut self, result: CaptureFrame, seconds: f64) {
+        let offset = self.poses.len();
+        for (m, s) in result.samples.into_iter().enumerate() {
+            self.trajectories.set(offset, m, Some(s));
+        }
+        self.poses.push(result.pose);
+        self.stats.push(result.stats);
+        self.inventory.push(result.inventory);
+        self.fit_rms_mm.push(result.fit_rms_mm);
+        self.decisions.extend(result.decisions);
+        self.frame_seconds.push(seconds);
+    }
+
+    /// The `q`-quantile (0..1) of the per-frame latency, seconds.
+    pub fn latency_quantile(&self, q: f64) -> f64 {
+        let mut t = self.frame_seconds.clone();
+        if t.is_empty() {
+            return 0.0;
+        }
+        t.sort_by(|a, b| a.total_cmp(b));
+        t[((t.len() - 1) as f64 * q).round() as usize]
+    }
+}
+
+/// Capture frames `start..end` of a 2-D take through the streaming API. `progress(done, total)`
+/// may return false to cancel (the run then ends where it is).
+#[allow(clippy::too_many_arguments)]
+pub fn capture_frames(
+    subject: &Subject,
+    cameras: &[Camera],
+    centroids: &Centroids,
+    labels: &[Label],
+    start: usize,
+    end: usize,
+    frame_rate: f64,
+    config: CaptureConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<CaptureRun, CaptureError> {
+    let clock = std::time::Instant::now();
+    let mut run = CaptureRun::new(subject, start, end - start, frame_rate);
+    let (mut capture, first) = Capture::start(subject, cameras, labels, centroids, start, config)?;
+    run.record(first, clock.elapsed().as_secs_f64());
+    for frame in start + 1..end {
+        if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
+            break;
+        }
+        let t = std::time::Instant::now();
+        let result = capture.push_frame(centroids, frame);
+        run.record(result, t.elapsed().as_secs_f64());
+    }
+    progress(end - start, end - start);
+    run.seconds = clock.elapsed().as_secs_f64();
+    Ok(run)
+}
+
+/// Capture stored frames `start..end` of anonymous 3-D points (`points(frame)` gives a frame's
+/// points in mm; gaps simply absent).
+#[allow(clippy::too_many_arguments)]
+pub fn capture_points(
+    subject: &Subject,
+    points: impl Fn(usize) -> Vec<DVec3>,
+    labels: &[Label],
+    start: usize,
+    end: usize,
+    frame_rate: f64,
+    config: CaptureConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<CaptureRun, CaptureError> {
+    let clock = std::time::Instant::now();
+    let mut run = CaptureRun::new(subject, start, end - start, frame_rate);
+    let (mut capture, first) = Capture::start_points(subject, labels, &points(start), start, config)?;
+    run.record(first, clock.elapsed().as_secs_f64());
+    for frame in start + 1..end {
+        if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
+            break;
+        }
+        let t = std::time::Instant::now();
+        let frame_points = points(frame);
+        let result = capture.push_points(&frame_points, frame);
+        run.record(result, t.elapsed().as_secs_f64());
+    }
+    progress(end - start, end - start);
+    run.seconds = clock.elapsed().as_secs_f64();
+    Ok(run)
+}
