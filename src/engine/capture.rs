@@ -404,7 +404,7 @@ impl<'a> Capture<'a> {
     /// store each time, always `frame` 0 of it).
     pub fn push_frame(&mut self, raw: &Centroids, frame: usize) -> CaptureFrame {
         self.load_frame(raw, frame);
-        let predicted = self.predict();
+        let mut predicted = self.predict();
         let n = self.subject.markers.len();
         let mut decisions = Vec::new();
         let mut inventory = InventoryCounts::default();
@@ -412,6 +412,7 @@ impl<'a> Capture<'a> {
 
         // Step 2 first: tracked markers, through the cameras that can see them.
         let tracked = self.track_in_views(&mut found);
+        self.repredict(&mut predicted, &found);
         // Steps 1 and 3 on what is left.
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
         let mut anonymous: Vec<Observation> =
@@ -429,7 +430,7 @@ impl<'a> Capture<'a> {
 
     /// Capture a frame of anonymous 3-D points (mm): no triangulation, the same inventory.
     pub fn push_points(&mut self, points: &[DVec3], frame: usize) -> CaptureFrame {
-        let predicted = self.predict();
+        let mut predicted = self.predict();
         let n = self.subject.markers.len();
         let mut decisions = Vec::new();
         let mut inventory = InventoryCounts::default();
@@ -460,6 +461,7 @@ impl<'a> Capture<'a> {
             k += 1;
             !used[k - 1]
         });
+        self.repredict(&mut predicted, &found);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
         let unclaimed = anonymous.len();
@@ -486,6 +488,30 @@ impl<'a> Capture<'a> {
         forward_kinematics_into(&self.subject.skeleton, &pose, &mut self.predicted_frames).expect("a pose of the subject's skeleton");
         self.shape.pose(&self.predicted_frames, &mut self.body);
         pose
+    }
+
+    /// When markers are still missing after tracking, fit the prediction to the tracked ones:
+    /// the posture extrapolated from f−1 and f−2 overshoots where a limb brakes (the end of a
+    /// punch), and the markers the tracking found already say where most of the body is. Step 3
+    /// then looks for the rest around this better posture.
+    fn repredict(&mut self, predicted: &mut Pose, found: &[Option<(Observation, Ident)>]) {
+        let found_count = found.iter().flatten().count();
+        if found_count == found.len() || found_count < self.config.min_fit_markers {
+            return;
+        }
+        self.targets.clear();
+        for (m, f) in found.iter().enumerate() {
+            if let Some((o, _)) = f {
+                let t = self.target(m, o.position, o.source());
+                self.targets.push(t);
+            }
+        }
+        let mut pose = predicted.clone();
+        if self.fitter.fit(&self.targets, &mut pose, &self.config.fit).is_ok() {
+            *predicted = pose;
+            forward_kinematics_into(&self.subject.skeleton, predicted, &mut self.predicted_frames).expect("a pose of the subject's skeleton");
+            self.shape.pose(&self.predicted_frames, &mut self.body);
+        }
     }
 
     /// Where the predicted skeleton carries marker m.
