@@ -1,0 +1,130 @@
+//! `skelcap capture` end to end on the skeleton-driven fast routine (CMU subject 135's proportions,
+//! karate-speed kicks and punches, ring of 8, default realism), scored by `skelcap evaluate`.
+//!
+//! The subject model here is the simulator's own (its skeleton and rigid marker offsets, from the
+//! truth's skeleton.json), so the test measures the capture stage alone; calibration accuracy has its
+//! own tests. Figures measured when written: 99.99% of marker-frames correct, 0 swaps, trinocular
+//! RMS 0.67 mm, joints 0.56 mm RMS.
+
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::{json, Value};
+
+fn skelcap(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().expect("run skelcap");
+    assert!(out.status.success(), "skelcap {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+/// A subject file from the simulator's truth: its skeleton and each marker's rigid offset in the
+/// segment that carries it; the sphere of each marker around its label joint follows from those.
+fn truth_subject(truth: &Path, take: &Path) -> Value {
+    let skeleton = read_json(&truth.join("skeleton.json"));
+    let labels = std::fs::read_to_string(take.join("labels.csv")).unwrap();
+    let label_joint = |marker: &str| -> String {
+        labels.lines().skip(1).find(|l| l.split(',').next() == Some(marker)).expect("label").split(',').nth(1).unwrap().to_string()
+    };
+    let joints = skeleton["joints"].as_array().unwrap();
+    let vec3 = |v: &Value| -> [f64; 3] { [v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap()] };
+    // Rest positions: every frame is aligned with the world in the neutral pose.
+    let mut rest: Vec<(String, [f64; 3])> = Vec::new();
+    for j in joints {
+        let offset = vec3(&j["offset_mm"]);
+        let base = j["parent"].as_str().map(|p| rest.iter().find(|(n, _)| n == p).unwrap().1).unwrap_or([0.0; 3]);
+        rest.push((j["name"].as_str().unwrap().to_string(), [base[0] + offset[0], base[1] + offset[1], base[2] + offset[2]]));
+    }
+    let at = |name: &str| rest.iter().find(|(n, _)| n == name).unwrap().1;
+    let markers: Vec<Value> = skeleton["markers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            let name = m["marker"].as_str().unwrap();
+            let segment = m["joint"].as_str().unwrap();
+            let offset = vec3(&m["offset_mm"]);
+            let joint = label_joint(name);
+            let (s, l) = (at(segment), at(&joint));
+            let radius = ((s[0] + offset[0] - l[0]).powi(2) + (s[1] + offset[1] - l[1]).powi(2) + (s[2] + offset[2] - l[2]).powi(2)).sqrt();
+            json!({
+                "name": name, "joint": joint, "sphere_radius_mm": radius, "sphere_spread_mm": 0.3,
+                "segment_joint": segment, "offset_in_segment_mm": offset, "offset_spread_mm": 0.5, "frames": 1
+            })
+        })
+        .collect();
+    json!({
+        "format": "skelcap-subject", "version": 1, "name": "truth", "source_take": "simulator", "frames": [0, 1],
+        "skeleton": { "template": "hanim_human", "joints": joints }, "limbs": [], "markers": markers,
+        "joint_fits": [], "marker_residual_rms_mm": 0.5
+    })
+}
+
+#[test]
+fn capture_identifies_every_marker_of_a_fast_take() {
+    let asf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135.asf");
+    if !asf.exists() {
+        eprintln!("skipping: {} not found (../shared/data is absent)", asf.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &p("take"), "--truth", &p("truth")]);
+    let subject = truth_subject(&dir.path().join("truth"), &dir.path().join("take"));
+    std::fs::write(p("subject.json"), serde_json::to_string_pretty(&subject).unwrap()).unwrap();
+    let summary = skelcap(&["capture", &p("take"), "--subject", &p("subject.json"), "--out-dir", &p("out")]);
+    eprintln!("{summary}");
+    for file in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d", "report.json"] {
+        assert!(dir.path().join("out").join(file).exists(), "{file} missing");
+    }
+    let report = read_json(&dir.path().join("out/report.json"));
+    let frames = report["frames"].as_u64().unwrap() as usize;
+    assert_eq!(report["inventory"].as_array().unwrap().len(), frames, "per-frame inventory counts");
+    assert_eq!(report["baseline"]["identified_percent"].as_array().unwrap().len(), frames, "baseline curve beside ours");
+    let baseline = report["baseline"]["identified_percent_overall"].as_f64().unwrap();
+
+    skelcap(&["evaluate", &p("out"), "--truth", &p("truth")]);
+    let e = read_json(&dir.path().join("out/evaluation.json"));
+    eprintln!("capture: {:.3}% correct, {} swaps; baseline keeps {baseline:.1}%", e["percent_correct"], e["swaps"]);
+    assert_eq!(e["missing"], 0, "every truth marker-frame has a row");
+    assert_eq!(e["swaps"], 0, "swaps");
+    assert!(e["percent_correct"].as_f64().unwrap() >= 99.9, "{:.3}% correct", e["percent_correct"]);
+    let source_rms = |s: &str| {
+        e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == s).and_then(|b| b["rms_mm"].as_f64()).unwrap_or(0.0)
+    };
+    assert!(source_rms("trinocular") <= 1.0 && source_rms("binocular") <= 1.5, "observed RMS {} / {}", source_rms("trinocular"), source_rms("binocular"));
+    assert!(source_rms("predicted") <= 15.0, "predicted RMS {}", source_rms("predicted"));
+    let joints_rms = e["joint_positions"]["rms_mm"].as_f64().unwrap();
+    assert!(joints_rms <= 5.0, "joints {joints_rms:.2} mm RMS");
+    assert!(baseline < 60.0, "the skeleton-free baseline should lose markers on this take ({baseline:.1}%)");
+}
+
+#[test]
+fn bad_subject_files_and_labels_exit_2_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips/135_02_clip.c3d");
+    skelcap(&["simulate", "--c3d", clip.to_str().unwrap(), "--frames", "0..30", "--out", &p("take"), "--truth", &p("truth")]);
+    let run = |subject: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_skelcap"))
+            .args(["capture", &p("take"), "--subject", subject, "--out-dir", &p("out")])
+            .output()
+            .unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).trim().to_string())
+    };
+    std::fs::write(p("other.json"), r#"{"format": "something-else", "version": 1}"#).unwrap();
+    let (code, err) = run(&p("other.json"));
+    assert_eq!(code, Some(2));
+    assert!(err.contains("other.json") && err.contains("field `format`") && err.lines().count() == 1, "{err}");
+    let (code, err) = run(&p("missing.json"));
+    assert_eq!(code, Some(2));
+    assert!(err.contains("missing.json") && err.lines().count() == 1, "{err}");
+    std::fs::write(p("broken.json"), "{\"format\": \"skelcap-subject\",").unwrap();
+    let (code, err) = run(&p("broken.json"));
+    assert_eq!(code, Some(2));
+    assert!(err.contains("broken.json:1:"), "{err}");
+    assert!(!dir.path().join("out").exists(), "no output on failure");
+}
