@@ -35,7 +35,7 @@ pub struct BodyConfig {
 
 impl Default for BodyConfig {
     fn default() -> Self {
-        Self { visibility_limit_deg: 100.0, min_normal_offset_mm: 15.0, occluder_radius_scale: 0.85, occlusion_start_mm: 25.0 }
+        Self { visibility_limit_deg: 90.0, min_normal_offset_mm: 15.0, occluder_radius_scale: 0.85, occlusion_start_mm: 25.0 }
     }
 }
 

@@ -88,6 +88,8 @@ pub struct CaptureConfig {
     /// An identified marker farther than this (plus `model_gate_spreads` spreads) from the fitted
     /// skeleton's position loses its identity.
     pub fit_outlier_mm: f64,
+    /// … times this for a marker tracked from the previous frame.
+    pub tracked_outlier_factor: f64,
     /// Fewest identified markers for a frame's fit.
     pub min_fit_markers: usize,
     /// Recovery of markers the skeleton lost track of: a trinocular point no marker explains is
@@ -123,6 +125,7 @@ impl Default for CaptureConfig {
             weight_binocular: 0.5,
             weight_bound: 0.25,
             fit_outlier_mm: 30.0,
+            tracked_outlier_factor: 2.0,
             min_fit_markers: 6,
             recovery_gate_mm: 300.0,
             recovery_weight: 0.05,
@@ -851,7 +854,10 @@ impl<'a> Capture<'a> {
                 let Some(s) = samples[m] else { continue };
                 let marker = &subject.markers[m];
                 let e = miss(m, s.position, &self.fitted_frames);
-                let limit = self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0);
+                // A marker tracked from the previous frame has its own trajectory's word for it;
+                // where a limb has few markers left the fit is the doubtful party.
+                let trust = if s.ident == Ident::Tracked { self.config.tracked_outlier_factor } else { 1.0 };
+                let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
                 if e > limit {
                     samples[m] = None;
                     changed = true;
