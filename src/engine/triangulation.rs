@@ -357,32 +357,34 @@ impl FrameIndex {
         }
     }
 
-    // The queries below give exactly what `for_each_near` with the obvious visitor gives, but
-    // select with conditional moves instead of branches: which of a handful of candidates is
-    // inside the radius, or nearer, is a coin toss for the branch predictor.
+    // The queries below give what `for_each_near` with the obvious visitor gives (comparing
+    // squared distances; only the winners take a square root), but select with conditional moves
+    // instead of branches: which of a handful of candidates is inside the radius, or nearer, is a
+    // coin toss for the branch predictor.
 
     /// The nearest and second-nearest centroid of `camera` within `radius_px` of `p`, as
-    /// (global index, distance px); `(usize::MAX, ∞)` where there is none. Of equally near ones
-    /// the first visited is nearer.
+    /// (global index, distance px); `(usize::MAX, ∞)` where there is none. Of ones at the same
+    /// squared distance the first visited is nearer.
     #[inline]
     pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
+        // By squared distance; only the two winners take a square root.
         let mut best = (usize::MAX, f64::INFINITY);
         let mut second = (usize::MAX, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d = if d2 <= r2 { d2.sqrt() } else { f64::INFINITY };
+            let d2 = if d2 <= r2 { d2 } else { f64::INFINITY };
             let i = e.index as usize;
             // The two smallest so far, as min/max (the same values the if-chain
             // `if d < best { second = best; best = d } else if d < second { second = d }` keeps;
             // no NaN can occur).
-            second.0 = if d < best.1 { best.0 } else if d < second.1 { i } else { second.0 };
-            best.0 = if d < best.1 { i } else { best.0 };
-            second.1 = min_of(second.1, max_of(best.1, d));
-            best.1 = min_of(best.1, d);
+            second.0 = if d2 < best.1 { best.0 } else if d2 < second.1 { i } else { second.0 };
+            best.0 = if d2 < best.1 { i } else { best.0 };
+            second.1 = min_of(second.1, max_of(best.1, d2));
+            best.1 = min_of(best.1, d2);
         }
-        [best, second]
+        [(best.0, best.1.sqrt()), (second.0, second.1.sqrt())]
     }
 
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
@@ -393,25 +395,25 @@ impl FrameIndex {
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d = d2.sqrt();
-            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d < best.1));
-            best = if take { (e.index as usize, d) } else { best };
+            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d2 < best.1));
+            best = if take { (e.index as usize, d2) } else { best };
             found |= take;
         }
-        found.then_some(best)
+        found.then(|| (best.0, best.1.sqrt()))
     }
 
     /// Distance (px) from `p` to the nearest centroid of `camera` within `cap_px`, else `cap_px`.
     #[inline]
     pub fn nearest_distance(&self, camera: usize, p: DVec2, cap_px: f64) -> f64 {
         let (candidates, r2) = self.candidates(camera, p, cap_px);
-        let mut best = cap_px;
+        let mut best = f64::INFINITY;
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            best = min_of(best, if d2 <= r2 { d2.sqrt() } else { f64::INFINITY });
+            best = min_of(best, if d2 <= r2 { d2 } else { f64::INFINITY });
         }
-        best
+        // The root of the least square is the least root (the square root is monotonic).
+        min_of(cap_px, best.sqrt())
     }
 
     /// Global indices of `camera`'s centroids in this frame.
@@ -824,7 +826,7 @@ pub fn accept_best_first(
     // single heap of everything would, at a fraction of the comparisons.
     let mut points: Vec<Point3> = candidates.into_iter().collect();
     let mut queue: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    sort_small_by(&mut queue, |a, b| a > b);
+    queue.sort_unstable_by(|a, b| b.cmp(a));
     let mut queue = queue.into_iter().peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
@@ -1041,21 +1043,23 @@ mod tests {
                 sorted.sort_by_key(|&(i, _)| i);
                 brute.sort_by_key(|&(i, _)| i);
                 assert_eq!(sorted, brute);
-                // The selections, against the visiting order of `for_each_near`.
-                let mut two = [(usize::MAX, f64::INFINITY); 2];
-                let mut free: Option<(usize, f64)> = None;
+                // The selections (by squared distance), against the visiting order of `for_each_near`.
+                let mut two = [(usize::MAX, f64::INFINITY, f64::INFINITY); 2];
+                let mut free: Option<(usize, f64, f64)> = None;
                 let mut nearest = radius;
                 for &(i, d) in &seen {
-                    if d < two[0].1 {
-                        two = [(i, d), two[0]];
-                    } else if d < two[1].1 {
-                        two[1] = (i, d);
+                    let d2 = (c.xs()[i] - p.x).powi(2) + (c.ys()[i] - p.y).powi(2);
+                    if d2 < two[0].2 {
+                        two = [(i, d, d2), two[0]];
+                    } else if d2 < two[1].2 {
+                        two[1] = (i, d, d2);
                     }
-                    if !index.is_claimed(i) && free.is_none_or(|(_, bd)| d < bd) {
-                        free = Some((i, d));
+                    if !index.is_claimed(i) && free.is_none_or(|(_, _, bd2)| d2 < bd2) {
+                        free = Some((i, d, d2));
                     }
                     nearest = nearest.min(d);
                 }
+                let (two, free) = (two.map(|(i, d, _)| (i, d)), free.map(|(i, d, _)| (i, d)));
                 assert_eq!(index.nearest_two(camera, p, radius), two);
                 assert_eq!(index.nearest_free(camera, p, radius), free);
                 assert_eq!(index.nearest_distance(camera, p, radius), nearest);
