@@ -215,9 +215,8 @@ struct Scratch {
     lost_reason: Vec<Option<String>>,
     /// (marker, point, distance mm) alternatives of the pair being decided.
     rivals: Vec<(usize, usize, f64)>,
-    /// (x, point) for each point of the frame, ascending in x; and the points near one marker's
-    /// prediction.
-    point_xs: Vec<(f64, u32)>,
+    /// x of each point of the frame, and the points near one marker's prediction.
+    point_xs: Vec<f64>,
     near: Vec<u32>,
 }
 
@@ -441,8 +440,7 @@ impl<'a> Tracker<'a> {
         result.stats.frame = frame;
         pairs.clear();
         point_xs.clear();
-        point_xs.extend(points.iter().enumerate().map(|(k, p)| (p.position.x, k as u32)));
-        point_xs.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        point_xs.extend(points.iter().map(|p| p.position.x));
         reset(near, points.len(), 0);
         for m in 0..n {
             if !self.markers[m].alive {
@@ -450,20 +448,14 @@ impl<'a> Tracker<'a> {
             }
             let (prediction, radius) = predictions[m];
             // Every gate is at most `radius`, and |dx| <= d (to rounding): a point farther than
-            // that along x alone cannot pair. The points sorted by x narrow the test to a window
-            // (a millimetre wider than the test, against rounding); the ones that pass are listed
-            // without a branch (which would be mispredicted about as often as a point is near),
-            // then put back in point order, the order the pairs are listed in.
+            // that along x alone cannot pair. The points that can are listed without a branch
+            // (which would be mispredicted about as often as a point is near).
             let reach = radius * (1.0 + 1e-9);
-            let wide = 2.0 * reach + 1.0;
-            let from = point_xs.partition_point(|&(x, _)| x < prediction.x - wide);
-            let to = from + point_xs[from..].partition_point(|&(x, _)| x <= prediction.x + wide);
             let mut count = 0;
-            for &(x, k) in &point_xs[from..to] {
-                near[count] = k;
+            for (k, &x) in point_xs.iter().enumerate() {
+                near[count] = k as u32;
                 count += ((x - prediction.x).abs() <= reach) as usize;
             }
-            sort_small_by(&mut near[..count], |a, b| a < b);
             for &k in &near[..count] {
                 let (k, p) = (k as usize, &points[k as usize]);
                 let d = (p.position - prediction).length();

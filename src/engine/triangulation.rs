@@ -826,7 +826,7 @@ pub fn accept_best_first(
     // single heap of everything would, at a fraction of the comparisons.
     let mut points: Vec<Point3> = candidates.into_iter().collect();
     let mut queue: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    queue.sort_unstable_by(|a, b| b.cmp(a));
+    sort_small_by(&mut queue, |a, b| a > b);
     let mut queue = queue.into_iter().peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
