@@ -50,8 +50,14 @@ impl Default for TriangulationConfig {
     }
 }
 
-/// Gauss-Newton iterations after the linear solution (each stops early below a micrometre).
+/// Gauss-Newton iterations after the linear solution in [`solve_robust`].
 const REFINE_ITERATIONS: usize = 2;
+
+/// [`solve_robust`] stops refining after a step shorter than this (mm). Gauss-Newton converges
+/// quadratically here: on the bundled karate take (ring of 8, default realism) the step after
+/// one of s mm was at most 0.36 s² mm (median 0.003 s²), so after a step under 50 µm the next
+/// would move the point by less than a micrometre, far below the 0.25 px noise (~0.5 mm).
+const SETTLED_STEP_MM: f64 = 0.05;
 
 /// Most views recorded per point; more cameras than this keep the best-fitting ones.
 pub const MAX_VIEWS: usize = 16;
@@ -567,7 +573,13 @@ fn solve3(a: DMat3, b: DVec3) -> Option<DVec3> {
 
 /// Gauss-Newton refinement of `x` minimising the squared reprojection error (px) over the views;
 /// returns the refined point and the per-view residuals are left to [`residual_px`].
-pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize) -> Option<DVec3> {
+pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, iterations: usize) -> Option<DVec3> {
+    // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
+    refine_until(cameras, observations, x, iterations, 1e-3)
+}
+
+/// [`refine`], stopping after a step shorter than `settled_mm`.
+fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
     for _ in 0..iterations {
         let mut jtj = Symmetric3::default();
         let mut jtr = DVec3::ZERO;
@@ -577,19 +589,20 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3,
             if !(w > 0.0) {
                 return None;
             }
-            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) / w;
-            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) / w;
+            // One division per view instead of eight (to a rounding of the point's position).
+            let inv_w = 1.0 / w;
+            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
             let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) / w;
-            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) / w;
+            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
             let (ru, rv) = (u - uv.x, v - uv.y);
             jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
         }
         let step = solve3(jtj.to_mat3(), jtr)?;
         x -= step;
-        // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
-        if step.length_squared() < 1e-6 {
+        if step.length_squared() < settled_mm * settled_mm {
             break;
         }
     }
@@ -615,7 +628,7 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
         for (k, &(c, i)) in views.as_slice().iter().enumerate() {
             obs[k] = (c as usize, undistorted.point(i as usize));
         }
-        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine(cameras, &obs[..n], x, REFINE_ITERATIONS));
+        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine_until(cameras, &obs[..n], x, REFINE_ITERATIONS, SETTLED_STEP_MM));
         let Some(x) = solved else {
             if n == 2 {
                 return None;
