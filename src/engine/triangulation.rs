@@ -50,8 +50,14 @@ impl Default for TriangulationConfig {
     }
 }
 
-/// Gauss-Newton iterations after the linear solution (each stops early below a micrometre).
+/// Gauss-Newton iterations after the linear solution in [`solve_robust`].
 const REFINE_ITERATIONS: usize = 2;
+
+/// [`solve_robust`] stops refining after a step shorter than this (mm). Gauss-Newton converges
+/// quadratically here: on the bundled karate take (ring of 8, default realism) the step after
+/// one of s mm was at most 0.36 s² mm (median 0.003 s²), so after a step under 50 µm the next
+/// would move the point by less than a micrometre, far below the 0.25 px noise (~0.5 mm).
+const SETTLED_STEP_MM: f64 = 0.05;
 
 /// Most views recorded per point; more cameras than this keep the best-fitting ones.
 pub const MAX_VIEWS: usize = 16;
@@ -357,32 +363,34 @@ impl FrameIndex {
         }
     }
 
-    // The queries below give exactly what `for_each_near` with the obvious visitor gives, but
-    // select with conditional moves instead of branches: which of a handful of candidates is
-    // inside the radius, or nearer, is a coin toss for the branch predictor.
+    // The queries below give what `for_each_near` with the obvious visitor gives (comparing
+    // squared distances; only the winners take a square root), but select with conditional moves
+    // instead of branches: which of a handful of candidates is inside the radius, or nearer, is a
+    // coin toss for the branch predictor.
 
     /// The nearest and second-nearest centroid of `camera` within `radius_px` of `p`, as
-    /// (global index, distance px); `(usize::MAX, ∞)` where there is none. Of equally near ones
-    /// the first visited is nearer.
+    /// (global index, distance px); `(usize::MAX, ∞)` where there is none. Of ones at the same
+    /// squared distance the first visited is nearer.
     #[inline]
     pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
+        // By squared distance; only the two winners take a square root.
         let mut best = (usize::MAX, f64::INFINITY);
         let mut second = (usize::MAX, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d = if d2 <= r2 { d2.sqrt() } else { f64::INFINITY };
+            let d2 = if d2 <= r2 { d2 } else { f64::INFINITY };
             let i = e.index as usize;
             // The two smallest so far, as min/max (the same values the if-chain
             // `if d < best { second = best; best = d } else if d < second { second = d }` keeps;
             // no NaN can occur).
-            second.0 = if d < best.1 { best.0 } else if d < second.1 { i } else { second.0 };
-            best.0 = if d < best.1 { i } else { best.0 };
-            second.1 = min_of(second.1, max_of(best.1, d));
-            best.1 = min_of(best.1, d);
+            second.0 = if d2 < best.1 { best.0 } else if d2 < second.1 { i } else { second.0 };
+            best.0 = if d2 < best.1 { i } else { best.0 };
+            second.1 = min_of(second.1, max_of(best.1, d2));
+            best.1 = min_of(best.1, d2);
         }
-        [best, second]
+        [(best.0, best.1.sqrt()), (second.0, second.1.sqrt())]
     }
 
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
@@ -393,25 +401,25 @@ impl FrameIndex {
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d = d2.sqrt();
-            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d < best.1));
-            best = if take { (e.index as usize, d) } else { best };
+            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d2 < best.1));
+            best = if take { (e.index as usize, d2) } else { best };
             found |= take;
         }
-        found.then_some(best)
+        found.then(|| (best.0, best.1.sqrt()))
     }
 
     /// Distance (px) from `p` to the nearest centroid of `camera` within `cap_px`, else `cap_px`.
     #[inline]
     pub fn nearest_distance(&self, camera: usize, p: DVec2, cap_px: f64) -> f64 {
         let (candidates, r2) = self.candidates(camera, p, cap_px);
-        let mut best = cap_px;
+        let mut best = f64::INFINITY;
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            best = min_of(best, if d2 <= r2 { d2.sqrt() } else { f64::INFINITY });
+            best = min_of(best, if d2 <= r2 { d2 } else { f64::INFINITY });
         }
-        best
+        // The root of the least square is the least root (the square root is monotonic).
+        min_of(cap_px, best.sqrt())
     }
 
     /// Global indices of `camera`'s centroids in this frame.
@@ -565,7 +573,13 @@ fn solve3(a: DMat3, b: DVec3) -> Option<DVec3> {
 
 /// Gauss-Newton refinement of `x` minimising the squared reprojection error (px) over the views;
 /// returns the refined point and the per-view residuals are left to [`residual_px`].
-pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize) -> Option<DVec3> {
+pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, iterations: usize) -> Option<DVec3> {
+    // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
+    refine_until(cameras, observations, x, iterations, 1e-3)
+}
+
+/// [`refine`], stopping after a step shorter than `settled_mm`.
+fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
     for _ in 0..iterations {
         let mut jtj = Symmetric3::default();
         let mut jtr = DVec3::ZERO;
@@ -575,19 +589,20 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3,
             if !(w > 0.0) {
                 return None;
             }
-            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) / w;
-            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) / w;
+            // One division per view instead of eight (to a rounding of the point's position).
+            let inv_w = 1.0 / w;
+            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
             let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) / w;
-            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) / w;
+            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
             let (ru, rv) = (u - uv.x, v - uv.y);
             jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
         }
         let step = solve3(jtj.to_mat3(), jtr)?;
         x -= step;
-        // A micrometre: far below the noise; the linear start is usually within 0.1 mm.
-        if step.length_squared() < 1e-6 {
+        if step.length_squared() < settled_mm * settled_mm {
             break;
         }
     }
@@ -613,7 +628,7 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
         for (k, &(c, i)) in views.as_slice().iter().enumerate() {
             obs[k] = (c as usize, undistorted.point(i as usize));
         }
-        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine(cameras, &obs[..n], x, REFINE_ITERATIONS));
+        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine_until(cameras, &obs[..n], x, REFINE_ITERATIONS, SETTLED_STEP_MM));
         let Some(x) = solved else {
             if n == 2 {
                 return None;
@@ -1041,21 +1056,23 @@ mod tests {
                 sorted.sort_by_key(|&(i, _)| i);
                 brute.sort_by_key(|&(i, _)| i);
                 assert_eq!(sorted, brute);
-                // The selections, against the visiting order of `for_each_near`.
-                let mut two = [(usize::MAX, f64::INFINITY); 2];
-                let mut free: Option<(usize, f64)> = None;
+                // The selections (by squared distance), against the visiting order of `for_each_near`.
+                let mut two = [(usize::MAX, f64::INFINITY, f64::INFINITY); 2];
+                let mut free: Option<(usize, f64, f64)> = None;
                 let mut nearest = radius;
                 for &(i, d) in &seen {
-                    if d < two[0].1 {
-                        two = [(i, d), two[0]];
-                    } else if d < two[1].1 {
-                        two[1] = (i, d);
+                    let d2 = (c.xs()[i] - p.x).powi(2) + (c.ys()[i] - p.y).powi(2);
+                    if d2 < two[0].2 {
+                        two = [(i, d, d2), two[0]];
+                    } else if d2 < two[1].2 {
+                        two[1] = (i, d, d2);
                     }
-                    if !index.is_claimed(i) && free.is_none_or(|(_, bd)| d < bd) {
-                        free = Some((i, d));
+                    if !index.is_claimed(i) && free.is_none_or(|(_, _, bd2)| d2 < bd2) {
+                        free = Some((i, d, d2));
                     }
                     nearest = nearest.min(d);
                 }
+                let (two, free) = (two.map(|(i, d, _)| (i, d)), free.map(|(i, d, _)| (i, d)));
                 assert_eq!(index.nearest_two(camera, p, radius), two);
                 assert_eq!(index.nearest_free(camera, p, radius), free);
                 assert_eq!(index.nearest_distance(camera, p, radius), nearest);
