@@ -1,5 +1,6 @@
 //! `skelcap calibrate GYM_TAKE_DIR -o SUBJECT.json [--out-dir DIR] [--frames A..B]` (§3.1):
-//! track the gym take skeleton-free, locate the key joints, scale and fit the skeleton, derive the
+//! track the gym take skeleton-free, locate the key joints (rigid groups: the Vicon 41 body parts
+//! when the markers carry its names), scale and fit the skeleton, derive the
 //! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
 //! `markers.csv`, `markers.c3d` and `report.json` through a staging folder.
 
@@ -10,7 +11,8 @@ use anyhow::Context;
 
 use crate::engine::bvh::{to_bvh, BvhConfig};
 use crate::engine::c3d::C3dPoints;
-use crate::engine::calibration::{calibrate, Calibration, CalibrationConfig};
+use crate::engine::calibration::{calibrate_with_body_parts, Calibration, CalibrationConfig};
+use crate::engine::simulate::MarkerSet;
 use crate::engine::kinematics::forward_kinematics;
 use crate::engine::output_dir::{write_atomically, StagedOutput};
 use crate::engine::report::Report;
@@ -93,7 +95,20 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         .iter()
         .map(|name| take.labels.iter().find(|l| &l.marker == name).map(|l| l.joint.clone()).unwrap_or_default())
         .collect();
-    let result = calibrate(&run.trajectories, &marker_joints, &template, &table, &CalibrationConfig::default(), &mut |_, _, _| true)
+    // The body parts of the Vicon 41 set when every marker is one of its (§3.1.1's labels name a
+    // body part and a joint); else the localisation clusters rigid groups from the motion.
+    let marker_set = MarkerSet::cmu41()?;
+    let body_parts: Option<Vec<String>> =
+        run.trajectories.marker_names.iter().map(|name| marker_set.marker(name).map(|m| m.segment.clone())).collect();
+    let result = calibrate_with_body_parts(
+        &run.trajectories,
+        &marker_joints,
+        body_parts.as_deref(),
+        &template,
+        &table,
+        &CalibrationConfig::default(),
+        &mut |_, _, _| true,
+    )
         .with_context(|| format!("{}: calibration", args.take.display()))?;
     let seconds = clock.elapsed().as_secs_f64();
 
@@ -120,6 +135,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     report_value["limbs"] = serde_json::to_value(&result.limbs)?;
     report_value["markers_model"] = serde_json::to_value(&result.markers)?;
     report_value["marker_residual_rms_mm"] = serde_json::json!(marker_residual_rms_mm);
+    report_value["rigid_groups"] =
+        serde_json::json!(if body_parts.is_some() { "body parts of the cmu41 marker set" } else { "clustered from the motion" });
     report_value["fitted_frames"] = serde_json::json!(result.poses.iter().filter(|p| p.is_some()).count());
 
     if let Some(out_dir) = &args.out_dir {

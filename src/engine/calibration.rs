@@ -7,7 +7,7 @@
 //! carries it, with their spreads), and the fitted posture of every frame.
 //!
 //! Steps, as in the paper:
-//! 1. **Joint localisation** (§3.1.2, [`locate_joints`]): the 13 key joints per frame.
+//! 1. **Joint localisation** (§3.1.2, [`locate_joints_in_body_parts`]): the 13 key joints per frame.
 //! 2. **Skeleton initialisation** (§3.1.3): median distances between located joints give the limb
 //!    lengths; the anthropometric table gives the rest ([`Skeleton::scaled`]). The ten active
 //!    joints are fitted to the located centres frame by frame, each frame warm-started from the
@@ -22,7 +22,7 @@
 use glam::DVec3;
 
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
-use crate::engine::joint_localisation::{locate_joints, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
+use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton, SkeletonError};
 use crate::engine::trajectories::Trajectories;
@@ -142,10 +142,25 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Calibrate a subject from labeled gym trajectories. `marker_joints[m]` is marker m's label joint.
+/// Calibrate a subject from labeled gym trajectories. `marker_joints[m]` is marker m's label joint;
+/// the rigid groups of the joint localisation are clustered from the motion.
 pub fn calibrate(
     trajectories: &Trajectories,
     marker_joints: &[String],
+    template: &Skeleton,
+    table: &Anthropometry,
+    config: &CalibrationConfig,
+    progress: &mut dyn FnMut(&str, usize, usize) -> bool,
+) -> Result<Calibration, CalibrationError> {
+    calibrate_with_body_parts(trajectories, marker_joints, None, template, table, config, progress)
+}
+
+/// [`calibrate`], with each marker's body part when known (`body_parts[m]`, the rigid groups of
+/// [`locate_joints_in_body_parts`]; §3.1.1's labels name "a body part and corresponding joint").
+pub fn calibrate_with_body_parts(
+    trajectories: &Trajectories,
+    marker_joints: &[String],
+    body_parts: Option<&[String]>,
     template: &Skeleton,
     table: &Anthropometry,
     config: &CalibrationConfig,
@@ -162,7 +177,7 @@ pub fn calibrate(
 
     // §3.1.2
     progress("locating joints", 0, frames);
-    let localisation = locate_joints(trajectories, marker_joints, &config.localisation);
+    let localisation = locate_joints_in_body_parts(trajectories, marker_joints, body_parts, &config.localisation);
     let key_index = |name: &str| KEY_JOINTS.iter().position(|k| *k == name).expect("key joint");
 
     // §3.1.3: limb lengths and the scaled skeleton.

@@ -6,9 +6,13 @@
 //! (method, frames used, fit residual, range of motion seen) so an animator can judge the gym take.
 //!
 //! Algorithm:
-//! 1. **Rigid groups.** Markers are clustered by distance constancy (complete linkage: every pair
-//!    in a group keeps its distance within `rigid_std_mm`), as the paper partitions "the markers into
-//!    sets that appear to move rigidly".
+//! 1. **Rigid groups.** When the markers' body parts are known (§3.1.1: the user associates each
+//!    marker with "a body part and corresponding joint"; [`locate_joints_in_body_parts`]), each body
+//!    part is a group. Otherwise markers are clustered by distance constancy (complete linkage:
+//!    every pair in a group keeps its distance within `rigid_std_mm`), as the paper partitions "the
+//!    markers into sets that appear to move rigidly". Clustering cannot tell a marker near a joint's
+//!    axis (a malleolus, the sternal end of a clavicle) from the next segment, nor see a joint that
+//!    moves in a small part of the take, so body parts are preferred.
 //! 2. **Segments on each side of a key joint** come from the labels: e.g. the elbow separates a
 //!    group labeled {l_shoulder, l_elbow} (upper arm) from one labeled {l_elbow, l_radiocarpal}
 //!    (forearm). A group with three or more markers (joint centres already found count as virtual
@@ -89,11 +93,16 @@ pub struct LocalisationConfig {
     /// its centre is fixed along the axis by the hinge rule. Measured on synthetic gyms: a true
     /// hinge (knee) gives 0.0005 with 0.3 mm noise, an elbow that also pronates 0.01.
     pub hinge_eigen_ratio: f64,
+    /// A frame whose moving markers' RMS distance error from their spheres exceeds this multiple of
+    /// the take's median is left out of the second solve of a centre …
+    pub outlier_factor: f64,
+    /// … unless under this (mm): noise alone.
+    pub outlier_floor_mm: f64,
 }
 
 impl Default for LocalisationConfig {
     fn default() -> Self {
-        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004 }
+        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004, outlier_factor: 3.0, outlier_floor_mm: 1.0 }
     }
 }
 
@@ -136,13 +145,29 @@ impl Localisation {
 /// A point's per-frame trajectory (a marker, or a located joint centre).
 type Track = Vec<Option<DVec3>>;
 
-/// Locate the key joints. `marker_joints[m]` is marker m's label joint.
+/// Locate the key joints, the rigid groups clustered from the motion. `marker_joints[m]` is marker
+/// m's label joint.
 pub fn locate_joints(trajectories: &Trajectories, marker_joints: &[String], config: &LocalisationConfig) -> Localisation {
+    locate_joints_in_body_parts(trajectories, marker_joints, None, config)
+}
+
+/// Locate the key joints. `marker_joints[m]` is marker m's label joint; `body_parts[m]`, when
+/// given, the body part carrying it (markers with the same non-empty name form one rigid group; an
+/// empty name is a group of its own), else the groups are clustered from the motion.
+pub fn locate_joints_in_body_parts(
+    trajectories: &Trajectories,
+    marker_joints: &[String],
+    body_parts: Option<&[String]>,
+    config: &LocalisationConfig,
+) -> Localisation {
     let frames = trajectories.frame_count();
     let markers = trajectories.marker_count();
     let tracks: Vec<Track> =
         (0..markers).map(|m| (0..frames).map(|f| trajectories.get(f, m).map(|s| s.position)).collect()).collect();
-    let groups = rigid_groups(&tracks, config);
+    let groups = match body_parts {
+        Some(parts) => body_part_groups(parts, markers),
+        None => rigid_groups(&tracks, config),
+    };
     // Members of each group: real markers first, then virtual ones (located centres).
     let mut members: Vec<Vec<Member>> = groups.iter().map(|g| g.iter().map(|&m| Member::Marker(m)).collect()).collect();
     let mut centres: Vec<[Option<DVec3>; 13]> = vec![[None; 13]; frames];
@@ -301,6 +326,19 @@ fn side_groups(groups: &[Vec<usize>], marker_joints: &[String], sides: &JointSid
     Some((a, b))
 }
 
+/// One group per named body part (markers in index order), one per marker without a name.
+fn body_part_groups(parts: &[String], markers: usize) -> Vec<Vec<usize>> {
+    let mut groups: Vec<(Option<&str>, Vec<usize>)> = Vec::new();
+    for m in 0..markers {
+        let part = parts.get(m).map(String::as_str).filter(|p| !p.is_empty());
+        match groups.iter_mut().find(|(p, _)| part.is_some() && *p == part) {
+            Some((_, g)) => g.push(m),
+            None => groups.push((part, vec![m])),
+        }
+    }
+    groups.into_iter().map(|(_, g)| g).collect()
+}
+
 /// Complete-linkage clustering of markers by the constancy of their pairwise distances.
 fn rigid_groups(tracks: &[Track], config: &LocalisationConfig) -> Vec<Vec<usize>> {
     let n = tracks.len();
@@ -413,23 +451,94 @@ fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Trac
         }
         *pose = register(&reference, &current);
     }
-    // Moving markers in the segment frame.
-    let local: Vec<Vec<DVec3>> = moving
+    // Moving markers in the segment frame, with their frames.
+    let tagged: Vec<Vec<(usize, DVec3)>> = moving
         .iter()
         .map(|t| {
             (0..frames)
                 .filter_map(|f| match (poses[f], t[f]) {
-                    (Some((q, x)), Some(p)) => Some(q.inverse() * (p - x)),
+                    (Some((q, x)), Some(p)) => Some((f, q.inverse() * (p - x))),
                     _ => None,
                 })
                 .collect()
         })
         .collect();
-    let frames_used = local.iter().map(Vec::len).max().unwrap_or(0);
+    let frames_used = tagged.iter().map(Vec::len).max().unwrap_or(0);
     if frames_used < config.min_fit_frames {
         return Err(format!("only {frames_used} frames with the joint's markers and its frame together"));
     }
-    // Shared-centre sphere fit: 2 (y - ȳ_m)·c = |y|² - mean_m |y|², per marker m.
+    let hinge_target = hinge_reference
+        .and_then(|track| {
+            let local: Vec<DVec3> = (0..frames)
+                .filter_map(|f| match (poses[f], track[f]) {
+                    (Some((q, x)), Some(p)) => Some(q.inverse() * (p - x)),
+                    _ => None,
+                })
+                .collect();
+            (!local.is_empty()).then(|| local.iter().copied().sum::<DVec3>() / local.len() as f64)
+        })
+        .unwrap_or_else(|| shape.iter().copied().sum::<DVec3>() / shape.len() as f64);
+    let local: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().map(|(_, y)| *y).collect()).collect();
+    let (centre, hinge) = solve_centre(&local, hinge_target, config)?;
+    // Frames where the moving markers leave their spheres (another joint of the chain moving: a
+    // shrug under the shoulder, the foot under the knee; the frame's markers bending with the
+    // spine) are dropped and the centre solved again from the rest: a marker's distance from the
+    // centre varies there by far more than the take's median.
+    let mut frame_error = vec![(0.0f64, 0usize); frames];
+    for samples in &tagged {
+        let mean = samples.iter().map(|(_, y)| (*y - centre).length()).sum::<f64>() / samples.len().max(1) as f64;
+        for (f, y) in samples {
+            let e = (*y - centre).length() - mean;
+            frame_error[*f].0 += e * e;
+            frame_error[*f].1 += 1;
+        }
+    }
+    let mut errors: Vec<f64> = frame_error.iter().filter(|(_, n)| *n > 0).map(|(s, n)| (s / *n as f64).sqrt()).collect();
+    errors.sort_by(f64::total_cmp);
+    let limit = (config.outlier_factor * errors.get(errors.len() / 2).copied().unwrap_or(0.0)).max(config.outlier_floor_mm);
+    let kept = |f: usize| frame_error[f].1 > 0 && (frame_error[f].0 / frame_error[f].1 as f64).sqrt() <= limit;
+    let trimmed: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().filter(|(f, _)| kept(*f)).map(|(_, y)| *y).collect()).collect();
+    let frames_used = trimmed.iter().map(Vec::len).max().unwrap_or(0);
+    let (centre, hinge, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, config)) {
+        Some(Ok((c, h))) => (c, h, trimmed),
+        _ => (centre, hinge, local),
+    };
+    let frames_used = local.iter().map(Vec::len).max().unwrap_or(0);
+    // Residual and range of motion.
+    let (mut sq, mut count) = (0.0, 0usize);
+    let mut directions: Vec<DVec3> = Vec::new();
+    for samples in &local {
+        if samples.is_empty() {
+            continue;
+        }
+        let radii: Vec<f64> = samples.iter().map(|y| (*y - centre).length()).collect();
+        let mean = radii.iter().sum::<f64>() / radii.len() as f64;
+        sq += radii.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>();
+        count += radii.len();
+        let step = (samples.len() / 64).max(1);
+        directions.extend(samples.iter().step_by(step).map(|y| (*y - centre).normalize_or_zero()));
+    }
+    let mut widest: f64 = 0.0;
+    for i in 0..directions.len() {
+        for j in i + 1..directions.len() {
+            widest = widest.max(directions[i].dot(directions[j]).clamp(-1.0, 1.0).acos());
+        }
+    }
+    let world = poses.iter().map(|pose| pose.map(|(q, x)| q * centre + x)).collect();
+    Ok(CentreFit {
+        world,
+        hinge,
+        frames_used,
+        residual_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { 0.0 },
+        range_of_motion_deg: widest.to_degrees(),
+    })
+}
+
+/// The shared-centre sphere fit of marker samples in a segment frame: 2 (y - ȳ_m)·c = |y|² -
+/// mean_m |y|², per marker m. A hinge (one scatter eigenvalue far below the largest) leaves the
+/// centre free along its axis: there it is put at the point nearest `hinge_target`. Returns the
+/// centre and whether the fit was a hinge.
+fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, config: &LocalisationConfig) -> Result<(DVec3, bool), String> {
     let mut scatter = DMat3::ZERO;
     let mut rhs = DVec3::ZERO;
     for samples in local.iter().filter(|s| s.len() >= 2) {
@@ -462,50 +571,10 @@ fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Trac
         centre += v * (v.dot(rhs) / eigen.eigenvalues[i]);
     }
     if hinge {
-        // Along the axis: the point nearest the neighbouring joint (in this frame), else the
-        // frame's centroid.
         let axis = vec_of(order[2]);
-        let target = hinge_reference
-            .and_then(|track| {
-                let local: Vec<DVec3> = (0..frames)
-                    .filter_map(|f| match (poses[f], track[f]) {
-                        (Some((q, x)), Some(p)) => Some(q.inverse() * (p - x)),
-                        _ => None,
-                    })
-                    .collect();
-                (!local.is_empty()).then(|| local.iter().copied().sum::<DVec3>() / local.len() as f64)
-            })
-            .unwrap_or_else(|| shape.iter().copied().sum::<DVec3>() / shape.len() as f64);
-        centre += axis * axis.dot(target - centre);
+        centre += axis * axis.dot(hinge_target - centre);
     }
-    // Residual and range of motion.
-    let (mut sq, mut count) = (0.0, 0usize);
-    let mut directions: Vec<DVec3> = Vec::new();
-    for samples in &local {
-        if samples.is_empty() {
-            continue;
-        }
-        let radii: Vec<f64> = samples.iter().map(|y| (*y - centre).length()).collect();
-        let mean = radii.iter().sum::<f64>() / radii.len() as f64;
-        sq += radii.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>();
-        count += radii.len();
-        let step = (samples.len() / 64).max(1);
-        directions.extend(samples.iter().step_by(step).map(|y| (*y - centre).normalize_or_zero()));
-    }
-    let mut widest: f64 = 0.0;
-    for i in 0..directions.len() {
-        for j in i + 1..directions.len() {
-            widest = widest.max(directions[i].dot(directions[j]).clamp(-1.0, 1.0).acos());
-        }
-    }
-    let world = poses.iter().map(|pose| pose.map(|(q, x)| q * centre + x)).collect();
-    Ok(CentreFit {
-        world,
-        hinge,
-        frames_used,
-        residual_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { 0.0 },
-        range_of_motion_deg: widest.to_degrees(),
-    })
+    Ok((centre, hinge))
 }
 
 #[cfg(test)]
