@@ -1,7 +1,9 @@
 //! `skelcap calibrate` end to end on a skeleton-driven gym (CMU subject 135's proportions, the
 //! procedural gym routine, ring of 8, default realism): the files of the contract, and the figures
-//! measured today as regression guards (see the closing notes for what is still short of the
-//! calibration issue's targets).
+//! measured today, with small margins, as regression guards. Still short of the calibration
+//! issue's targets (1% bones, 10 mm key joints): the ankles (20-27 mm RMS, the subtalar joint
+//! under the talocrural pulls the sphere fit laterally), the shanks (-1.1%, -2.2%) and the bones
+//! that come from the anthropometric table (spine, clavicles, feet: 2-5%).
 
 use std::path::Path;
 use std::process::Command;
@@ -33,12 +35,35 @@ fn calibrate_a_skeleton_driven_gym() {
     assert_eq!(subject["markers"].as_array().unwrap().len(), 41);
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/report.json")).unwrap()).unwrap();
     let located = report["joint_fits"].as_array().unwrap().iter().filter(|f| f["method"] != "not_located").count();
-    // Measured 11 of 13 (wrists not yet); guard with a margin until the wrists are located.
-    assert!(located >= 9, "only {located} of 13 key joints located");
+    // Measured 13 of 13, with the markers' body parts as rigid groups.
+    assert_eq!(located, 13, "only {located} of 13 key joints located");
+    assert_eq!(report["rigid_groups"], "body parts of the cmu41 marker set");
     // The segmented gym tracking reattaches lost markers without mislabeling any.
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
     assert_eq!(e["swaps"], 0);
     assert!(e["percent_correct"].as_f64().unwrap() >= 90.0, "gym tracking {:.2}% correct", e["percent_correct"]);
+    // Joints against the truth: measured 10.1 mm RMS over the 13 key joints; arms and hips
+    // 1.4-4.6 mm, knees 5.3-5.5 mm, ankles 20-27.5 mm.
+    let joints = &e["joint_positions"];
+    let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
+    assert!(key_rms < 12.0, "key joints {key_rms:.2} mm RMS");
+    for j in joints["key_joints"].as_array().unwrap() {
+        let name = j["joint"].as_str().unwrap();
+        let rms = j["rms_mm"].as_f64().unwrap();
+        let limit = if name.ends_with("talocrural") { 32.0 } else { 9.0 };
+        assert!(rms < limit, "{name}: {rms:.2} mm RMS (limit {limit})");
+    }
+    // Limb bones: measured thighs 0.00%, shanks -1.1% and -2.2%, upper arms and forearms <= 0.3%.
+    for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
+        let name = b["joint"].as_str().unwrap();
+        let limit = match name.split_once('_').map(|(_, j)| j) {
+            Some("knee" | "elbow" | "radiocarpal") => 1.0,
+            Some("talocrural") => 3.0,
+            _ => continue,
+        };
+        let error = b["error_percent"].as_f64().unwrap().abs();
+        assert!(error < limit, "bone {name}: {error:.2}% off (limit {limit}%)");
+    }
 }
