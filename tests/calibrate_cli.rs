@@ -67,3 +67,38 @@ fn calibrate_a_skeleton_driven_gym() {
         assert!(error < limit, "bone {name}: {error:.2}% off (limit {limit}%)");
     }
 }
+
+/// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
+/// ring of 8: calibrates from the first-frame labels alone, and report.json carries per-joint
+/// coverage and residuals and the marker-fit residual. Measured: 13 of 13 key joints, tracking
+/// 83.9% correct with no wrong label, marker residual 26.7 mm RMS (the single hand markers LFIN and
+/// RFIN spread 29-41 mm about their spheres: real hands move on more than one joint).
+#[test]
+fn calibrate_a_real_gym_take() {
+    let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/hdm05/HDM_bd_05-01_01_120.c3d");
+    if !c3d.exists() {
+        eprintln!("skipping: {} not found (../shared/data is absent)", c3d.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    skelcap(&["simulate", "--c3d", c3d.to_str().unwrap(), "--out", &p("take"), "--truth", &p("truth")]);
+    eprintln!("{}", skelcap(&["calibrate", &p("take"), "-o", &p("subject.json"), "--out-dir", &p("cal")]));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/report.json")).unwrap()).unwrap();
+    let fits = report["joint_fits"].as_array().unwrap();
+    assert_eq!(fits.len(), 13);
+    let located = fits.iter().filter(|f| f["method"] != "not_located").count();
+    assert!(located >= 12, "only {located} of 13 key joints located");
+    for f in fits.iter().filter(|f| f["method"] != "not_located") {
+        assert!(f["frames_used"].as_u64().unwrap() >= 500, "{}: {} frames", f["joint"], f["frames_used"]);
+        assert!(f["residual_rms_mm"].as_f64().unwrap() < 15.0, "{}: residual {}", f["joint"], f["residual_rms_mm"]);
+    }
+    let residual = report["marker_residual_rms_mm"].as_f64().unwrap();
+    assert!(residual.is_finite() && residual < 35.0, "marker residual {residual:.2} mm RMS");
+    let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
+    assert!(bvh.starts_with("HIERARCHY") && bvh.contains("MOTION\nFrames: 5920"), "motion.bvh");
+    skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
+    let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
+    assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
+    assert!(e["percent_correct"].as_f64().unwrap() >= 80.0, "gym tracking {:.2}% correct", e["percent_correct"]);
+}
