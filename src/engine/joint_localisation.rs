@@ -96,13 +96,13 @@ pub struct LocalisationConfig {
     /// A frame whose moving markers' RMS distance error from their spheres exceeds this multiple of
     /// the take's median is left out of the second solve of a centre …
     pub outlier_factor: f64,
-    /// … unless under this (mm): noise alone.
+    /// … unless under this (mm): noise alone (0.3 mm noise gives frames up to about 1.2 mm).
     pub outlier_floor_mm: f64,
 }
 
 impl Default for LocalisationConfig {
     fn default() -> Self {
-        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004, outlier_factor: 3.0, outlier_floor_mm: 1.0 }
+        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004, outlier_factor: 3.0, outlier_floor_mm: 2.0 }
     }
 }
 
