@@ -81,7 +81,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: calibration", args.take.display()))?;
     // The sphere model leaves segments free to turn about their bones; capture needs rigid offsets.
     let refine_fit = crate::engine::fitting::FitConfig { max_iterations: 20, ..Default::default() };
-    refine_rigid_offsets(&result.skeleton, &run.trajectories, &mut result.markers, &mut result.poses, RIGID_OFFSET_ROUNDS, &refine_fit, &mut |_, _| true)
+    // The refit postures only serve the offsets: the joints.csv and BVH keep the global fit's
+    // postures, whose joints are nearer the truth (key joints 10.1 vs 12.4 mm RMS on the gym).
+    let mut rigid_poses = result.poses.clone();
+    refine_rigid_offsets(&result.skeleton, &run.trajectories, &mut result.markers, &mut rigid_poses, RIGID_OFFSET_ROUNDS, &refine_fit, &mut |_, _| true)
         .with_context(|| format!("{}: rigid marker offsets", args.take.display()))?;
     let seconds = clock.elapsed().as_secs_f64();
 
