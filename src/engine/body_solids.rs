@@ -66,8 +66,9 @@ const LIMBS: [(&str, &str, &str, f64); 9] = [
 #[derive(Debug, Clone)]
 pub struct BodyShape {
     pub limbs: Vec<Limb>,
-    /// The head: carried by this joint's segment, centre in its frame, radius, mm.
-    pub head: Option<(usize, DVec3, f64)>,
+    /// The head: its markers (segment joint, offset), whose mean is the sphere's centre, and the
+    /// radius, mm.
+    pub head: Option<(Vec<(usize, DVec3)>, f64)>,
     /// Per marker: bit k set when limb k cannot hide it (its own limb and those sharing a joint
     /// with its segment: a marker at a joint sits on both limbs' ends).
     not_occluders: Vec<u64>,
@@ -117,12 +118,14 @@ impl BodyShape {
             let radius_mm = if distances.is_empty() { default_radius } else { distances.iter().sum::<f64>() / distances.len() as f64 };
             limbs.push(Limb { name, proximal, distal, radius_mm });
         }
+        // The head: the markers labelled to the skull base, wherever calibration found them
+        // carried (the skull or the upper neck).
         let head_joint = skeleton.joint_index("skullbase");
-        let head_markers: Vec<usize> = (0..subject.markers.len()).filter(|&m| Some(subject.markers[m].segment_joint) == head_joint).collect();
-        let head = head_joint.filter(|_| head_markers.len() >= 2).map(|j| {
-            let centre = head_markers.iter().map(|&m| subject.markers[m].offset_in_segment).sum::<DVec3>() / head_markers.len() as f64;
-            let radius = head_markers.iter().map(|&m| (subject.markers[m].offset_in_segment - centre).length()).sum::<f64>() / head_markers.len() as f64;
-            (j, centre, radius)
+        let head_markers: Vec<usize> = (0..subject.markers.len()).filter(|&m| Some(subject.markers[m].joint) == head_joint).collect();
+        let head = (head_markers.len() >= 2).then(|| {
+            let centre = head_markers.iter().map(|&m| marker_rest[m]).sum::<DVec3>() / head_markers.len() as f64;
+            let radius = head_markers.iter().map(|&m| (marker_rest[m] - centre).length()).sum::<f64>() / head_markers.len() as f64;
+            (head_markers.iter().map(|&m| (subject.markers[m].segment_joint, subject.markers[m].offset_in_segment)).collect(), radius)
         });
         let mut marker_limb = Vec::with_capacity(subject.markers.len());
         let mut axis_end = Vec::with_capacity(subject.markers.len());
@@ -148,7 +151,7 @@ impl BodyShape {
                 })
             })
             .collect();
-        let on_head = subject.markers.iter().map(|m| head.is_some() && Some(m.segment_joint) == head_joint).collect();
+        let on_head = subject.markers.iter().map(|m| head.is_some() && Some(m.joint) == head_joint).collect();
         Self { limbs, head, not_occluders, on_head, axis_end, config: config.clone(), cos_visibility: config.visibility_limit_deg.to_radians().cos() }
     }
 
@@ -160,7 +163,9 @@ impl BodyShape {
             out.capsules.push((frames.positions[limb.proximal], frames.positions[limb.distal], limb.radius_mm * self.config.occluder_radius_scale));
             out.radii.push(limb.radius_mm);
         }
-        out.head = self.head.map(|(j, centre, r)| (frames.point(j, centre), r));
+        out.head = self.head.as_ref().map(|(markers, r)| {
+            (markers.iter().map(|&(j, offset)| frames.point(j, offset)).sum::<DVec3>() / markers.len() as f64, *r)
+        });
     }
 
     /// Marker `m` at `position` (posture `frames`), seen from `eye`: visible (facing) and not
