@@ -19,7 +19,8 @@
 //! A take can also be driven by a skeleton ([`simulate_skeleton`]): a subject skeleton performs a
 //! procedural routine ([`routines`]: the calibration gym or a fast karate-like sequence) with
 //! markers rigidly attached ([`skeleton_take`]); the truth folder then also holds `joints.csv`
-//! (every joint's true centre per frame), `skeleton.json` (true bone lengths and marker offsets)
+//! (every joint's true centre per frame), `skeleton.json` (true bone lengths and marker offsets),
+//! `subject.json` (the same as a subject file, for measuring capture apart from calibration)
 //! and `motion.bvh` (the true animation), and truth.json a `skeleton` section naming them.
 //!
 //! This produces the input the paper's method starts from (§3: 2-D centroids from eight
@@ -687,6 +688,7 @@ impl Simulation {
         if let Some(skeleton) = &self.skeleton {
             files.push(("joints.csv", skeleton.joints_csv(info.units).into_bytes()));
             files.push(("skeleton.json", skeleton.skeleton_json().into_bytes()));
+            files.push(("subject.json", skeleton.subject_json(&self.marker_names, &self.joints).into_bytes()));
             files.push(("motion.bvh", skeleton.motion_bvh(self.frame_rate, info.units)?.into_bytes()));
         }
         Ok(files)

@@ -206,6 +206,60 @@ impl SkeletonTruth {
         serde_json::to_string_pretty(&json).unwrap_or_default() + "\n"
     }
 
+    /// `subject.json`: the true subject in the contract's format (its skeleton, and each marker's
+    /// rigid offset and the sphere about its label joint that follows from it), so that capture
+    /// can be measured apart from calibration. `label_joints[k]` is the label joint of
+    /// `marker_names[k]`.
+    pub fn subject_json(&self, marker_names: &[String], label_joints: &[String]) -> String {
+        use crate::engine::calibration::MarkerModel;
+        use crate::engine::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
+        let joints = self.skeleton.joints();
+        let rest = self.skeleton.rest_positions();
+        let markers = self
+            .markers
+            .iter()
+            .filter_map(|m| {
+                let k = marker_names.iter().position(|n| n == &m.name)?;
+                let label = self.skeleton.joint_index(&label_joints[k])?;
+                Some(MarkerModel {
+                    name: m.name.clone(),
+                    joint: label_joints[k].clone(),
+                    sphere_radius_mm: (rest[m.joint] + m.offset_in_segment - rest[label]).length(),
+                    sphere_spread_mm: 0.0,
+                    segment_joint: joints[m.joint].name.clone(),
+                    offset_in_segment_mm: m.offset_in_segment.to_array(),
+                    offset_spread_mm: 0.0,
+                    frames: self.poses.len(),
+                })
+            })
+            .collect();
+        let file = SubjectFile {
+            format: SUBJECT_FORMAT.into(),
+            version: SUBJECT_VERSION,
+            name: format!("{} (true subject)", self.source),
+            source_take: self.source.clone(),
+            frames: [0, self.poses.len()],
+            skeleton: SkeletonRecord {
+                template: "hanim_human".into(),
+                joints: joints
+                    .iter()
+                    .enumerate()
+                    .map(|(j, joint)| JointRecord {
+                        name: joint.name.clone(),
+                        parent: joint.parent.map(|p| joints[p].name.clone()),
+                        offset_mm: joint.offset.to_array(),
+                        bone_length_mm: self.skeleton.bone_length(j),
+                    })
+                    .collect(),
+            },
+            limbs: Vec::new(),
+            markers,
+            joint_fits: Vec::new(),
+            marker_residual_rms_mm: 0.0,
+        };
+        serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
+    }
+
     /// `motion.bvh`: the true animation.
     pub fn motion_bvh(&self, frame_rate: f64, units: Units) -> Result<String, BvhError> {
         bvh::to_bvh(&self.skeleton, &self.poses, frame_rate, units, &BvhConfig::default())
