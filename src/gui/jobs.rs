@@ -15,7 +15,12 @@ use crate::engine::take::Take;
 use crate::engine::tracking::{FrameStats, Tracker, TrackingConfig};
 use crate::engine::trajectories::{Ident, Source, Trajectories};
 use crate::gui::project::Verdict;
-use crate::gui::session::{frame_statuses, FramePoints, RunResult};
+use crate::gui::session::{frame_statuses, FittedSkeleton, FramePoints, RunResult};
+use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
+use crate::engine::capture::{capture_frames, CaptureConfig};
+use crate::engine::kinematics::forward_kinematics;
+use crate::engine::subject::Subject;
+use crate::gui::body::{BodyPose, Capsule};
 
 /// Shared between the UI and a job's thread.
 #[derive(Debug, Default)]
@@ -177,8 +182,118 @@ impl Job for TrackJob {
             config,
         );
         let status = frame_statuses(&trajectories);
-        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status, imported: false }))
+        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status, imported: false, skeleton: None }))
     }
+}
+
+/// Skeleton-based capture (`skelcap capture`) of the whole take with a calibrated subject, from the
+/// first-frame labels: the same `capture_frames` call as the command, cancelled through its
+/// progress callback. Besides the markers it returns the fitted skeleton and the subject's body
+/// cylinders posed in every frame, for the viewport.
+pub struct CaptureJob {
+    pub take: Arc<Take>,
+    pub subject: Arc<Subject>,
+    pub labels: Vec<Label>,
+    pub config: CaptureConfig,
+}
+
+impl Job for CaptureJob {
+    fn name(&self) -> String {
+        "Capture".into()
+    }
+
+    fn run(self: Box<Self>, progress: &Progress) -> JobOutcome {
+        let take = &self.take;
+        let subject = &self.subject;
+        let (start, end) = (0, take.frame_count());
+        if self.labels.is_empty() {
+            return JobOutcome::Failed("no first-frame labels: label the first frame (Label markers) before capturing".into());
+        }
+        if end == 0 {
+            return JobOutcome::Failed(format!("{}: the take has no frames", take.dir.display()));
+        }
+        let mut report_progress = |done: usize, total: usize| {
+            progress.set(done, total);
+            !progress.cancelled()
+        };
+        let run = match capture_frames(
+            subject,
+            &take.cameras,
+            &take.centroids,
+            &self.labels,
+            start,
+            end,
+            take.manifest.frame_rate,
+            self.config.clone(),
+            &mut report_progress,
+        ) {
+            Ok(run) => run,
+            Err(e) => return JobOutcome::Failed(format!("subject `{}`: {e}", subject.name)),
+        };
+        // capture_frames stops early (and still returns the frames done) when cancelled.
+        if progress.cancelled() {
+            return JobOutcome::Cancelled;
+        }
+        let skeleton = match fitted_skeleton(subject, &run.poses) {
+            Ok(s) => s,
+            Err(e) => return JobOutcome::Failed(format!("subject `{}`: posing the fitted skeleton: {e}", subject.name)),
+        };
+        let names = run.trajectories.marker_names.clone();
+        let report = Report::new(
+            "capture",
+            &take.manifest.name,
+            start,
+            take.manifest.frame_rate,
+            names,
+            run.seconds,
+            run.stats.clone(),
+            run.decisions.clone(),
+            take.warnings.clone(),
+            serde_json::to_value(&self.config).unwrap_or_default(),
+        );
+        // capture_frames keeps no reconstructed points: the run's frames have none to show.
+        let mut points = FramePoints::default();
+        for _ in 0..run.trajectories.frame_count() {
+            points.push_frame(&[]);
+        }
+        let status = frame_statuses(&run.trajectories);
+        JobOutcome::Done(Box::new(RunResult {
+            trajectories: run.trajectories,
+            stats: run.stats,
+            decisions: report.decisions.clone(),
+            points,
+            report,
+            status,
+            imported: false,
+            skeleton: Some(Arc::new(skeleton)),
+        }))
+    }
+}
+
+/// The subject's skeleton and body solids at each pose: joint centres by forward kinematics, a
+/// bone from each joint to its parent, the body cylinders and head of [`BodyShape`].
+pub fn fitted_skeleton(subject: &Subject, poses: &[crate::engine::skeleton::Pose]) -> Result<FittedSkeleton, crate::engine::kinematics::KinematicsError> {
+    let joints = subject.skeleton.joints();
+    let bones: Vec<[usize; 2]> = joints.iter().enumerate().filter_map(|(j, joint)| joint.parent.map(|p| [p, j])).collect();
+    let shape = BodyShape::new(subject, &BodyConfig::default());
+    let mut posed = PosedBody::default();
+    let mut frames = Vec::with_capacity(poses.len());
+    for pose in poses {
+        let joint_frames = forward_kinematics(&subject.skeleton, pose)?;
+        shape.pose(&joint_frames, &mut posed);
+        frames.push(BodyPose {
+            joints: joint_frames.positions.iter().map(|p| Some(p.as_vec3())).collect(),
+            bones: bones.clone(),
+            segments: posed
+                .capsules
+                .iter()
+                .zip(&posed.radii)
+                .map(|(&(a, b, _), &r)| Capsule { start: a.as_vec3(), end: b.as_vec3(), radius_mm: r as f32 })
+                .collect(),
+            head: posed.head.map(|(c, r)| (c.as_vec3(), r as f32)),
+        });
+    }
+    Ok(FittedSkeleton { subject: subject.name.clone(), joint_names: joints.iter().map(|j| j.name.clone()).collect(), frames })
 }
 
 /// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a

@@ -17,7 +17,7 @@ use crate::engine::take::Take;
 use crate::engine::tracking::{Decision, FrameStats, TrackingConfig};
 use crate::engine::trajectories::{Ident, Source, Trajectories};
 use crate::engine::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
-use crate::gui::body::{BodyModel, SegmentSpec};
+use crate::gui::body::{BodyModel, BodyPose, SegmentSpec};
 use crate::gui::jobs::apply_verdicts;
 use crate::gui::project::Verdict;
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
@@ -134,6 +134,19 @@ pub struct RunResult {
     pub status: Vec<FrameStatus>,
     /// Read from a C3D file: positions only, no source, identification or views.
     pub imported: bool,
+    /// The subject's fitted skeleton and body per frame (a capture run); None for tracking or an
+    /// import, whose body is drawn from marker groups.
+    pub skeleton: Option<Arc<FittedSkeleton>>,
+}
+
+/// A capture's fitted skeleton, posed once per frame when the job ends (scrubbing only indexes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FittedSkeleton {
+    /// The subject's name and its joints' names, in skeleton order.
+    pub subject: String,
+    pub joint_names: Vec<String>,
+    /// Joints, bones, body cylinders (unscaled radii) and head of each stored frame, mm.
+    pub frames: Vec<BodyPose>,
 }
 
 impl RunResult {
@@ -303,7 +316,7 @@ pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3d
     let status = (0..points.frame_count)
         .map(|f| if trajectories.frame(f).iter().all(Option::is_some) { FrameStatus::Trinocular } else { FrameStatus::Missing })
         .collect();
-    let run = RunResult { trajectories, stats, decisions: Vec::new(), points: points_store, report, status, imported: true };
+    let run = RunResult { trajectories, stats, decisions: Vec::new(), points: points_store, report, status, imported: true, skeleton: None };
     let mut session = Session::new(take, body_segments);
     session.set_run(run, &[], &[]);
     session
