@@ -6,7 +6,7 @@ use std::sync::Arc;
 use skelcap::engine::take::Take;
 use skelcap::engine::tracking::{track_frames, TrackingConfig};
 use skelcap::engine::triangulation::undistort_all;
-use skelcap::gui::jobs::{Job, JobOutcome, Progress, RunningJob, TrackJob};
+use skelcap::gui::jobs::{CaptureJob, Job, JobOutcome, Progress, RunningJob, TrackJob};
 
 fn demo_job() -> (TrackJob, Take, tempfile::TempDir) {
     let root = tempfile::tempdir().unwrap();
@@ -73,6 +73,35 @@ fn cancel_failure_and_panic_are_outcomes() {
     }
     match RunningJob::start(Box::new(Panics)).wait() {
         JobOutcome::Failed(m) => assert_eq!(m, "internal error: index 3 out of range"),
+        other => panic!("{other:?}"),
+    }
+}
+
+fn demo_capture_job() -> (CaptureJob, Take, tempfile::TempDir) {
+    let root = tempfile::tempdir().unwrap();
+    let (dir, _) = skelcap::gui::demo::demo_take(root.path()).unwrap();
+    let subject = skelcap::gui::demo::demo_subject(root.path()).unwrap();
+    let take = Take::load(&dir).unwrap();
+    let job = CaptureJob {
+        take: Arc::new(take.clone()),
+        subject: Arc::new(skelcap::engine::subject::Subject::load(&subject).unwrap()),
+        labels: take.labels.clone(),
+        config: skelcap::engine::capture::CaptureConfig::default(),
+    };
+    (job, take, root)
+}
+
+#[test]
+fn capture_job_can_be_cancelled_and_unknown_markers_are_a_message() {
+    let (job, _, _root) = demo_capture_job();
+    let running = RunningJob::start(Box::new(job));
+    running.progress.cancel();
+    assert!(matches!(running.wait(), JobOutcome::Cancelled));
+
+    let (mut job, _, _root2) = demo_capture_job();
+    job.labels[0].marker = "NOPE".into();
+    match RunningJob::start(Box::new(job)).wait() {
+        JobOutcome::Failed(m) => assert!(m.contains("marker `NOPE` is not in the subject's marker model"), "{m}"),
         other => panic!("{other:?}"),
     }
 }

@@ -19,7 +19,8 @@ use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, V
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::FileDialogs;
-use crate::gui::jobs::{JobOutcome, RunningJob, TrackJob};
+use crate::gui::jobs::{CaptureJob, JobOutcome, RunningJob, TrackJob};
+use crate::engine::subject::Subject;
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
 use crate::gui::session::{FrameStatus, Session};
@@ -112,6 +113,8 @@ pub struct SkelcapApp {
     label_dialog: Option<LabelMarkersDialog>,
     binocular_dialog: Option<usize>,
     job: Option<RunningJob>,
+    /// The calibrated subject capture runs with, and the file it came from.
+    subject: Option<(PathBuf, std::sync::Arc<Subject>)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
     gpu: bool,
@@ -149,6 +152,7 @@ impl SkelcapApp {
             label_dialog: None,
             binocular_dialog: None,
             job: None,
+            subject: None,
             messages: Vec::new(),
             pending: Vec::new(),
             gpu,
@@ -264,6 +268,46 @@ impl SkelcapApp {
             undistorted: session.undistorted.clone(),
             labels: self.decisions.labels(),
             config: session.tracking,
+        };
+        self.job = Some(RunningJob::start(Box::new(job)));
+    }
+
+    /// Load a subject file (`skelcap calibrate`'s output) for capture runs; an unreadable file
+    /// is a message and keeps the subject that was loaded.
+    pub fn load_subject(&mut self, path: &Path) {
+        match Subject::load(path) {
+            Ok(subject) => {
+                self.info(format!("Subject {} loaded from {}: {} markers, {} joints", subject.name, path.display(), subject.markers.len(), subject.skeleton.len()));
+                self.subject = Some((path.to_path_buf(), std::sync::Arc::new(subject)));
+            }
+            Err(e) => self.error(format!("cannot load the subject: {e}")),
+        }
+    }
+
+    /// The loaded subject, if any.
+    pub fn subject(&self) -> Option<&Subject> {
+        self.subject.as_ref().map(|(_, s)| s.as_ref())
+    }
+
+    /// A take with first-frame labels and a subject are open, and no job is running.
+    fn can_capture(&self) -> bool {
+        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty()) && !self.decisions.labels.is_empty() && self.subject.is_some() && self.job.is_none()
+    }
+
+    fn start_capture(&mut self) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        if self.job.is_some() {
+            return self.error("a job is already running");
+        }
+        let Some((_, subject)) = &self.subject else { return self.error("load a subject first (Process ▸ Subject…): the file skelcap calibrate writes") };
+        if session.take.cameras.is_empty() {
+            return self.error("capture needs a take with cameras and centroids, not a C3D file");
+        }
+        let job = CaptureJob {
+            take: session.take.clone(),
+            subject: subject.clone(),
+            labels: self.decisions.labels(),
+            config: crate::engine::capture::CaptureConfig::default(),
         };
         self.job = Some(RunningJob::start(Box::new(job)));
     }
@@ -521,6 +565,12 @@ impl SkelcapApp {
             Command::LabelMarkers => self.open_label_dialog(),
             Command::ConfirmBinocular => self.binocular_dialog = Some(0),
             Command::RunTracking => self.start_tracking(),
+            Command::LoadSubject => {
+                if let Some(path) = self.dialogs.pick_file("Load a subject (skelcap calibrate's subject.json)", &["json"]) {
+                    self.load_subject(&path);
+                }
+            }
+            Command::RunCapture => self.start_capture(),
             Command::CancelJob => {
                 if let Some(job) = &self.job {
                     job.progress.cancel();
@@ -850,6 +900,7 @@ impl SkelcapApp {
         let has_take = self.session.is_some();
         let has_run = self.session.as_ref().is_some_and(|s| s.run.is_some());
         let (can_undo, can_redo, running) = (self.history.can_undo(), self.history.can_redo(), self.job.is_some());
+        let can_capture = self.can_capture();
         let pending = &mut self.pending;
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
@@ -870,6 +921,8 @@ impl SkelcapApp {
                 button(ui, pending, Command::LabelMarkers, has_take);
                 button(ui, pending, Command::ConfirmBinocular, has_run);
                 button(ui, pending, Command::RunTracking, has_take && !running);
+                button(ui, pending, Command::LoadSubject, true);
+                button(ui, pending, Command::RunCapture, can_capture);
                 button(ui, pending, Command::CancelJob, running);
                 button(ui, pending, Command::NextReview, has_run);
             });
@@ -892,6 +945,19 @@ impl SkelcapApp {
                 }
             }
         });
+        ui.horizontal(|ui| {
+            if ui.button(Command::LoadSubject.label()).clicked() {
+                self.pending.push(Command::LoadSubject);
+            }
+            let can_capture = self.can_capture();
+            if ui.add_enabled(can_capture, egui::Button::new(Command::RunCapture.label())).clicked() {
+                self.pending.push(Command::RunCapture);
+            }
+            match &self.subject {
+                Some((_, subject)) => ui.label(format!("Subject: {}", subject.name)),
+                None => ui.weak("No subject: capture needs one"),
+            };
+        });
         if let Some(job) = &self.job {
             ui.horizontal(|ui| {
                 // A fixed share of the width: a bar that takes all of it would push the Cancel
@@ -908,6 +974,9 @@ impl SkelcapApp {
         }
         ui.separator();
         ui.label(self.frame_status_text());
+        if let Some(fitted) = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|r| r.skeleton.as_ref()) {
+            ui.label(format!("Fitted skeleton of {}: {} joints", fitted.subject, fitted.joint_names.len()));
+        }
         if let Some(item) = self.selection {
             ui.label(self.describe(item));
         }
@@ -999,6 +1068,10 @@ impl SkelcapApp {
         let mut pose = BodyPose::default();
         let has_body = self.session.as_ref().is_some_and(|s| {
             let f = self.playback.frame;
+            if let Some(fitted) = s.run.as_ref().and_then(|r| r.skeleton.as_ref()).and_then(|k| k.frames.get(f)) {
+                pose.clone_from(fitted);
+                return true;
+            }
             match (&s.run, &s.body) {
                 (Some(run), Some(body)) if f < run.trajectories.frame_count() => {
                     body.pose(run.trajectories.frame(f), &mut pose);

@@ -24,11 +24,13 @@ pub enum Command {
     LabelMarkers,
     ConfirmBinocular,
     RunTracking,
+    LoadSubject,
+    RunCapture,
     CancelJob,
 }
 
 impl Command {
-    pub const ALL: [Command; 20] = [
+    pub const ALL: [Command; 22] = [
         Command::OpenTake,
         Command::OpenC3d,
         Command::OpenProject,
@@ -48,6 +50,8 @@ impl Command {
         Command::LabelMarkers,
         Command::ConfirmBinocular,
         Command::RunTracking,
+        Command::LoadSubject,
+        Command::RunCapture,
         Command::CancelJob,
     ];
 
@@ -73,6 +77,8 @@ impl Command {
             Command::LabelMarkers => "Label markers…",
             Command::ConfirmBinocular => "Confirm matches…",
             Command::RunTracking => "Run tracking",
+            Command::LoadSubject => "Subject…",
+            Command::RunCapture => "Run capture",
             Command::CancelJob => "Cancel job",
         }
     }
@@ -96,7 +102,8 @@ impl Command {
             Command::ConfirmBinocular => plain(Key::B),
             Command::RunTracking => cmd(Key::R),
             Command::CancelJob => plain(Key::Escape),
-            Command::OpenC3d | Command::OpenProject | Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => None,
+            Command::RunCapture => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::R)),
+            Command::LoadSubject | Command::OpenC3d | Command::OpenProject | Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => None,
         }
     }
 
