@@ -41,6 +41,19 @@ pub fn demo_take(root: &Path) -> anyhow::Result<(PathBuf, Vec<SegmentSpec>)> {
     Ok((take_dir, segments_of(&set)))
 }
 
+/// The demo take's subject (`assets/subjects/demo_subject.json`, see its README), compiled in.
+const SUBJECT: &str = include_str!("../../assets/subjects/demo_subject.json");
+
+/// The demo subject file, written once into `root` (so the app loads it like any subject file).
+pub fn demo_subject(root: &Path) -> anyhow::Result<PathBuf> {
+    let path = root.join("demo_subject.json");
+    if std::fs::read_to_string(&path).ok().as_deref() != Some(SUBJECT) {
+        std::fs::create_dir_all(root).with_context(|| root.display().to_string())?;
+        crate::engine::output_dir::write_atomically(&path, SUBJECT.as_bytes()).with_context(|| path.display().to_string())?;
+    }
+    Ok(path)
+}
+
 /// Where the demo lives: one folder per skelcap version in the temporary folder.
 pub fn default_demo_root() -> PathBuf {
     std::env::temp_dir().join(format!("skelcap-demo-{}", env!("CARGO_PKG_VERSION")))

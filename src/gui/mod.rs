@@ -36,11 +36,13 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
         .flat_map(|s| &s.markers)
         .map(|m| label_markers_dialog::LabelChoice { marker: m.marker.clone(), joint: m.joint.clone() })
         .collect();
-    let (take_dir, body_segments) = match take_dir {
-        Some(dir) => (Some(dir), set_segments),
+    let (take_dir, body_segments, subject) = match take_dir {
+        Some(dir) => (Some(dir), set_segments, None),
         None => {
-            let (dir, segments) = demo::demo_take(&demo::default_demo_root())?;
-            (Some(dir), segments)
+            let root = demo::default_demo_root();
+            let (dir, segments) = demo::demo_take(&root)?;
+            // The demo's calibrated subject, so "Run capture" works at once.
+            (Some(dir), segments, demo::demo_subject(&root).ok())
         }
     };
     let options = eframe::NativeOptions {
@@ -55,7 +57,7 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
         "skelcap",
         options,
         Box::new(move |cc| {
-            Ok(Box::new(SkelcapApp::new(
+            let mut app = SkelcapApp::new(
                 cc,
                 StartOptions {
                     take_dir,
@@ -64,7 +66,11 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
                     dialogs: Box::new(files::RfdDialogs),
                     autostart_tracking: true,
                 },
-            )))
+            );
+            if let Some(path) = subject {
+                app.load_subject(&path);
+            }
+            Ok(Box::new(app))
         }),
     )
     .map_err(|e| anyhow::anyhow!("cannot start the window: {e}"))
