@@ -66,7 +66,9 @@ fn the_demo_captures_with_its_subject_and_shows_the_fitted_skeleton() {
     let pose = &skeleton.frames[300];
     assert_eq!(pose.joints.len(), skeleton.joint_names.len());
     assert!(pose.bones.len() + 1 == pose.joints.len(), "one bone per non-root joint");
-    assert!(pose.segments.len() == 9, "{} body cylinders (trunk and eight limbs)", pose.segments.len());
+    assert!(pose.segments.len() == 9 && pose.head.is_some(), "{} body cylinders (trunk and eight limbs), head {:?}", pose.segments.len(), pose.head);
+    let (_, head_radius) = pose.head.unwrap();
+    assert!((50.0..200.0).contains(&head_radius), "head radius {head_radius} mm");
     // The fitted skeleton lies among its markers: the root within half a metre of the markers' mean.
     let markers: Vec<glam::Vec3> = run.trajectories.frame(300).iter().flatten().map(|s| s.position.as_vec3()).collect();
     let mean = markers.iter().copied().sum::<glam::Vec3>() / markers.len() as f32;

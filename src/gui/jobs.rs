@@ -234,7 +234,7 @@ impl Job for CaptureJob {
         if progress.cancelled() {
             return JobOutcome::Cancelled;
         }
-        let skeleton = match fitted_skeleton(subject, &run.poses) {
+        let skeleton = match fitted_skeleton(subject, &run.poses, &run.trajectories) {
             Ok(s) => s,
             Err(e) => return JobOutcome::Failed(format!("subject `{}`: posing the fitted skeleton: {e}", subject.name)),
         };
@@ -271,14 +271,32 @@ impl Job for CaptureJob {
 }
 
 /// The subject's skeleton and body solids at each pose: joint centres by forward kinematics, a
-/// bone from each joint to its parent, the body cylinders and head of [`BodyShape`].
-pub fn fitted_skeleton(subject: &Subject, poses: &[crate::engine::skeleton::Pose]) -> Result<FittedSkeleton, crate::engine::kinematics::KinematicsError> {
+/// bone from each joint to its parent, the body cylinders and head of [`BodyShape`]. When the
+/// subject's head markers ride on a neck segment (BodyShape then has no head solid) the head is
+/// drawn at the mean of the frame's `skullbase` markers of `trajectories`, radius their mean
+/// distance from it.
+pub fn fitted_skeleton(
+    subject: &Subject,
+    poses: &[crate::engine::skeleton::Pose],
+    trajectories: &Trajectories,
+) -> Result<FittedSkeleton, crate::engine::kinematics::KinematicsError> {
     let joints = subject.skeleton.joints();
     let bones: Vec<[usize; 2]> = joints.iter().enumerate().filter_map(|(j, joint)| joint.parent.map(|p| [p, j])).collect();
     let shape = BodyShape::new(subject, &BodyConfig::default());
     let mut posed = PosedBody::default();
+    let skullbase = subject.skeleton.joint_index("skullbase");
+    let head_markers: Vec<usize> = (0..subject.markers.len()).filter(|&m| Some(subject.markers[m].joint) == skullbase).collect();
+    let marker_head = |f: usize| -> Option<(glam::Vec3, f32)> {
+        let frame = (f < trajectories.frame_count()).then(|| trajectories.frame(f))?;
+        let points: Vec<glam::Vec3> = head_markers.iter().filter_map(|&m| frame.get(m).copied().flatten()).map(|s| s.position.as_vec3()).collect();
+        if points.len() < 2 {
+            return None;
+        }
+        let centre = points.iter().copied().sum::<glam::Vec3>() / points.len() as f32;
+        Some((centre, points.iter().map(|p| (*p - centre).length()).sum::<f32>() / points.len() as f32))
+    };
     let mut frames = Vec::with_capacity(poses.len());
-    for pose in poses {
+    for (f, pose) in poses.iter().enumerate() {
         let joint_frames = forward_kinematics(&subject.skeleton, pose)?;
         shape.pose(&joint_frames, &mut posed);
         frames.push(BodyPose {
@@ -290,7 +308,7 @@ pub fn fitted_skeleton(subject: &Subject, poses: &[crate::engine::skeleton::Pose
                 .zip(&posed.radii)
                 .map(|(&(a, b, _), &r)| Capsule { start: a.as_vec3(), end: b.as_vec3(), radius_mm: r as f32 })
                 .collect(),
-            head: posed.head.map(|(c, r)| (c.as_vec3(), r as f32)),
+            head: posed.head.map(|(c, r)| (c.as_vec3(), r as f32)).or_else(|| marker_head(f)),
         });
     }
     Ok(FittedSkeleton { subject: subject.name.clone(), joint_names: joints.iter().map(|j| j.name.clone()).collect(), frames })
