@@ -1,4 +1,4 @@
-//! Background jobs: a tracking job on the demo take gives the same trajectories as the batch
+//! Background jobs: tracking and capture jobs on the demo take give the same trajectories as the batch
 //! tracker, a cancelled job stops, and a failing or panicking job becomes a message, not a crash.
 
 use std::sync::Arc;
@@ -104,4 +104,31 @@ fn capture_job_can_be_cancelled_and_unknown_markers_are_a_message() {
         JobOutcome::Failed(m) => assert!(m.contains("marker `NOPE` is not in the subject's marker model"), "{m}"),
         other => panic!("{other:?}"),
     }
+}
+
+#[test]
+fn capture_job_matches_the_batch_capture_and_poses_every_frame() {
+    let (job, take, _root) = demo_capture_job();
+    let subject = Arc::clone(&job.subject);
+    let running = RunningJob::start(Box::new(job));
+    let progress = Arc::clone(&running.progress);
+    let JobOutcome::Done(run) = running.wait() else { panic!("the capture job did not finish") };
+    assert_eq!(progress.fraction(), 1.0);
+    let batch = skelcap::engine::capture::capture_frames(
+        &subject,
+        &take.cameras,
+        &take.centroids,
+        &take.labels,
+        0,
+        take.frame_count(),
+        take.manifest.frame_rate,
+        skelcap::engine::capture::CaptureConfig::default(),
+        &mut |_, _| true,
+    )
+    .unwrap();
+    assert_eq!(run.trajectories, batch.trajectories, "the GUI's job must be the capture command's computation");
+    let skeleton = run.skeleton.as_ref().unwrap();
+    assert_eq!(skeleton.frames.len(), take.frame_count());
+    let fk = skelcap::engine::kinematics::forward_kinematics(&subject.skeleton, &batch.poses[100]).unwrap();
+    assert_eq!(skeleton.frames[100].joints[5], Some(fk.positions[5].as_vec3()));
 }
