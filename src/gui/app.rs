@@ -284,6 +284,11 @@ impl SkelcapApp {
         }
     }
 
+    /// Start the capture job (as the "Run capture" action does).
+    pub fn run_capture(&mut self) {
+        self.start_capture();
+    }
+
     /// The loaded subject, if any.
     pub fn subject(&self) -> Option<&Subject> {
         self.subject.as_ref().map(|(_, s)| s.as_ref())

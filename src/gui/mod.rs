@@ -64,11 +64,14 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
                     body_segments,
                     model_markers,
                     dialogs: Box::new(files::RfdDialogs),
-                    autostart_tracking: true,
+                    // With a subject (the demo's) the take is captured at once instead, so a
+                    // newcomer sees the fitted skeleton and its cylinders move.
+                    autostart_tracking: subject.is_none(),
                 },
             );
             if let Some(path) = subject {
                 app.load_subject(&path);
+                app.run_capture();
             }
             Ok(Box::new(app))
         }),
