@@ -161,6 +161,7 @@ fn bad_subject_files_and_labels_exit_2_with_one_line() {
     let (code, err) = run(&p("missing.json"));
     assert_eq!(code, Some(2));
     assert!(err.contains("missing.json") && err.lines().count() == 1, "{err}");
+    assert_eq!(err.matches("os error").count(), 1, "the cause is said once: {err}");
     std::fs::write(p("broken.json"), "{\"format\": \"skelcap-subject\",").unwrap();
     let (code, err) = run(&p("broken.json"));
     assert_eq!(code, Some(2));

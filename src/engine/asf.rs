@@ -52,8 +52,8 @@ const MM_PER_INCH: f64 = 25.4;
 /// Errors of ASF files and of scaling a template to one.
 #[derive(Debug, thiserror::Error)]
 pub enum AsfError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}{}: {message}", path.display(), LineSuffix(*line))]
     Syntax { path: PathBuf, line: Option<usize>, message: String },
     #[error("{}: bone `{bone}` ({needed}): {problem}", path.display())]
@@ -127,7 +127,7 @@ pub struct AsfSkeleton {
 impl AsfSkeleton {
     /// Read an ASF file.
     pub fn read(path: &Path) -> Result<Self, AsfError> {
-        let text = std::fs::read_to_string(path).map_err(|source| AsfError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|cause| AsfError::Io { path: path.to_path_buf(), cause })?;
         Self::parse(path, &text)
     }
 

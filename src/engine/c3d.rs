@@ -37,8 +37,8 @@ pub enum C3dError {
     #[error("{}: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
     /// The operating system refused to read or write the file.
-    #[error("{}: {action}: {source}", path.display())]
-    Io { path: PathBuf, action: &'static str, source: std::io::Error },
+    #[error("{}: {action}: {cause}", path.display())]
+    Io { path: PathBuf, action: &'static str, cause: std::io::Error },
     /// The points cannot be stored as a C3D file (too many frames, a bad rate, ...).
     #[error("cannot write C3D: {message}")]
     Unwritable { message: String },
@@ -97,7 +97,7 @@ impl C3dPoints {
 
     /// Read the points of a C3D file, and how its gaps were marked.
     pub fn read_with_gap_counts(path: &Path) -> Result<(Self, GapCounts), C3dError> {
-        let bytes = std::fs::read(path).map_err(|source| C3dError::Io { path: path.to_path_buf(), action: "cannot read", source })?;
+        let bytes = std::fs::read(path).map_err(|cause| C3dError::Io { path: path.to_path_buf(), action: "cannot read", cause })?;
         Self::from_bytes(&bytes, path)
     }
 
@@ -182,7 +182,7 @@ impl C3dPoints {
             C3dError::Unwritable { message } => C3dError::Invalid { path: path.to_path_buf(), message: format!("cannot write C3D: {message}") },
             other => other,
         })?;
-        std::fs::write(path, bytes).map_err(|source| C3dError::Io { path: path.to_path_buf(), action: "cannot write", source })
+        std::fs::write(path, bytes).map_err(|cause| C3dError::Io { path: path.to_path_buf(), action: "cannot write", cause })
     }
 
     /// The bytes of a float C3D file (Intel byte order) holding these points in `units` ("mm" when

@@ -6,7 +6,7 @@
 //! ([`Capture::push_points`], e.g. an unlabeled C3D). Out: per frame a [`CaptureFrame`] — a sample
 //! for every marker (with how its position and identity were obtained), the fitted posture, the
 //! per-step inventory counts (the paper's Figure 6) and the decisions a user could have been asked
-//! about. It is a streaming API: one frame in, one frame out, no look-ahead.
+//! about (a decision repeated over consecutive frames is recorded once, where it starts). It is a streaming API: one frame in, one frame out, no look-ahead.
 //!
 //! Per frame f, with the posture predicted from f−1 and f−2 (constant joint velocities):
 //! 1. *Skeleton-based tracking (§3.2.1, step 2 of §3.2.2)*: each marker tracked in f−1 and f−2 is
@@ -239,6 +239,9 @@ pub struct Capture<'a> {
     fitted_frames: JointFrames,
     body: PosedBody,
     targets: Vec<Target>,
+    /// The last frame each (marker, decision kind) was recorded in: a decision that repeats
+    /// frame after frame is one episode for the review queue, recorded where it starts.
+    last_decided: std::collections::HashMap<(String, String), usize>,
 }
 
 impl<'a> Capture<'a> {
@@ -299,6 +302,7 @@ impl<'a> Capture<'a> {
             fitted_frames: JointFrames::default(),
             body: PosedBody::default(),
             targets: Vec::new(),
+            last_decided: std::collections::HashMap::new(),
         })
     }
 
@@ -936,6 +940,11 @@ impl<'a> Capture<'a> {
         anonymous: usize,
     ) -> CaptureFrame {
         let subject = self.subject;
+        let mut decisions = decisions;
+        decisions.retain(|d| {
+            let previous = self.last_decided.insert((d.marker.clone(), d.kind.clone()), frame);
+            previous.is_none_or(|p| p + 1 != frame)
+        });
         let pose = self.poses[0].clone();
         forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
         let mut samples: Vec<MarkerSample> = samples

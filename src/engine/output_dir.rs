@@ -11,12 +11,12 @@ use std::path::{Path, PathBuf};
 /// Errors while writing outputs.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("{}: cannot write: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot write: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
-    move |source| OutputError::Io { path: path.to_path_buf(), source }
+    move |cause| OutputError::Io { path: path.to_path_buf(), cause }
 }
 
 /// A set of output files being prepared for one folder.

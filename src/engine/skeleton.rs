@@ -49,8 +49,8 @@ pub const ROOT_DOF: usize = 6;
 /// Errors of skeleton templates, anthropometric tables, marker files and scaling.
 #[derive(Debug, thiserror::Error)]
 pub enum SkeletonError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}{}: {message}", path.display(), LineSuffix(*line))]
     Syntax { path: PathBuf, line: Option<usize>, message: String },
     #[error("{}{}: {item}: field `{field}`: {problem}", path.display(), LineSuffix(*line))]
@@ -106,7 +106,7 @@ fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result
 }
 
 fn read_text(path: &Path) -> Result<String, SkeletonError> {
-    std::fs::read_to_string(path).map_err(|source| SkeletonError::Io { path: path.to_path_buf(), source })
+    std::fs::read_to_string(path).map_err(|cause| SkeletonError::Io { path: path.to_path_buf(), cause })
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -53,8 +53,8 @@ pub struct JointRecord {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SubjectError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}:{line}:{column}: {message}", path.display())]
     Syntax { path: PathBuf, line: usize, column: usize, message: String },
     #[error("{}: field `{field}`: {problem}", path.display())]
@@ -94,7 +94,7 @@ pub struct Subject {
 impl Subject {
     /// Read and check a subject file.
     pub fn load(path: &Path) -> Result<Self, SubjectError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SubjectError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|cause| SubjectError::Io { path: path.to_path_buf(), cause })?;
         Self::parse(path, &text)
     }
 

@@ -17,8 +17,8 @@ use crate::engine::labels::Label;
 /// One error in a take's files; always names the file, and the line or field where one applies.
 #[derive(Debug, thiserror::Error)]
 pub enum TakeError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}{}: {message}", path.display(), Line(*line))]
     Syntax { path: PathBuf, line: Option<usize>, message: String },
     #[error("{}{}: field `{field}`: {problem}", path.display(), Line(*line))]
@@ -43,8 +43,8 @@ impl TakeError {
     pub fn syntax(path: &Path, line: Option<usize>, message: impl Into<String>) -> Self {
         Self::Syntax { path: path.to_path_buf(), line, message: message.into() }
     }
-    pub fn io(path: &Path, source: std::io::Error) -> Self {
-        Self::Io { path: path.to_path_buf(), source }
+    pub fn io(path: &Path, cause: std::io::Error) -> Self {
+        Self::Io { path: path.to_path_buf(), cause }
     }
 }
 

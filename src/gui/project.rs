@@ -109,8 +109,8 @@ impl History {
 /// Errors reading a project file.
 #[derive(Debug, thiserror::Error)]
 pub enum ProjectError {
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}: not a skelcap project: {message}", path.display())]
     Syntax { path: PathBuf, message: String },
     #[error("{}: field `format_version`: project format {found} is newer than this skelcap reads ({PROJECT_FORMAT_VERSION})", path.display())]
@@ -139,7 +139,7 @@ impl ProjectFile {
     }
 
     pub fn load(path: &Path) -> Result<Self, ProjectError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ProjectError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|cause| ProjectError::Io { path: path.into(), cause })?;
         // Read the version first so a newer file gets a clear message, not a field error.
         #[derive(serde::Deserialize)]
         struct Version {

@@ -18,8 +18,8 @@ const CMU41_TOML: &str = include_str!("../../../assets/markersets/cmu41.toml");
 /// Errors in a marker-set file.
 #[derive(Debug, thiserror::Error)]
 pub enum MarkerSetError {
-    #[error("{}: cannot read: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
     Syntax { path: PathBuf, line: Option<usize>, message: String },
     #[error("{}: field `{field}`: {problem}", path.display())]
@@ -100,7 +100,7 @@ impl MarkerSet {
 
     /// Read a marker-set file.
     pub fn read(path: &Path) -> Result<Self, MarkerSetError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MarkerSetError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|cause| MarkerSetError::Io { path: path.to_path_buf(), cause })?;
         Self::parse(path, &text)
     }
 
