@@ -133,7 +133,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         write_atomically(&args.subject, subject_json.as_bytes())?;
     }
     let located = result.joint_fits.iter().filter(|f| f.method != "not_located").count();
-    println!(
+    say!(
         "calibrated {} from {} frames in {:.2} s: {located} of 13 key joints located, {} limbs measured, marker residual {:.2} mm RMS",
         take.manifest.name,
         range.len(),
@@ -142,7 +142,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         marker_residual_rms_mm
     );
     for fit in &result.joint_fits {
-        println!(
+        say!(
             "  {:14} {:11} {:5} frames  residual {:5.2} mm  range of motion {:5.1}°{}",
             fit.joint,
             fit.method,

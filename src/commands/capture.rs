@@ -108,7 +108,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     out.write("report.json", serde_json::to_string_pretty(&value)?.as_bytes())?;
     out.commit()?;
     let observed = report.identified_percent_overall;
-    println!(
+    say!(
         "captured {} markers over {} frames in {:.2} s ({:.0} frames/s, latency p99 {:.2} ms): every marker placed in every frame, {:.2}% from observations{}",
         report.markers,
         report.frames,

@@ -39,6 +39,6 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     let evaluation = evaluate::evaluate_with_subject(&args.out_dir, &args.truth, args.subject.as_deref(), frames, &config)?;
     let path = evaluation.write_json(&args.out_dir)?;
     print!("{}", evaluation.summary());
-    println!("wrote {}", path.display());
+    say!("wrote {}", path.display());
     Ok(())
 }

@@ -2,6 +2,15 @@
 //! engine and write outputs through a staging folder. Errors carry the file and field (anyhow
 //! context); `main` prints them on one line with exit status 2.
 
+/// `println!` that ignores a closed stdout (`skelcap evaluate … | head` must not panic on the
+/// broken pipe; the outputs are already written when the summary is printed).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 pub mod calibrate;
 pub mod capture;
 pub mod evaluate;

@@ -166,7 +166,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     }
     let total = simulation.total_stats();
     let seen = |n: usize| 100.0 * n as f64 / total.marker_views.max(1) as f64;
-    println!(
+    say!(
         "simulated {} frames x {} markers with {} ({} cameras) in {seconds:.3} s: {} centroid rows",
         simulation.frame_count(),
         simulation.marker_count(),
@@ -174,7 +174,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         simulation.cameras.len(),
         simulation.rows.len()
     );
-    println!(
+    say!(
         "marker-views: {:.1}% recorded, {:.1}% out of view, {:.1}% facing away, {:.1}% occluded, {:.1}% dropped; {} merged blobs, {} ghosts, {} reflections",
         seen(total.recorded),
         seen(total.out_of_view),
@@ -185,6 +185,6 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         total.ghosts,
         total.reflections
     );
-    println!("take: {}  truth: {}", args.out.display(), args.truth.display());
+    say!("take: {}  truth: {}", args.out.display(), args.truth.display());
     Ok(())
 }

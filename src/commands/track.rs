@@ -67,7 +67,7 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     out.write("markers.c3d", &c3d)?;
     out.write("report.json", report.to_json().as_bytes())?;
     out.commit()?;
-    println!(
+    say!(
         "tracked {} markers over {} frames in {:.2} s ({:.0} frames/s); {:.1}% of marker-frames identified, {:.1}% still identified at the last frame",
         report.markers,
         report.frames,

@@ -52,11 +52,21 @@ pub struct CalibrationConfig {
     pub centre_weight: f64,
     /// Key joints a frame needs before the initial fit uses it.
     pub min_joints_per_frame: usize,
+    /// A warm-started frame whose RMS residual exceeds this (mm) is fitted again from scratch
+    /// and the better fit kept: a fast turn or kick (karate) can leave the previous frame's
+    /// posture in another basin, and warm starts would then stay lost.
+    pub restart_rms_mm: f64,
 }
 
 impl Default for CalibrationConfig {
     fn default() -> Self {
-        Self { localisation: LocalisationConfig::default(), fit: FitConfig::default(), centre_weight: 1.0, min_joints_per_frame: 6 }
+        Self {
+            localisation: LocalisationConfig::default(),
+            fit: FitConfig::default(),
+            centre_weight: 1.0,
+            min_joints_per_frame: 6,
+            restart_rms_mm: 15.0,
+        }
     }
 }
 
@@ -125,6 +135,20 @@ const LIMBS: [(&str, &str); 10] = [
     ("l_hip", "r_hip"),
     ("l_shoulder", "r_shoulder"),
 ];
+
+/// The neutral pose moved and turned onto the targets' joints (least squares, Arun et al.; a
+/// marker stands in for its joint, which is near enough to find the body's place and heading),
+/// for a fit from scratch.
+fn registered_rest(skeleton: &Skeleton, targets: &[Target]) -> Pose {
+    let rest = skeleton.rest_positions();
+    let mut pose = Pose::rest(skeleton);
+    let (reference, current): (Vec<DVec3>, Vec<DVec3>) = targets.iter().map(|t| (rest[t.joint], t.position)).unzip();
+    if let Some((rotation, translation)) = crate::engine::joint_localisation::register(&reference, &current) {
+        pose.rotations[0] = rotation;
+        pose.root_translation = rotation * rest[0] + translation;
+    }
+    pose
+}
 
 fn median(values: &mut [f64]) -> f64 {
     if values.is_empty() {
@@ -308,7 +332,15 @@ pub fn calibrate_with_body_parts(
             continue;
         }
         let mut pose = start;
-        global_fitter.fit(&targets, &mut pose, &config.fit)?;
+        let warm = global_fitter.fit(&targets, &mut pose, &config.fit)?;
+        let weight: f64 = targets.iter().map(|t| t.weight).sum();
+        if (warm.cost / weight.max(1.0)).sqrt() > config.restart_rms_mm {
+            // From scratch: the neutral pose registered onto the targets' joints, then a cold fit.
+            let mut fresh = registered_rest(&skeleton, &targets);
+            if global_fitter.fit_cold(&targets, &mut fresh, &config.fit)?.cost < warm.cost {
+                pose = fresh;
+            }
+        }
         poses[f] = Some(pose.clone());
         last = Some(pose);
     }
