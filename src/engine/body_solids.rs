@@ -14,6 +14,7 @@
 use glam::DVec3;
 
 use crate::engine::kinematics::JointFrames;
+use crate::engine::segment_geometry::{closest_on_segment, distance_to_segment, segment_closest_points};
 use crate::engine::subject::Subject;
 
 /// Tolerances of the checks.
@@ -208,7 +209,7 @@ impl BodyShape {
                 continue;
             }
             // A cylinder, not a capsule: the line must pass the bone between its ends.
-            let (d2, t) = segment_distance_squared(start, eye, a, b);
+            let (d2, t) = segment_closest_points(start, eye, a, b);
             if d2 < r * r && t > 0.0 && t < 1.0 {
                 return true;
             }
@@ -220,80 +221,5 @@ impl BodyShape {
             }
         }
         false
-    }
-}
-
-fn closest_on_segment(p: DVec3, a: DVec3, b: DVec3) -> DVec3 {
-    let ab = b - a;
-    let l2 = ab.length_squared();
-    if l2 <= 0.0 {
-        return a;
-    }
-    a + ab * ((p - a).dot(ab) / l2).clamp(0.0, 1.0)
-}
-
-pub fn distance_to_segment(p: DVec3, a: DVec3, b: DVec3) -> f64 {
-    (p - closest_on_segment(p, a, b)).length()
-}
-
-/// Squared distance between segments p1-q1 and p2-q2 (Ericson, Real-Time Collision Detection
-/// §5.1.9), and where on p2-q2 (0..1) the closest point lies.
-pub fn segment_distance_squared(p1: DVec3, q1: DVec3, p2: DVec3, q2: DVec3) -> (f64, f64) {
-    let d1 = q1 - p1;
-    let d2 = q2 - p2;
-    let r = p1 - p2;
-    let a = d1.length_squared();
-    let e = d2.length_squared();
-    let f = d2.dot(r);
-    const EPS: f64 = 1e-12;
-    let (s, t) = if a <= EPS && e <= EPS {
-        (0.0, 0.0)
-    } else if a <= EPS {
-        (0.0, (f / e).clamp(0.0, 1.0))
-    } else {
-        let c = d1.dot(r);
-        if e <= EPS {
-            ((-c / a).clamp(0.0, 1.0), 0.0)
-        } else {
-            let b = d1.dot(d2);
-            let denom = a * e - b * b;
-            let mut s = if denom > EPS { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
-            let mut t = (b * s + f) / e;
-            if t < 0.0 {
-                t = 0.0;
-                s = (-c / a).clamp(0.0, 1.0);
-            } else if t > 1.0 {
-                t = 1.0;
-                s = ((b - c) / a).clamp(0.0, 1.0);
-            }
-            (s, t)
-        }
-    };
-    (((p1 + d1 * s) - (p2 + d2 * t)).length_squared(), t)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::{Rng, SeedableRng};
-
-    #[test]
-    fn segment_distance_agrees_with_dense_sampling() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let mut v = || DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-        for _ in 0..200 {
-            let (p1, q1, p2, q2) = (v(), v(), v(), v());
-            let exact = segment_distance_squared(p1, q1, p2, q2).0.sqrt();
-            let mut sampled = f64::INFINITY;
-            for i in 0..=200 {
-                let a = p1.lerp(q1, i as f64 / 200.0);
-                sampled = sampled.min(distance_to_segment(a, p2, q2));
-            }
-            assert!(exact <= sampled + 1e-9 && sampled - exact < 2e-2, "exact {exact} sampled {sampled}");
-        }
-        // Parallel and degenerate segments.
-        let d = segment_distance_squared(DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Y + DVec3::X).0.sqrt();
-        assert!((d - 1.0).abs() < 1e-12);
-        assert!((segment_distance_squared(DVec3::ZERO, DVec3::ZERO, DVec3::Z, DVec3::Z).0.sqrt() - 1.0).abs() < 1e-12);
     }
 }

@@ -27,6 +27,7 @@ pub mod output_dir;
 pub mod report;
 pub mod simulate;
 pub mod rigid_offsets;
+pub mod segment_geometry;
 pub mod skeleton;
 pub mod subject;
 pub mod take;

@@ -16,6 +16,7 @@
 use glam::{DVec2, DVec3};
 
 use crate::engine::camera::Camera;
+use crate::engine::segment_geometry::{closest_on_segment, segment_distance_squared};
 use crate::engine::simulate::markerset::{MarkerSet, SolidKind};
 
 /// Radii of the segment solids, mm. Defaults: adult anthropometry (half the typical limb
@@ -291,89 +292,11 @@ fn mean(positions: &[DVec3], indices: &[usize]) -> Option<DVec3> {
     (count > 0).then(|| sum / count as f64)
 }
 
-/// The point of segment `a`-`b` closest to `p`.
-#[inline]
-pub fn closest_on_segment(p: DVec3, a: DVec3, b: DVec3) -> DVec3 {
-    let ab = b - a;
-    let length2 = ab.length_squared();
-    if length2 < 1e-12 {
-        return a;
-    }
-    a + ab * ((p - a).dot(ab) / length2).clamp(0.0, 1.0)
-}
-
-/// Squared distance between segments `p1`-`q1` and `p2`-`q2` (either may be a point), by the
-/// closest-point method of Ericson, *Real-Time Collision Detection*, §5.1.9.
-pub fn segment_distance_squared(p1: DVec3, q1: DVec3, p2: DVec3, q2: DVec3) -> f64 {
-    const EPS: f64 = 1e-12;
-    let d1 = q1 - p1;
-    let d2 = q2 - p2;
-    let r = p1 - p2;
-    let a = d1.length_squared();
-    let e = d2.length_squared();
-    let f = d2.dot(r);
-    let (s, t);
-    if a <= EPS && e <= EPS {
-        return r.length_squared();
-    }
-    if a <= EPS {
-        s = 0.0;
-        t = (f / e).clamp(0.0, 1.0);
-    } else {
-        let c = d1.dot(r);
-        if e <= EPS {
-            t = 0.0;
-            s = (-c / a).clamp(0.0, 1.0);
-        } else {
-            let b = d1.dot(d2);
-            let denom = a * e - b * b;
-            let s0 = if denom > EPS * a * e { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
-            let t0 = (b * s0 + f) / e;
-            if t0 < 0.0 {
-                t = 0.0;
-                s = (-c / a).clamp(0.0, 1.0);
-            } else if t0 > 1.0 {
-                t = 1.0;
-                s = ((b - c) / a).clamp(0.0, 1.0);
-            } else {
-                t = t0;
-                s = s0;
-            }
-        }
-    }
-    ((p1 + d1 * s) - (p2 + d2 * t)).length_squared()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::engine::simulate::markerset::{MarkerAttachment, SegmentSolid};
     use crate::engine::simulate::rig::look_at;
-    use rand::{Rng, SeedableRng};
-
-    #[test]
-    fn segment_distance_matches_brute_force() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let mut point = || DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-        for case in 0..500 {
-            let (p1, q1, p2) = (point(), point(), point());
-            // Every tenth second segment is a point (a sphere's axis).
-            let q2 = if case % 10 == 0 { p2 } else { point() };
-            let mut best = f64::INFINITY;
-            for i in 0..=200 {
-                for j in 0..=200 {
-                    let x = p1.lerp(q1, i as f64 / 200.0);
-                    let y = p2.lerp(q2, j as f64 / 200.0);
-                    best = best.min(x.distance_squared(y));
-                }
-            }
-            let exact = segment_distance_squared(p1, q1, p2, q2);
-            assert!(exact <= best + 1e-12 && best.sqrt() - exact.sqrt() < 0.02, "case {case}: {exact} vs {best}");
-        }
-        // Parallel segments.
-        let d = segment_distance_squared(DVec3::ZERO, DVec3::X, DVec3::new(0.5, 2.0, 0.0), DVec3::new(3.0, 2.0, 0.0));
-        assert!((d - 4.0).abs() < 1e-12);
-    }
 
     /// Two markers on an upright "limb" capsule (x = 0, z from 0 to 1000, radius 50), the first
     /// on its +y side, the second on its -y side, and a third marker far out on +y.
