@@ -156,26 +156,13 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
 }
 
 fn subject_file(name: &str, take: &std::path::Path, range: FrameRange, result: &Calibration, marker_residual_rms_mm: f64) -> SubjectFile {
-    let joints = result.skeleton.joints();
     SubjectFile {
         format: SUBJECT_FORMAT.into(),
         version: SUBJECT_VERSION,
         name: name.to_string(),
         source_take: take.display().to_string(),
         frames: [range.start, range.end],
-        skeleton: SkeletonRecord {
-            template: "hanim_human".into(),
-            joints: joints
-                .iter()
-                .enumerate()
-                .map(|(j, joint)| JointRecord {
-                    name: joint.name.clone(),
-                    parent: joint.parent.map(|p| joints[p].name.clone()),
-                    offset_mm: joint.offset.to_array(),
-                    bone_length_mm: result.skeleton.bone_length(j),
-                })
-                .collect(),
-        },
+        skeleton: SkeletonRecord::from_skeleton(&result.skeleton),
         limbs: result.limbs.clone(),
         markers: result.markers.clone(),
         joint_fits: result.joint_fits.clone(),

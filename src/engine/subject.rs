@@ -41,6 +41,26 @@ pub struct SkeletonRecord {
     pub joints: Vec<JointRecord>,
 }
 
+impl SkeletonRecord {
+    /// The record of a skeleton built on the default template.
+    pub fn from_skeleton(skeleton: &Skeleton) -> Self {
+        let joints = skeleton.joints();
+        Self {
+            template: "hanim_human".into(),
+            joints: joints
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| JointRecord {
+                    name: joint.name.clone(),
+                    parent: joint.parent.map(|p| joints[p].name.clone()),
+                    offset_mm: joint.offset.to_array(),
+                    bone_length_mm: skeleton.bone_length(j),
+                })
+                .collect(),
+        }
+    }
+}
+
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct JointRecord {
     pub name: String,

@@ -212,7 +212,7 @@ impl SkeletonTruth {
     /// `marker_names[k]`.
     pub fn subject_json(&self, marker_names: &[String], label_joints: &[String]) -> String {
         use crate::engine::calibration::MarkerModel;
-        use crate::engine::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
+        use crate::engine::subject::{SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
         let joints = self.skeleton.joints();
         let rest = self.skeleton.rest_positions();
         let markers = self
@@ -239,19 +239,7 @@ impl SkeletonTruth {
             name: format!("{} (true subject)", self.source),
             source_take: self.source.clone(),
             frames: [0, self.poses.len()],
-            skeleton: SkeletonRecord {
-                template: "hanim_human".into(),
-                joints: joints
-                    .iter()
-                    .enumerate()
-                    .map(|(j, joint)| JointRecord {
-                        name: joint.name.clone(),
-                        parent: joint.parent.map(|p| joints[p].name.clone()),
-                        offset_mm: joint.offset.to_array(),
-                        bone_length_mm: self.skeleton.bone_length(j),
-                    })
-                    .collect(),
-            },
+            skeleton: SkeletonRecord::from_skeleton(&self.skeleton),
             limbs: Vec::new(),
             markers,
             joint_fits: Vec::new(),
