@@ -24,6 +24,7 @@ use glam::DVec3;
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
+use crate::engine::rigid_offsets::median_offset;
 use crate::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton, SkeletonError};
 use crate::engine::trajectories::Trajectories;
 
@@ -150,7 +151,7 @@ fn registered_rest(skeleton: &Skeleton, targets: &[Target]) -> Pose {
     pose
 }
 
-fn median(values: &mut [f64]) -> f64 {
+pub(crate) fn median(values: &mut [f64]) -> f64 {
     if values.is_empty() {
         return f64::NAN;
     }
@@ -372,23 +373,12 @@ pub fn calibrate_with_body_parts(
             marker_rms_mm[f] = Some((sq / n as f64).sqrt());
         }
     }
-    let robust_offset = |samples: &[DVec3]| -> (DVec3, f64) {
-        if samples.is_empty() {
-            return (DVec3::ZERO, f64::INFINITY);
-        }
-        let mut xs: Vec<f64> = samples.iter().map(|p| p.x).collect();
-        let mut ys: Vec<f64> = samples.iter().map(|p| p.y).collect();
-        let mut zs: Vec<f64> = samples.iter().map(|p| p.z).collect();
-        let centre = DVec3::new(median(&mut xs), median(&mut ys), median(&mut zs));
-        let rms = (samples.iter().map(|p| (*p - centre).length_squared()).sum::<f64>() / samples.len() as f64).sqrt();
-        (centre, rms)
-    };
     let markers = marker_joint_index
         .iter()
         .enumerate()
         .map(|(m, &j)| {
-            let (own, own_spread) = robust_offset(&offsets_own[m]);
-            let (parent, parent_spread) = robust_offset(&offsets_parent[m]);
+            let (own, own_spread) = median_offset(&offsets_own[m]);
+            let (parent, parent_spread) = median_offset(&offsets_parent[m]);
             let parent_joint = skeleton.joints()[j].parent;
             let (segment_joint, offset, spread) = match parent_joint {
                 Some(p) if parent_spread < own_spread => (p, parent, parent_spread),

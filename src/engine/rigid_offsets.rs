@@ -16,7 +16,7 @@
 
 use glam::DVec3;
 
-use crate::engine::calibration::MarkerModel;
+use crate::engine::calibration::{median, MarkerModel};
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::skeleton::{Pose, Skeleton};
@@ -93,9 +93,9 @@ pub fn refine_rigid_offsets(
             model.offset_spread_mm = spread;
             // The sphere the refined postures put the marker on (§3.1.4's model, kept consistent).
             let d = std::mem::take(&mut distances[m]);
-            let radius = median(d.clone());
+            let radius = median(&mut d.clone());
             model.sphere_radius_mm = radius;
-            model.sphere_spread_mm = median(d.iter().map(|x| (x - radius).abs()).collect());
+            model.sphere_spread_mm = median(&mut d.iter().map(|x| (x - radius).abs()).collect::<Vec<_>>());
         }
     }
     progress(total, total);
@@ -103,24 +103,12 @@ pub fn refine_rigid_offsets(
 }
 
 /// Per-axis median and the RMS distance from it; (0, ∞) for no samples.
-fn median_offset(samples: &[DVec3]) -> (DVec3, f64) {
+pub(crate) fn median_offset(samples: &[DVec3]) -> (DVec3, f64) {
     if samples.is_empty() {
         return (DVec3::ZERO, f64::INFINITY);
     }
-    let centre = DVec3::new(
-        median(samples.iter().map(|p| p.x).collect()),
-        median(samples.iter().map(|p| p.y).collect()),
-        median(samples.iter().map(|p| p.z).collect()),
-    );
+    let axis = |pick: fn(&DVec3) -> f64| median(&mut samples.iter().map(pick).collect::<Vec<_>>());
+    let centre = DVec3::new(axis(|p| p.x), axis(|p| p.y), axis(|p| p.z));
     let rms = (samples.iter().map(|p| (*p - centre).length_squared()).sum::<f64>() / samples.len() as f64).sqrt();
     (centre, rms)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
