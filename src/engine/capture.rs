@@ -190,6 +190,10 @@ struct Observation {
 }
 
 impl Observation {
+    fn of(point: &Point3) -> Self {
+        Self { position: point.position, views: point.views, view_count: point.views.len() as u8 }
+    }
+
     fn source(&self) -> Source {
         if self.view_count >= 3 { Source::Trinocular } else { Source::Binocular }
     }
@@ -261,7 +265,7 @@ impl<'a> Capture<'a> {
         capture.load_frame(raw, frame);
         let points = reconstruct_free(cameras, &capture.rig, &capture.undistorted, &mut capture.index, &capture.config.triangulation);
         let observations: Vec<Observation> =
-            points.iter().map(|p| Observation { position: p.position, views: p.views, view_count: p.views.len() as u8 }).collect();
+            points.iter().map(Observation::of).collect();
         let mut first = capture.start_from(labels, &observations, frame)?;
         first.points = points;
         Ok((capture, first))
@@ -423,7 +427,7 @@ impl<'a> Capture<'a> {
         // Steps 1 and 3 on what is left.
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
         let mut anonymous: Vec<Observation> =
-            rest.iter().map(|p| Observation { position: p.position, views: p.views, view_count: p.views.len() as u8 }).collect();
+            rest.iter().map(Observation::of).collect();
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
         let trials = self.recovery_trials(&anonymous, &found);
         let mut points = tracked;
@@ -463,11 +467,7 @@ impl<'a> Capture<'a> {
                 used[k] = true;
             }
         }
-        let mut k = 0;
-        anonymous.retain(|_| {
-            k += 1;
-            !used[k - 1]
-        });
+        remove_used(&mut anonymous, &used);
         self.repredict(&mut predicted, &found);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
@@ -615,7 +615,7 @@ impl<'a> Capture<'a> {
                 continue;
             }
             self.index.claim_views(&point.views);
-            found[m] = Some((Observation { position: point.position, views: point.views, view_count: point.views.len() as u8 }, Ident::Tracked));
+            found[m] = Some((Observation::of(&point), Ident::Tracked));
             points.push(point);
         }
         points
@@ -721,11 +721,7 @@ impl<'a> Capture<'a> {
             used[c] = true;
             found[m] = Some((o, Ident::Joint));
         }
-        let mut k = 0;
-        anonymous.retain(|_| {
-            k += 1;
-            !used[k - 1]
-        });
+        remove_used(anonymous, &used);
     }
 
     /// Trial identifications for markers still missing: trinocular points nothing explained,
@@ -765,7 +761,7 @@ impl<'a> Capture<'a> {
             return Some(*o);
         }
         let point = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation)?;
-        Some(Observation { position: point.position, views: point.views, view_count: point.views.len() as u8 })
+        Some(Observation::of(&point))
     }
 
     fn target(&self, m: usize, position: DVec3, source: Source) -> Target {
@@ -999,6 +995,15 @@ impl<'a> Capture<'a> {
     }
 }
 
+/// Drop the observations flagged in `used`.
+fn remove_used(observations: &mut Vec<Observation>, used: &[bool]) {
+    let mut k = 0;
+    observations.retain(|_| {
+        k += 1;
+        !used[k - 1]
+    });
+}
+
 /// Keep the two smallest values seen.
 fn keep_two(best: &mut [f64; 2], d: f64) {
     if d < best[0] {
@@ -1080,21 +1085,14 @@ pub fn capture_frames(
     config: CaptureConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<CaptureRun, CaptureError> {
-    let clock = std::time::Instant::now();
-    let mut run = CaptureRun::new(subject, start, end - start, frame_rate);
-    let (mut capture, first) = Capture::start(subject, cameras, labels, centroids, start, config)?;
-    run.record(first, clock.elapsed().as_secs_f64());
-    for frame in start + 1..end {
-        if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
-            break;
-        }
-        let t = std::time::Instant::now();
-        let result = capture.push_frame(centroids, frame);
-        run.record(result, t.elapsed().as_secs_f64());
-    }
-    progress(end - start, end - start);
-    run.seconds = clock.elapsed().as_secs_f64();
-    Ok(run)
+    drive(
+        subject,
+        start..end,
+        frame_rate,
+        || Capture::start(subject, cameras, labels, centroids, start, config),
+        |capture, frame| capture.push_frame(centroids, frame),
+        progress,
+    )
 }
 
 /// Capture stored frames `start..end` of anonymous 3-D points (`points(frame)` gives a frame's
@@ -1110,20 +1108,39 @@ pub fn capture_points(
     config: CaptureConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<CaptureRun, CaptureError> {
+    drive(
+        subject,
+        start..end,
+        frame_rate,
+        || Capture::start_points(subject, labels, &points(start), start, config),
+        |capture, frame| capture.push_points(&points(frame), frame),
+        progress,
+    )
+}
+
+/// Start a capture and push frames `frames` through it one at a time, timing each.
+fn drive<'a>(
+    subject: &Subject,
+    frames: std::ops::Range<usize>,
+    frame_rate: f64,
+    start: impl FnOnce() -> Result<(Capture<'a>, CaptureFrame), CaptureError>,
+    mut push: impl FnMut(&mut Capture<'a>, usize) -> CaptureFrame,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<CaptureRun, CaptureError> {
     let clock = std::time::Instant::now();
-    let mut run = CaptureRun::new(subject, start, end - start, frame_rate);
-    let (mut capture, first) = Capture::start_points(subject, labels, &points(start), start, config)?;
+    let total = frames.len();
+    let mut run = CaptureRun::new(subject, frames.start, total, frame_rate);
+    let (mut capture, first) = start()?;
     run.record(first, clock.elapsed().as_secs_f64());
-    for frame in start + 1..end {
-        if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
+    for frame in frames.start + 1..frames.end {
+        if (frame - frames.start) % 64 == 0 && !progress(frame - frames.start, total) {
             break;
         }
         let t = std::time::Instant::now();
-        let frame_points = points(frame);
-        let result = capture.push_points(&frame_points, frame);
+        let result = push(&mut capture, frame);
         run.record(result, t.elapsed().as_secs_f64());
     }
-    progress(end - start, end - start);
+    progress(total, total);
     run.seconds = clock.elapsed().as_secs_f64();
     Ok(run)
 }
