@@ -39,7 +39,7 @@ use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
 use crate::engine::camera::Camera;
 use crate::engine::centroids::Centroids;
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
-use crate::engine::joint_localisation::register;
+use crate::engine::initial_pose::{initial_pose, MarkerPlacement};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::labels::Label;
 use crate::engine::skeleton::Pose;
@@ -61,6 +61,9 @@ pub struct CaptureConfig {
     /// Growth of the neighbourhood per mm/frame² of the marker's last acceleration (§4.3.1).
     pub radius_per_acceleration: f64,
     pub max_search_radius_mm: f64,
+    /// Neighbourhood of a labelled marker in the frame after the labels (no velocity yet), around
+    /// its labelled position: a karate wrist moves up to about 100 mm a frame at 120 Hz, most markers under 20.
+    pub start_radius_mm: f64,
     /// Smallest pixel gate around a projected prediction (noise), px.
     pub min_gate_px: f64,
     /// A centroid (or point) is given to the nearer of two claimants only when the other is at
@@ -112,6 +115,7 @@ impl Default for CaptureConfig {
             search_radius_mm: 12.0,
             radius_per_acceleration: 2.0,
             max_search_radius_mm: 45.0,
+            start_radius_mm: 40.0,
             min_gate_px: 2.0,
             ambiguity_ratio: 1.5,
             model_gate_mm: 35.0,
@@ -213,14 +217,22 @@ impl MarkerHistory {
         self.positions = [position, self.positions[0], self.positions[1]];
         self.observed = [observed, self.observed[0], self.observed[1]];
     }
-    /// The extrapolated position and last acceleration (mm/frame²), when f−1 and f−2 were observed.
-    fn tracked_prediction(&self) -> Option<(DVec3, f64)> {
-        if !(self.observed[0] && self.observed[1]) {
-            return None;
-        }
+    /// Where to look for the marker this frame and how far around (mm): its position
+    /// extrapolated from f−1 and f−2, in a neighbourhood growing with its last acceleration
+    /// (§4.3.1), when both were observed; its f−1 position in the wide `start_radius_mm` when only
+    /// f−1 was and f−1 is the labelled first frame (`just_started`). A marker that comes back
+    /// later waits a frame for its velocity: a zero-velocity guess there grabs neighbours.
+    fn tracked_prediction(&self, config: &CaptureConfig, just_started: bool) -> Option<(DVec3, f64)> {
         let [x1, x2, x3] = self.positions;
-        let acceleration = if self.observed[2] { (x1 - 2.0 * x2 + x3).length() } else { 0.0 };
-        Some((2.0 * x1 - x2, acceleration))
+        match self.observed {
+            [true, true, third] => {
+                let acceleration = if third { (x1 - 2.0 * x2 + x3).length() } else { 0.0 };
+                let radius = (config.search_radius_mm + config.radius_per_acceleration * acceleration).min(config.max_search_radius_mm);
+                Some((2.0 * x1 - x2, radius))
+            }
+            [true, false, _] if just_started => Some((x1, config.start_radius_mm)),
+            _ => None,
+        }
     }
 }
 
@@ -372,16 +384,11 @@ impl<'a> Capture<'a> {
                 needed: self.config.min_fit_markers.max(3),
             });
         }
-        // Place the skeleton: register the neutral-pose markers onto the labelled ones, then fit.
-        let rest = skeleton.rest_positions();
-        let (reference, current): (Vec<DVec3>, Vec<DVec3>) = (0..n)
-            .filter_map(|m| found[m].map(|o| (rest[subject.markers[m].segment_joint] + subject.markers[m].offset_in_segment, o.position)))
-            .unzip();
-        let mut pose = Pose::rest(skeleton);
-        if let Some((rotation, translation)) = register(&reference, &current) {
-            pose.rotations[0] = rotation;
-            pose.root_translation = rotation * rest[0] + translation;
-        }
+        // Place the skeleton segment by segment on the labelled markers, then fit.
+        let placements: Vec<MarkerPlacement> =
+            subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect();
+        let seen: Vec<Option<DVec3>> = found.iter().map(|o| o.map(|o| o.position)).collect();
+        let mut pose = initial_pose(skeleton, &placements, &seen).unwrap_or_else(|| Pose::rest(skeleton));
         self.targets.clear();
         for m in 0..n {
             if let Some(o) = found[m] {
@@ -450,8 +457,7 @@ impl<'a> Capture<'a> {
         // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for (m, h) in self.history.iter().enumerate() {
-            let Some((at, acceleration)) = h.tracked_prediction() else { continue };
-            let radius = self.search_radius(acceleration);
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen == 1) else { continue };
             for (k, o) in anonymous.iter().enumerate() {
                 let d = (o.position - at).length();
                 if d <= radius * self.config.ambiguity_ratio {
@@ -474,10 +480,6 @@ impl<'a> Capture<'a> {
         let unclaimed = anonymous.len();
         let samples = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
         self.finish_frame(frame, samples, inventory, decisions, unclaimed)
-    }
-
-    fn search_radius(&self, acceleration: f64) -> f64 {
-        (self.config.search_radius_mm + self.config.radius_per_acceleration * acceleration).min(self.config.max_search_radius_mm)
     }
 
     /// The posture predicted for this frame from the last two, its joint frames in
@@ -561,8 +563,7 @@ impl<'a> Capture<'a> {
         let mut radii = vec![0.0; n];
         let mut centres = vec![DVec3::ZERO; n];
         for m in 0..n {
-            let Some((at, acceleration)) = self.history[m].tracked_prediction() else { continue };
-            let radius = self.search_radius(acceleration);
+            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen == 1) else { continue };
             radii[m] = radius;
             centres[m] = at;
             let segment = self.subject.markers[m].segment_joint;

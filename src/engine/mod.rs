@@ -20,6 +20,7 @@ pub mod evaluate;
 pub mod fitting;
 pub mod kinematics;
 pub mod gym_tracking;
+pub mod initial_pose;
 pub mod joint_localisation;
 pub mod joints_csv;
 pub mod labels;
