@@ -18,6 +18,10 @@
 //!    the fitted distances. Beyond the paper, each marker's offset in the segment carrying it (its
 //!    joint's segment or the parent's, whichever holds it more rigidly) is the median of its
 //!    positions in that segment's frame.
+//!
+//! [`calibrate_take`] is the whole of §3.1 on a gym take, as `skelcap calibrate` and the
+//! application's calibrate job run it: segmented gym tracking, these steps, and the refinement of
+//! the rigid offsets ([`crate::engine::rigid_offsets`]).
 
 use glam::DVec3;
 
@@ -397,4 +401,175 @@ pub fn calibrate_with_body_parts(
         })
         .collect();
     Ok(Calibration { skeleton, markers, limbs, joint_fits: localisation.fits.clone(), poses, marker_rms_mm, localisation })
+}
+
+/// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;
+/// the third changes offsets by well under a millimetre on the skeleton-driven gym).
+pub const RIGID_OFFSET_ROUNDS: usize = 3;
+
+/// Settings of [`calibrate_take`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TakeCalibrationConfig {
+    pub tracking: crate::engine::gym_tracking::GymTrackingConfig,
+    pub calibration: CalibrationConfig,
+    /// Rounds of the rigid-offset refinement ([`RIGID_OFFSET_ROUNDS`]).
+    pub rigid_offset_rounds: usize,
+    /// The refinement's per-frame fit: 20 iterations (its frames are warm-started from the
+    /// global fit's postures, which are already close).
+    pub refine_fit: FitConfig,
+}
+
+impl Default for TakeCalibrationConfig {
+    fn default() -> Self {
+        Self {
+            tracking: crate::engine::gym_tracking::GymTrackingConfig::default(),
+            calibration: CalibrationConfig::default(),
+            rigid_offset_rounds: RIGID_OFFSET_ROUNDS,
+            refine_fit: FitConfig { max_iterations: 20, ..Default::default() },
+        }
+    }
+}
+
+/// A gym take calibrated by [`calibrate_take`].
+#[derive(Debug, Clone)]
+pub struct TakeCalibration {
+    /// The segmented skeleton-free tracking of the gym the calibration was computed from.
+    pub run: crate::engine::tracking::TrackRun,
+    /// The calibration, its markers' rigid offsets refined. Its postures are the global fit's
+    /// (the refinement's only serve the offsets: the global fit's joints are nearer the truth,
+    /// key joints 10.1 vs 12.4 mm RMS on the skeleton-driven gym).
+    pub calibration: Calibration,
+    /// RMS marker residual of the global fit over the take, mm.
+    pub marker_residual_rms_mm: f64,
+    /// The rigid groups were the body parts of the CMU 41-marker set (every marker is one of
+    /// its), rather than clustered from the motion.
+    pub body_parts_known: bool,
+    /// Tracking, localisation and fitting time, seconds.
+    pub seconds: f64,
+}
+
+/// Errors of [`calibrate_take`].
+#[derive(Debug, thiserror::Error)]
+pub enum TakeCalibrationError {
+    #[error("no first-frame labels: label frame {frame} (labels.csv) before calibrating")]
+    NoLabels { frame: usize },
+    #[error("calibration: {0}")]
+    Calibration(#[from] CalibrationError),
+    #[error("rigid marker offsets: {0}")]
+    RigidOffsets(FitError),
+    #[error("built-in marker set: {0}")]
+    MarkerSet(#[from] crate::engine::simulate::MarkerSetError),
+    #[error(transparent)]
+    Skeleton(#[from] SkeletonError),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Calibrate a subject from frames `range` of a gym take whose first frame `labels` label
+/// (§3.1 whole: what `skelcap calibrate` and the application's calibrate job both run). The gym
+/// is tracked in segments that reattach lost markers ([`crate::engine::gym_tracking`]), the
+/// skeleton template and its anthropometric table are calibrated on the trajectories
+/// ([`calibrate_with_body_parts`], the CMU 41 set's body parts as rigid groups when every marker
+/// is one of its), and the markers' rigid offsets are refined
+/// ([`crate::engine::rigid_offsets::refine_rigid_offsets`]).
+///
+/// `progress(stage, done, total)` counts over the whole calibration (four passes over the
+/// frames: tracking, fitting to the joints, fitting to the markers, refining the offsets); it
+/// may return false to cancel, and the result is then [`TakeCalibrationError::Cancelled`].
+pub fn calibrate_take(
+    take: &crate::engine::take::Take,
+    labels: &[crate::engine::labels::Label],
+    range: crate::engine::take::FrameRange,
+    config: &TakeCalibrationConfig,
+    progress: &mut dyn FnMut(&str, usize, usize) -> bool,
+) -> Result<TakeCalibration, TakeCalibrationError> {
+    use crate::engine::gym_tracking::track_gym;
+    use crate::engine::rigid_offsets::refine_rigid_offsets;
+    use crate::engine::simulate::MarkerSet;
+
+    if labels.is_empty() {
+        return Err(TakeCalibrationError::NoLabels { frame: range.start });
+    }
+    let template = Skeleton::default_template()?;
+    let table = Anthropometry::default_table(&template)?;
+    let frames = range.end - range.start;
+    let total = 4 * frames;
+    let mut cancelled = false;
+    let clock = std::time::Instant::now();
+    let run = track_gym(&take.cameras, &take.centroids, labels, range.start, range.end, take.manifest.frame_rate, &config.tracking, &mut |done, _| {
+        cancelled = !progress("tracking the gym", done, total);
+        !cancelled
+    });
+    if cancelled {
+        return Err(TakeCalibrationError::Cancelled);
+    }
+    let marker_joints: Vec<String> = run
+        .trajectories
+        .marker_names
+        .iter()
+        .map(|name| labels.iter().find(|l| &l.marker == name).map(|l| l.joint.clone()).unwrap_or_default())
+        .collect();
+    // The body parts of the Vicon 41 set when every marker is one of its (§3.1.1's labels name a
+    // body part and a joint); else the localisation clusters rigid groups from the motion.
+    let marker_set = MarkerSet::cmu41()?;
+    let body_parts: Option<Vec<String>> =
+        run.trajectories.marker_names.iter().map(|name| marker_set.marker(name).map(|m| m.segment.clone())).collect();
+    let mut calibration = calibrate_with_body_parts(
+        &run.trajectories,
+        &marker_joints,
+        body_parts.as_deref(),
+        &template,
+        &table,
+        &config.calibration,
+        &mut |stage, done, _| {
+            // Its stages: locating the joints (at 0), fitting to the joints, to the markers.
+            let pass = if stage.contains("markers") || stage.starts_with("building") { 2 } else { 1 };
+            cancelled = !progress(stage, pass * frames + done.min(frames), total);
+            !cancelled
+        },
+    )?;
+    if cancelled {
+        return Err(TakeCalibrationError::Cancelled);
+    }
+    // The sphere model leaves segments free to turn about their bones; capture needs rigid offsets.
+    let mut rigid_poses = calibration.poses.clone();
+    refine_rigid_offsets(
+        &calibration.skeleton,
+        &run.trajectories,
+        &mut calibration.markers,
+        &mut rigid_poses,
+        config.rigid_offset_rounds,
+        &config.refine_fit,
+        &mut |done, all| {
+            cancelled = !progress("refining the rigid marker offsets", 3 * frames + done * frames / all.max(1), total);
+            !cancelled
+        },
+    )
+    .map_err(TakeCalibrationError::RigidOffsets)?;
+    if cancelled {
+        return Err(TakeCalibrationError::Cancelled);
+    }
+    progress("done", total, total);
+    let residuals: Vec<f64> = calibration.marker_rms_mm.iter().flatten().copied().collect();
+    let marker_residual_rms_mm = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len().max(1) as f64).sqrt();
+    Ok(TakeCalibration { run, calibration, marker_residual_rms_mm, body_parts_known: body_parts.is_some(), seconds: clock.elapsed().as_secs_f64() })
+}
+
+impl Calibration {
+    /// Every frame's pose, a frame without a fit repeating the nearest earlier one (the first
+    /// fitted pose before it), so an animation has one pose per frame. Empty when no frame was
+    /// fitted.
+    pub fn filled_poses(&self) -> Vec<Pose> {
+        let Some(first) = self.poses.iter().flatten().next().cloned() else { return Vec::new() };
+        let mut last = first;
+        self.poses
+            .iter()
+            .map(|p| {
+                if let Some(p) = p {
+                    last = p.clone();
+                }
+                last.clone()
+            })
+            .collect()
+    }
 }

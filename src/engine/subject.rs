@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
-use crate::engine::calibration::{LimbLength, MarkerModel};
+use crate::engine::calibration::{Calibration, LimbLength, MarkerModel};
 use crate::engine::joint_localisation::JointFit;
 use crate::engine::skeleton::{Skeleton, SkeletonError};
 
@@ -32,6 +32,25 @@ pub struct SubjectFile {
     pub joint_fits: Vec<JointFit>,
     /// RMS marker residual of the global fit over the take, mm (soft tissue and noise).
     pub marker_residual_rms_mm: f64,
+}
+
+impl SubjectFile {
+    /// The subject file of a calibration of frames `frames` (start, end) of take `name` (read
+    /// from `source_take`).
+    pub fn from_calibration(name: &str, source_take: &Path, frames: [usize; 2], calibration: &Calibration, marker_residual_rms_mm: f64) -> Self {
+        Self {
+            format: SUBJECT_FORMAT.into(),
+            version: SUBJECT_VERSION,
+            name: name.to_string(),
+            source_take: source_take.display().to_string(),
+            frames,
+            skeleton: SkeletonRecord::from_skeleton(&calibration.skeleton),
+            limbs: calibration.limbs.clone(),
+            markers: calibration.markers.clone(),
+            joint_fits: calibration.joint_fits.clone(),
+            marker_residual_rms_mm,
+        }
+    }
 }
 
 /// The scaled skeleton: the template's joints with the subject's offsets.
