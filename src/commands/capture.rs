@@ -58,7 +58,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
         }
         t
     });
-    let report = Report::new(
+    let mut report = Report::new(
         "capture",
         &name,
         run.trajectories.first_frame,
@@ -70,8 +70,8 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
         warnings,
         serde_json::to_value(&config).unwrap_or_default(),
     );
+    report.inventory = Some(run.inventory.clone());
     let mut value = serde_json::to_value(&report)?;
-    value["inventory"] = serde_json::to_value(&run.inventory)?;
     let marker_frames = (run.trajectories.marker_count() * run.poses.len()).max(1) as f64;
     value["inventory_percent"] = serde_json::json!({
         "binocular": 100.0 * inventory_totals[0] as f64 / marker_frames,

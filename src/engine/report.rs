@@ -37,6 +37,10 @@ pub struct Report {
     pub warnings: Vec<String>,
     /// The configuration the run used.
     pub config: serde_json::Value,
+    /// Per frame, the markers each step of the marker inventory produced (§3.2.2, the paper's
+    /// Figure 6): skeleton-based capture only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inventory: Option<Vec<crate::engine::capture::InventoryCounts>>,
 }
 
 impl Report {
@@ -76,6 +80,7 @@ impl Report {
             decisions,
             warnings,
             config,
+            inventory: None,
         }
     }
 
