@@ -43,7 +43,7 @@ use crate::engine::joint_localisation::register;
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::labels::Label;
 use crate::engine::skeleton::Pose;
-use crate::engine::subject::Subject;
+use crate::engine::subject::{Subject, SubjectMarker};
 use crate::engine::tracking::{Decision, FrameStats, IdentCounts};
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
 use crate::engine::triangulation::{reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList};
@@ -163,6 +163,12 @@ pub struct CaptureFrame {
     pub fit_rms_mm: f64,
     /// Every reconstructed point of the frame (identified or not).
     pub points: Vec<Point3>,
+    /// Per subject marker, the camera views whose centroids its observation rests on, with
+    /// centroid indices into the store the frame was pushed from (empty when predicted, and for
+    /// 3-D input) …
+    pub views: Vec<ViewList>,
+    /// … and their RMS reprojection residual, px (NaN without views).
+    pub rms_px: Vec<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -175,6 +181,10 @@ pub enum CaptureError {
     TooFewLabels { frame: usize, found: usize, labels: usize, gate_mm: f64, needed: usize },
     #[error("camera count: the take has {take} cameras but {data} are in the centroids")]
     CameraCount { take: usize, data: usize },
+    #[error("only {found} observed markers to fit the skeleton to (at least {needed} are needed)")]
+    TooFewObserved { found: usize, needed: usize },
+    #[error(transparent)]
+    Kinematics(#[from] crate::engine::kinematics::KinematicsError),
     #[error(transparent)]
     Fit(#[from] FitError),
 }
@@ -187,11 +197,13 @@ struct Observation {
     views: ViewList,
     /// Supporting views (3 for a 3-D input point: it counts as reliably reconstructed).
     view_count: u8,
+    /// RMS reprojection residual over `views`, px (NaN for 3-D input).
+    rms_px: f64,
 }
 
 impl Observation {
     fn of(point: &Point3) -> Self {
-        Self { position: point.position, views: point.views, view_count: point.views.len() as u8 }
+        Self { position: point.position, views: point.views, view_count: point.views.len() as u8, rms_px: point.rms_px }
     }
 
     fn source(&self) -> Source {
@@ -238,6 +250,9 @@ pub struct Capture<'a> {
     frames_seen: usize,
     // Working memory, kept between frames.
     undistorted: Centroids,
+    /// Index in the pushed store of the loaded frame's first centroid (`undistorted` holds that
+    /// frame alone, numbered from 0).
+    frame_base: usize,
     index: FrameIndex,
     predicted_frames: JointFrames,
     fitted_frames: JointFrames,
@@ -288,7 +303,7 @@ impl<'a> Capture<'a> {
     fn new(subject: &'a Subject, cameras: &'a [Camera], config: CaptureConfig) -> Result<Self, CaptureError> {
         let skeleton = &subject.skeleton;
         let fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
-        let rigid = subject.markers.iter().map(|m| m.offset_spread_mm <= config.rigid_max_spread_mm).collect();
+        let rigid = subject.markers.iter().map(|m| is_rigid(m, &config)).collect();
         Ok(Self {
             subject,
             cameras,
@@ -301,6 +316,7 @@ impl<'a> Capture<'a> {
             poses: [Pose::rest(skeleton), Pose::rest(skeleton)],
             frames_seen: 0,
             undistorted: Centroids::with_capacity(cameras.len(), 0),
+            frame_base: 0,
             index: FrameIndex::default(),
             predicted_frames: JointFrames::default(),
             fitted_frames: JointFrames::default(),
@@ -326,6 +342,7 @@ impl<'a> Capture<'a> {
             store.push_cell(raw.points(frame, c).map(|p| camera.undistort_pixel(p)));
         }
         self.undistorted = store;
+        self.frame_base = raw.frame_range(frame).start;
         self.index.build(self.cameras, &self.undistorted, 0);
     }
 
@@ -408,7 +425,7 @@ impl<'a> Capture<'a> {
             }
         }
         self.poses = [pose.clone(), pose];
-        Ok(self.finish_frame(frame, samples, InventoryCounts::default(), decisions, observations.len() - found_count))
+        Ok(self.finish_frame(frame, samples, found, InventoryCounts::default(), decisions, observations.len() - found_count))
     }
 
     /// Capture frame `frame` of the 2-D centroid store `raw` (a live source may push a one-frame
@@ -433,8 +450,8 @@ impl<'a> Capture<'a> {
         let mut points = tracked;
         points.extend(rest);
         let unclaimed = anonymous.len();
-        let samples = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
-        let mut out = self.finish_frame(frame, samples, inventory, decisions, unclaimed);
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
+        let mut out = self.finish_frame(frame, samples, support, inventory, decisions, unclaimed);
         out.points = points;
         out
     }
@@ -472,8 +489,8 @@ impl<'a> Capture<'a> {
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
         let unclaimed = anonymous.len();
-        let samples = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
-        self.finish_frame(frame, samples, inventory, decisions, unclaimed)
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
+        self.finish_frame(frame, samples, support, inventory, decisions, unclaimed)
     }
 
     fn search_radius(&self, acceleration: f64) -> f64 {
@@ -528,7 +545,7 @@ impl<'a> Capture<'a> {
     }
 
     fn model_gate(&self, m: usize) -> f64 {
-        self.config.model_gate_mm + self.config.model_gate_spreads * self.subject.markers[m].offset_spread_mm.min(50.0)
+        model_gate(&self.subject.markers[m], &self.config)
     }
 
     /// Whether a point can be marker m by the predicted skeleton: near its rigid position and on
@@ -539,17 +556,7 @@ impl<'a> Capture<'a> {
 
     /// Distance to the model position when within both gates, else ∞.
     fn model_cost(&self, m: usize, position: DVec3) -> f64 {
-        let marker = &self.subject.markers[m];
-        let frames = &self.predicted_frames;
-        let off_sphere = ((position - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs();
-        if off_sphere > self.config.sphere_gate_mm + self.config.sphere_gate_spreads * marker.sphere_spread_mm {
-            return f64::INFINITY;
-        }
-        if !self.rigid[m] {
-            return off_sphere;
-        }
-        let d = (position - self.model_position(m, frames)).length();
-        if d <= self.model_gate(m) { d } else { f64::INFINITY }
+        model_cost(&self.subject.markers[m], self.rigid[m], &self.config, &self.predicted_frames, position)
     }
 
     /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
@@ -765,21 +772,11 @@ impl<'a> Capture<'a> {
     }
 
     fn target(&self, m: usize, position: DVec3, source: Source) -> Target {
-        let marker = &self.subject.markers[m];
-        let mut t = if self.rigid[m] {
-            Target::rigid(marker.segment_joint, marker.offset_in_segment, position)
-        } else {
-            Target::sphere(marker.joint, marker.sphere_radius_mm, position)
-        };
-        t.weight = match source {
-            Source::Trinocular => self.config.weight_trinocular,
-            Source::Binocular => self.config.weight_binocular,
-            Source::Bound | Source::Predicted => self.config.weight_bound,
-        };
-        t
+        marker_target(&self.subject.markers[m], self.rigid[m], &self.config, position, source)
     }
 
-    /// Step 4 (binding), the fit, the skeleton's veto, and step 5 (prediction).
+    /// Step 4 (binding), the fit, the skeleton's veto, and step 5 (prediction). Returns every
+    /// marker's sample and, for the observed ones, the observation it rests on.
     fn inventory_and_fit(
         &mut self,
         frame: usize,
@@ -788,9 +785,10 @@ impl<'a> Capture<'a> {
         mut trials: Vec<(usize, Observation)>,
         inventory: &mut InventoryCounts,
         decisions: &mut Vec<Decision>,
-    ) -> Vec<Option<MarkerSample>> {
+    ) -> (Vec<Option<MarkerSample>>, Vec<Option<Observation>>) {
         let subject = self.subject;
         let n = subject.markers.len();
+        let mut support: Vec<Option<Observation>> = found.iter().map(|f| f.map(|(o, _)| o)).collect();
         let mut samples: Vec<Option<MarkerSample>> = found
             .iter()
             .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
@@ -860,6 +858,7 @@ impl<'a> Capture<'a> {
                 let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
                 if e > limit {
                     samples[m] = None;
+                    support[m] = None;
                     changed = true;
                     decisions.push(Decision {
                         frame,
@@ -875,6 +874,7 @@ impl<'a> Capture<'a> {
                 let e = miss(m, o.position, &self.fitted_frames);
                 if e <= self.config.recovery_accept_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0) {
                     samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
+                    support[m] = Some(o);
                     changed = true;
                     decisions.push(Decision {
                         frame,
@@ -924,13 +924,14 @@ impl<'a> Capture<'a> {
             }
         }
         self.poses = [pose, self.poses[0].clone()];
-        samples
+        (samples, support)
     }
 
     fn finish_frame(
         &mut self,
         frame: usize,
         samples: Vec<Option<MarkerSample>>,
+        support: Vec<Option<Observation>>,
         inventory: InventoryCounts,
         decisions: Vec<Decision>,
         anonymous: usize,
@@ -982,6 +983,14 @@ impl<'a> Capture<'a> {
         }
         stats.by_ident = by_ident;
         self.frames_seen += 1;
+        let (mut views, mut rms_px) = (vec![ViewList::default(); samples.len()], vec![f64::NAN; samples.len()]);
+        for (m, s) in samples.iter().enumerate() {
+            let Some(o) = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted) else { continue };
+            for &(c, i) in o.views.as_slice() {
+                views[m].push(c as usize, self.frame_base + i as usize);
+            }
+            rms_px[m] = o.rms_px;
+        }
         CaptureFrame {
             frame,
             samples,
@@ -991,8 +1000,153 @@ impl<'a> Capture<'a> {
             decisions,
             fit_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { f64::NAN },
             points: Vec::new(),
+            views,
+            rms_px,
         }
     }
+}
+
+/// Whether a marker is modelled by its rigid offset (§4.3.5) rather than its joint sphere.
+fn is_rigid(marker: &SubjectMarker, config: &CaptureConfig) -> bool {
+    marker.offset_spread_mm <= config.rigid_max_spread_mm
+}
+
+/// The search radius around where the skeleton carries a marker, mm.
+fn model_gate(marker: &SubjectMarker, config: &CaptureConfig) -> f64 {
+    config.model_gate_mm + config.model_gate_spreads * marker.offset_spread_mm.min(50.0)
+}
+
+/// The largest distance, mm, of a point from a marker's joint sphere for it to be that marker.
+fn sphere_gate(marker: &SubjectMarker, config: &CaptureConfig) -> f64 {
+    config.sphere_gate_mm + config.sphere_gate_spreads * marker.sphere_spread_mm
+}
+
+/// Distance of `position` from where the skeleton posed in `frames` carries `marker` (its rigid
+/// position, or for a marker without a rigid model its joint sphere) when within both gates,
+/// else ∞.
+fn model_cost(marker: &SubjectMarker, rigid: bool, config: &CaptureConfig, frames: &JointFrames, position: DVec3) -> f64 {
+    let off_sphere = ((position - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs();
+    if off_sphere > sphere_gate(marker, config) {
+        return f64::INFINITY;
+    }
+    if !rigid {
+        return off_sphere;
+    }
+    let d = (position - frames.point(marker.segment_joint, marker.offset_in_segment)).length();
+    if d <= model_gate(marker, config) { d } else { f64::INFINITY }
+}
+
+/// The fit target of an observed marker, weighted by how it was observed.
+fn marker_target(marker: &SubjectMarker, rigid: bool, config: &CaptureConfig, position: DVec3, source: Source) -> Target {
+    let mut t = if rigid {
+        Target::rigid(marker.segment_joint, marker.offset_in_segment, position)
+    } else {
+        Target::sphere(marker.joint, marker.sphere_radius_mm, position)
+    };
+    t.weight = match source {
+        Source::Trinocular => config.weight_trinocular,
+        Source::Binocular => config.weight_binocular,
+        Source::Bound | Source::Predicted => config.weight_bound,
+    };
+    t
+}
+
+/// What the skeleton says about a candidate point for a marker (a binocular match the user is
+/// asked to confirm).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkeletonOpinion {
+    /// The subject marker the fitted skeleton carries nearest the candidate, and how far, mm.
+    pub nearest_marker: usize,
+    pub nearest_distance_mm: f64,
+    /// The marker the candidate is claimed to be: the candidate's distance from where the
+    /// skeleton carries it, mm, and the search radius identification allows there, mm.
+    pub claimed_distance_mm: f64,
+    pub search_radius_mm: f64,
+    /// The candidate's distance from the claimed marker's joint sphere, and the largest allowed, mm.
+    pub off_sphere_mm: f64,
+    pub sphere_gate_mm: f64,
+    /// Whether the candidate passes the gates skeleton-based identification would apply to it
+    /// for the claimed marker (§3.2.2 step 3: its search radius, when it is modelled rigidly,
+    /// and its joint sphere).
+    pub within_gate: bool,
+    /// Markers the skeleton was fitted to.
+    pub fitted_markers: usize,
+}
+
+impl SkeletonOpinion {
+    /// Accept: the candidate passes the claimed marker's gates and no marker is nearer.
+    pub fn recommends_accepting(&self, claimed: usize) -> bool {
+        self.within_gate && self.nearest_marker == claimed
+    }
+}
+
+/// The skeleton's opinion of `candidate` (mm) as subject marker `claimed` in a frame whose other
+/// markers were observed at `observed` (subject marker index and sample; predicted samples are
+/// ignored, and so is `claimed`'s own, so the skeleton is not pulled onto the point it judges).
+/// The subject is fitted to those markers, warm-started from `start` (a capture's fitted
+/// posture of the frame) or else from the neutral pose registered onto them, and the candidate
+/// compared with where the fitted skeleton carries each marker.
+pub fn skeleton_opinion(
+    subject: &Subject,
+    config: &CaptureConfig,
+    observed: &[(usize, MarkerSample)],
+    start: Option<&Pose>,
+    claimed: usize,
+    candidate: DVec3,
+) -> Result<SkeletonOpinion, CaptureError> {
+    let skeleton = &subject.skeleton;
+    let markers = &subject.markers;
+    let Some(claimed_marker) = markers.get(claimed) else {
+        return Err(CaptureError::UnknownMarker { marker: format!("#{claimed}") });
+    };
+    let used: Vec<(usize, MarkerSample)> =
+        observed.iter().copied().filter(|&(m, s)| m != claimed && m < markers.len() && s.ident != Ident::Predicted).collect();
+    let needed = config.min_fit_markers.max(3);
+    if used.len() < needed {
+        return Err(CaptureError::TooFewObserved { found: used.len(), needed });
+    }
+    let targets: Vec<Target> =
+        used.iter().map(|&(m, s)| marker_target(&markers[m], is_rigid(&markers[m], config), config, s.position, s.source)).collect();
+    let mut fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
+    let pose = match start {
+        Some(pose) => {
+            let mut pose = pose.clone();
+            fitter.fit(&targets, &mut pose, &config.fit)?;
+            pose
+        }
+        None => {
+            let rest = skeleton.rest_positions();
+            let (reference, current): (Vec<DVec3>, Vec<DVec3>) =
+                used.iter().map(|&(m, s)| (rest[markers[m].segment_joint] + markers[m].offset_in_segment, s.position)).unzip();
+            let mut pose = Pose::rest(skeleton);
+            if let Some((rotation, translation)) = register(&reference, &current) {
+                pose.rotations[0] = rotation;
+                pose.root_translation = rotation * rest[0] + translation;
+            }
+            fitter.fit_cold(&targets, &mut pose, &FitConfig { max_iterations: 100, ..config.fit.clone() })?;
+            pose
+        }
+    };
+    let mut frames = JointFrames::default();
+    forward_kinematics_into(skeleton, &pose, &mut frames)?;
+    let carried = |m: usize| frames.point(markers[m].segment_joint, markers[m].offset_in_segment);
+    let (nearest_marker, nearest_distance_mm) = (0..markers.len())
+        .map(|m| (m, (carried(m) - candidate).length()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("a subject has markers");
+    let claimed_distance_mm = (carried(claimed) - candidate).length();
+    let off_sphere_mm = ((candidate - frames.positions[claimed_marker.joint]).length() - claimed_marker.sphere_radius_mm).abs();
+    let within_gate = model_cost(claimed_marker, is_rigid(claimed_marker, config), config, &frames, candidate).is_finite();
+    Ok(SkeletonOpinion {
+        nearest_marker,
+        nearest_distance_mm,
+        claimed_distance_mm,
+        search_radius_mm: model_gate(claimed_marker, config),
+        off_sphere_mm,
+        sphere_gate_mm: sphere_gate(claimed_marker, config),
+        within_gate,
+        fitted_markers: used.len(),
+    })
 }
 
 /// Drop the observations flagged in `used`.
@@ -1015,7 +1169,58 @@ fn keep_two(best: &mut [f64; 2], d: f64) {
 }
 
 fn point_observation(p: DVec3) -> Observation {
-    Observation { position: p, views: ViewList::default(), view_count: 3 }
+    Observation { position: p, views: ViewList::default(), view_count: 3, rms_px: f64::NAN }
+}
+
+/// Per frame and marker, the camera views whose centroids supported the marker's observation,
+/// and their RMS reprojection residual: what a viewer needs to draw rays from the cameras to a
+/// marker, and to show a binocular match in its two views. Columnar (a few bytes per view), as
+/// a run keeps no reconstructed points.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MarkerViews {
+    markers: usize,
+    /// `views[start[k]..start[k + 1]]` are those of (frame, marker) `k = frame * markers + marker`.
+    start: Vec<u32>,
+    /// (camera, centroid index into the centroid store the frames were pushed from).
+    views: Vec<(u16, u32)>,
+    /// Per (frame, marker), px; NaN without views.
+    rms_px: Vec<f32>,
+}
+
+impl MarkerViews {
+    pub fn new(markers: usize) -> Self {
+        Self { markers, start: vec![0], views: Vec::new(), rms_px: Vec::new() }
+    }
+
+    /// Append a frame: one view list and residual per marker.
+    pub fn push_frame(&mut self, views: &[ViewList], rms_px: &[f64]) {
+        for m in 0..self.markers {
+            if let Some(v) = views.get(m) {
+                self.views.extend_from_slice(v.as_slice());
+            }
+            self.start.push(self.views.len() as u32);
+            self.rms_px.push(rms_px.get(m).copied().unwrap_or(f64::NAN) as f32);
+        }
+    }
+
+    pub fn frame_count(&self) -> usize {
+        if self.markers == 0 { 0 } else { self.rms_px.len() / self.markers }
+    }
+
+    /// The views of `marker` in stored frame `frame` (empty when predicted or out of range).
+    pub fn views(&self, frame: usize, marker: usize) -> &[(u16, u32)] {
+        let k = frame * self.markers + marker;
+        match (marker < self.markers, self.start.get(k), self.start.get(k + 1)) {
+            (true, Some(&a), Some(&b)) => &self.views[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
+    /// Their RMS reprojection residual, px.
+    pub fn rms_px(&self, frame: usize, marker: usize) -> Option<f32> {
+        let r = *self.rms_px.get(frame * self.markers + marker).filter(|_| marker < self.markers)?;
+        r.is_finite().then_some(r)
+    }
 }
 
 /// A whole capture run over a frame range.
@@ -1031,6 +1236,8 @@ pub struct CaptureRun {
     pub seconds: f64,
     /// Per-frame processing time, seconds (the streaming latency).
     pub frame_seconds: Vec<f64>,
+    /// Which camera views supported each observed marker in each frame.
+    pub views: MarkerViews,
 }
 
 impl CaptureRun {
@@ -1044,6 +1251,7 @@ impl CaptureRun {
             decisions: Vec::new(),
             seconds: 0.0,
             frame_seconds: Vec::with_capacity(frames),
+            views: MarkerViews::new(subject.markers.len()),
         }
     }
 
@@ -1058,6 +1266,7 @@ impl CaptureRun {
         self.fit_rms_mm.push(result.fit_rms_mm);
         self.decisions.extend(result.decisions);
         self.frame_seconds.push(seconds);
+        self.views.push_frame(&result.views, &result.rms_px);
     }
 
     /// The `q`-quantile (0..1) of the per-frame latency, seconds.
@@ -1143,4 +1352,64 @@ fn drive<'a>(
     progress(total, total);
     run.seconds = clock.elapsed().as_secs_f64();
     Ok(run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    fn demo_subject() -> Subject {
+        let path = std::path::Path::new("assets/subjects/demo_subject.json");
+        Subject::parse(path, include_str!("../../assets/subjects/demo_subject.json")).unwrap()
+    }
+
+    /// A posture away from the neutral one: turned, moved, an elbow and a knee bent.
+    fn posture(subject: &Subject) -> Pose {
+        let skeleton = &subject.skeleton;
+        let mut pose = Pose::rest(skeleton);
+        pose.root_translation += DVec3::new(400.0, -250.0, 30.0);
+        pose.rotations[0] = DQuat::from_rotation_z(0.7);
+        for (joint, angle) in [("l_elbow", 0.6), ("r_knee", -0.5)] {
+            pose.rotations[skeleton.joint_index(joint).unwrap()] = DQuat::from_rotation_x(angle);
+        }
+        pose
+    }
+
+    #[test]
+    fn the_skeleton_judges_a_candidate_from_the_other_markers_alone() {
+        let subject = demo_subject();
+        let config = CaptureConfig::default();
+        let truth = posture(&subject);
+        let frames = crate::engine::kinematics::forward_kinematics(&subject.skeleton, &truth).unwrap();
+        let carried = |m: usize| frames.point(subject.markers[m].segment_joint, subject.markers[m].offset_in_segment);
+        let sample = |m: usize| MarkerSample { position: carried(m), source: Source::Trinocular, ident: Ident::Tracked, views: 3 };
+        let claimed = subject.marker_index("LWRA").unwrap();
+        // Every marker where the posture carries it, the claimed one 40 mm off: were it fitted
+        // too it would drag the skeleton towards itself.
+        let mut observed: Vec<(usize, MarkerSample)> = (0..subject.markers.len()).map(|m| (m, sample(m))).collect();
+        let off = carried(claimed) + DVec3::new(0.0, 0.0, 6.0);
+        observed[claimed].1.position = carried(claimed) + DVec3::new(40.0, 0.0, 0.0);
+        for start in [None, Some(&truth)] {
+            let o = skeleton_opinion(&subject, &config, &observed, start, claimed, off).unwrap();
+            assert_eq!(o.fitted_markers, subject.markers.len() - 1);
+            assert_eq!(o.nearest_marker, claimed, "{o:?}");
+            assert!((o.claimed_distance_mm - 6.0).abs() < 0.5, "{o:?}");
+            assert_eq!(o.nearest_distance_mm, o.claimed_distance_mm);
+            assert!(o.within_gate && o.recommends_accepting(claimed), "{o:?}");
+            assert_eq!(o.search_radius_mm, model_gate(&subject.markers[claimed], &config));
+        }
+        // A point at another marker's place is that marker's, not the claimed one's.
+        let other = subject.marker_index("LFHD").unwrap();
+        let o = skeleton_opinion(&subject, &config, &observed, Some(&truth), claimed, carried(other)).unwrap();
+        assert_eq!(o.nearest_marker, other);
+        assert!(o.nearest_distance_mm < 0.5 && !o.within_gate && !o.recommends_accepting(claimed), "{o:?}");
+        // Predicted samples are no evidence.
+        let predicted: Vec<(usize, MarkerSample)> =
+            observed.iter().map(|&(m, s)| (m, MarkerSample { ident: if m > 3 { Ident::Predicted } else { s.ident }, ..s })).collect();
+        match skeleton_opinion(&subject, &config, &predicted, None, claimed, off) {
+            Err(CaptureError::TooFewObserved { found: 4, needed: 6 }) => {}
+            other => panic!("{other:?}"),
+        }
+    }
 }
