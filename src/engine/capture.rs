@@ -149,6 +149,27 @@ pub struct InventoryCounts {
     pub predicted: usize,
 }
 
+impl InventoryCounts {
+    /// The counts of a frame's samples after the inventory (every marker placed).
+    pub fn of<'s>(samples: impl IntoIterator<Item = &'s MarkerSample>) -> Self {
+        let mut counts = Self::default();
+        for s in samples {
+            match s.ident {
+                Ident::Tracked => counts.tracked += 1,
+                Ident::Joint => counts.joint += 1,
+                Ident::Predicted => counts.predicted += 1,
+                Ident::Label => {}
+            }
+            match s.source {
+                Source::Binocular => counts.binocular += 1,
+                Source::Bound => counts.bound += 1,
+                Source::Trinocular | Source::Predicted => {}
+            }
+        }
+        counts
+    }
+}
+
 /// What one frame produced.
 #[derive(Debug, Clone)]
 pub struct CaptureFrame {
@@ -425,7 +446,7 @@ impl<'a> Capture<'a> {
             }
         }
         self.poses = [pose.clone(), pose];
-        Ok(self.finish_frame(frame, samples, found, InventoryCounts::default(), decisions, observations.len() - found_count))
+        Ok(self.finish_frame(frame, samples, found, decisions, observations.len() - found_count))
     }
 
     /// Capture frame `frame` of the 2-D centroid store `raw` (a live source may push a one-frame
@@ -435,7 +456,6 @@ impl<'a> Capture<'a> {
         let mut predicted = self.predict();
         let n = self.subject.markers.len();
         let mut decisions = Vec::new();
-        let mut inventory = InventoryCounts::default();
         let mut found: Vec<Option<(Observation, Ident)>> = vec![None; n];
 
         // Step 2 first: tracked markers, through the cameras that can see them.
@@ -450,8 +470,8 @@ impl<'a> Capture<'a> {
         let mut points = tracked;
         points.extend(rest);
         let unclaimed = anonymous.len();
-        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
-        let mut out = self.finish_frame(frame, samples, support, inventory, decisions, unclaimed);
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut decisions);
+        let mut out = self.finish_frame(frame, samples, support, decisions, unclaimed);
         out.points = points;
         out
     }
@@ -461,7 +481,6 @@ impl<'a> Capture<'a> {
         let mut predicted = self.predict();
         let n = self.subject.markers.len();
         let mut decisions = Vec::new();
-        let mut inventory = InventoryCounts::default();
         let mut found: Vec<Option<(Observation, Ident)>> = vec![None; n];
         let mut anonymous: Vec<Observation> = points.iter().map(|&p| point_observation(p)).collect();
         // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
@@ -489,8 +508,8 @@ impl<'a> Capture<'a> {
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
         let unclaimed = anonymous.len();
-        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut inventory, &mut decisions);
-        self.finish_frame(frame, samples, support, inventory, decisions, unclaimed)
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut decisions);
+        self.finish_frame(frame, samples, support, decisions, unclaimed)
     }
 
     fn search_radius(&self, acceleration: f64) -> f64 {
@@ -783,7 +802,6 @@ impl<'a> Capture<'a> {
         predicted: &Pose,
         found: Vec<Option<(Observation, Ident)>>,
         mut trials: Vec<(usize, Observation)>,
-        inventory: &mut InventoryCounts,
         decisions: &mut Vec<Decision>,
     ) -> (Vec<Option<MarkerSample>>, Vec<Option<Observation>>) {
         let subject = self.subject;
@@ -908,21 +926,6 @@ impl<'a> Capture<'a> {
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
-        for s in samples.iter().flatten() {
-            match (s.source, s.ident) {
-                (Source::Predicted, _) => inventory.predicted += 1,
-                (Source::Bound, _) => inventory.bound += 1,
-                _ => {}
-            }
-            match s.ident {
-                Ident::Tracked => inventory.tracked += 1,
-                Ident::Joint => inventory.joint += 1,
-                _ => {}
-            }
-            if s.source == Source::Binocular {
-                inventory.binocular += 1;
-            }
-        }
         self.poses = [pose, self.poses[0].clone()];
         (samples, support)
     }
@@ -932,7 +935,6 @@ impl<'a> Capture<'a> {
         frame: usize,
         samples: Vec<Option<MarkerSample>>,
         support: Vec<Option<Observation>>,
-        inventory: InventoryCounts,
         decisions: Vec<Decision>,
         anonymous: usize,
     ) -> CaptureFrame {
@@ -983,6 +985,7 @@ impl<'a> Capture<'a> {
         }
         stats.by_ident = by_ident;
         self.frames_seen += 1;
+        let inventory = InventoryCounts::of(&samples);
         let (mut views, mut rms_px) = (vec![ViewList::default(); samples.len()], vec![f64::NAN; samples.len()]);
         for (m, s) in samples.iter().enumerate() {
             let Some(o) = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted) else { continue };
@@ -996,7 +999,7 @@ impl<'a> Capture<'a> {
             samples,
             pose,
             stats,
-            inventory: InventoryCounts { predicted: by_ident.predicted, ..inventory },
+            inventory,
             decisions,
             fit_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { f64::NAN },
             points: Vec::new(),
@@ -1176,7 +1179,7 @@ fn point_observation(p: DVec3) -> Observation {
 /// and their RMS reprojection residual: what a viewer needs to draw rays from the cameras to a
 /// marker, and to show a binocular match in its two views. Columnar (a few bytes per view), as
 /// a run keeps no reconstructed points.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default)]
 pub struct MarkerViews {
     markers: usize,
     /// `views[start[k]..start[k + 1]]` are those of (frame, marker) `k = frame * markers + marker`.
@@ -1185,6 +1188,17 @@ pub struct MarkerViews {
     views: Vec<(u16, u32)>,
     /// Per (frame, marker), px; NaN without views.
     rms_px: Vec<f32>,
+}
+
+/// Equal when every (frame, marker) has the same views and residual (a missing residual, NaN,
+/// equals itself).
+impl PartialEq for MarkerViews {
+    fn eq(&self, other: &Self) -> bool {
+        self.markers == other.markers
+            && self.start == other.start
+            && self.views == other.views
+            && self.rms_px.iter().map(|r| r.to_bits()).eq(other.rms_px.iter().map(|r| r.to_bits()))
+    }
 }
 
 impl MarkerViews {
