@@ -490,10 +490,13 @@ pub fn calibrate_take(
     if labels.is_empty() {
         return Err(TakeCalibrationError::NoLabels { frame: range.start });
     }
-    let template = Skeleton::default_template()?;
-    let table = Anthropometry::default_table(&template)?;
     let frames = range.end - range.start;
     let total = 4 * frames;
+    if !progress("tracking the gym", 0, total) {
+        return Err(TakeCalibrationError::Cancelled);
+    }
+    let template = Skeleton::default_template()?;
+    let table = Anthropometry::default_table(&template)?;
     let mut cancelled = false;
     let clock = std::time::Instant::now();
     let run = track_gym(&take.cameras, &take.centroids, labels, range.start, range.end, take.manifest.frame_rate, &config.tracking, &mut |done, _| {
