@@ -19,7 +19,7 @@ use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, V
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::FileDialogs;
-use crate::gui::jobs::{CaptureJob, JobOutcome, RunningJob, TrackJob};
+use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
 use crate::engine::subject::Subject;
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
@@ -113,8 +113,11 @@ pub struct SkelcapApp {
     label_dialog: Option<LabelMarkersDialog>,
     binocular_dialog: Option<usize>,
     job: Option<RunningJob>,
-    /// The calibrated subject capture runs with, and the file it came from.
-    subject: Option<(PathBuf, std::sync::Arc<Subject>)>,
+    /// The calibrated subject capture runs with, and the file it came from (None: calibrated in
+    /// this session and not saved yet).
+    subject: Option<(Option<PathBuf>, std::sync::Arc<Subject>)>,
+    /// Calibrate on the take's first this many frames (None: all of them).
+    calibration_frames: Option<usize>,
     messages: Vec<Message>,
     pending: Vec<Command>,
     gpu: bool,
@@ -153,6 +156,7 @@ impl SkelcapApp {
             binocular_dialog: None,
             job: None,
             subject: None,
+            calibration_frames: None,
             messages: Vec::new(),
             pending: Vec::new(),
             gpu,
@@ -278,7 +282,7 @@ impl SkelcapApp {
         match Subject::load(path) {
             Ok(subject) => {
                 self.info(format!("Subject {} loaded from {}: {} markers, {} joints", subject.name, path.display(), subject.markers.len(), subject.skeleton.len()));
-                self.subject = Some((path.to_path_buf(), std::sync::Arc::new(subject)));
+                self.subject = Some((Some(path.to_path_buf()), std::sync::Arc::new(subject)));
             }
             Err(e) => self.error(format!("cannot load the subject: {e}")),
         }
@@ -287,6 +291,53 @@ impl SkelcapApp {
     /// Start the capture job (as the "Run capture" action does).
     pub fn run_capture(&mut self) {
         self.start_capture();
+    }
+
+    /// Calibrate on the take's first `frames` frames (None: the whole take), as the frame field
+    /// beside "Calibrate subject" sets it.
+    pub fn set_calibration_frames(&mut self, frames: Option<usize>) {
+        self.calibration_frames = frames;
+    }
+
+    /// A take with cameras and first-frame labels is open, and no job is running.
+    fn can_calibrate(&self) -> bool {
+        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty()) && !self.decisions.labels.is_empty() && self.job.is_none()
+    }
+
+    fn start_calibration(&mut self) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        if self.job.is_some() {
+            return self.error("a job is already running");
+        }
+        if session.take.cameras.is_empty() {
+            return self.error("calibration needs a take with cameras and centroids, not a C3D file");
+        }
+        let job = CalibrateJob {
+            take: session.take.clone(),
+            labels: self.decisions.labels(),
+            frames: self.calibration_frames,
+            config: crate::engine::calibration::TakeCalibrationConfig::default(),
+        };
+        self.job = Some(RunningJob::start(Box::new(job)));
+    }
+
+    /// Write the subject (a calibrated one, or a copy of the loaded one) as `skelcap calibrate`
+    /// writes it.
+    fn save_subject(&mut self) {
+        let Some((_, subject)) = &self.subject else { return self.error("no subject to save: calibrate or load one first") };
+        let subject = std::sync::Arc::clone(subject);
+        let json = match serde_json::to_string_pretty(&subject.file) {
+            Ok(json) => json,
+            Err(e) => return self.error(format!("subject not saved: {e}")),
+        };
+        let Some(path) = self.dialogs.save_file("Save the subject", "subject.json", &["json"]) else { return };
+        match write_atomically(&path, json.as_bytes()) {
+            Ok(()) => {
+                self.info(format!("Saved subject {} to {}", subject.name, path.display()));
+                self.subject = Some((Some(path), subject));
+            }
+            Err(e) => self.error(format!("subject not saved: {e}")),
+        }
     }
 
     /// The loaded subject, if any.
@@ -304,7 +355,9 @@ impl SkelcapApp {
         if self.job.is_some() {
             return self.error("a job is already running");
         }
-        let Some((_, subject)) = &self.subject else { return self.error("load a subject first (Process ▸ Subject…): the file skelcap calibrate writes") };
+        let Some((_, subject)) = &self.subject else {
+            return self.error("load a subject first (Process ▸ Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)");
+        };
         if session.take.cameras.is_empty() {
             return self.error("capture needs a take with cameras and centroids, not a C3D file");
         }
@@ -335,11 +388,25 @@ impl SkelcapApp {
                     run.decisions.iter().filter(|d| d.doubt > 0.0).count(),
                     run.report.seconds
                 );
+                let calibrated = run.calibrated.then(|| run.skeleton.as_ref().map(|k| std::sync::Arc::clone(&k.subject))).flatten();
                 if let Some(session) = &mut self.session {
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
                 self.info(summary);
+                if let Some(subject) = calibrated {
+                    let file = &subject.file;
+                    let located = file.joint_fits.iter().filter(|f| f.method != "not_located").count();
+                    self.info(format!(
+                        "Subject {} calibrated on frames {}..{}: {located} of {} key joints located, marker residual {:.2} mm RMS; Run capture uses it (Save subject… writes it)",
+                        subject.name,
+                        file.frames[0],
+                        file.frames[1],
+                        file.joint_fits.len(),
+                        file.marker_residual_rms_mm
+                    ));
+                    self.subject = Some((None, subject));
+                }
             }
             JobOutcome::Cancelled => self.info(format!("{name} cancelled")),
             JobOutcome::Failed(message) => self.error(format!("{name} failed: {message}")),
@@ -576,6 +643,8 @@ impl SkelcapApp {
                 }
             }
             Command::RunCapture => self.start_capture(),
+            Command::RunCalibration => self.start_calibration(),
+            Command::SaveSubject => self.save_subject(),
             Command::CancelJob => {
                 if let Some(job) = &self.job {
                     job.progress.cancel();
@@ -906,6 +975,7 @@ impl SkelcapApp {
         let has_run = self.session.as_ref().is_some_and(|s| s.run.is_some());
         let (can_undo, can_redo, running) = (self.history.can_undo(), self.history.can_redo(), self.job.is_some());
         let can_capture = self.can_capture();
+        let (can_calibrate, has_subject) = (self.can_calibrate(), self.subject.is_some());
         let pending = &mut self.pending;
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
@@ -926,7 +996,9 @@ impl SkelcapApp {
                 button(ui, pending, Command::LabelMarkers, has_take);
                 button(ui, pending, Command::ConfirmBinocular, has_run);
                 button(ui, pending, Command::RunTracking, has_take && !running);
+                button(ui, pending, Command::RunCalibration, can_calibrate);
                 button(ui, pending, Command::LoadSubject, true);
+                button(ui, pending, Command::SaveSubject, has_subject);
                 button(ui, pending, Command::RunCapture, can_capture);
                 button(ui, pending, Command::CancelJob, running);
                 button(ui, pending, Command::NextReview, has_run);
@@ -951,6 +1023,21 @@ impl SkelcapApp {
             }
         });
         ui.horizontal(|ui| {
+            let can_calibrate = self.can_calibrate();
+            if ui.add_enabled(can_calibrate, egui::Button::new(Command::RunCalibration.label())).clicked() {
+                self.pending.push(Command::RunCalibration);
+            }
+            let take_frames = self.session.as_ref().map_or(0, |s| s.take.frame_count());
+            let mut whole = self.calibration_frames.is_none();
+            ui.checkbox(&mut whole, "all frames");
+            if whole {
+                self.calibration_frames = None;
+            } else {
+                let frames = self.calibration_frames.get_or_insert(take_frames.min(600));
+                ui.add(egui::DragValue::new(frames).range(1..=take_frames.max(1)).suffix(" first frames"));
+            }
+        });
+        ui.horizontal(|ui| {
             if ui.button(Command::LoadSubject.label()).clicked() {
                 self.pending.push(Command::LoadSubject);
             }
@@ -968,7 +1055,9 @@ impl SkelcapApp {
                 // A fixed share of the width: a bar that takes all of it would push the Cancel
                 // button out and grow the panel every frame.
                 let width = (ui.available_width() - 110.0).max(60.0);
-                ui.add(egui::ProgressBar::new(job.progress.fraction()).desired_width(width).text(format!("{}…", job.name)));
+                let stage = job.progress.stage();
+                let text = if stage.is_empty() { format!("{}…", job.name) } else { format!("{}: {stage}…", job.name) };
+                ui.add(egui::ProgressBar::new(job.progress.fraction()).desired_width(width).text(text));
                 if ui.button(Command::CancelJob.label()).clicked() {
                     self.pending.push(Command::CancelJob);
                 }
@@ -980,7 +1069,7 @@ impl SkelcapApp {
         ui.separator();
         ui.label(self.frame_status_text());
         if let Some(fitted) = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|r| r.skeleton.as_ref()) {
-            ui.label(format!("Fitted skeleton of {}: {} joints", fitted.subject, fitted.joint_names.len()));
+            ui.label(format!("Fitted skeleton of {}: {} joints", fitted.subject.name, fitted.joint_names.len()));
         }
         if let Some(item) = self.selection {
             ui.label(self.describe(item));

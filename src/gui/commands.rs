@@ -25,12 +25,14 @@ pub enum Command {
     ConfirmBinocular,
     RunTracking,
     LoadSubject,
+    SaveSubject,
+    RunCalibration,
     RunCapture,
     CancelJob,
 }
 
 impl Command {
-    pub const ALL: [Command; 22] = [
+    pub const ALL: [Command; 24] = [
         Command::OpenTake,
         Command::OpenC3d,
         Command::OpenProject,
@@ -51,6 +53,8 @@ impl Command {
         Command::ConfirmBinocular,
         Command::RunTracking,
         Command::LoadSubject,
+        Command::SaveSubject,
+        Command::RunCalibration,
         Command::RunCapture,
         Command::CancelJob,
     ];
@@ -78,6 +82,8 @@ impl Command {
             Command::ConfirmBinocular => "Confirm matches…",
             Command::RunTracking => "Run tracking",
             Command::LoadSubject => "Subject…",
+            Command::SaveSubject => "Save subject…",
+            Command::RunCalibration => "Calibrate subject",
             Command::RunCapture => "Run capture",
             Command::CancelJob => "Cancel job",
         }
@@ -103,7 +109,8 @@ impl Command {
             Command::RunTracking => cmd(Key::R),
             Command::CancelJob => plain(Key::Escape),
             Command::RunCapture => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::R)),
-            Command::LoadSubject | Command::OpenC3d | Command::OpenProject | Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => None,
+            Command::RunCalibration => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::ALT, Key::R)),
+            Command::LoadSubject | Command::SaveSubject | Command::OpenC3d | Command::OpenProject | Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => None,
         }
     }
 

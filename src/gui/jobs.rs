@@ -1,12 +1,14 @@
 //! Engine jobs in a background thread: progress, cancel, results back to the UI, errors as text.
 //!
-//! A [`Job`] is one engine command run on the take and the user's decisions ([`TrackJob`] today;
-//! calibrate and capture plug in as further implementations when the engine has them). The UI
-//! polls [`RunningJob::poll`] each frame; a panic inside a job becomes a readable error, never a
-//! crash of the application.
+//! A [`Job`] is one engine command run on the take and the user's decisions: [`TrackJob`]
+//! (`skelcap track`), [`CaptureJob`] (`skelcap capture`) and [`CalibrateJob`] (`skelcap
+//! calibrate`), each the command's own engine call. The two skeleton jobs end alike
+//! ([`skeleton_run`]: the report, the fitted skeleton posed in every frame). The UI polls
+//! [`RunningJob::poll`] each frame; a panic inside a job becomes a readable error, never a crash
+//! of the application.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::{mpsc, Arc, Mutex};
 
 use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
@@ -17,9 +19,12 @@ use crate::engine::trajectories::{Ident, Source, Trajectories};
 use crate::gui::project::Verdict;
 use crate::gui::session::{frame_statuses, FittedSkeleton, FramePoints, RunResult};
 use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
-use crate::engine::capture::{capture_frames, CaptureConfig};
+use crate::engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
+use crate::engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
 use crate::engine::kinematics::forward_kinematics;
-use crate::engine::subject::Subject;
+use crate::engine::skeleton::Pose;
+use crate::engine::subject::{Subject, SubjectFile};
+use crate::engine::take::FrameRange;
 use crate::gui::body::{BodyPose, Capsule};
 
 /// Shared between the UI and a job's thread.
@@ -28,6 +33,8 @@ pub struct Progress {
     done: AtomicUsize,
     total: AtomicUsize,
     cancel: AtomicBool,
+    /// What the job is doing now ("fitting the skeleton to the markers"), for the progress bar.
+    stage: Mutex<String>,
 }
 
 impl Progress {
@@ -49,6 +56,17 @@ impl Progress {
     }
     pub fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed)
+    }
+    pub fn set_stage(&self, stage: &str) {
+        if let Ok(mut s) = self.stage.lock() {
+            if *s != stage {
+                stage.clone_into(&mut s);
+            }
+        }
+    }
+    /// The current stage ("" when the job has none).
+    pub fn stage(&self) -> String {
+        self.stage.lock().map(|s| s.clone()).unwrap_or_default()
     }
 }
 
@@ -182,7 +200,18 @@ impl Job for TrackJob {
             config,
         );
         let status = frame_statuses(&trajectories);
-        JobOutcome::Done(Box::new(RunResult { trajectories, stats, decisions: report.decisions.clone(), points, report, status, imported: false, skeleton: None }))
+        JobOutcome::Done(Box::new(RunResult {
+            trajectories,
+            stats,
+            decisions: report.decisions.clone(),
+            points,
+            report,
+            status,
+            imported: false,
+            skeleton: None,
+            marker_views: None,
+            calibrated: false,
+        }))
     }
 }
 
@@ -234,40 +263,151 @@ impl Job for CaptureJob {
         if progress.cancelled() {
             return JobOutcome::Cancelled;
         }
-        let skeleton = match fitted_skeleton(subject, &run.poses, &run.trajectories) {
-            Ok(s) => s,
-            Err(e) => return JobOutcome::Failed(format!("subject `{}`: posing the fitted skeleton: {e}", subject.name)),
-        };
-        let names = run.trajectories.marker_names.clone();
-        let report = Report::new(
-            "capture",
-            &take.manifest.name,
-            start,
-            take.manifest.frame_rate,
-            names,
-            run.seconds,
-            run.stats.clone(),
-            run.decisions.clone(),
-            take.warnings.clone(),
-            serde_json::to_value(&self.config).unwrap_or_default(),
-        );
-        // capture_frames keeps no reconstructed points: the run's frames have none to show.
-        let mut points = FramePoints::default();
-        for _ in 0..run.trajectories.frame_count() {
-            points.push_frame(&[]);
-        }
-        let status = frame_statuses(&run.trajectories);
-        JobOutcome::Done(Box::new(RunResult {
+        let run = SkeletonRun {
+            command: "capture",
+            subject: Arc::clone(subject),
             trajectories: run.trajectories,
+            poses: run.poses,
             stats: run.stats,
-            decisions: report.decisions.clone(),
-            points,
-            report,
-            status,
-            imported: false,
-            skeleton: Some(Arc::new(skeleton)),
-        }))
+            decisions: run.decisions,
+            seconds: run.seconds,
+            config: serde_json::to_value(&self.config).unwrap_or_default(),
+            inventory: Some(run.inventory),
+            views: Some(run.views),
+            calibrated: false,
+        };
+        match skeleton_run(take, run) {
+            Ok(result) => JobOutcome::Done(Box::new(result)),
+            Err(e) => JobOutcome::Failed(e),
+        }
     }
+}
+
+/// Subject calibration (`skelcap calibrate`) on frames `0..frames` of the take (all of them when
+/// None) from its first-frame labels: [`calibrate_take`], the command's own computation. The
+/// result is a run of the gym tracking with the calibrated skeleton fitted in every frame, and
+/// the calibrated subject ([`RunResult::calibrated`]), which capture then uses.
+pub struct CalibrateJob {
+    pub take: Arc<Take>,
+    pub labels: Vec<Label>,
+    pub frames: Option<usize>,
+    pub config: TakeCalibrationConfig,
+}
+
+impl Job for CalibrateJob {
+    fn name(&self) -> String {
+        "Calibrate".into()
+    }
+
+    fn run(self: Box<Self>, progress: &Progress) -> JobOutcome {
+        let take = &self.take;
+        if self.labels.is_empty() {
+            return JobOutcome::Failed("no first-frame labels: label the first frame (Label markers) before calibrating".into());
+        }
+        let range = match FrameRange::resolve(self.frames.map(|n| (0, Some(n.max(1)))), take.frame_count()) {
+            Ok(range) => range,
+            Err(e) => return JobOutcome::Failed(format!("{}: {}", take.dir.display(), e.replace("--frames: ", "frames "))),
+        };
+        let mut report_progress = |stage: &str, done: usize, total: usize| {
+            progress.set_stage(stage);
+            progress.set(done, total);
+            !progress.cancelled()
+        };
+        let calibrated = match calibrate_take(take, &self.labels, range, &self.config, &mut report_progress) {
+            Ok(c) => c,
+            Err(TakeCalibrationError::Cancelled) => return JobOutcome::Cancelled,
+            Err(e) => return JobOutcome::Failed(format!("{}: {e}", take.dir.display())),
+        };
+        let file = SubjectFile::from_calibration(
+            &take.manifest.name,
+            &take.dir,
+            [range.start, range.end],
+            &calibrated.calibration,
+            calibrated.marker_residual_rms_mm,
+        );
+        // The subject as `skelcap calibrate` would write it and "Subject…" would read it back.
+        let subject = match Subject::from_file(&take.dir, file) {
+            Ok(s) => Arc::new(s),
+            Err(e) => return JobOutcome::Failed(format!("the calibrated subject: {e}")),
+        };
+        let poses = calibrated.calibration.filled_poses();
+        if poses.is_empty() {
+            return JobOutcome::Failed(format!("{}: calibration fitted no frame", take.dir.display()));
+        }
+        let tracking = &self.config.tracking;
+        let run = SkeletonRun {
+            command: "calibrate",
+            subject,
+            trajectories: calibrated.run.trajectories,
+            poses,
+            stats: calibrated.run.stats,
+            decisions: calibrated.run.decisions,
+            seconds: calibrated.seconds,
+            config: serde_json::json!({ "tracking": tracking.tracking, "segment_frames": tracking.segment_frames }),
+            inventory: None,
+            views: None,
+            calibrated: true,
+        };
+        match skeleton_run(take, run) {
+            Ok(result) => JobOutcome::Done(Box::new(result)),
+            Err(e) => JobOutcome::Failed(e),
+        }
+    }
+}
+
+/// What a skeleton job (capture, calibrate) computed, before it becomes a [`RunResult`].
+pub struct SkeletonRun {
+    /// The command's name, as in its report.
+    pub command: &'static str,
+    pub subject: Arc<Subject>,
+    pub trajectories: Trajectories,
+    /// One fitted pose per frame of `trajectories`.
+    pub poses: Vec<Pose>,
+    pub stats: Vec<FrameStats>,
+    pub decisions: Vec<crate::engine::tracking::Decision>,
+    pub seconds: f64,
+    pub config: serde_json::Value,
+    pub inventory: Option<Vec<InventoryCounts>>,
+    pub views: Option<MarkerViews>,
+    /// The run calibrated `subject`.
+    pub calibrated: bool,
+}
+
+/// The report, the skeleton posed in every frame and the frame statuses of a skeleton job.
+pub fn skeleton_run(take: &Take, run: SkeletonRun) -> Result<RunResult, String> {
+    let skeleton = fitted_skeleton(&run.subject, run.poses, &run.trajectories)
+        .map_err(|e| format!("subject `{}`: posing the fitted skeleton: {e}", run.subject.name))?;
+    let mut report = Report::new(
+        run.command,
+        &take.manifest.name,
+        run.trajectories.first_frame,
+        take.manifest.frame_rate,
+        run.trajectories.marker_names.clone(),
+        run.seconds,
+        run.stats.clone(),
+        run.decisions,
+        take.warnings.clone(),
+        run.config,
+    );
+    report.inventory = run.inventory;
+    // The engine's runs keep no reconstructed points (capture keeps each marker's views instead).
+    let mut points = FramePoints::default();
+    for _ in 0..run.trajectories.frame_count() {
+        points.push_frame(&[]);
+    }
+    let status = frame_statuses(&run.trajectories);
+    Ok(RunResult {
+        trajectories: run.trajectories,
+        stats: run.stats,
+        decisions: report.decisions.clone(),
+        points,
+        report,
+        status,
+        imported: false,
+        skeleton: Some(Arc::new(skeleton)),
+        marker_views: run.views,
+        calibrated: run.calibrated,
+    })
 }
 
 /// The subject's skeleton and body solids at each pose: joint centres by forward kinematics, a
@@ -276,8 +416,8 @@ impl Job for CaptureJob {
 /// drawn at the mean of the frame's `skullbase` markers of `trajectories`, radius their mean
 /// distance from it.
 pub fn fitted_skeleton(
-    subject: &Subject,
-    poses: &[crate::engine::skeleton::Pose],
+    subject: &Arc<Subject>,
+    poses: Vec<Pose>,
     trajectories: &Trajectories,
 ) -> Result<FittedSkeleton, crate::engine::kinematics::KinematicsError> {
     let joints = subject.skeleton.joints();
@@ -311,7 +451,12 @@ pub fn fitted_skeleton(
             head: posed.head.map(|(c, r)| (c.as_vec3(), r as f32)).or_else(|| marker_head(f)),
         });
     }
-    Ok(FittedSkeleton { subject: subject.name.clone(), joint_names: joints.iter().map(|j| j.name.clone()).collect(), frames })
+    Ok(FittedSkeleton {
+        subject: Arc::clone(subject),
+        joint_names: joints.iter().map(|j| j.name.clone()).collect(),
+        poses,
+        frames,
+    })
 }
 
 /// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a

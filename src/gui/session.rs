@@ -10,7 +10,10 @@ use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
 
+use crate::engine::capture::MarkerViews;
 use crate::engine::centroids::Centroids;
+use crate::engine::skeleton::Pose;
+use crate::engine::subject::Subject;
 use crate::engine::labels::Label;
 use crate::engine::report::Report;
 use crate::engine::take::Take;
@@ -134,17 +137,26 @@ pub struct RunResult {
     pub status: Vec<FrameStatus>,
     /// Read from a C3D file: positions only, no source, identification or views.
     pub imported: bool,
-    /// The subject's fitted skeleton and body per frame (a capture run); None for tracking or an
-    /// import, whose body is drawn from marker groups.
+    /// The subject's fitted skeleton and body per frame (a capture or calibrate run); None for
+    /// tracking or an import, whose body is drawn from marker groups.
     pub skeleton: Option<Arc<FittedSkeleton>>,
+    /// Per frame and marker, the camera views each observed marker rests on (a capture run,
+    /// which keeps no reconstructed points); None: look the marker's point up in `points`.
+    pub marker_views: Option<MarkerViews>,
+    /// The run calibrated its skeleton's subject (a calibrate run): the app makes it the
+    /// subject capture runs with.
+    pub calibrated: bool,
 }
 
-/// A capture's fitted skeleton, posed once per frame when the job ends (scrubbing only indexes).
-#[derive(Debug, Clone, PartialEq)]
+/// A capture's (or calibration's) fitted skeleton, posed once per frame when the job ends
+/// (scrubbing only indexes).
+#[derive(Debug, Clone)]
 pub struct FittedSkeleton {
-    /// The subject's name and its joints' names, in skeleton order.
-    pub subject: String,
+    /// The subject fitted, and its joints' names in skeleton order.
+    pub subject: Arc<Subject>,
     pub joint_names: Vec<String>,
+    /// The fitted pose of each stored frame (what the BVH export writes).
+    pub poses: Vec<Pose>,
     /// Joints, bones, body cylinders (unscaled radii) and head of each stored frame, mm.
     pub frames: Vec<BodyPose>,
 }
@@ -173,7 +185,7 @@ pub struct Session {
     /// What the views show: `raw_run` with the verdicts applied.
     pub run: Option<RunResult>,
     /// The identified-percentage curve of the latest run of each command (`track` is the
-    /// baseline; `capture` will add the skeleton's), for the comparison plot.
+    /// baseline; `capture` adds the skeleton-based one), for the comparison plot.
     pub curves: Vec<(String, Vec<f64>)>,
     pub tracking: TrackingConfig,
 }
@@ -316,7 +328,18 @@ pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3d
     let status = (0..points.frame_count)
         .map(|f| if trajectories.frame(f).iter().all(Option::is_some) { FrameStatus::Trinocular } else { FrameStatus::Missing })
         .collect();
-    let run = RunResult { trajectories, stats, decisions: Vec::new(), points: points_store, report, status, imported: true, skeleton: None };
+    let run = RunResult {
+        trajectories,
+        stats,
+        decisions: Vec::new(),
+        points: points_store,
+        report,
+        status,
+        imported: true,
+        skeleton: None,
+        marker_views: None,
+        calibrated: false,
+    };
     let mut session = Session::new(take, body_segments);
     session.set_run(run, &[], &[]);
     session
