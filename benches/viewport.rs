@@ -47,6 +47,7 @@ fn bench(c: &mut Criterion) {
     let mut instances = SceneInstances::default();
     let mut draws: Vec<MarkerDraw> = Vec::with_capacity(64);
     let mut f = 0;
+    let all_cameras: Vec<usize> = (0..glyphs.len()).collect();
     c.bench_function("viewport frame: 41 markers, 8 cameras, skeleton, cylinders", |b| {
         b.iter(|| {
             f = (f + 1) % frames;
@@ -55,7 +56,7 @@ fn bench(c: &mut Criterion) {
                 draws.push(MarkerDraw { position: s.position.as_vec3(), colour: egui::Color32::GREEN, radius_mm: 12.0 });
             }
             body.pose(t.frame(f), &mut pose);
-            let input = SceneInput { cameras: &glyphs, markers: &draws, selected: Some(3), body: Some(&pose), style: SceneStyle::default() };
+            let input = SceneInput { cameras: &glyphs, markers: &draws, selected: Some(3), ray_cameras: &all_cameras, body: Some(&pose), style: SceneStyle::default() };
             build_scene(&input, &mut instances);
             std::hint::black_box(instances.spheres.len() + instances.lines.len())
         })

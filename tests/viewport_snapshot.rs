@@ -14,6 +14,9 @@ use skelcap::gui::viewport::renderer::ViewportRenderer;
 use skelcap::gui::viewport::scene::{bounds, camera_glyphs, CameraGlyph, MarkerDraw, SceneInput, SceneStyle};
 use skelcap::gui::viewport::{viewport_ui, BACKGROUND};
 
+/// Rays from every camera to the selection, as before rays followed the supporting views.
+const ALL_CAMERAS: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
+
 struct ViewportOnly {
     glyphs: Vec<CameraGlyph>,
     markers: Vec<MarkerDraw>,
@@ -44,7 +47,14 @@ impl ViewportOnly {
     }
 
     fn input(&self) -> SceneInput<'_> {
-        SceneInput { cameras: &self.glyphs, markers: &self.markers, selected: Some(5), body: Some(&self.pose), style: SceneStyle { joint_radius_mm: 8.0, ..SceneStyle::default() } }
+        SceneInput {
+            cameras: &self.glyphs,
+            markers: &self.markers,
+            selected: Some(5),
+            ray_cameras: &ALL_CAMERAS[..self.glyphs.len().min(ALL_CAMERAS.len())],
+            body: Some(&self.pose),
+            style: SceneStyle { joint_radius_mm: 8.0, ..SceneStyle::default() },
+        }
     }
 }
 

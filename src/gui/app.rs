@@ -489,25 +489,43 @@ impl SkelcapApp {
         view
     }
 
+    /// Select a drawn item, as a click in the 3-D view does (None: clear the selection).
+    pub fn select(&mut self, item: Option<Item>) {
+        self.selection = item;
+    }
+
+    /// The selection's supporting views in the current frame: (camera, raw centroid pixel), the
+    /// centroids its rays and the camera views' rings go through. Empty when nothing is selected
+    /// or the selection rests on no view (a predicted marker).
+    pub fn selection_views(&self) -> Vec<(usize, DVec2)> {
+        self.selection.map(|item| self.selection_geometry(item).0).unwrap_or_default()
+    }
+
     /// The selection's supporting views (camera, raw pixel) and 3-D position in the current frame.
     fn selection_geometry(&self, item: Item) -> (Vec<(usize, DVec2)>, Option<DVec3>) {
         let Some(session) = &self.session else { return (Vec::new(), None) };
         let f = self.playback.frame;
-        let (store, frame, point) = match (item, &session.run) {
-            (Item::Marker(m), Some(run)) => (&run.points, f, run.point_of(f, m).copied()),
-            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => (&run.points, f, run.points.frame(f).get(i).copied()),
-            (Item::Point(i), _) => (&session.first_frame_points, 0, session.first_frame_points.frame(0).get(i).copied()),
+        let (views, position) = match (item, &session.run) {
+            (Item::Marker(m), Some(run)) => match run.support(f, m) {
+                Some(support) => (support.views, support.position),
+                None => return (Vec::new(), None),
+            },
+            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => match run.points.frame(f).get(i) {
+                Some(p) => (run.points.views(p), p.position),
+                None => return (Vec::new(), None),
+            },
+            (Item::Point(i), _) => match session.first_frame_points.frame(0).get(i) {
+                Some(p) => (session.first_frame_points.views(p), p.position),
+                None => return (Vec::new(), None),
+            },
             _ => return (Vec::new(), None),
         };
-        let _ = frame;
-        let Some(point) = point else { return (Vec::new(), None) };
-        let views = store
-            .views(&point)
+        let views = views
             .iter()
             .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
             .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
             .collect();
-        (views, Some(point.position.as_dvec3()))
+        (views, Some(position.as_dvec3()))
     }
 
     fn overlays(&self, view: &FrameView) -> Vec<ViewOverlay> {
@@ -817,13 +835,12 @@ impl SkelcapApp {
                     let decision = &run.decisions[k];
                     let f = decision.frame.saturating_sub(run.trajectories.first_frame);
                     let m = run.trajectories.marker_index(&decision.marker);
-                    let point = m.and_then(|m| run.point_of(f, m));
+                    let support = m.and_then(|m| run.support(f, m));
                     let mut views = Vec::new();
-                    if let Some(p) = point {
+                    if let Some(p) = support {
                         let cameras = &session.take.cameras;
-                        let supporting: Vec<(usize, DVec2)> = run
-                            .points
-                            .views(p)
+                        let supporting: Vec<(usize, DVec2)> = p
+                            .views
                             .iter()
                             .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
                             .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
@@ -840,7 +857,7 @@ impl SkelcapApp {
                     Some(BinocularCandidate {
                         decision,
                         position: (cursor, pending.len()),
-                        rms_px: point.map(|p| p.rms_px),
+                        rms_px: support.and_then(|p| p.rms_px),
                         views,
                         skeleton_opinion: match &session.body {
                             Some(_) => "no fitted skeleton yet: the drawn body comes from the markers themselves and cannot judge".into(),
@@ -1176,10 +1193,14 @@ impl SkelcapApp {
         });
         let selected = self.selection.and_then(|item| frame_view.items.iter().position(|i| *i == item));
         let glyphs: &[_] = self.session.as_ref().map_or(&[], |s| s.glyphs.as_slice());
+        let mut ray_cameras: Vec<usize> = self.selection_views().iter().map(|&(c, _)| c).collect();
+        ray_cameras.sort_unstable();
+        ray_cameras.dedup();
         let input = SceneInput {
             cameras: glyphs,
             markers: &frame_view.draws,
             selected,
+            ray_cameras: &ray_cameras,
             body: has_body.then_some(&pose),
             style: self.style,
         };

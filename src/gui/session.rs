@@ -161,12 +161,39 @@ pub struct FittedSkeleton {
     pub frames: Vec<BodyPose>,
 }
 
+/// What supports a marker's sample in one frame: its position and the camera views (camera,
+/// centroid index into the take's centroids) it was reconstructed from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Support<'a> {
+    pub position: Vec3,
+    pub views: &'a [(u16, u32)],
+    /// Reprojection residual over those views, px.
+    pub rms_px: Option<f32>,
+}
+
 impl RunResult {
     /// The reconstructed point a marker's sample came from, in stored frame `f`.
     pub fn point_of(&self, f: usize, marker: usize) -> Option<&StoredPoint> {
         let sample = self.trajectories.get(f, marker)?;
         let p = sample.position.as_vec3();
         self.points.frame(f).iter().find(|q| (q.position - p).length_squared() < 1e-4)
+    }
+
+    /// The views marker `marker`'s sample rests on in stored frame `f`: from the capture's
+    /// per-marker record, else from the stored point it came from (a tracking run). None when
+    /// the marker has no sample or no reconstructed point there.
+    pub fn support(&self, f: usize, marker: usize) -> Option<Support<'_>> {
+        let sample = self.trajectories.get(f, marker)?;
+        match &self.marker_views {
+            Some(record) => {
+                let views = record.views(f, marker);
+                (!views.is_empty()).then(|| Support { position: sample.position.as_vec3(), views, rms_px: record.rms_px(f, marker) })
+            }
+            None => {
+                let point = self.point_of(f, marker)?;
+                Some(Support { position: point.position, views: self.points.views(point), rms_px: Some(point.rms_px) })
+            }
+        }
     }
 }
 

@@ -139,6 +139,9 @@ pub struct SceneInput<'a> {
     pub markers: &'a [MarkerDraw],
     /// Index into `markers`.
     pub selected: Option<usize>,
+    /// The cameras (indices into `cameras`) whose views support the selection: the rays are
+    /// drawn from these (none for a marker no camera saw, such as a predicted one).
+    pub ray_cameras: &'a [usize],
     pub body: Option<&'a BodyPose>,
     pub style: SceneStyle,
 }
@@ -187,7 +190,7 @@ pub fn build_scene(input: &SceneInput, out: &mut SceneInstances) {
     if let (true, Some(i)) = (style.show_rays, input.selected) {
         if let Some(marker) = input.markers.get(i) {
             let ray = linear(RAY_COLOUR);
-            for glyph in input.cameras {
+            for glyph in input.ray_cameras.iter().filter_map(|&c| input.cameras.get(c)) {
                 out.line(glyph.centre, marker.position, ray);
             }
         }
@@ -274,7 +277,8 @@ mod tests {
             segments: vec![Capsule { start: Vec3::ZERO, end: Vec3::Z * 400.0, radius_mm: 60.0 }],
             head: Some((Vec3::Z * 1700.0, 100.0)),
         };
-        let input = SceneInput { cameras: &cameras, markers: &markers, selected: Some(3), body: Some(&body), style: SceneStyle::default() };
+        let all: Vec<usize> = (0..cameras.len()).collect();
+        let input = SceneInput { cameras: &cameras, markers: &markers, selected: Some(3), ray_cameras: &all, body: Some(&body), style: SceneStyle::default() };
         let mut out = SceneInstances::default();
         build_scene(&input, &mut out);
         // 8 camera centres + 41 markers + 2 known joints.
