@@ -958,9 +958,20 @@ impl SkelcapApp {
         };
         let bytes: Result<Vec<u8>, String> = match command {
             Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
-            Command::ExportBvh => match &session.body {
-                Some(body) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
-                None => Err("no body to export: this take has no marker set segments".into()),
+            // The fitted skeleton's motion when the run has one (capture, calibrate), written by
+            // the engine as the commands write motion.bvh; else the joints of the marker groups.
+            Command::ExportBvh => match (&run.skeleton, &session.body) {
+                (Some(fitted), _) => crate::engine::bvh::to_bvh(
+                    &fitted.subject.skeleton,
+                    &fitted.poses,
+                    run.trajectories.frame_rate,
+                    session.take.manifest.units,
+                    &crate::engine::bvh::BvhConfig::default(),
+                )
+                .map(String::into_bytes)
+                .map_err(|e| format!("BVH export: {e}")),
+                (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
+                (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
             },
             _ => crate::engine::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()

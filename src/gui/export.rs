@@ -1,8 +1,9 @@
-//! Exports of a run: markers.csv, markers.c3d and a BVH of the body's joints.
+//! The fallback BVH export of a run without a fitted skeleton (tracking, an imported C3D); a
+//! capture or calibration run exports its fitted skeleton with the engine's writer
+//! ([`crate::engine::bvh`]) instead.
 //!
-//! The BVH carries the drawn body (joint = mean of its markers, see [`crate::gui::body`]) as one
-//! translating joint per body joint under a fixed root: positions only, no rotations, until the
-//! engine's skeleton fitting provides joint angles. BVH is Y-up, so world (x, y, z) is written as
+//! This BVH carries the drawn body (joint = mean of its markers, see [`crate::gui::body`]) as one
+//! translating joint per body joint under a fixed root: positions only, no rotations. BVH is Y-up, so world (x, y, z) is written as
 //! (x, z, -y); lengths stay in millimetres. A frame where a joint has no markers repeats its last
 //! known position (BVH has no gaps).
 
