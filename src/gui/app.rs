@@ -118,6 +118,9 @@ pub struct SkelcapApp {
     subject: Option<(Option<PathBuf>, std::sync::Arc<Subject>)>,
     /// Calibrate on the take's first this many frames (None: all of them).
     calibration_frames: Option<usize>,
+    /// The skeleton's opinion of the binocular candidate shown, computed once per candidate:
+    /// (frame, marker, kind) and the text.
+    opinion: Option<((usize, String, String), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
     gpu: bool,
@@ -157,6 +160,7 @@ impl SkelcapApp {
             job: None,
             subject: None,
             calibration_frames: None,
+            opinion: None,
             messages: Vec::new(),
             pending: Vec::new(),
             gpu,
@@ -283,6 +287,7 @@ impl SkelcapApp {
             Ok(subject) => {
                 self.info(format!("Subject {} loaded from {}: {} markers, {} joints", subject.name, path.display(), subject.markers.len(), subject.skeleton.len()));
                 self.subject = Some((Some(path.to_path_buf()), std::sync::Arc::new(subject)));
+                self.opinion = None;
             }
             Err(e) => self.error(format!("cannot load the subject: {e}")),
         }
@@ -393,6 +398,7 @@ impl SkelcapApp {
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
+                self.opinion = None;
                 self.info(summary);
                 if let Some(subject) = calibrated {
                     let file = &subject.file;
@@ -827,6 +833,9 @@ impl SkelcapApp {
         let cursor = if pending.is_empty() { 0 } else { cursor % pending.len() };
         let candidate_index = pending.get(cursor).copied();
         let mut verdict: Option<(Verdict, String)> = None;
+        if let Some(k) = candidate_index {
+            self.update_opinion(k);
+        }
         let action = {
             let session = self.session.as_ref();
             let run = session.and_then(|s| s.run.as_ref());
@@ -859,10 +868,7 @@ impl SkelcapApp {
                         position: (cursor, pending.len()),
                         rms_px: support.and_then(|p| p.rms_px),
                         views,
-                        skeleton_opinion: match &session.body {
-                            Some(_) => "no fitted skeleton yet: the drawn body comes from the markers themselves and cannot judge".into(),
-                            None => "no skeleton for this take".into(),
-                        },
+                        skeleton_opinion: self.opinion.as_ref().map(|(_, text)| text.clone()).unwrap_or_default(),
                     })
                 }
                 _ => None,
@@ -898,6 +904,76 @@ impl SkelcapApp {
             Some(BinocularAction::Next) => Some(cursor + 1),
             _ => Some(cursor),
         };
+    }
+
+    /// Compute the skeleton's opinion of decision `k` of the shown run, unless it is the one
+    /// already computed (a fit: once per candidate, not per repaint).
+    fn update_opinion(&mut self, k: usize) {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return };
+        let Some(decision) = run.decisions.get(k) else { return };
+        let key = (decision.frame, decision.marker.clone(), decision.kind.clone());
+        if self.opinion.as_ref().is_some_and(|(k, _)| *k == key) {
+            return;
+        }
+        let text = self.skeleton_opinion(run, decision);
+        self.opinion = Some((key, text));
+    }
+
+    /// What the skeleton says about a binocular candidate, for the user: the subject (the run's
+    /// fitted one, else the loaded or calibrated one) fitted to the frame's other observed
+    /// markers, the nearest model marker to the candidate, its distance, and whether the
+    /// candidate passes the claimed marker's search radius.
+    fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &crate::engine::tracking::Decision) -> String {
+        let fitted = run.skeleton.as_deref();
+        let Some(subject) = fitted.map(|k| &k.subject).or(self.subject.as_ref().map(|(_, s)| s)) else {
+            return "no subject: load or calibrate one (Subject…, Calibrate subject) for the skeleton's opinion".into();
+        };
+        let Some(claimed) = subject.marker_index(&decision.marker) else {
+            return format!("subject {} has no marker {}: no opinion", subject.name, decision.marker);
+        };
+        let f = decision.frame.saturating_sub(run.trajectories.first_frame);
+        let Some(sample) = run.trajectories.marker_index(&decision.marker).and_then(|m| run.trajectories.get(f, m)) else {
+            return "the marker has no position in this frame: no opinion".into();
+        };
+        if sample.ident == Ident::Predicted {
+            return format!("the fit withdrew this match at frame {}: {} is only predicted there", decision.frame, decision.marker);
+        }
+        // A point the capture bound onto its joint sphere is judged where its two views put it.
+        let mut candidate = sample.position;
+        let mut note = "";
+        if sample.source == Source::Bound {
+            let Some(session) = &self.session else { return String::new() };
+            let m = run.trajectories.marker_index(&decision.marker);
+            let observations: Vec<(usize, DVec2)> = m
+                .and_then(|m| run.support(f, m))
+                .map(|s| s.views.iter().filter(|&&(_, i)| (i as usize) < session.undistorted.len()).map(|&(c, i)| (c as usize, session.undistorted.point(i as usize))).collect())
+                .unwrap_or_default();
+            let cameras = &session.take.cameras;
+            match crate::engine::triangulation::triangulate_linear(cameras, &observations)
+                .and_then(|x| crate::engine::triangulation::refine(cameras, &observations, x, 10))
+            {
+                Some(x) if observations.len() >= 2 => {
+                    candidate = x;
+                    note = "the point as its views place it, before capture bound it to its joint sphere: ";
+                }
+                _ => return "capture bound the point to its joint sphere and its views are not kept: no opinion".into(),
+            }
+        }
+        let frame = run.trajectories.frame(f);
+        let observed: Vec<(usize, crate::engine::trajectories::MarkerSample)> = run
+            .trajectories
+            .marker_names
+            .iter()
+            .zip(frame)
+            .filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?)))
+            .collect();
+        // A capture's own fitted posture of the frame is the best start; another subject's is none.
+        let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
+        let config = crate::engine::capture::CaptureConfig::default();
+        match crate::engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
+            Ok(o) => format!("{note}{}", describe_opinion(&o, subject, claimed)),
+            Err(e) => format!("no opinion: {e}"),
+        }
     }
 
     fn save_project(&mut self) {
@@ -1241,6 +1317,31 @@ impl SkelcapApp {
 impl eframe::App for SkelcapApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.ui_frame(ui);
+    }
+}
+
+/// The skeleton's opinion as the binocular dialog shows it.
+pub fn describe_opinion(o: &crate::engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
+    let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
+    let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
+    let gate = format!("search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)", o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm);
+    if o.nearest_marker == claimed {
+        format!(
+            "nearest model marker {} at {:.1} mm, {} its gates ({gate}); fitted to {} other markers: {verdict}",
+            name(claimed),
+            o.nearest_distance_mm,
+            if o.within_gate { "within" } else { "outside" },
+            o.fitted_markers
+        )
+    } else {
+        format!(
+            "nearest model marker {} at {:.1} mm, not {} (at {:.1} mm; {gate}); fitted to {} other markers: {verdict}",
+            name(o.nearest_marker),
+            o.nearest_distance_mm,
+            name(claimed),
+            o.claimed_distance_mm,
+            o.fitted_markers
+        )
     }
 }
 

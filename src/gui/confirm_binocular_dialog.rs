@@ -1,6 +1,9 @@
 //! The binocular confirmation dialog: a marker identified from only two views is shown in those
 //! two camera views (with each other's epipolar curve) and, as the selection, in the 3-D view,
-//! with its reprojection residual and the skeleton's opinion; the user accepts or rejects it.
+//! with its reprojection residual and the skeleton's opinion (when a subject is loaded,
+//! calibrated or fitted by the run: the nearest marker where the skeleton, fitted to the frame's
+//! other markers, carries it, its distance, and whether the point passes the claimed marker's
+//! search radius; [`crate::engine::capture::skeleton_opinion`]); the user accepts or rejects it.
 //! The verdict is a decision of the project, so it is kept across re-runs and can be undone.
 
 use crate::engine::camera::Camera;
@@ -16,7 +19,7 @@ pub struct BinocularCandidate<'a> {
     pub rms_px: Option<f32>,
     /// The two cameras and what each view shows.
     pub views: Vec<(&'a Camera, ViewOverlay)>,
-    /// What the skeleton says about the match (text for the user).
+    /// What the skeleton says about the match (text for the user, with its figures).
     pub skeleton_opinion: String,
 }
 
