@@ -432,6 +432,12 @@ impl SkelcapApp {
         self.playback.frame
     }
 
+    /// Scrub to stored frame `frame` (as the timeline's slider does).
+    pub fn set_frame(&mut self, frame: usize) {
+        let count = self.frame_count();
+        self.playback.set_frame(frame, count);
+    }
+
     /// The open take, if any.
     pub fn session(&self) -> Option<&Session> {
         self.session.as_ref()
@@ -1188,7 +1194,7 @@ impl SkelcapApp {
                 self.pending.push(Command::NextReview);
             }
             let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
-            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| plots_ui(ui, run, curves));
+            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves));
         }
         ui.separator();
         egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
@@ -1350,29 +1356,4 @@ fn unique_marker_name(choice: &LabelChoice, labels: &[LabelDecision]) -> String 
         return choice.marker.clone();
     }
     (2..).map(|k| format!("{}_{k}", choice.marker)).find(|n| !labels.iter().any(|l| &l.marker == n)).unwrap_or_default()
-}
-
-/// Identification counts per step, and the identified percentage of each command's latest run
-/// (the baseline against the skeleton-based capture, the paper's Figures 4-5) (egui_plot).
-fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult, curves: &[(String, Vec<f64>)]) {
-    use egui_plot::{Legend, Line, Plot, PlotPoints};
-    let series = |f: &dyn Fn(&crate::engine::tracking::FrameStats) -> usize| -> PlotPoints {
-        run.stats.iter().enumerate().map(|(i, s)| [i as f64, f(s) as f64]).collect()
-    };
-    ui.label("Markers identified per step");
-    Plot::new("steps").height(140.0).legend(Legend::default()).show(ui, |plot| {
-        plot.line(Line::new("trinocular", series(&|s| s.trinocular)));
-        plot.line(Line::new("binocular", series(&|s| s.binocular)));
-        plot.line(Line::new("tracked", series(&|s| s.by_ident.tracked + s.by_ident.label)));
-        plot.line(Line::new("joint", series(&|s| s.by_ident.joint)));
-        plot.line(Line::new("predicted", series(&|s| s.by_ident.predicted)));
-    });
-    ui.label("Markers identified, % (baseline vs skeleton)");
-    Plot::new("survival").height(140.0).legend(Legend::default()).include_y(0.0).include_y(100.0).show(ui, |plot| {
-        for (command, curve) in curves {
-            let name = if command == "track" { "track (baseline)".to_string() } else { command.clone() };
-            let points: PlotPoints = curve.iter().enumerate().map(|(i, p)| [i as f64, *p]).collect();
-            plot.line(Line::new(name, points));
-        }
-    });
 }

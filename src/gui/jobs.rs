@@ -461,14 +461,19 @@ pub fn fitted_skeleton(
 
 /// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a
 /// rejected one un-identifies its marker from that frame on (the baseline tracker followed the
-/// marker from that match, so everything after it rests on it). Per-frame counts are recounted.
+/// marker from that match, so everything after it rests on it). Per-frame counts are recounted:
+/// `identified` counts observed markers (a capture's predicted ones are placed, not identified,
+/// as the engine counts them), and a capture's inventory is recounted in the frames a
+/// rejection changed.
 pub fn apply_verdicts(
     verdicts: &[Verdict],
     trajectories: &mut Trajectories,
     stats: &mut [FrameStats],
     decisions: &mut [crate::engine::tracking::Decision],
+    inventory: Option<&mut Vec<InventoryCounts>>,
 ) {
     let first = trajectories.first_frame;
+    let mut changed_from: Option<usize> = None;
     for decision in decisions.iter_mut() {
         let Some(verdict) =
             verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
@@ -493,13 +498,21 @@ pub fn apply_verdicts(
             for f in offset..trajectories.frame_count() {
                 trajectories.set(f, m, None);
             }
+            changed_from = Some(changed_from.map_or(offset, |c| c.min(offset)));
+        }
+    }
+    if let (Some(inventory), Some(from)) = (inventory, changed_from) {
+        for (f, counts) in inventory.iter_mut().enumerate().skip(from).take(trajectories.frame_count().saturating_sub(from)) {
+            *counts = InventoryCounts::of(trajectories.frame(f).iter().flatten());
         }
     }
     for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
         let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
         let mut by_ident = crate::engine::tracking::IdentCounts::default();
         for sample in trajectories.frame(f).iter().flatten() {
-            identified += 1;
+            if sample.ident != Ident::Predicted {
+                identified += 1;
+            }
             match sample.source {
                 Source::Trinocular => trinocular += 1,
                 Source::Binocular => binocular += 1,

@@ -16,6 +16,7 @@ pub mod export;
 pub mod files;
 pub mod jobs;
 pub mod label_markers_dialog;
+pub mod plots;
 pub mod project;
 pub mod session;
 pub mod timeline;

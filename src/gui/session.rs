@@ -268,7 +268,7 @@ impl Session {
     pub fn reapply(&mut self, verdicts: &[Verdict]) {
         let Some(raw) = &self.raw_run else { return };
         let mut run = raw.clone();
-        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions);
+        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
         run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
         run.status = frame_statuses(&run.trajectories);
         run.report.identified_percent = run
