@@ -19,7 +19,7 @@ use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, V
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::FileDialogs;
-use crate::gui::jobs::{CaptureJob, JobOutcome, RunningJob, TrackJob};
+use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
 use crate::engine::subject::Subject;
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
@@ -113,8 +113,14 @@ pub struct SkelcapApp {
     label_dialog: Option<LabelMarkersDialog>,
     binocular_dialog: Option<usize>,
     job: Option<RunningJob>,
-    /// The calibrated subject capture runs with, and the file it came from.
-    subject: Option<(PathBuf, std::sync::Arc<Subject>)>,
+    /// The calibrated subject capture runs with, and the file it came from (None: calibrated in
+    /// this session and not saved yet).
+    subject: Option<(Option<PathBuf>, std::sync::Arc<Subject>)>,
+    /// Calibrate on the take's first this many frames (None: all of them).
+    calibration_frames: Option<usize>,
+    /// The skeleton's opinion of the binocular candidate shown, computed once per candidate:
+    /// (frame, marker, kind) and the text.
+    opinion: Option<((usize, String, String), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
     gpu: bool,
@@ -153,6 +159,8 @@ impl SkelcapApp {
             binocular_dialog: None,
             job: None,
             subject: None,
+            calibration_frames: None,
+            opinion: None,
             messages: Vec::new(),
             pending: Vec::new(),
             gpu,
@@ -278,7 +286,8 @@ impl SkelcapApp {
         match Subject::load(path) {
             Ok(subject) => {
                 self.info(format!("Subject {} loaded from {}: {} markers, {} joints", subject.name, path.display(), subject.markers.len(), subject.skeleton.len()));
-                self.subject = Some((path.to_path_buf(), std::sync::Arc::new(subject)));
+                self.subject = Some((Some(path.to_path_buf()), std::sync::Arc::new(subject)));
+                self.opinion = None;
             }
             Err(e) => self.error(format!("cannot load the subject: {e}")),
         }
@@ -287,6 +296,53 @@ impl SkelcapApp {
     /// Start the capture job (as the "Run capture" action does).
     pub fn run_capture(&mut self) {
         self.start_capture();
+    }
+
+    /// Calibrate on the take's first `frames` frames (None: the whole take), as the frame field
+    /// beside "Calibrate subject" sets it.
+    pub fn set_calibration_frames(&mut self, frames: Option<usize>) {
+        self.calibration_frames = frames;
+    }
+
+    /// A take with cameras and first-frame labels is open, and no job is running.
+    fn can_calibrate(&self) -> bool {
+        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty()) && !self.decisions.labels.is_empty() && self.job.is_none()
+    }
+
+    fn start_calibration(&mut self) {
+        let Some(session) = &self.session else { return self.error("open a take first") };
+        if self.job.is_some() {
+            return self.error("a job is already running");
+        }
+        if session.take.cameras.is_empty() {
+            return self.error("calibration needs a take with cameras and centroids, not a C3D file");
+        }
+        let job = CalibrateJob {
+            take: session.take.clone(),
+            labels: self.decisions.labels(),
+            frames: self.calibration_frames,
+            config: crate::engine::calibration::TakeCalibrationConfig::default(),
+        };
+        self.job = Some(RunningJob::start(Box::new(job)));
+    }
+
+    /// Write the subject (a calibrated one, or a copy of the loaded one) as `skelcap calibrate`
+    /// writes it.
+    fn save_subject(&mut self) {
+        let Some((_, subject)) = &self.subject else { return self.error("no subject to save: calibrate or load one first") };
+        let subject = std::sync::Arc::clone(subject);
+        let json = match serde_json::to_string_pretty(&subject.file) {
+            Ok(json) => json,
+            Err(e) => return self.error(format!("subject not saved: {e}")),
+        };
+        let Some(path) = self.dialogs.save_file("Save the subject", "subject.json", &["json"]) else { return };
+        match write_atomically(&path, json.as_bytes()) {
+            Ok(()) => {
+                self.info(format!("Saved subject {} to {}", subject.name, path.display()));
+                self.subject = Some((Some(path), subject));
+            }
+            Err(e) => self.error(format!("subject not saved: {e}")),
+        }
     }
 
     /// The loaded subject, if any.
@@ -304,7 +360,9 @@ impl SkelcapApp {
         if self.job.is_some() {
             return self.error("a job is already running");
         }
-        let Some((_, subject)) = &self.subject else { return self.error("load a subject first (Process ▸ Subject…): the file skelcap calibrate writes") };
+        let Some((_, subject)) = &self.subject else {
+            return self.error("load a subject first (Process ▸ Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)");
+        };
         if session.take.cameras.is_empty() {
             return self.error("capture needs a take with cameras and centroids, not a C3D file");
         }
@@ -335,11 +393,26 @@ impl SkelcapApp {
                     run.decisions.iter().filter(|d| d.doubt > 0.0).count(),
                     run.report.seconds
                 );
+                let calibrated = run.calibrated.then(|| run.skeleton.as_ref().map(|k| std::sync::Arc::clone(&k.subject))).flatten();
                 if let Some(session) = &mut self.session {
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
+                self.opinion = None;
                 self.info(summary);
+                if let Some(subject) = calibrated {
+                    let file = &subject.file;
+                    let located = file.joint_fits.iter().filter(|f| f.method != "not_located").count();
+                    self.info(format!(
+                        "Subject {} calibrated on frames {}..{}: {located} of {} key joints located, marker residual {:.2} mm RMS; Run capture uses it (Save subject… writes it)",
+                        subject.name,
+                        file.frames[0],
+                        file.frames[1],
+                        file.joint_fits.len(),
+                        file.marker_residual_rms_mm
+                    ));
+                    self.subject = Some((None, subject));
+                }
             }
             JobOutcome::Cancelled => self.info(format!("{name} cancelled")),
             JobOutcome::Failed(message) => self.error(format!("{name} failed: {message}")),
@@ -357,6 +430,12 @@ impl SkelcapApp {
 
     pub fn frame(&self) -> usize {
         self.playback.frame
+    }
+
+    /// Scrub to stored frame `frame` (as the timeline's slider does).
+    pub fn set_frame(&mut self, frame: usize) {
+        let count = self.frame_count();
+        self.playback.set_frame(frame, count);
     }
 
     /// The open take, if any.
@@ -422,25 +501,43 @@ impl SkelcapApp {
         view
     }
 
+    /// Select a drawn item, as a click in the 3-D view does (None: clear the selection).
+    pub fn select(&mut self, item: Option<Item>) {
+        self.selection = item;
+    }
+
+    /// The selection's supporting views in the current frame: (camera, raw centroid pixel), the
+    /// centroids its rays and the camera views' rings go through. Empty when nothing is selected
+    /// or the selection rests on no view (a predicted marker).
+    pub fn selection_views(&self) -> Vec<(usize, DVec2)> {
+        self.selection.map(|item| self.selection_geometry(item).0).unwrap_or_default()
+    }
+
     /// The selection's supporting views (camera, raw pixel) and 3-D position in the current frame.
     fn selection_geometry(&self, item: Item) -> (Vec<(usize, DVec2)>, Option<DVec3>) {
         let Some(session) = &self.session else { return (Vec::new(), None) };
         let f = self.playback.frame;
-        let (store, frame, point) = match (item, &session.run) {
-            (Item::Marker(m), Some(run)) => (&run.points, f, run.point_of(f, m).copied()),
-            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => (&run.points, f, run.points.frame(f).get(i).copied()),
-            (Item::Point(i), _) => (&session.first_frame_points, 0, session.first_frame_points.frame(0).get(i).copied()),
+        let (views, position) = match (item, &session.run) {
+            (Item::Marker(m), Some(run)) => match run.support(f, m) {
+                Some(support) => (support.views, support.position),
+                None => return (Vec::new(), None),
+            },
+            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => match run.points.frame(f).get(i) {
+                Some(p) => (run.points.views(p), p.position),
+                None => return (Vec::new(), None),
+            },
+            (Item::Point(i), _) => match session.first_frame_points.frame(0).get(i) {
+                Some(p) => (session.first_frame_points.views(p), p.position),
+                None => return (Vec::new(), None),
+            },
             _ => return (Vec::new(), None),
         };
-        let _ = frame;
-        let Some(point) = point else { return (Vec::new(), None) };
-        let views = store
-            .views(&point)
+        let views = views
             .iter()
             .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
             .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
             .collect();
-        (views, Some(point.position.as_dvec3()))
+        (views, Some(position.as_dvec3()))
     }
 
     fn overlays(&self, view: &FrameView) -> Vec<ViewOverlay> {
@@ -576,6 +673,8 @@ impl SkelcapApp {
                 }
             }
             Command::RunCapture => self.start_capture(),
+            Command::RunCalibration => self.start_calibration(),
+            Command::SaveSubject => self.save_subject(),
             Command::CancelJob => {
                 if let Some(job) = &self.job {
                     job.progress.cancel();
@@ -740,6 +839,9 @@ impl SkelcapApp {
         let cursor = if pending.is_empty() { 0 } else { cursor % pending.len() };
         let candidate_index = pending.get(cursor).copied();
         let mut verdict: Option<(Verdict, String)> = None;
+        if let Some(k) = candidate_index {
+            self.update_opinion(k);
+        }
         let action = {
             let session = self.session.as_ref();
             let run = session.and_then(|s| s.run.as_ref());
@@ -748,13 +850,12 @@ impl SkelcapApp {
                     let decision = &run.decisions[k];
                     let f = decision.frame.saturating_sub(run.trajectories.first_frame);
                     let m = run.trajectories.marker_index(&decision.marker);
-                    let point = m.and_then(|m| run.point_of(f, m));
+                    let support = m.and_then(|m| run.support(f, m));
                     let mut views = Vec::new();
-                    if let Some(p) = point {
+                    if let Some(p) = support {
                         let cameras = &session.take.cameras;
-                        let supporting: Vec<(usize, DVec2)> = run
-                            .points
-                            .views(p)
+                        let supporting: Vec<(usize, DVec2)> = p
+                            .views
                             .iter()
                             .filter(|&&(_, i)| (i as usize) < session.take.centroids.len())
                             .map(|&(c, i)| (c as usize, session.take.centroids.point(i as usize)))
@@ -771,12 +872,9 @@ impl SkelcapApp {
                     Some(BinocularCandidate {
                         decision,
                         position: (cursor, pending.len()),
-                        rms_px: point.map(|p| p.rms_px),
+                        rms_px: support.and_then(|p| p.rms_px),
                         views,
-                        skeleton_opinion: match &session.body {
-                            Some(_) => "no fitted skeleton yet: the drawn body comes from the markers themselves and cannot judge".into(),
-                            None => "no skeleton for this take".into(),
-                        },
+                        skeleton_opinion: self.opinion.as_ref().map(|(_, text)| text.clone()).unwrap_or_default(),
                     })
                 }
                 _ => None,
@@ -812,6 +910,76 @@ impl SkelcapApp {
             Some(BinocularAction::Next) => Some(cursor + 1),
             _ => Some(cursor),
         };
+    }
+
+    /// Compute the skeleton's opinion of decision `k` of the shown run, unless it is the one
+    /// already computed (a fit: once per candidate, not per repaint).
+    fn update_opinion(&mut self, k: usize) {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return };
+        let Some(decision) = run.decisions.get(k) else { return };
+        let key = (decision.frame, decision.marker.clone(), decision.kind.clone());
+        if self.opinion.as_ref().is_some_and(|(k, _)| *k == key) {
+            return;
+        }
+        let text = self.skeleton_opinion(run, decision);
+        self.opinion = Some((key, text));
+    }
+
+    /// What the skeleton says about a binocular candidate, for the user: the subject (the run's
+    /// fitted one, else the loaded or calibrated one) fitted to the frame's other observed
+    /// markers, the nearest model marker to the candidate, its distance, and whether the
+    /// candidate passes the claimed marker's search radius.
+    fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &crate::engine::tracking::Decision) -> String {
+        let fitted = run.skeleton.as_deref();
+        let Some(subject) = fitted.map(|k| &k.subject).or(self.subject.as_ref().map(|(_, s)| s)) else {
+            return "no subject: load or calibrate one (Subject…, Calibrate subject) for the skeleton's opinion".into();
+        };
+        let Some(claimed) = subject.marker_index(&decision.marker) else {
+            return format!("subject {} has no marker {}: no opinion", subject.name, decision.marker);
+        };
+        let f = decision.frame.saturating_sub(run.trajectories.first_frame);
+        let Some(sample) = run.trajectories.marker_index(&decision.marker).and_then(|m| run.trajectories.get(f, m)) else {
+            return "the marker has no position in this frame: no opinion".into();
+        };
+        if sample.ident == Ident::Predicted {
+            return format!("the fit withdrew this match at frame {}: {} is only predicted there", decision.frame, decision.marker);
+        }
+        // A point the capture bound onto its joint sphere is judged where its two views put it.
+        let mut candidate = sample.position;
+        let mut note = "";
+        if sample.source == Source::Bound {
+            let Some(session) = &self.session else { return String::new() };
+            let m = run.trajectories.marker_index(&decision.marker);
+            let observations: Vec<(usize, DVec2)> = m
+                .and_then(|m| run.support(f, m))
+                .map(|s| s.views.iter().filter(|&&(_, i)| (i as usize) < session.undistorted.len()).map(|&(c, i)| (c as usize, session.undistorted.point(i as usize))).collect())
+                .unwrap_or_default();
+            let cameras = &session.take.cameras;
+            match crate::engine::triangulation::triangulate_linear(cameras, &observations)
+                .and_then(|x| crate::engine::triangulation::refine(cameras, &observations, x, 10))
+            {
+                Some(x) if observations.len() >= 2 => {
+                    candidate = x;
+                    note = "the point as its views place it, before capture bound it to its joint sphere: ";
+                }
+                _ => return "capture bound the point to its joint sphere and its views are not kept: no opinion".into(),
+            }
+        }
+        let frame = run.trajectories.frame(f);
+        let observed: Vec<(usize, crate::engine::trajectories::MarkerSample)> = run
+            .trajectories
+            .marker_names
+            .iter()
+            .zip(frame)
+            .filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?)))
+            .collect();
+        // A capture's own fitted posture of the frame is the best start; another subject's is none.
+        let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
+        let config = crate::engine::capture::CaptureConfig::default();
+        match crate::engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
+            Ok(o) => format!("{note}{}", describe_opinion(&o, subject, claimed)),
+            Err(e) => format!("no opinion: {e}"),
+        }
     }
 
     fn save_project(&mut self) {
@@ -872,9 +1040,20 @@ impl SkelcapApp {
         };
         let bytes: Result<Vec<u8>, String> = match command {
             Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
-            Command::ExportBvh => match &session.body {
-                Some(body) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
-                None => Err("no body to export: this take has no marker set segments".into()),
+            // The fitted skeleton's motion when the run has one (capture, calibrate), written by
+            // the engine as the commands write motion.bvh; else the joints of the marker groups.
+            Command::ExportBvh => match (&run.skeleton, &session.body) {
+                (Some(fitted), _) => crate::engine::bvh::to_bvh(
+                    &fitted.subject.skeleton,
+                    &fitted.poses,
+                    run.trajectories.frame_rate,
+                    session.take.manifest.units,
+                    &crate::engine::bvh::BvhConfig::default(),
+                )
+                .map(String::into_bytes)
+                .map_err(|e| format!("BVH export: {e}")),
+                (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
+                (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
             },
             _ => crate::engine::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
@@ -906,6 +1085,7 @@ impl SkelcapApp {
         let has_run = self.session.as_ref().is_some_and(|s| s.run.is_some());
         let (can_undo, can_redo, running) = (self.history.can_undo(), self.history.can_redo(), self.job.is_some());
         let can_capture = self.can_capture();
+        let (can_calibrate, has_subject) = (self.can_calibrate(), self.subject.is_some());
         let pending = &mut self.pending;
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
@@ -926,7 +1106,9 @@ impl SkelcapApp {
                 button(ui, pending, Command::LabelMarkers, has_take);
                 button(ui, pending, Command::ConfirmBinocular, has_run);
                 button(ui, pending, Command::RunTracking, has_take && !running);
+                button(ui, pending, Command::RunCalibration, can_calibrate);
                 button(ui, pending, Command::LoadSubject, true);
+                button(ui, pending, Command::SaveSubject, has_subject);
                 button(ui, pending, Command::RunCapture, can_capture);
                 button(ui, pending, Command::CancelJob, running);
                 button(ui, pending, Command::NextReview, has_run);
@@ -951,6 +1133,21 @@ impl SkelcapApp {
             }
         });
         ui.horizontal(|ui| {
+            let can_calibrate = self.can_calibrate();
+            if ui.add_enabled(can_calibrate, egui::Button::new(Command::RunCalibration.label())).clicked() {
+                self.pending.push(Command::RunCalibration);
+            }
+            let take_frames = self.session.as_ref().map_or(0, |s| s.take.frame_count());
+            let mut whole = self.calibration_frames.is_none();
+            ui.checkbox(&mut whole, "all frames");
+            if whole {
+                self.calibration_frames = None;
+            } else {
+                let frames = self.calibration_frames.get_or_insert(take_frames.min(600));
+                ui.add(egui::DragValue::new(frames).range(1..=take_frames.max(1)).suffix(" first frames"));
+            }
+        });
+        ui.horizontal(|ui| {
             if ui.button(Command::LoadSubject.label()).clicked() {
                 self.pending.push(Command::LoadSubject);
             }
@@ -968,7 +1165,9 @@ impl SkelcapApp {
                 // A fixed share of the width: a bar that takes all of it would push the Cancel
                 // button out and grow the panel every frame.
                 let width = (ui.available_width() - 110.0).max(60.0);
-                ui.add(egui::ProgressBar::new(job.progress.fraction()).desired_width(width).text(format!("{}…", job.name)));
+                let stage = job.progress.stage();
+                let text = if stage.is_empty() { format!("{}…", job.name) } else { format!("{}: {stage}…", job.name) };
+                ui.add(egui::ProgressBar::new(job.progress.fraction()).desired_width(width).text(text));
                 if ui.button(Command::CancelJob.label()).clicked() {
                     self.pending.push(Command::CancelJob);
                 }
@@ -980,7 +1179,7 @@ impl SkelcapApp {
         ui.separator();
         ui.label(self.frame_status_text());
         if let Some(fitted) = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|r| r.skeleton.as_ref()) {
-            ui.label(format!("Fitted skeleton of {}: {} joints", fitted.subject, fitted.joint_names.len()));
+            ui.label(format!("Fitted skeleton of {}: {} joints", fitted.subject.name, fitted.joint_names.len()));
         }
         if let Some(item) = self.selection {
             ui.label(self.describe(item));
@@ -995,7 +1194,7 @@ impl SkelcapApp {
                 self.pending.push(Command::NextReview);
             }
             let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
-            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| plots_ui(ui, run, curves));
+            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves));
         }
         ui.separator();
         egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
@@ -1087,10 +1286,14 @@ impl SkelcapApp {
         });
         let selected = self.selection.and_then(|item| frame_view.items.iter().position(|i| *i == item));
         let glyphs: &[_] = self.session.as_ref().map_or(&[], |s| s.glyphs.as_slice());
+        let mut ray_cameras: Vec<usize> = self.selection_views().iter().map(|&(c, _)| c).collect();
+        ray_cameras.sort_unstable();
+        ray_cameras.dedup();
         let input = SceneInput {
             cameras: glyphs,
             markers: &frame_view.draws,
             selected,
+            ray_cameras: &ray_cameras,
             body: has_body.then_some(&pose),
             style: self.style,
         };
@@ -1123,34 +1326,34 @@ impl eframe::App for SkelcapApp {
     }
 }
 
+/// The skeleton's opinion as the binocular dialog shows it.
+pub fn describe_opinion(o: &crate::engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
+    let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
+    let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
+    let gate = format!("search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)", o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm);
+    if o.nearest_marker == claimed {
+        format!(
+            "nearest model marker {} at {:.1} mm, {} its gates ({gate}); fitted to {} other markers: {verdict}",
+            name(claimed),
+            o.nearest_distance_mm,
+            if o.within_gate { "within" } else { "outside" },
+            o.fitted_markers
+        )
+    } else {
+        format!(
+            "nearest model marker {} at {:.1} mm, not {} (at {:.1} mm; {gate}); fitted to {} other markers: {verdict}",
+            name(o.nearest_marker),
+            o.nearest_distance_mm,
+            name(claimed),
+            o.claimed_distance_mm,
+            o.fitted_markers
+        )
+    }
+}
+
 fn unique_marker_name(choice: &LabelChoice, labels: &[LabelDecision]) -> String {
     if !labels.iter().any(|l| l.marker == choice.marker) {
         return choice.marker.clone();
     }
     (2..).map(|k| format!("{}_{k}", choice.marker)).find(|n| !labels.iter().any(|l| &l.marker == n)).unwrap_or_default()
-}
-
-/// Identification counts per step, and the identified percentage of each command's latest run
-/// (the baseline against the skeleton-based capture, the paper's Figures 4-5) (egui_plot).
-fn plots_ui(ui: &mut egui::Ui, run: &crate::gui::session::RunResult, curves: &[(String, Vec<f64>)]) {
-    use egui_plot::{Legend, Line, Plot, PlotPoints};
-    let series = |f: &dyn Fn(&crate::engine::tracking::FrameStats) -> usize| -> PlotPoints {
-        run.stats.iter().enumerate().map(|(i, s)| [i as f64, f(s) as f64]).collect()
-    };
-    ui.label("Markers identified per step");
-    Plot::new("steps").height(140.0).legend(Legend::default()).show(ui, |plot| {
-        plot.line(Line::new("trinocular", series(&|s| s.trinocular)));
-        plot.line(Line::new("binocular", series(&|s| s.binocular)));
-        plot.line(Line::new("tracked", series(&|s| s.by_ident.tracked + s.by_ident.label)));
-        plot.line(Line::new("joint", series(&|s| s.by_ident.joint)));
-        plot.line(Line::new("predicted", series(&|s| s.by_ident.predicted)));
-    });
-    ui.label("Markers identified, % (baseline vs skeleton)");
-    Plot::new("survival").height(140.0).legend(Legend::default()).include_y(0.0).include_y(100.0).show(ui, |plot| {
-        for (command, curve) in curves {
-            let name = if command == "track" { "track (baseline)".to_string() } else { command.clone() };
-            let points: PlotPoints = curve.iter().enumerate().map(|(i, p)| [i as f64, *p]).collect();
-            plot.line(Line::new(name, points));
-        }
-    });
 }

@@ -10,7 +10,10 @@ use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
 
+use crate::engine::capture::MarkerViews;
 use crate::engine::centroids::Centroids;
+use crate::engine::skeleton::Pose;
+use crate::engine::subject::Subject;
 use crate::engine::labels::Label;
 use crate::engine::report::Report;
 use crate::engine::take::Take;
@@ -134,19 +137,38 @@ pub struct RunResult {
     pub status: Vec<FrameStatus>,
     /// Read from a C3D file: positions only, no source, identification or views.
     pub imported: bool,
-    /// The subject's fitted skeleton and body per frame (a capture run); None for tracking or an
-    /// import, whose body is drawn from marker groups.
+    /// The subject's fitted skeleton and body per frame (a capture or calibrate run); None for
+    /// tracking or an import, whose body is drawn from marker groups.
     pub skeleton: Option<Arc<FittedSkeleton>>,
+    /// Per frame and marker, the camera views each observed marker rests on (a capture run,
+    /// which keeps no reconstructed points); None: look the marker's point up in `points`.
+    pub marker_views: Option<MarkerViews>,
+    /// The run calibrated its skeleton's subject (a calibrate run): the app makes it the
+    /// subject capture runs with.
+    pub calibrated: bool,
 }
 
-/// A capture's fitted skeleton, posed once per frame when the job ends (scrubbing only indexes).
-#[derive(Debug, Clone, PartialEq)]
+/// A capture's (or calibration's) fitted skeleton, posed once per frame when the job ends
+/// (scrubbing only indexes).
+#[derive(Debug, Clone)]
 pub struct FittedSkeleton {
-    /// The subject's name and its joints' names, in skeleton order.
-    pub subject: String,
+    /// The subject fitted, and its joints' names in skeleton order.
+    pub subject: Arc<Subject>,
     pub joint_names: Vec<String>,
+    /// The fitted pose of each stored frame (what the BVH export writes).
+    pub poses: Vec<Pose>,
     /// Joints, bones, body cylinders (unscaled radii) and head of each stored frame, mm.
     pub frames: Vec<BodyPose>,
+}
+
+/// What supports a marker's sample in one frame: its position and the camera views (camera,
+/// centroid index into the take's centroids) it was reconstructed from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Support<'a> {
+    pub position: Vec3,
+    pub views: &'a [(u16, u32)],
+    /// Reprojection residual over those views, px.
+    pub rms_px: Option<f32>,
 }
 
 impl RunResult {
@@ -155,6 +177,23 @@ impl RunResult {
         let sample = self.trajectories.get(f, marker)?;
         let p = sample.position.as_vec3();
         self.points.frame(f).iter().find(|q| (q.position - p).length_squared() < 1e-4)
+    }
+
+    /// The views marker `marker`'s sample rests on in stored frame `f`: from the capture's
+    /// per-marker record, else from the stored point it came from (a tracking run). None when
+    /// the marker has no sample or no reconstructed point there.
+    pub fn support(&self, f: usize, marker: usize) -> Option<Support<'_>> {
+        let sample = self.trajectories.get(f, marker)?;
+        match &self.marker_views {
+            Some(record) => {
+                let views = record.views(f, marker);
+                (!views.is_empty()).then(|| Support { position: sample.position.as_vec3(), views, rms_px: record.rms_px(f, marker) })
+            }
+            None => {
+                let point = self.point_of(f, marker)?;
+                Some(Support { position: point.position, views: self.points.views(point), rms_px: Some(point.rms_px) })
+            }
+        }
     }
 }
 
@@ -173,7 +212,7 @@ pub struct Session {
     /// What the views show: `raw_run` with the verdicts applied.
     pub run: Option<RunResult>,
     /// The identified-percentage curve of the latest run of each command (`track` is the
-    /// baseline; `capture` will add the skeleton's), for the comparison plot.
+    /// baseline; `capture` adds the skeleton-based one), for the comparison plot.
     pub curves: Vec<(String, Vec<f64>)>,
     pub tracking: TrackingConfig,
 }
@@ -229,7 +268,7 @@ impl Session {
     pub fn reapply(&mut self, verdicts: &[Verdict]) {
         let Some(raw) = &self.raw_run else { return };
         let mut run = raw.clone();
-        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions);
+        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
         run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
         run.status = frame_statuses(&run.trajectories);
         run.report.identified_percent = run
@@ -316,7 +355,18 @@ pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3d
     let status = (0..points.frame_count)
         .map(|f| if trajectories.frame(f).iter().all(Option::is_some) { FrameStatus::Trinocular } else { FrameStatus::Missing })
         .collect();
-    let run = RunResult { trajectories, stats, decisions: Vec::new(), points: points_store, report, status, imported: true, skeleton: None };
+    let run = RunResult {
+        trajectories,
+        stats,
+        decisions: Vec::new(),
+        points: points_store,
+        report,
+        status,
+        imported: true,
+        skeleton: None,
+        marker_views: None,
+        calibrated: false,
+    };
     let mut session = Session::new(take, body_segments);
     session.set_run(run, &[], &[]);
     session
