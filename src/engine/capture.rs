@@ -423,10 +423,8 @@ impl<'a> Capture<'a> {
             });
         }
         // Place the skeleton segment by segment on the labelled markers, then fit.
-        let placements: Vec<MarkerPlacement> =
-            subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect();
         let seen: Vec<Option<DVec3>> = found.iter().map(|o| o.map(|o| o.position)).collect();
-        let mut pose = initial_pose(skeleton, &placements, &seen).unwrap_or_else(|| Pose::rest(skeleton));
+        let mut pose = initial_pose(skeleton, &placements(subject), &seen).unwrap_or_else(|| Pose::rest(skeleton));
         self.targets.clear();
         for m in 0..n {
             if let Some(o) = found[m] {
@@ -1119,14 +1117,11 @@ pub fn skeleton_opinion(
             pose
         }
         None => {
-            let rest = skeleton.rest_positions();
-            let (reference, current): (Vec<DVec3>, Vec<DVec3>) =
-                used.iter().map(|&(m, s)| (rest[markers[m].segment_joint] + markers[m].offset_in_segment, s.position)).unzip();
-            let mut pose = Pose::rest(skeleton);
-            if let Some((rotation, translation)) = register(&reference, &current) {
-                pose.rotations[0] = rotation;
-                pose.root_translation = rotation * rest[0] + translation;
+            let mut seen: Vec<Option<DVec3>> = vec![None; markers.len()];
+            for &(m, s) in &used {
+                seen[m] = Some(s.position);
             }
+            let mut pose = initial_pose(skeleton, &placements(subject), &seen).unwrap_or_else(|| Pose::rest(skeleton));
             fitter.fit_cold(&targets, &mut pose, &FitConfig { max_iterations: 100, ..config.fit.clone() })?;
             pose
         }
@@ -1151,6 +1146,11 @@ pub fn skeleton_opinion(
         within_gate,
         fitted_markers: used.len(),
     })
+}
+
+/// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
+fn placements(subject: &Subject) -> Vec<MarkerPlacement> {
+    subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect()
 }
 
 /// Drop the observations flagged in `used`.
