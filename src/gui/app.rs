@@ -361,7 +361,7 @@ impl SkelcapApp {
             return self.error("a job is already running");
         }
         let Some((_, subject)) = &self.subject else {
-            return self.error("load a subject first (Process ▸ Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)");
+            return self.error("load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)");
         };
         if session.take.cameras.is_empty() {
             return self.error("capture needs a take with cameras and centroids, not a C3D file");
@@ -1263,7 +1263,7 @@ impl SkelcapApp {
                     empty_views_ui(ui);
                 }
                 None => {
-                    ui.label("Open a take (File ▸ Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
+                    ui.label("Open a take (File > Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
                 }
             }
         });
