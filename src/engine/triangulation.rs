@@ -493,25 +493,35 @@ impl EpipolarLine {
 /// least squares on `u P3 - P1 = 0`, `v P3 - P2 = 0`, each view's rows scaled by the inverse of the
 /// previous estimate's depth when one is given so that distant cameras are not over-weighted.
 pub fn triangulate_linear(cameras: &[Camera], observations: &[(usize, DVec2)]) -> Option<DVec3> {
+    linear_solve(cameras, observations.len(), |k| observations[k])
+}
+
+/// [`triangulate_linear`] of the `n` observations `view(0..n)`, each (camera, undistorted pixel):
+/// the solvers read their views through this, so that no list of observations is copied.
+#[inline(always)]
+fn linear_solve(cameras: &[Camera], n: usize, view: impl Fn(usize) -> (usize, DVec2)) -> Option<DVec3> {
     let mut ata = Symmetric3::default();
     let mut atb = DVec3::ZERO;
-    for &(c, uv) in observations {
-        let p = cameras[c].projection_rows();
-        let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-        for (row, coord) in [(p[0], uv.x), (p[1], uv.y)] {
-            let a = coord * p3 - DVec3::new(row[0], row[1], row[2]);
-            let b = row[3] - coord * p[2][3];
-            // Normalise the row so each equation counts as one pixel-scale constraint.
-            let norm = a.length_squared();
-            if norm == 0.0 {
-                continue;
-            }
+    // One equation: `a x = b` with a = coord P3 - row, b = row[3] - coord P3[3].
+    let mut add_row = |row: &[f64; 4], p3: DVec3, p34: f64, coord: f64| {
+        let a = coord * p3 - DVec3::new(row[0], row[1], row[2]);
+        let b = row[3] - coord * p34;
+        // Normalise the row so each equation counts as one pixel-scale constraint.
+        let norm = a.length_squared();
+        if norm != 0.0 {
             let w = 1.0 / norm;
             ata.add_outer_scaled(a, w);
             atb += a * (b * w);
         }
+    };
+    for k in 0..n {
+        let (c, uv) = view(k);
+        let p = cameras[c].projection_rows();
+        let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+        add_row(&p[0], p3, p[2][3], uv.x);
+        add_row(&p[1], p3, p[2][3], uv.y);
     }
-    solve3(ata.to_mat3(), atb)
+    ata.solve(atb)
 }
 
 /// The six distinct entries of a symmetric 3x3 sum of outer products. Entry (i, j) accumulates
@@ -550,25 +560,32 @@ impl Symmetric3 {
         self.zz += a.z * a.z + b.z * b.z;
     }
 
+    /// `x` with `self x = b`, None when the matrix is (nearly) singular or the solution not finite.
+    /// The same arithmetic as glam's `determinant` and `inverse() * b` on the full matrix: its
+    /// cofactors are symmetric too (each pair is the same two products), so six are computed
+    /// instead of nine.
     #[inline]
-    fn to_mat3(self) -> DMat3 {
-        DMat3::from_cols(
-            DVec3::new(self.xx, self.xy, self.xz),
-            DVec3::new(self.xy, self.yy, self.yz),
-            DVec3::new(self.xz, self.yz, self.zz),
-        )
+    fn solve(self, b: DVec3) -> Option<DVec3> {
+        let Self { xx, xy, xz, yy, yz, zz } = self;
+        // glam: tmp0 = col1 x col2, tmp1 = col2 x col0, tmp2 = col0 x col1 (columns (xx, xy, xz),
+        // (xy, yy, yz), (xz, yz, zz)); tmp1.x = tmp0.y, tmp2.x = tmp0.z, tmp2.y = tmp1.z.
+        let c00 = yy * zz - yz * yz;
+        let c01 = yz * xz - zz * xy;
+        let c02 = xy * yz - xz * yy;
+        let c11 = zz * xx - xz * xz;
+        let c12 = xz * xy - xx * yz;
+        let c22 = xx * yy - xy * xy;
+        let det = xx * c00 + xy * c01 + xz * c02;
+        let length = |a: f64, b: f64, c: f64| (a * a + b * b + c * c).sqrt();
+        let scale = length(xx, xy, xz) * length(xy, yy, yz) * length(xz, yz, zz);
+        if !(det.abs() > 1e-14 * scale) || !det.is_finite() {
+            return None;
+        }
+        let inv_det = 1.0 / det;
+        let row = |c0: f64, c1: f64, c2: f64| (c0 * inv_det) * b.x + (c1 * inv_det) * b.y + (c2 * inv_det) * b.z;
+        let x = DVec3::new(row(c00, c01, c02), row(c01, c11, c12), row(c02, c12, c22));
+        x.is_finite().then_some(x)
     }
-}
-
-#[inline]
-fn solve3(a: DMat3, b: DVec3) -> Option<DVec3> {
-    let det = a.determinant();
-    let scale = a.col(0).length() * a.col(1).length() * a.col(2).length();
-    if !(det.abs() > 1e-14 * scale) || !det.is_finite() {
-        return None;
-    }
-    let x = a.inverse() * b;
-    x.is_finite().then_some(x)
 }
 
 /// Gauss-Newton refinement of `x` minimising the squared reprojection error (px) over the views;
@@ -579,11 +596,25 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, ite
 }
 
 /// [`refine`], stopping after a step shorter than `settled_mm`.
-fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
+fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
+    refine_views(cameras, observations.len(), |k| observations[k], x, iterations, settled_mm)
+}
+
+/// [`refine_until`] of the `n` observations `view(0..n)` (see [`linear_solve`]).
+#[inline(always)]
+fn refine_views(
+    cameras: &[Camera],
+    n: usize,
+    view: impl Fn(usize) -> (usize, DVec2),
+    mut x: DVec3,
+    iterations: usize,
+    settled_mm: f64,
+) -> Option<DVec3> {
     for _ in 0..iterations {
         let mut jtj = Symmetric3::default();
         let mut jtr = DVec3::ZERO;
-        for &(c, uv) in observations {
+        for k in 0..n {
+            let (c, uv) = view(k);
             let p = cameras[c].projection_rows();
             let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
             if !(w > 0.0) {
@@ -600,7 +631,7 @@ fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec
             jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
         }
-        let step = solve3(jtj.to_mat3(), jtr)?;
+        let step = jtj.solve(jtr)?;
         x -= step;
         if step.length_squared() < settled_mm * settled_mm {
             break;
@@ -619,16 +650,17 @@ pub fn residual_px(camera: &Camera, x: DVec3, uv: DVec2) -> f64 {
 /// Triangulate from a view list, dropping the worst view while any residual exceeds
 /// `max_residual_px`. Returns None when fewer than two consistent views remain.
 pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut ViewList, config: &TriangulationConfig) -> Option<Point3> {
-    let mut obs = [(0usize, DVec2::ZERO); MAX_VIEWS];
     loop {
         if views.len() < 2 {
             return None;
         }
         let n = views.len();
-        for (k, &(c, i)) in views.as_slice().iter().enumerate() {
-            obs[k] = (c as usize, undistorted.point(i as usize));
-        }
-        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine_until(cameras, &obs[..n], x, REFINE_ITERATIONS, SETTLED_STEP_MM));
+        let list = views.as_slice();
+        let view = |k: usize| {
+            let (c, i) = list[k];
+            (c as usize, undistorted.point(i as usize))
+        };
+        let solved = linear_solve(cameras, n, view).and_then(|x| refine_views(cameras, n, view, x, REFINE_ITERATIONS, SETTLED_STEP_MM));
         let Some(x) = solved else {
             if n == 2 {
                 return None;
@@ -640,7 +672,8 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
         let mut worst = (0usize, -1.0f64);
         let mut sum2 = 0.0;
         let mut too_close = false;
-        for (k, &(c, uv)) in obs[..n].iter().enumerate() {
+        for k in 0..n {
+            let (c, uv) = view(k);
             let r = residual_px(&cameras[c], x, uv);
             if (x - cameras[c].centre()).length() < config.min_depth_mm {
                 too_close = true;
