@@ -55,6 +55,9 @@ pub struct Camera {
     centre_in_world: DVec3,
     /// Undistorted projection matrix rows P = K [R | t] (row-major).
     projection_rows: [[f64; 4]; 3],
+    /// Whether K's bottom row is exactly (0, 0, 1): then the projection's homogeneous w is the
+    /// point's depth, bit for bit (see [`Self::project_undistorted_with_depth`]).
+    depth_is_w: bool,
 }
 
 /// Iterations of the fixed-point undistortion; OpenCV uses 5 by default, which is not enough for
@@ -174,6 +177,7 @@ impl Camera {
             inverse_intrinsics: intrinsics.inverse(),
             centre_in_world: -(rotation.transpose() * translation),
             projection_rows,
+            depth_is_w: intrinsics.row(2) == DVec3::Z,
         }
     }
 
@@ -227,6 +231,22 @@ impl Camera {
         let u = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
         let v = r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3];
         Some(DVec2::new(u / w, v / w))
+    }
+
+    /// [`Self::project_undistorted`] and the point's depth (`camera_from_world(p).z`), in one
+    /// pass when K's bottom row is (0, 0, 1): the projection's third row is then R's third row and
+    /// its w is computed with the very operations of the depth, so it is the same number.
+    #[inline]
+    pub fn project_undistorted_with_depth(&self, p: DVec3) -> Option<(DVec2, f64)> {
+        let r = &self.projection_rows;
+        let w = r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3];
+        if !(w > 1e-9) {
+            return None;
+        }
+        let u = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
+        let v = r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3];
+        let depth = if self.depth_is_w { w } else { self.camera_from_world(p).z };
+        Some((DVec2::new(u / w, v / w), depth))
     }
 
     /// Distorted (as the sensor sees it) pixel of a world point, or None behind the camera.

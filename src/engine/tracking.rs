@@ -34,7 +34,7 @@ use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
 use crate::engine::triangulation::{
-    accept_best_first, collect_support, reconstruct_free, solve_robust, sort_small_by, FrameIndex, Point3, StereoRig,
+    accept_best_first, collect_support_with, reconstruct_free, solve_robust, sort_small_by, FrameIndex, Point3, StereoRig,
     TriangulationConfig, ViewList,
 };
 
@@ -218,6 +218,9 @@ struct Scratch {
     /// x of each point of the frame, and the points near one marker's prediction.
     point_xs: Vec<f64>,
     near: Vec<u32>,
+    /// Per camera, the disc (predicted pixel, radius px) in which 2-D tracking found no centroid
+    /// for the marker being linked; a negative radius where it found one or did not search.
+    empty_discs: Vec<(DVec2, f64)>,
 }
 
 /// `values = [value; len]`, reusing the allocation.
@@ -398,6 +401,7 @@ impl<'a> Tracker<'a> {
             rivals,
             point_xs,
             near,
+            empty_discs,
         } = &mut scratch;
         let n = self.markers.len();
         predictions.clear();
@@ -412,14 +416,22 @@ impl<'a> Tracker<'a> {
                 continue;
             }
             let (prediction, radius) = predictions[m];
-            let mut views = self.link_views(&self.markers[m], prediction, radius);
+            let mut views = self.link_views(&self.markers[m], prediction, radius, empty_discs);
             links[m] = views.len();
             if views.len() < 2 {
                 continue;
             }
             let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
             let linked = views.len();
-            collect_support(cameras, &self.now, first.position, &mut views, &config.triangulation);
+            // A camera whose whole link disc was empty has no support to give while the point
+            // reprojects deep enough inside that disc for the support disc to fit in it (with a
+            // margin against rounding).
+            let tolerance = config.triangulation.support_tolerance_px;
+            let known_empty = |c: usize, p: DVec2| {
+                let (centre, radius_px) = empty_discs[c];
+                (p - centre).length() + tolerance <= radius_px * (1.0 - 1e-9) - 1e-9
+            };
+            collect_support_with(cameras, &self.now, first.position, &mut views, &config.triangulation, known_empty);
             let mut point = if views.len() == linked {
                 first
             } else {
@@ -621,43 +633,57 @@ impl<'a> Tracker<'a> {
 
     /// 2-D tracking: in each camera, the centroid nearest the marker's predicted image position,
     /// within the projected search radius; ties broken by the f+1 confirmation, else no link.
-    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64) -> ViewList {
+    /// `empty_discs[c]` is set to the disc searched in camera c when it held no centroid at all.
+    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64, empty_discs: &mut Vec<(DVec2, f64)>) -> ViewList {
         let mut views = ViewList::default();
         let config = &self.config;
-        let previous = marker.history[0];
-        for (c, camera) in self.cameras.iter().enumerate() {
-            let Some(uv) = camera.project_undistorted(prediction) else { continue };
-            let depth = camera.camera_from_world(prediction).z;
+        empty_discs.resize(self.cameras.len(), (DVec2::ZERO, -1.0));
+        for ((c, camera), empty) in self.cameras.iter().enumerate().zip(empty_discs.iter_mut()) {
+            let Some((uv, depth)) = camera.project_undistorted_with_depth(prediction) else {
+                empty.1 = -1.0;
+                continue;
+            };
             let focal = camera.intrinsics.col(0).x;
             let radius_px = radius * focal / depth + config.link_margin_px;
-            let [best, second] = self.now.nearest_two(c, uv, radius_px);
-            if best.0 == usize::MAX {
-                continue;
+            let (best, best_d2, count) = self.now.nearest_counted(c, uv, radius_px);
+            // Whether the marker is seen in a camera is a coin toss for the branch predictor:
+            // the common cases (no centroid or one) are decided without a branch on it.
+            *empty = (uv, if count == 0 { radius_px } else { -1.0 });
+            if count >= 2 {
+                let (second, second_d2) = self.now.nearest_except(c, uv, radius_px, best);
+                let (best_d, second_d) = (best_d2.sqrt(), second_d2.sqrt());
+                let floor_px = config.distance_floor_mm * focal / depth;
+                if best_d + floor_px > config.ambiguity_ratio * (second_d + floor_px) {
+                    if let Some(i) = self.confirm_link(marker, c, uv, radius_px, floor_px, [(best, best_d), (second, second_d)]) {
+                        views.push(c, i);
+                    }
+                    continue;
+                }
             }
-            let floor_px = config.distance_floor_mm * focal / depth;
-            let mut choice = Some(best.0);
-            if second.0 != usize::MAX && best.1 + floor_px > config.ambiguity_ratio * (second.1 + floor_px) {
-                // Predict-and-confirm in 2-D: continue each candidate's image motion into f+1.
-                let previous_uv = camera.project_undistorted(previous).unwrap_or(uv);
-                let cost = |i: usize, d: f64| {
-                    let here = self.undistorted.point(i);
-                    let ahead = here + (here - previous_uv);
-                    d + self.nearest_next_px(c, ahead, radius_px)
-                };
-                let (a, b) = (cost(best.0, best.1), cost(second.0, second.1));
-                choice = if a + floor_px <= config.ambiguity_ratio * (b + floor_px) {
-                    Some(best.0)
-                } else if b + floor_px <= config.ambiguity_ratio * (a + floor_px) {
-                    Some(second.0)
-                } else {
-                    None
-                };
-            }
-            if let Some(i) = choice {
-                views.push(c, i);
-            }
+            views.push_if(count > 0, c, best);
         }
         views
+    }
+
+    /// Predict-and-confirm in 2-D for two alike candidates of camera `c`: each one's image motion
+    /// is continued into f+1; the one the f+1 centroids clearly confirm, else none.
+    #[cold]
+    fn confirm_link(&self, marker: &MarkerState, c: usize, uv: DVec2, radius_px: f64, floor_px: f64, candidates: [(usize, f64); 2]) -> Option<usize> {
+        let config = &self.config;
+        let previous_uv = self.cameras[c].project_undistorted(marker.history[0]).unwrap_or(uv);
+        let cost = |(i, d): (usize, f64)| {
+            let here = self.undistorted.point(i);
+            let ahead = here + (here - previous_uv);
+            d + self.nearest_next_px(c, ahead, radius_px)
+        };
+        let (a, b) = (cost(candidates[0]), cost(candidates[1]));
+        if a + floor_px <= config.ambiguity_ratio * (b + floor_px) {
+            Some(candidates[0].0)
+        } else if b + floor_px <= config.ambiguity_ratio * (a + floor_px) {
+            Some(candidates[1].0)
+        } else {
+            None
+        }
     }
 
     /// Distance (px) from `p` to the nearest centroid of camera `c` in frame f+1, capped at `cap`.

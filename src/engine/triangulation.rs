@@ -96,6 +96,18 @@ impl ViewList {
             false
         }
     }
+    /// Add a view when `keep`, without a branch on `keep` (for choices the predictor cannot
+    /// learn, such as whether a marker is visible in a camera); false when not kept or full.
+    #[inline]
+    pub fn push_if(&mut self, keep: bool, camera: usize, centroid: usize) -> bool {
+        let n = self.len as usize;
+        if n >= MAX_VIEWS {
+            return false;
+        }
+        self.views[n] = (camera as u16, centroid as u32);
+        self.len += keep as u8;
+        keep
+    }
     pub fn remove(&mut self, i: usize) {
         let n = self.len as usize;
         self.views.copy_within(i + 1..n, i);
@@ -373,24 +385,44 @@ impl FrameIndex {
     /// squared distance the first visited is nearer.
     #[inline]
     pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
+        let (best, best_d2, count) = self.nearest_counted(camera, p, radius_px);
+        // The second is the nearest of the others (the one an insertion into a top two would
+        // keep); it exists only when two or more are inside, which is rare enough for a branch.
+        let (second, second_d2) = if count >= 2 { self.nearest_except(camera, p, radius_px, best) } else { (usize::MAX, f64::INFINITY) };
+        [(best, best_d2.sqrt()), (second, second_d2.sqrt())]
+    }
+
+    /// The nearest centroid of `camera` within `radius_px` of `p` as (global index, *squared*
+    /// distance), `(usize::MAX, ∞)` when there is none, and how many lie within the radius. Of
+    /// ones at the same squared distance the first visited is nearer.
+    #[inline]
+    pub fn nearest_counted(&self, camera: usize, p: DVec2, radius_px: f64) -> (usize, f64, usize) {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
-        // By squared distance; only the two winners take a square root.
-        let mut best = (usize::MAX, f64::INFINITY);
-        let mut second = (usize::MAX, f64::INFINITY);
+        let (mut best, mut best_d2, mut count) = (usize::MAX, f64::INFINITY, 0usize);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
             let d2 = if d2 <= r2 { d2 } else { f64::INFINITY };
-            let i = e.index as usize;
-            // The two smallest so far, as min/max (the same values the if-chain
-            // `if d < best { second = best; best = d } else if d < second { second = d }` keeps;
-            // no NaN can occur).
-            second.0 = if d2 < best.1 { best.0 } else if d2 < second.1 { i } else { second.0 };
-            best.0 = if d2 < best.1 { i } else { best.0 };
-            second.1 = min_of(second.1, max_of(best.1, d2));
-            best.1 = min_of(best.1, d2);
+            count += (d2 < f64::INFINITY) as usize;
+            best = select_index(d2 < best_d2, e.index as usize, best);
+            best_d2 = min_of(best_d2, d2);
         }
-        [(best.0, best.1.sqrt()), (second.0, second.1.sqrt())]
+        (best, best_d2, count)
+    }
+
+    /// [`Self::nearest_counted`] among the centroids other than global index `except`.
+    #[inline]
+    pub fn nearest_except(&self, camera: usize, p: DVec2, radius_px: f64, except: usize) -> (usize, f64) {
+        let (candidates, r2) = self.candidates(camera, p, radius_px);
+        let (mut best, mut best_d2) = (usize::MAX, f64::INFINITY);
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
+            let d2 = dx * dx + dy * dy;
+            let d2 = if d2 <= r2 && e.index as usize != except { d2 } else { f64::INFINITY };
+            best = select_index(d2 < best_d2, e.index as usize, best);
+            best_d2 = min_of(best_d2, d2);
+        }
+        (best, best_d2)
     }
 
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
@@ -428,20 +460,18 @@ impl FrameIndex {
     }
 }
 
+/// `if take { a } else { b }` by masking, so that the compiler keeps it a data dependency (it
+/// turns a select in a short loop into a branch otherwise, mispredicted as often as `take` is a
+/// coin toss).
+#[inline(always)]
+fn select_index(take: bool, a: usize, b: usize) -> usize {
+    b ^ ((a ^ b) & (take as usize).wrapping_neg())
+}
+
 /// The smaller of two numbers that are not NaN, as one `minsd` (`f64::min` adds NaN handling).
 #[inline]
 fn min_of(a: f64, b: f64) -> f64 {
     if a < b {
-        a
-    } else {
-        b
-    }
-}
-
-/// The larger of two numbers that are not NaN.
-#[inline]
-fn max_of(a: f64, b: f64) -> f64 {
-    if a > b {
         a
     } else {
         b
@@ -706,9 +736,26 @@ pub fn collect_support(
     views: &mut ViewList,
     config: &TriangulationConfig,
 ) {
+    collect_support_with(cameras, index, position, views, config, |_, _| false);
+}
+
+/// [`collect_support`], skipping the cameras where `known_empty(camera, pixel)` says that no
+/// centroid lies within the support tolerance of the point's reprojection `pixel` (a caller that
+/// has already searched a wider disc there knows).
+pub(crate) fn collect_support_with(
+    cameras: &[Camera],
+    index: &FrameIndex,
+    position: DVec3,
+    views: &mut ViewList,
+    config: &TriangulationConfig,
+    known_empty: impl Fn(usize, DVec2) -> bool,
+) {
     let mut added = false;
     let mut try_camera = |c: usize, views: &mut ViewList| {
         let Some(p) = cameras[c].project_undistorted(position) else { return };
+        if known_empty(c, p) {
+            return;
+        }
         if let Some((i, _)) = index.nearest_free(c, p, config.support_tolerance_px) {
             added |= views.push(c, i);
         }
