@@ -215,12 +215,72 @@ struct Scratch {
     lost_reason: Vec<Option<String>>,
     /// (marker, point, distance mm) alternatives of the pair being decided.
     rivals: Vec<(usize, usize, f64)>,
-    /// x of each point of the frame, and the points near one marker's prediction.
+    /// x of each point of the frame, the points by x slab (see [`Slabs`]), and the points near
+    /// one marker's prediction.
     point_xs: Vec<f64>,
+    slab_start: Vec<u32>,
+    by_slab: Vec<u32>,
     near: Vec<u32>,
     /// Per camera, the disc (predicted pixel, radius px) in which 2-D tracking found no centroid
     /// for the marker being linked; a negative radius where it found one or did not search.
     empty_discs: Vec<(DVec2, f64)>,
+}
+
+/// Points bucketed by x into slabs of equal width: slab s holds the points whose x lies in
+/// `[x0 + s w, x0 + (s + 1) w)` (the last one everything beyond), listed in
+/// `by_slab[slab_start[s]..slab_start[s + 1]]` in point order.
+#[derive(Debug, Clone, Copy)]
+struct Slabs {
+    x0: f64,
+    /// Slabs per mm.
+    per_mm: f64,
+    count: usize,
+}
+
+/// Most slabs: points spread over more than this many widest radii share wider slabs.
+const MAX_SLABS: usize = 256;
+
+impl Slabs {
+    /// Bucket `xs` into slabs at least `width` wide (a counting sort into `start` and `members`).
+    fn of(xs: &[f64], width: f64, start: &mut Vec<u32>, members: &mut Vec<u32>) -> Self {
+        let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        let spread = hi - lo;
+        let width = width.max(spread / (MAX_SLABS - 1) as f64);
+        let per_mm = if width > 0.0 && width.is_finite() { 1.0 / width } else { 0.0 };
+        let count = if spread.is_finite() && per_mm > 0.0 { ((spread * per_mm) as usize + 1).min(MAX_SLABS) } else { 1 };
+        let slabs = Self { x0: if lo.is_finite() { lo } else { 0.0 }, per_mm, count };
+        reset(start, count + 1, 0);
+        for &x in xs {
+            start[slabs.of_x(x) + 1] += 1;
+        }
+        for s in 0..count {
+            start[s + 1] += start[s];
+        }
+        reset(members, xs.len(), 0);
+        for (k, &x) in xs.iter().enumerate() {
+            let s = slabs.of_x(x);
+            members[start[s] as usize] = k as u32;
+            start[s] += 1;
+        }
+        for s in (1..=count).rev() {
+            start[s] = start[s - 1];
+        }
+        start[0] = 0;
+        slabs
+    }
+
+    /// The slab of x: non-decreasing in x (`as` saturates; NaN goes to slab 0).
+    #[inline]
+    fn of_x(&self, x: f64) -> usize {
+        (((x - self.x0) * self.per_mm) as usize).min(self.count - 1)
+    }
+
+    /// The points of the slabs `x - reach ..= x + reach` touches: every point whose x lies in
+    /// that range, and some others.
+    #[inline]
+    fn around<'m>(&self, x: f64, reach: f64, start: &[u32], members: &'m [u32]) -> &'m [u32] {
+        &members[start[self.of_x(x - reach)] as usize..start[self.of_x(x + reach) + 1] as usize]
+    }
 }
 
 /// `values = [value; len]`, reusing the allocation.
@@ -400,6 +460,8 @@ impl<'a> Tracker<'a> {
             lost_reason,
             rivals,
             point_xs,
+            slab_start,
+            by_slab,
             near,
             empty_discs,
         } = &mut scratch;
@@ -454,19 +516,24 @@ impl<'a> Tracker<'a> {
         point_xs.clear();
         point_xs.extend(points.iter().map(|p| p.position.x));
         reset(near, points.len(), 0);
+        // Every gate is at most the marker's radius, and |dx| <= d (to rounding): a point farther
+        // than that along x alone cannot pair. The points are bucketed by x into slabs at least
+        // as wide as the widest radius, so that each marker looks at the two or three slabs its
+        // radius reaches instead of at every point.
+        let widest = (0..n).filter(|&m| self.markers[m].alive).map(|m| predictions[m].1).fold(0.0, f64::max) * (1.0 + 1e-9);
+        let slabs = Slabs::of(point_xs, widest, slab_start, by_slab);
         for m in 0..n {
             if !self.markers[m].alive {
                 continue;
             }
             let (prediction, radius) = predictions[m];
-            // Every gate is at most `radius`, and |dx| <= d (to rounding): a point farther than
-            // that along x alone cannot pair. The points that can are listed without a branch
-            // (which would be mispredicted about as often as a point is near).
             let reach = radius * (1.0 + 1e-9);
+            // The points that can pair are listed without a branch (which would be mispredicted
+            // about as often as a point is near).
             let mut count = 0;
-            for (k, &x) in point_xs.iter().enumerate() {
-                near[count] = k as u32;
-                count += ((x - prediction.x).abs() <= reach) as usize;
+            for &k in slabs.around(prediction.x, reach, slab_start, by_slab) {
+                near[count] = k;
+                count += ((point_xs[k as usize] - prediction.x).abs() <= reach) as usize;
             }
             for &k in &near[..count] {
                 let (k, p) = (k as usize, &points[k as usize]);
@@ -483,9 +550,9 @@ impl<'a> Tracker<'a> {
                 }
             }
         }
-        // By distance, then marker, then point: the pairs were listed by marker then point and the
-        // sort is stable. (A distance is not negative, so it orders like its bits.)
-        sort_small_by(pairs, |a, b| a.0.to_bits() < b.0.to_bits());
+        // By distance, then marker, then point (a distance is not negative, so it orders like its
+        // bits; the slabs list a marker's points out of order, so the key is total).
+        sort_small_by(pairs, |a, b| (a.0.to_bits(), a.1, a.2) < (b.0.to_bits(), b.1, b.2));
         group_pairs(pairs, n, |&(_, m, _)| m, by_marker_start, by_marker);
         group_pairs(pairs, points.len(), |&(_, _, k)| k, by_point_start, by_point);
         reset(marker_done, n, false);
