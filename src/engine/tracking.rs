@@ -712,11 +712,12 @@ impl<'a> Tracker<'a> {
             };
             let focal = camera.intrinsics.col(0).x;
             let radius_px = radius * focal / depth + config.link_margin_px;
-            let (best, best_d2, count) = self.now.nearest_counted(c, uv, radius_px);
+            let (best, best_d2, two) = self.now.nearest_and_whether_two(c, uv, radius_px);
             // Whether the marker is seen in a camera is a coin toss for the branch predictor:
             // the common cases (no centroid or one) are decided without a branch on it.
-            *empty = (uv, if count == 0 { radius_px } else { -1.0 });
-            if count >= 2 {
+            let found = best != usize::MAX;
+            *empty = (uv, if found { -1.0 } else { radius_px });
+            if two {
                 let (second, second_d2) = self.now.nearest_except(c, uv, radius_px, best);
                 let (best_d, second_d) = (best_d2.sqrt(), second_d2.sqrt());
                 let floor_px = config.distance_floor_mm * focal / depth;
@@ -727,7 +728,7 @@ impl<'a> Tracker<'a> {
                     continue;
                 }
             }
-            views.push_if(count > 0, c, best);
+            views.push_if(found, c, best);
         }
         views
     }

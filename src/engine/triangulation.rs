@@ -234,7 +234,7 @@ const STRIPS: usize = 64;
 struct CameraStrips {
     /// Smallest x of the camera's centroids.
     x0: f64,
-    /// Strips per pixel; 0 puts everything in strip 0.
+    /// Strips per pixel (the x range spans `STRIPS - 1`); 0 puts everything in strip 0.
     per_px: f64,
     /// Strip s is `entries[start[s]..start[s + 1]]` of the frame index.
     start: [u32; STRIPS + 1],
@@ -245,9 +245,15 @@ impl CameraStrips {
     /// hold every centroid whose x lies in `lo..=hi`.
     #[inline]
     fn of(&self, x: f64) -> usize {
-        // `as` saturates (NaN gives 0) and truncates toward zero, so this is monotonic; via i64
-        // because that conversion is several instructions cheaper than to usize.
-        (((x - self.x0) * self.per_px) as i64).clamp(0, STRIPS as i64 - 1) as usize
+        // The scaled position clamped to the strips (a NaN fails the first test and becomes 0),
+        // then rounded to the nearest integer by adding 2^52, where the spacing of doubles is 1,
+        // and read off the bits: monotonic, and several instructions cheaper than `as`, which
+        // must saturate.
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
+        let t = (x - self.x0) * self.per_px;
+        let t = if t > 0.0 { t } else { 0.0 };
+        let t = if t < (STRIPS - 1) as f64 { t } else { (STRIPS - 1) as f64 };
+        ((t + TWO_52).to_bits() - TWO_52.to_bits()) as usize
     }
 }
 
@@ -291,7 +297,9 @@ impl FrameIndex {
                     hi = x;
                 }
             }
-            let per_px = STRIPS as f64 / (hi - lo);
+            // Strip s holds the scaled positions that round to s: the first and the last are
+            // half as wide as the others.
+            let per_px = (STRIPS - 1) as f64 / (hi - lo);
             let mut strips = CameraStrips {
                 x0: lo,
                 per_px: if per_px.is_finite() && per_px > 0.0 { per_px } else { 0.0 },
@@ -385,32 +393,42 @@ impl FrameIndex {
     /// squared distance the first visited is nearer.
     #[inline]
     pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
-        let (best, best_d2, count) = self.nearest_counted(camera, p, radius_px);
+        let (best, best_d2, two) = self.nearest_and_whether_two(camera, p, radius_px);
         // The second is the nearest of the others (the one an insertion into a top two would
         // keep); it exists only when two or more are inside, which is rare enough for a branch.
-        let (second, second_d2) = if count >= 2 { self.nearest_except(camera, p, radius_px, best) } else { (usize::MAX, f64::INFINITY) };
+        let (second, second_d2) = if two { self.nearest_except(camera, p, radius_px, best) } else { (usize::MAX, f64::INFINITY) };
         [(best, best_d2.sqrt()), (second, second_d2.sqrt())]
     }
 
+    // The scans below select among all the candidates the strips give and test the radius once,
+    // at the end: the nearest of all is inside exactly when one is (and the second nearest of
+    // all exactly when two are). Selections use strict comparisons, so of ones at the same
+    // squared distance the first visited wins, and a NaN never does.
+
     /// The nearest centroid of `camera` within `radius_px` of `p` as (global index, *squared*
-    /// distance), `(usize::MAX, ∞)` when there is none, and how many lie within the radius. Of
-    /// ones at the same squared distance the first visited is nearer.
+    /// distance), `(usize::MAX, ∞)` when there is none, and whether a second one is inside.
     #[inline]
-    pub fn nearest_counted(&self, camera: usize, p: DVec2, radius_px: f64) -> (usize, f64, usize) {
+    pub fn nearest_and_whether_two(&self, camera: usize, p: DVec2, radius_px: f64) -> (usize, f64, bool) {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
-        let (mut best, mut best_d2, mut count) = (usize::MAX, f64::INFINITY, 0usize);
+        let (mut best, mut best_d2, mut second_d2) = (usize::MAX, f64::INFINITY, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d2 = if d2 <= r2 { d2 } else { f64::INFINITY };
-            count += (d2 < f64::INFINITY) as usize;
+            // The second nearest is the least of the ones that lose to the nearest.
+            let loser = if d2 > best_d2 { d2 } else { best_d2 };
+            second_d2 = if loser < second_d2 { loser } else { second_d2 };
             best = select_index(d2 < best_d2, e.index as usize, best);
-            best_d2 = min_of(best_d2, d2);
+            best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
         }
-        (best, best_d2, count)
+        if best_d2 <= r2 {
+            (best, best_d2, second_d2 <= r2)
+        } else {
+            (usize::MAX, f64::INFINITY, false)
+        }
     }
 
-    /// [`Self::nearest_counted`] among the centroids other than global index `except`.
+    /// [`Self::nearest_and_whether_two`]'s nearest among the centroids other than global index
+    /// `except`.
     #[inline]
     pub fn nearest_except(&self, camera: usize, p: DVec2, radius_px: f64, except: usize) -> (usize, f64) {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
@@ -418,39 +436,45 @@ impl FrameIndex {
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d2 = if d2 <= r2 && e.index as usize != except { d2 } else { f64::INFINITY };
-            best = select_index(d2 < best_d2, e.index as usize, best);
-            best_d2 = min_of(best_d2, d2);
+            let take = (d2 < best_d2) & (e.index as usize != except);
+            best = select_index(take, e.index as usize, best);
+            best_d2 = if take { d2 } else { best_d2 };
         }
-        (best, best_d2)
+        if best_d2 <= r2 {
+            (best, best_d2)
+        } else {
+            (usize::MAX, f64::INFINITY)
+        }
     }
 
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
     #[inline]
     pub fn nearest_free(&self, camera: usize, p: DVec2, radius_px: f64) -> Option<(usize, f64)> {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
-        let (mut found, mut best) = (false, (usize::MAX, f64::INFINITY));
+        let (mut best, mut best_d2) = (usize::MAX, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d2 < best.1));
-            best = if take { (e.index as usize, d2) } else { best };
-            found |= take;
+            let take = (d2 < best_d2) & !self.claimed[e.index as usize - self.base];
+            best = select_index(take, e.index as usize, best);
+            best_d2 = if take { d2 } else { best_d2 };
         }
-        found.then(|| (best.0, best.1.sqrt()))
+        (best_d2 <= r2).then(|| (best, best_d2.sqrt()))
     }
 
     /// Distance (px) from `p` to the nearest centroid of `camera` within `cap_px`, else `cap_px`.
     #[inline]
     pub fn nearest_distance(&self, camera: usize, p: DVec2, cap_px: f64) -> f64 {
-        let (candidates, r2) = self.candidates(camera, p, cap_px);
+        let (candidates, _) = self.candidates(camera, p, cap_px);
         let mut best = f64::INFINITY;
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            best = min_of(best, if d2 <= r2 { d2 } else { f64::INFINITY });
+            best = if d2 < best { d2 } else { best };
         }
-        // The root of the least square is the least root (the square root is monotonic).
+        // The root of the least square is the least root (the square root is monotonic), and one
+        // outside the cap has a root of at least the cap (the root of the rounded square of the
+        // cap is the cap).
         min_of(cap_px, best.sqrt())
     }
 
