@@ -505,7 +505,7 @@ impl<'a> Tracker<'a> {
             point.seed = Some(m as u16);
             seeded.push(point);
         }
-        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded.drain(..), &config.triangulation);
+        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded, &config.triangulation);
         // Stage 2: everything the links did not explain.
         points.extend(reconstruct_free(cameras, &self.rig, undistorted, &mut self.now, &config.triangulation));
 

@@ -925,26 +925,29 @@ pub fn reconstruct_free(
             }
         }
     }
-    accept_best_first(cameras, undistorted, index, hypotheses, config)
+    accept_best_first(cameras, undistorted, index, &mut hypotheses, config)
 }
 
 /// Accept competing hypotheses best first (more views, then lower residual): each accepted point
 /// claims its centroids; one that lost a centroid to a better point is re-solved with the rest and
-/// competes again. Trinocular points come out before binocular ones.
+/// competes again. Trinocular points come out before binocular ones. `candidates` is left empty
+/// (its allocation is the caller's to reuse).
 pub fn accept_best_first(
     cameras: &[Camera],
     undistorted: &Centroids,
     index: &mut FrameIndex,
-    candidates: impl IntoIterator<Item = Point3>,
+    candidates: &mut Vec<Point3>,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
     // The queue holds small keys; the points stay in place. Ranks are distinct (the index breaks
     // ties), so one sort plus a heap for the few re-queued points pops exactly the sequence a
-    // single heap of everything would, at a fraction of the comparisons.
-    let mut points: Vec<Point3> = candidates.into_iter().collect();
-    let mut queue: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    sort_small_by(&mut queue, |a, b| a > b);
-    let mut queue = queue.into_iter().peekable();
+    // single heap of everything would, at a fraction of the comparisons. The sort moves
+    // (coarse key, index) pairs and looks at the full rank only when the coarse keys tie.
+    let points = candidates;
+    let ranks: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
+    let mut order: Vec<(u64, u32)> = ranks.iter().map(|r| (r.coarse, r.index as u32)).collect();
+    sort_small_by(&mut order, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
+    let mut queue = order.into_iter().map(|(_, i)| ranks[i as usize]).peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
     loop {
@@ -972,6 +975,7 @@ pub fn accept_best_first(
             }
         }
     }
+    points.clear();
     accepted
 }
 
