@@ -34,7 +34,7 @@ use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
 use crate::engine::triangulation::{
-    accept_best_first, collect_support_with, reconstruct_free, solve_robust, sort_small_by, FrameIndex, Point3, StereoRig,
+    accept_best_first, collect_support_with, reconstruct_free, solve_robust_from, sort_small_by, FrameIndex, Point3, StereoRig,
     TriangulationConfig, ViewList,
 };
 
@@ -483,7 +483,7 @@ impl<'a> Tracker<'a> {
             if views.len() < 2 {
                 continue;
             }
-            let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            let Some(first) = solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(prediction)) else { continue };
             let linked = views.len();
             // A camera whose whole link disc was empty has no support to give while the point
             // reprojects deep enough inside that disc for the support disc to fit in it (with a
@@ -497,7 +497,7 @@ impl<'a> Tracker<'a> {
             let mut point = if views.len() == linked {
                 first
             } else {
-                match solve_robust(cameras, undistorted, &mut views, &config.triangulation) {
+                match solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(first.position)) {
                     Some(point) => point,
                     None => continue,
                 }

@@ -53,6 +53,10 @@ impl Default for TriangulationConfig {
 /// Gauss-Newton iterations after the linear solution in [`solve_robust`].
 const REFINE_ITERATIONS: usize = 2;
 
+/// Gauss-Newton iterations from a given start in [`solve_robust_from`] (a prediction is a few
+/// millimetres off, farther than the linear solution, so it may take a step more).
+const WARM_ITERATIONS: usize = 3;
+
 /// [`solve_robust`] stops refining after a step shorter than this (mm). Gauss-Newton converges
 /// quadratically here: on the bundled karate take (ring of 8, default realism) the step after
 /// one of s mm was at most 0.36 s² mm (median 0.003 s²), so after a step under 50 µm the next
@@ -704,6 +708,21 @@ pub fn residual_px(camera: &Camera, x: DVec3, uv: DVec2) -> f64 {
 /// Triangulate from a view list, dropping the worst view while any residual exceeds
 /// `max_residual_px`. Returns None when fewer than two consistent views remain.
 pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut ViewList, config: &TriangulationConfig) -> Option<Point3> {
+    solve_robust_from(cameras, undistorted, views, config, None)
+}
+
+/// [`solve_robust`] refining from `start` (a prediction, or the solution of a similar view list)
+/// instead of from the linear solution, when one is given; from the linear solution if that
+/// fails. After a view is dropped the refinement continues from the point it had reached.
+pub fn solve_robust_from(
+    cameras: &[Camera],
+    undistorted: &Centroids,
+    views: &mut ViewList,
+    config: &TriangulationConfig,
+    mut start: Option<DVec3>,
+) -> Option<Point3> {
+    let max_r2 = config.max_residual_px * config.max_residual_px;
+    let min_depth2 = config.min_depth_mm * config.min_depth_mm;
     loop {
         if views.len() < 2 {
             return None;
@@ -714,8 +733,14 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
             let (c, i) = list[k];
             (c as usize, undistorted.point(i as usize))
         };
-        let solved = linear_solve(cameras, n, view).and_then(|x| refine_views(cameras, n, view, x, REFINE_ITERATIONS, SETTLED_STEP_MM));
-        let Some(x) = solved else {
+        let solved = match start {
+            Some(x) => refine_measured(cameras, n, view, x, WARM_ITERATIONS, min_depth2),
+            None => linear_solve(cameras, n, view).and_then(|x| refine_measured(cameras, n, view, x, REFINE_ITERATIONS, min_depth2)),
+        };
+        let Some((x, fit)) = solved else {
+            if start.take().is_some() {
+                continue; // from the linear solution instead
+            }
             if n == 2 {
                 return None;
             }
@@ -723,31 +748,91 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
             views.remove(n - 1);
             continue;
         };
-        let mut worst = (0usize, -1.0f64);
-        let mut sum2 = 0.0;
-        let mut too_close = false;
-        for k in 0..n {
-            let (c, uv) = view(k);
-            let r = residual_px(&cameras[c], x, uv);
-            if (x - cameras[c].centre()).length() < config.min_depth_mm {
-                too_close = true;
-            }
-            sum2 += r * r;
-            if r > worst.1 {
-                worst = (k, r);
-            }
-        }
-        if too_close {
+        if fit.too_close {
             return None;
         }
-        if worst.1 <= config.max_residual_px {
-            return Some(Point3 { position: x, views: *views, rms_px: (sum2 / n as f64).sqrt(), seed: None });
+        if fit.worst_r2 <= max_r2 {
+            return Some(Point3 { position: x, views: *views, rms_px: (fit.sum2 / n as f64).sqrt(), seed: None });
         }
         if n == 2 {
             return None;
         }
-        views.remove(worst.0);
+        views.remove(fit.worst);
+        start = Some(x);
     }
+}
+
+/// How well a point fits its views: squared reprojection residuals (px²).
+#[derive(Debug, Clone, Copy)]
+struct Fit {
+    /// The view with the largest residual, and that residual squared.
+    worst: usize,
+    worst_r2: f64,
+    /// Sum of the squared residuals.
+    sum2: f64,
+    /// Whether the point is closer than the minimum depth to one of the cameras.
+    too_close: bool,
+}
+
+/// Gauss-Newton refinement of `x` over the `n` views `view(0..n)`, at most `iterations` steps,
+/// stopping after one shorter than [`SETTLED_STEP_MM`]; with the fit of the point. Each pass
+/// measures the residuals where it starts as it builds the normal equations, so the fit returned
+/// is that of the point one settled step (under 50 µm, a few hundredths of a pixel) before the
+/// one returned, at no extra pass; when the iterations run out, one more pass measures it.
+/// None when the point goes behind a camera or the equations are singular.
+#[inline(always)]
+fn refine_measured(
+    cameras: &[Camera],
+    n: usize,
+    view: impl Fn(usize) -> (usize, DVec2),
+    mut x: DVec3,
+    iterations: usize,
+    min_depth2: f64,
+) -> Option<(DVec3, Fit)> {
+    let measure = |x: DVec3, fit: &mut Fit, k: usize, c: usize, r2: f64| {
+        fit.sum2 += r2;
+        if r2 > fit.worst_r2 {
+            fit.worst = k;
+            fit.worst_r2 = r2;
+        }
+        fit.too_close |= (x - cameras[c].centre()).length_squared() < min_depth2;
+    };
+    for _ in 0..iterations {
+        let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+        let mut jtj = Symmetric3::default();
+        let mut jtr = DVec3::ZERO;
+        for k in 0..n {
+            let (c, uv) = view(k);
+            let p = cameras[c].projection_rows();
+            let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+            if !(w > 0.0) {
+                return None;
+            }
+            // One division per view instead of eight (to a rounding of the point's position).
+            let inv_w = 1.0 / w;
+            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+            let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+            let (ru, rv) = (u - uv.x, v - uv.y);
+            jtj.add_two_outers(ju, jv);
+            jtr += ju * ru + jv * rv;
+            measure(x, &mut fit, k, c, ru * ru + rv * rv);
+        }
+        let step = jtj.solve(jtr)?;
+        if step.length_squared() < SETTLED_STEP_MM * SETTLED_STEP_MM {
+            return Some((x - step, fit));
+        }
+        x -= step;
+    }
+    let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+    for k in 0..n {
+        let (c, uv) = view(k);
+        let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
+        measure(x, &mut fit, k, c, r2);
+    }
+    Some((x, fit))
 }
 
 /// Add to `views` the nearest unclaimed centroid of every other camera that the point reprojects
@@ -968,7 +1053,7 @@ pub fn accept_best_first(
         if point.views.len() >= 2 {
             // Lost a centroid to a better point: re-solve with what is left and compete again.
             let seed = point.seed;
-            if let Some(mut resolved) = solve_robust(cameras, undistorted, &mut point.views, config) {
+            if let Some(mut resolved) = solve_robust_from(cameras, undistorted, &mut point.views, config, Some(point.position)) {
                 resolved.seed = seed;
                 points[rank.index] = resolved;
                 requeued.push(Rank::of(&resolved, rank.index));
