@@ -221,9 +221,9 @@ struct Scratch {
     slab_start: Vec<u32>,
     by_slab: Vec<u32>,
     near: Vec<u32>,
-    /// Per camera, the disc (predicted pixel, radius px) in which 2-D tracking found no centroid
-    /// for the marker being linked; a negative radius where it found one or did not search.
-    empty_discs: Vec<(DVec2, f64)>,
+    /// Per camera, the disc (predicted pixel, radius px) that 2-D tracking searched for the marker
+    /// being linked, and whether it held no centroid at all.
+    empty_discs: Vec<(DVec2, f64, bool)>,
 }
 
 /// Points bucketed by x into slabs of equal width: slab s holds the points whose x lies in
@@ -490,8 +490,8 @@ impl<'a> Tracker<'a> {
             // margin against rounding).
             let tolerance = config.triangulation.support_tolerance_px;
             let known_empty = |c: usize, p: DVec2| {
-                let (centre, radius_px) = empty_discs[c];
-                (p - centre).length() + tolerance <= radius_px * (1.0 - 1e-9) - 1e-9
+                let (centre, radius_px, empty) = empty_discs[c];
+                empty && (p - centre).length() + tolerance <= radius_px * (1.0 - 1e-9) - 1e-9
             };
             collect_support_with(cameras, &self.now, first.position, &mut views, &config.triangulation, known_empty);
             let mut point = if views.len() == linked {
@@ -700,14 +700,14 @@ impl<'a> Tracker<'a> {
 
     /// 2-D tracking: in each camera, the centroid nearest the marker's predicted image position,
     /// within the projected search radius; ties broken by the f+1 confirmation, else no link.
-    /// `empty_discs[c]` is set to the disc searched in camera c when it held no centroid at all.
-    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64, empty_discs: &mut Vec<(DVec2, f64)>) -> ViewList {
+    /// `empty_discs[c]` is set to the disc searched in camera c and whether it held no centroid.
+    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64, empty_discs: &mut Vec<(DVec2, f64, bool)>) -> ViewList {
         let mut views = ViewList::default();
         let config = &self.config;
-        empty_discs.resize(self.cameras.len(), (DVec2::ZERO, -1.0));
+        empty_discs.resize(self.cameras.len(), (DVec2::ZERO, 0.0, false));
         for ((c, camera), empty) in self.cameras.iter().enumerate().zip(empty_discs.iter_mut()) {
             let Some((uv, depth)) = camera.project_undistorted_with_depth(prediction) else {
-                empty.1 = -1.0;
+                empty.2 = false;
                 continue;
             };
             let focal = camera.intrinsics.col(0).x;
@@ -716,7 +716,7 @@ impl<'a> Tracker<'a> {
             // Whether the marker is seen in a camera is a coin toss for the branch predictor:
             // the common cases (no centroid or one) are decided without a branch on it.
             let found = best != usize::MAX;
-            *empty = (uv, if found { -1.0 } else { radius_px });
+            *empty = (uv, radius_px, !found);
             if two {
                 let (second, second_d2) = self.now.nearest_except(c, uv, radius_px, best);
                 let (best_d, second_d) = (best_d2.sqrt(), second_d2.sqrt());

@@ -292,14 +292,11 @@ impl FrameIndex {
         for c in 0..cameras.len() {
             let cell = undistorted.cell(frame, c);
             let (cell_xs, cell_ys) = (&xs[cell.clone()], &ys[cell.clone()]);
+            // (As minimum and maximum instructions; a NaN is never taken.)
             let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
             for &x in cell_xs {
-                if x < lo {
-                    lo = x;
-                }
-                if x > hi {
-                    hi = x;
-                }
+                lo = if x < lo { x } else { lo };
+                hi = if x > hi { x } else { hi };
             }
             // Strip s holds the scaled positions that round to s: the first and the last are
             // half as wide as the others.
@@ -310,21 +307,22 @@ impl FrameIndex {
                 start: [0; STRIPS + 1],
             };
             // Counting sort of the cell by strip.
-            self.strip_of.clear();
-            self.strip_of.extend(cell_xs.iter().map(|&x| strips.of(x) as u8));
+            reset_u8(&mut self.strip_of, cell_xs.len());
             let mut counts = [0u32; STRIPS + 1];
-            for &s in &self.strip_of {
-                counts[s as usize + 1] += 1;
+            for (strip, &x) in self.strip_of.iter_mut().zip(cell_xs) {
+                *strip = strips.of(x) as u8;
+                counts[*strip as usize + 1] += 1;
             }
             let mut sum = (cell.start - self.base) as u32;
-            for s in 0..=STRIPS {
-                sum += counts[s];
-                strips.start[s] = sum;
-                counts[s] = sum;
+            for (start, count) in strips.start.iter_mut().zip(counts.iter_mut()) {
+                sum += *count;
+                *start = sum;
+                *count = sum;
             }
-            for (k, &s) in self.strip_of.iter().enumerate() {
-                let at = &mut counts[s as usize];
-                self.entries[*at as usize] = IndexedCentroid { x: cell_xs[k], y: cell_ys[k], index: (cell.start + k) as u32 };
+            let entries = &mut self.entries[..];
+            for (k, ((&strip, &x), &y)) in self.strip_of.iter().zip(cell_xs).zip(cell_ys).enumerate() {
+                let at = &mut counts[strip as usize];
+                entries[*at as usize] = IndexedCentroid { x, y, index: (cell.start + k) as u32 };
                 *at += 1;
             }
             self.cameras.push(strips);
@@ -424,11 +422,9 @@ impl FrameIndex {
             best = select_index(d2 < best_d2, e.index as usize, best);
             best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
         }
-        if best_d2 <= r2 {
-            (best, best_d2, second_d2 <= r2)
-        } else {
-            (usize::MAX, f64::INFINITY, false)
-        }
+        // Without a branch: whether a marker is seen in a camera is a coin toss.
+        let inside = best_d2 <= r2;
+        (select_index(inside, best, usize::MAX), if inside { best_d2 } else { f64::INFINITY }, second_d2 <= r2)
     }
 
     /// [`Self::nearest_and_whether_two`]'s nearest among the centroids other than global index
@@ -486,6 +482,12 @@ impl FrameIndex {
     pub fn camera_centroids(&self, camera: usize) -> impl ExactSizeIterator<Item = usize> + '_ {
         self.camera_entries(camera).iter().map(|e| e.index as usize)
     }
+}
+
+/// `values = [0; len]`, reusing the allocation.
+fn reset_u8(values: &mut Vec<u8>, len: usize) {
+    values.clear();
+    values.resize(len, 0);
 }
 
 /// `if take { a } else { b }` by masking, so that the compiler keeps it a data dependency (it
@@ -1013,6 +1015,31 @@ pub fn reconstruct_free(
     accept_best_first(cameras, undistorted, index, &mut hypotheses, config)
 }
 
+/// `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
+/// top bits), then an insertion sort of each group (a handful of points each, where sorting all
+/// at once would shift each point past most of the others).
+fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
+    let mut start = [0u32; MAX_VIEWS + 2];
+    for r in ranks {
+        start[MAX_VIEWS - r.views.min(MAX_VIEWS) + 1] += 1;
+    }
+    for g in 0..=MAX_VIEWS {
+        start[g + 1] += start[g];
+    }
+    let mut order = vec![(0u64, 0u32); ranks.len()];
+    let mut at = start;
+    for r in ranks {
+        let g = MAX_VIEWS - r.views.min(MAX_VIEWS);
+        order[at[g] as usize] = (r.coarse, r.index as u32);
+        at[g] += 1;
+    }
+    for g in 0..=MAX_VIEWS {
+        let group = &mut order[start[g] as usize..start[g + 1] as usize];
+        sort_small_by(group, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
+    }
+    order
+}
+
 /// Accept competing hypotheses best first (more views, then lower residual): each accepted point
 /// claims its centroids; one that lost a centroid to a better point is re-solved with the rest and
 /// competes again. Trinocular points come out before binocular ones. `candidates` is left empty
@@ -1030,8 +1057,7 @@ pub fn accept_best_first(
     // (coarse key, index) pairs and looks at the full rank only when the coarse keys tie.
     let points = candidates;
     let ranks: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    let mut order: Vec<(u64, u32)> = ranks.iter().map(|r| (r.coarse, r.index as u32)).collect();
-    sort_small_by(&mut order, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
+    let order = best_first_order(&ranks);
     let mut queue = order.into_iter().map(|(_, i)| ranks[i as usize]).peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
