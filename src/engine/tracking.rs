@@ -34,7 +34,7 @@ use crate::engine::centroids::Centroids;
 use crate::engine::labels::Label;
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
 use crate::engine::triangulation::{
-    accept_best_first, collect_support, reconstruct_free, solve_robust, sort_small_by, FrameIndex, Point3, StereoRig,
+    accept_best_first, collect_support_with, reconstruct_free, solve_robust_from, sort_small_by, FrameIndex, Point3, StereoRig,
     TriangulationConfig, ViewList,
 };
 
@@ -215,9 +215,72 @@ struct Scratch {
     lost_reason: Vec<Option<String>>,
     /// (marker, point, distance mm) alternatives of the pair being decided.
     rivals: Vec<(usize, usize, f64)>,
-    /// x of each point of the frame, and the points near one marker's prediction.
+    /// x of each point of the frame, the points by x slab (see [`Slabs`]), and the points near
+    /// one marker's prediction.
     point_xs: Vec<f64>,
+    slab_start: Vec<u32>,
+    by_slab: Vec<u32>,
     near: Vec<u32>,
+    /// Per camera, the disc (predicted pixel, radius px) that 2-D tracking searched for the marker
+    /// being linked, and whether it held no centroid at all.
+    empty_discs: Vec<(DVec2, f64, bool)>,
+}
+
+/// Points bucketed by x into slabs of equal width: slab s holds the points whose x lies in
+/// `[x0 + s w, x0 + (s + 1) w)` (the last one everything beyond), listed in
+/// `by_slab[slab_start[s]..slab_start[s + 1]]` in point order.
+#[derive(Debug, Clone, Copy)]
+struct Slabs {
+    x0: f64,
+    /// Slabs per mm.
+    per_mm: f64,
+    count: usize,
+}
+
+/// Most slabs: points spread over more than this many widest radii share wider slabs.
+const MAX_SLABS: usize = 256;
+
+impl Slabs {
+    /// Bucket `xs` into slabs at least `width` wide (a counting sort into `start` and `members`).
+    fn of(xs: &[f64], width: f64, start: &mut Vec<u32>, members: &mut Vec<u32>) -> Self {
+        let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        let spread = hi - lo;
+        let width = width.max(spread / (MAX_SLABS - 1) as f64);
+        let per_mm = if width > 0.0 && width.is_finite() { 1.0 / width } else { 0.0 };
+        let count = if spread.is_finite() && per_mm > 0.0 { ((spread * per_mm) as usize + 1).min(MAX_SLABS) } else { 1 };
+        let slabs = Self { x0: if lo.is_finite() { lo } else { 0.0 }, per_mm, count };
+        reset(start, count + 1, 0);
+        for &x in xs {
+            start[slabs.of_x(x) + 1] += 1;
+        }
+        for s in 0..count {
+            start[s + 1] += start[s];
+        }
+        reset(members, xs.len(), 0);
+        for (k, &x) in xs.iter().enumerate() {
+            let s = slabs.of_x(x);
+            members[start[s] as usize] = k as u32;
+            start[s] += 1;
+        }
+        for s in (1..=count).rev() {
+            start[s] = start[s - 1];
+        }
+        start[0] = 0;
+        slabs
+    }
+
+    /// The slab of x: non-decreasing in x (`as` saturates; NaN goes to slab 0).
+    #[inline]
+    fn of_x(&self, x: f64) -> usize {
+        (((x - self.x0) * self.per_mm) as usize).min(self.count - 1)
+    }
+
+    /// The points of the slabs `x - reach ..= x + reach` touches: every point whose x lies in
+    /// that range, and some others.
+    #[inline]
+    fn around<'m>(&self, x: f64, reach: f64, start: &[u32], members: &'m [u32]) -> &'m [u32] {
+        &members[start[self.of_x(x - reach)] as usize..start[self.of_x(x + reach) + 1] as usize]
+    }
 }
 
 /// `values = [value; len]`, reusing the allocation.
@@ -397,7 +460,10 @@ impl<'a> Tracker<'a> {
             lost_reason,
             rivals,
             point_xs,
+            slab_start,
+            by_slab,
             near,
+            empty_discs,
         } = &mut scratch;
         let n = self.markers.len();
         predictions.clear();
@@ -412,18 +478,26 @@ impl<'a> Tracker<'a> {
                 continue;
             }
             let (prediction, radius) = predictions[m];
-            let mut views = self.link_views(&self.markers[m], prediction, radius);
+            let mut views = self.link_views(&self.markers[m], prediction, radius, empty_discs);
             links[m] = views.len();
             if views.len() < 2 {
                 continue;
             }
-            let Some(first) = solve_robust(cameras, undistorted, &mut views, &config.triangulation) else { continue };
+            let Some(first) = solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(prediction)) else { continue };
             let linked = views.len();
-            collect_support(cameras, &self.now, first.position, &mut views, &config.triangulation);
+            // A camera whose whole link disc was empty has no support to give while the point
+            // reprojects deep enough inside that disc for the support disc to fit in it (with a
+            // margin against rounding).
+            let tolerance = config.triangulation.support_tolerance_px;
+            let known_empty = |c: usize, p: DVec2| {
+                let (centre, radius_px, empty) = empty_discs[c];
+                empty && (p - centre).length() + tolerance <= radius_px * (1.0 - 1e-9) - 1e-9
+            };
+            collect_support_with(cameras, &self.now, first.position, &mut views, &config.triangulation, known_empty);
             let mut point = if views.len() == linked {
                 first
             } else {
-                match solve_robust(cameras, undistorted, &mut views, &config.triangulation) {
+                match solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(first.position)) {
                     Some(point) => point,
                     None => continue,
                 }
@@ -431,7 +505,7 @@ impl<'a> Tracker<'a> {
             point.seed = Some(m as u16);
             seeded.push(point);
         }
-        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded.drain(..), &config.triangulation);
+        let mut points = accept_best_first(cameras, undistorted, &mut self.now, seeded, &config.triangulation);
         // Stage 2: everything the links did not explain.
         points.extend(reconstruct_free(cameras, &self.rig, undistorted, &mut self.now, &config.triangulation));
 
@@ -442,19 +516,24 @@ impl<'a> Tracker<'a> {
         point_xs.clear();
         point_xs.extend(points.iter().map(|p| p.position.x));
         reset(near, points.len(), 0);
+        // Every gate is at most the marker's radius, and |dx| <= d (to rounding): a point farther
+        // than that along x alone cannot pair. The points are bucketed by x into slabs at least
+        // as wide as the widest radius, so that each marker looks at the two or three slabs its
+        // radius reaches instead of at every point.
+        let widest = (0..n).filter(|&m| self.markers[m].alive).map(|m| predictions[m].1).fold(0.0, f64::max) * (1.0 + 1e-9);
+        let slabs = Slabs::of(point_xs, widest, slab_start, by_slab);
         for m in 0..n {
             if !self.markers[m].alive {
                 continue;
             }
             let (prediction, radius) = predictions[m];
-            // Every gate is at most `radius`, and |dx| <= d (to rounding): a point farther than
-            // that along x alone cannot pair. The points that can are listed without a branch
-            // (which would be mispredicted about as often as a point is near).
             let reach = radius * (1.0 + 1e-9);
+            // The points that can pair are listed without a branch (which would be mispredicted
+            // about as often as a point is near).
             let mut count = 0;
-            for (k, &x) in point_xs.iter().enumerate() {
-                near[count] = k as u32;
-                count += ((x - prediction.x).abs() <= reach) as usize;
+            for &k in slabs.around(prediction.x, reach, slab_start, by_slab) {
+                near[count] = k;
+                count += ((point_xs[k as usize] - prediction.x).abs() <= reach) as usize;
             }
             for &k in &near[..count] {
                 let (k, p) = (k as usize, &points[k as usize]);
@@ -471,9 +550,9 @@ impl<'a> Tracker<'a> {
                 }
             }
         }
-        // By distance, then marker, then point: the pairs were listed by marker then point and the
-        // sort is stable. (A distance is not negative, so it orders like its bits.)
-        sort_small_by(pairs, |a, b| a.0.to_bits() < b.0.to_bits());
+        // By distance, then marker, then point (a distance is not negative, so it orders like its
+        // bits; the slabs list a marker's points out of order, so the key is total).
+        sort_small_by(pairs, |a, b| (a.0.to_bits(), a.1, a.2) < (b.0.to_bits(), b.1, b.2));
         group_pairs(pairs, n, |&(_, m, _)| m, by_marker_start, by_marker);
         group_pairs(pairs, points.len(), |&(_, _, k)| k, by_point_start, by_point);
         reset(marker_done, n, false);
@@ -621,43 +700,58 @@ impl<'a> Tracker<'a> {
 
     /// 2-D tracking: in each camera, the centroid nearest the marker's predicted image position,
     /// within the projected search radius; ties broken by the f+1 confirmation, else no link.
-    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64) -> ViewList {
+    /// `empty_discs[c]` is set to the disc searched in camera c and whether it held no centroid.
+    fn link_views(&self, marker: &MarkerState, prediction: DVec3, radius: f64, empty_discs: &mut Vec<(DVec2, f64, bool)>) -> ViewList {
         let mut views = ViewList::default();
         let config = &self.config;
-        let previous = marker.history[0];
-        for (c, camera) in self.cameras.iter().enumerate() {
-            let Some(uv) = camera.project_undistorted(prediction) else { continue };
-            let depth = camera.camera_from_world(prediction).z;
+        empty_discs.resize(self.cameras.len(), (DVec2::ZERO, 0.0, false));
+        for ((c, camera), empty) in self.cameras.iter().enumerate().zip(empty_discs.iter_mut()) {
+            let Some((uv, depth)) = camera.project_undistorted_with_depth(prediction) else {
+                empty.2 = false;
+                continue;
+            };
             let focal = camera.intrinsics.col(0).x;
             let radius_px = radius * focal / depth + config.link_margin_px;
-            let [best, second] = self.now.nearest_two(c, uv, radius_px);
-            if best.0 == usize::MAX {
-                continue;
+            let (best, best_d2, two) = self.now.nearest_and_whether_two(c, uv, radius_px);
+            // Whether the marker is seen in a camera is a coin toss for the branch predictor:
+            // the common cases (no centroid or one) are decided without a branch on it.
+            let found = best != usize::MAX;
+            *empty = (uv, radius_px, !found);
+            if two {
+                let (second, second_d2) = self.now.nearest_except(c, uv, radius_px, best);
+                let (best_d, second_d) = (best_d2.sqrt(), second_d2.sqrt());
+                let floor_px = config.distance_floor_mm * focal / depth;
+                if best_d + floor_px > config.ambiguity_ratio * (second_d + floor_px) {
+                    if let Some(i) = self.confirm_link(marker, c, uv, radius_px, floor_px, [(best, best_d), (second, second_d)]) {
+                        views.push(c, i);
+                    }
+                    continue;
+                }
             }
-            let floor_px = config.distance_floor_mm * focal / depth;
-            let mut choice = Some(best.0);
-            if second.0 != usize::MAX && best.1 + floor_px > config.ambiguity_ratio * (second.1 + floor_px) {
-                // Predict-and-confirm in 2-D: continue each candidate's image motion into f+1.
-                let previous_uv = camera.project_undistorted(previous).unwrap_or(uv);
-                let cost = |i: usize, d: f64| {
-                    let here = self.undistorted.point(i);
-                    let ahead = here + (here - previous_uv);
-                    d + self.nearest_next_px(c, ahead, radius_px)
-                };
-                let (a, b) = (cost(best.0, best.1), cost(second.0, second.1));
-                choice = if a + floor_px <= config.ambiguity_ratio * (b + floor_px) {
-                    Some(best.0)
-                } else if b + floor_px <= config.ambiguity_ratio * (a + floor_px) {
-                    Some(second.0)
-                } else {
-                    None
-                };
-            }
-            if let Some(i) = choice {
-                views.push(c, i);
-            }
+            views.push_if(found, c, best);
         }
         views
+    }
+
+    /// Predict-and-confirm in 2-D for two alike candidates of camera `c`: each one's image motion
+    /// is continued into f+1; the one the f+1 centroids clearly confirm, else none.
+    #[cold]
+    fn confirm_link(&self, marker: &MarkerState, c: usize, uv: DVec2, radius_px: f64, floor_px: f64, candidates: [(usize, f64); 2]) -> Option<usize> {
+        let config = &self.config;
+        let previous_uv = self.cameras[c].project_undistorted(marker.history[0]).unwrap_or(uv);
+        let cost = |(i, d): (usize, f64)| {
+            let here = self.undistorted.point(i);
+            let ahead = here + (here - previous_uv);
+            d + self.nearest_next_px(c, ahead, radius_px)
+        };
+        let (a, b) = (cost(candidates[0]), cost(candidates[1]));
+        if a + floor_px <= config.ambiguity_ratio * (b + floor_px) {
+            Some(candidates[0].0)
+        } else if b + floor_px <= config.ambiguity_ratio * (a + floor_px) {
+            Some(candidates[1].0)
+        } else {
+            None
+        }
     }
 
     /// Distance (px) from `p` to the nearest centroid of camera `c` in frame f+1, capped at `cap`.

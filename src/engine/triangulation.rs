@@ -53,6 +53,10 @@ impl Default for TriangulationConfig {
 /// Gauss-Newton iterations after the linear solution in [`solve_robust`].
 const REFINE_ITERATIONS: usize = 2;
 
+/// Gauss-Newton iterations from a given start in [`solve_robust_from`] (a prediction is a few
+/// millimetres off, farther than the linear solution, so it may take a step more).
+const WARM_ITERATIONS: usize = 3;
+
 /// [`solve_robust`] stops refining after a step shorter than this (mm). Gauss-Newton converges
 /// quadratically here: on the bundled karate take (ring of 8, default realism) the step after
 /// one of s mm was at most 0.36 s² mm (median 0.003 s²), so after a step under 50 µm the next
@@ -95,6 +99,18 @@ impl ViewList {
         } else {
             false
         }
+    }
+    /// Add a view when `keep`, without a branch on `keep` (for choices the predictor cannot
+    /// learn, such as whether a marker is visible in a camera); false when not kept or full.
+    #[inline]
+    pub fn push_if(&mut self, keep: bool, camera: usize, centroid: usize) -> bool {
+        let n = self.len as usize;
+        if n >= MAX_VIEWS {
+            return false;
+        }
+        self.views[n] = (camera as u16, centroid as u32);
+        self.len += keep as u8;
+        keep
     }
     pub fn remove(&mut self, i: usize) {
         let n = self.len as usize;
@@ -222,7 +238,7 @@ const STRIPS: usize = 64;
 struct CameraStrips {
     /// Smallest x of the camera's centroids.
     x0: f64,
-    /// Strips per pixel; 0 puts everything in strip 0.
+    /// Strips per pixel (the x range spans `STRIPS - 1`); 0 puts everything in strip 0.
     per_px: f64,
     /// Strip s is `entries[start[s]..start[s + 1]]` of the frame index.
     start: [u32; STRIPS + 1],
@@ -233,9 +249,15 @@ impl CameraStrips {
     /// hold every centroid whose x lies in `lo..=hi`.
     #[inline]
     fn of(&self, x: f64) -> usize {
-        // `as` saturates (NaN gives 0) and truncates toward zero, so this is monotonic; via i64
-        // because that conversion is several instructions cheaper than to usize.
-        (((x - self.x0) * self.per_px) as i64).clamp(0, STRIPS as i64 - 1) as usize
+        // The scaled position clamped to the strips (a NaN fails the first test and becomes 0),
+        // then rounded to the nearest integer by adding 2^52, where the spacing of doubles is 1,
+        // and read off the bits: monotonic, and several instructions cheaper than `as`, which
+        // must saturate.
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
+        let t = (x - self.x0) * self.per_px;
+        let t = if t > 0.0 { t } else { 0.0 };
+        let t = if t < (STRIPS - 1) as f64 { t } else { (STRIPS - 1) as f64 };
+        ((t + TWO_52).to_bits() - TWO_52.to_bits()) as usize
     }
 }
 
@@ -270,37 +292,37 @@ impl FrameIndex {
         for c in 0..cameras.len() {
             let cell = undistorted.cell(frame, c);
             let (cell_xs, cell_ys) = (&xs[cell.clone()], &ys[cell.clone()]);
+            // (As minimum and maximum instructions; a NaN is never taken.)
             let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
             for &x in cell_xs {
-                if x < lo {
-                    lo = x;
-                }
-                if x > hi {
-                    hi = x;
-                }
+                lo = if x < lo { x } else { lo };
+                hi = if x > hi { x } else { hi };
             }
-            let per_px = STRIPS as f64 / (hi - lo);
+            // Strip s holds the scaled positions that round to s: the first and the last are
+            // half as wide as the others.
+            let per_px = (STRIPS - 1) as f64 / (hi - lo);
             let mut strips = CameraStrips {
                 x0: lo,
                 per_px: if per_px.is_finite() && per_px > 0.0 { per_px } else { 0.0 },
                 start: [0; STRIPS + 1],
             };
             // Counting sort of the cell by strip.
-            self.strip_of.clear();
-            self.strip_of.extend(cell_xs.iter().map(|&x| strips.of(x) as u8));
+            reset_u8(&mut self.strip_of, cell_xs.len());
             let mut counts = [0u32; STRIPS + 1];
-            for &s in &self.strip_of {
-                counts[s as usize + 1] += 1;
+            for (strip, &x) in self.strip_of.iter_mut().zip(cell_xs) {
+                *strip = strips.of(x) as u8;
+                counts[*strip as usize + 1] += 1;
             }
             let mut sum = (cell.start - self.base) as u32;
-            for s in 0..=STRIPS {
-                sum += counts[s];
-                strips.start[s] = sum;
-                counts[s] = sum;
+            for (start, count) in strips.start.iter_mut().zip(counts.iter_mut()) {
+                sum += *count;
+                *start = sum;
+                *count = sum;
             }
-            for (k, &s) in self.strip_of.iter().enumerate() {
-                let at = &mut counts[s as usize];
-                self.entries[*at as usize] = IndexedCentroid { x: cell_xs[k], y: cell_ys[k], index: (cell.start + k) as u32 };
+            let entries = &mut self.entries[..];
+            for (k, ((&strip, &x), &y)) in self.strip_of.iter().zip(cell_xs).zip(cell_ys).enumerate() {
+                let at = &mut counts[strip as usize];
+                entries[*at as usize] = IndexedCentroid { x, y, index: (cell.start + k) as u32 };
                 *at += 1;
             }
             self.cameras.push(strips);
@@ -373,52 +395,86 @@ impl FrameIndex {
     /// squared distance the first visited is nearer.
     #[inline]
     pub fn nearest_two(&self, camera: usize, p: DVec2, radius_px: f64) -> [(usize, f64); 2] {
+        let (best, best_d2, two) = self.nearest_and_whether_two(camera, p, radius_px);
+        // The second is the nearest of the others (the one an insertion into a top two would
+        // keep); it exists only when two or more are inside, which is rare enough for a branch.
+        let (second, second_d2) = if two { self.nearest_except(camera, p, radius_px, best) } else { (usize::MAX, f64::INFINITY) };
+        [(best, best_d2.sqrt()), (second, second_d2.sqrt())]
+    }
+
+    // The scans below select among all the candidates the strips give and test the radius once,
+    // at the end: the nearest of all is inside exactly when one is (and the second nearest of
+    // all exactly when two are). Selections use strict comparisons, so of ones at the same
+    // squared distance the first visited wins, and a NaN never does.
+
+    /// The nearest centroid of `camera` within `radius_px` of `p` as (global index, *squared*
+    /// distance), `(usize::MAX, ∞)` when there is none, and whether a second one is inside.
+    #[inline]
+    pub fn nearest_and_whether_two(&self, camera: usize, p: DVec2, radius_px: f64) -> (usize, f64, bool) {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
-        // By squared distance; only the two winners take a square root.
-        let mut best = (usize::MAX, f64::INFINITY);
-        let mut second = (usize::MAX, f64::INFINITY);
+        let (mut best, mut best_d2, mut second_d2) = (usize::MAX, f64::INFINITY, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let d2 = if d2 <= r2 { d2 } else { f64::INFINITY };
-            let i = e.index as usize;
-            // The two smallest so far, as min/max (the same values the if-chain
-            // `if d < best { second = best; best = d } else if d < second { second = d }` keeps;
-            // no NaN can occur).
-            second.0 = if d2 < best.1 { best.0 } else if d2 < second.1 { i } else { second.0 };
-            best.0 = if d2 < best.1 { i } else { best.0 };
-            second.1 = min_of(second.1, max_of(best.1, d2));
-            best.1 = min_of(best.1, d2);
+            // The second nearest is the least of the ones that lose to the nearest.
+            let loser = if d2 > best_d2 { d2 } else { best_d2 };
+            second_d2 = if loser < second_d2 { loser } else { second_d2 };
+            best = select_index(d2 < best_d2, e.index as usize, best);
+            best_d2 = if d2 < best_d2 { d2 } else { best_d2 };
         }
-        [(best.0, best.1.sqrt()), (second.0, second.1.sqrt())]
+        // Without a branch: whether a marker is seen in a camera is a coin toss.
+        let inside = best_d2 <= r2;
+        (select_index(inside, best, usize::MAX), if inside { best_d2 } else { f64::INFINITY }, second_d2 <= r2)
+    }
+
+    /// [`Self::nearest_and_whether_two`]'s nearest among the centroids other than global index
+    /// `except`.
+    #[inline]
+    pub fn nearest_except(&self, camera: usize, p: DVec2, radius_px: f64, except: usize) -> (usize, f64) {
+        let (candidates, r2) = self.candidates(camera, p, radius_px);
+        let (mut best, mut best_d2) = (usize::MAX, f64::INFINITY);
+        for e in candidates {
+            let (dx, dy) = (e.x - p.x, e.y - p.y);
+            let d2 = dx * dx + dy * dy;
+            let take = (d2 < best_d2) & (e.index as usize != except);
+            best = select_index(take, e.index as usize, best);
+            best_d2 = if take { d2 } else { best_d2 };
+        }
+        if best_d2 <= r2 {
+            (best, best_d2)
+        } else {
+            (usize::MAX, f64::INFINITY)
+        }
     }
 
     /// The nearest unclaimed centroid of `camera` within `radius_px` of `p`, and its distance.
     #[inline]
     pub fn nearest_free(&self, camera: usize, p: DVec2, radius_px: f64) -> Option<(usize, f64)> {
         let (candidates, r2) = self.candidates(camera, p, radius_px);
-        let (mut found, mut best) = (false, (usize::MAX, f64::INFINITY));
+        let (mut best, mut best_d2) = (usize::MAX, f64::INFINITY);
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            let take = (d2 <= r2) & !self.claimed[e.index as usize - self.base] & (!found | (d2 < best.1));
-            best = if take { (e.index as usize, d2) } else { best };
-            found |= take;
+            let take = (d2 < best_d2) & !self.claimed[e.index as usize - self.base];
+            best = select_index(take, e.index as usize, best);
+            best_d2 = if take { d2 } else { best_d2 };
         }
-        found.then(|| (best.0, best.1.sqrt()))
+        (best_d2 <= r2).then(|| (best, best_d2.sqrt()))
     }
 
     /// Distance (px) from `p` to the nearest centroid of `camera` within `cap_px`, else `cap_px`.
     #[inline]
     pub fn nearest_distance(&self, camera: usize, p: DVec2, cap_px: f64) -> f64 {
-        let (candidates, r2) = self.candidates(camera, p, cap_px);
+        let (candidates, _) = self.candidates(camera, p, cap_px);
         let mut best = f64::INFINITY;
         for e in candidates {
             let (dx, dy) = (e.x - p.x, e.y - p.y);
             let d2 = dx * dx + dy * dy;
-            best = min_of(best, if d2 <= r2 { d2 } else { f64::INFINITY });
+            best = if d2 < best { d2 } else { best };
         }
-        // The root of the least square is the least root (the square root is monotonic).
+        // The root of the least square is the least root (the square root is monotonic), and one
+        // outside the cap has a root of at least the cap (the root of the rounded square of the
+        // cap is the cap).
         min_of(cap_px, best.sqrt())
     }
 
@@ -428,20 +484,24 @@ impl FrameIndex {
     }
 }
 
+/// `values = [0; len]`, reusing the allocation.
+fn reset_u8(values: &mut Vec<u8>, len: usize) {
+    values.clear();
+    values.resize(len, 0);
+}
+
+/// `if take { a } else { b }` by masking, so that the compiler keeps it a data dependency (it
+/// turns a select in a short loop into a branch otherwise, mispredicted as often as `take` is a
+/// coin toss).
+#[inline(always)]
+fn select_index(take: bool, a: usize, b: usize) -> usize {
+    b ^ ((a ^ b) & (take as usize).wrapping_neg())
+}
+
 /// The smaller of two numbers that are not NaN, as one `minsd` (`f64::min` adds NaN handling).
 #[inline]
 fn min_of(a: f64, b: f64) -> f64 {
     if a < b {
-        a
-    } else {
-        b
-    }
-}
-
-/// The larger of two numbers that are not NaN.
-#[inline]
-fn max_of(a: f64, b: f64) -> f64 {
-    if a > b {
         a
     } else {
         b
@@ -493,25 +553,35 @@ impl EpipolarLine {
 /// least squares on `u P3 - P1 = 0`, `v P3 - P2 = 0`, each view's rows scaled by the inverse of the
 /// previous estimate's depth when one is given so that distant cameras are not over-weighted.
 pub fn triangulate_linear(cameras: &[Camera], observations: &[(usize, DVec2)]) -> Option<DVec3> {
+    linear_solve(cameras, observations.len(), |k| observations[k])
+}
+
+/// [`triangulate_linear`] of the `n` observations `view(0..n)`, each (camera, undistorted pixel):
+/// the solvers read their views through this, so that no list of observations is copied.
+#[inline(always)]
+fn linear_solve(cameras: &[Camera], n: usize, view: impl Fn(usize) -> (usize, DVec2)) -> Option<DVec3> {
     let mut ata = Symmetric3::default();
     let mut atb = DVec3::ZERO;
-    for &(c, uv) in observations {
-        let p = cameras[c].projection_rows();
-        let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-        for (row, coord) in [(p[0], uv.x), (p[1], uv.y)] {
-            let a = coord * p3 - DVec3::new(row[0], row[1], row[2]);
-            let b = row[3] - coord * p[2][3];
-            // Normalise the row so each equation counts as one pixel-scale constraint.
-            let norm = a.length_squared();
-            if norm == 0.0 {
-                continue;
-            }
+    // One equation: `a x = b` with a = coord P3 - row, b = row[3] - coord P3[3].
+    let mut add_row = |row: &[f64; 4], p3: DVec3, p34: f64, coord: f64| {
+        let a = coord * p3 - DVec3::new(row[0], row[1], row[2]);
+        let b = row[3] - coord * p34;
+        // Normalise the row so each equation counts as one pixel-scale constraint.
+        let norm = a.length_squared();
+        if norm != 0.0 {
             let w = 1.0 / norm;
             ata.add_outer_scaled(a, w);
             atb += a * (b * w);
         }
+    };
+    for k in 0..n {
+        let (c, uv) = view(k);
+        let p = cameras[c].projection_rows();
+        let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+        add_row(&p[0], p3, p[2][3], uv.x);
+        add_row(&p[1], p3, p[2][3], uv.y);
     }
-    solve3(ata.to_mat3(), atb)
+    ata.solve(atb)
 }
 
 /// The six distinct entries of a symmetric 3x3 sum of outer products. Entry (i, j) accumulates
@@ -550,25 +620,32 @@ impl Symmetric3 {
         self.zz += a.z * a.z + b.z * b.z;
     }
 
+    /// `x` with `self x = b`, None when the matrix is (nearly) singular or the solution not finite.
+    /// The same arithmetic as glam's `determinant` and `inverse() * b` on the full matrix: its
+    /// cofactors are symmetric too (each pair is the same two products), so six are computed
+    /// instead of nine.
     #[inline]
-    fn to_mat3(self) -> DMat3 {
-        DMat3::from_cols(
-            DVec3::new(self.xx, self.xy, self.xz),
-            DVec3::new(self.xy, self.yy, self.yz),
-            DVec3::new(self.xz, self.yz, self.zz),
-        )
+    fn solve(self, b: DVec3) -> Option<DVec3> {
+        let Self { xx, xy, xz, yy, yz, zz } = self;
+        // glam: tmp0 = col1 x col2, tmp1 = col2 x col0, tmp2 = col0 x col1 (columns (xx, xy, xz),
+        // (xy, yy, yz), (xz, yz, zz)); tmp1.x = tmp0.y, tmp2.x = tmp0.z, tmp2.y = tmp1.z.
+        let c00 = yy * zz - yz * yz;
+        let c01 = yz * xz - zz * xy;
+        let c02 = xy * yz - xz * yy;
+        let c11 = zz * xx - xz * xz;
+        let c12 = xz * xy - xx * yz;
+        let c22 = xx * yy - xy * xy;
+        let det = xx * c00 + xy * c01 + xz * c02;
+        let length = |a: f64, b: f64, c: f64| (a * a + b * b + c * c).sqrt();
+        let scale = length(xx, xy, xz) * length(xy, yy, yz) * length(xz, yz, zz);
+        if !(det.abs() > 1e-14 * scale) || !det.is_finite() {
+            return None;
+        }
+        let inv_det = 1.0 / det;
+        let row = |c0: f64, c1: f64, c2: f64| (c0 * inv_det) * b.x + (c1 * inv_det) * b.y + (c2 * inv_det) * b.z;
+        let x = DVec3::new(row(c00, c01, c02), row(c01, c11, c12), row(c02, c12, c22));
+        x.is_finite().then_some(x)
     }
-}
-
-#[inline]
-fn solve3(a: DMat3, b: DVec3) -> Option<DVec3> {
-    let det = a.determinant();
-    let scale = a.col(0).length() * a.col(1).length() * a.col(2).length();
-    if !(det.abs() > 1e-14 * scale) || !det.is_finite() {
-        return None;
-    }
-    let x = a.inverse() * b;
-    x.is_finite().then_some(x)
 }
 
 /// Gauss-Newton refinement of `x` minimising the squared reprojection error (px) over the views;
@@ -579,11 +656,25 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, ite
 }
 
 /// [`refine`], stopping after a step shorter than `settled_mm`.
-fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
+fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
+    refine_views(cameras, observations.len(), |k| observations[k], x, iterations, settled_mm)
+}
+
+/// [`refine_until`] of the `n` observations `view(0..n)` (see [`linear_solve`]).
+#[inline(always)]
+fn refine_views(
+    cameras: &[Camera],
+    n: usize,
+    view: impl Fn(usize) -> (usize, DVec2),
+    mut x: DVec3,
+    iterations: usize,
+    settled_mm: f64,
+) -> Option<DVec3> {
     for _ in 0..iterations {
         let mut jtj = Symmetric3::default();
         let mut jtr = DVec3::ZERO;
-        for &(c, uv) in observations {
+        for k in 0..n {
+            let (c, uv) = view(k);
             let p = cameras[c].projection_rows();
             let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
             if !(w > 0.0) {
@@ -600,7 +691,7 @@ fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], mut x: DVec
             jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
         }
-        let step = solve3(jtj.to_mat3(), jtr)?;
+        let step = jtj.solve(jtr)?;
         x -= step;
         if step.length_squared() < settled_mm * settled_mm {
             break;
@@ -619,17 +710,39 @@ pub fn residual_px(camera: &Camera, x: DVec3, uv: DVec2) -> f64 {
 /// Triangulate from a view list, dropping the worst view while any residual exceeds
 /// `max_residual_px`. Returns None when fewer than two consistent views remain.
 pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut ViewList, config: &TriangulationConfig) -> Option<Point3> {
-    let mut obs = [(0usize, DVec2::ZERO); MAX_VIEWS];
+    solve_robust_from(cameras, undistorted, views, config, None)
+}
+
+/// [`solve_robust`] refining from `start` (a prediction, or the solution of a similar view list)
+/// instead of from the linear solution, when one is given; from the linear solution if that
+/// fails. After a view is dropped the refinement continues from the point it had reached.
+pub fn solve_robust_from(
+    cameras: &[Camera],
+    undistorted: &Centroids,
+    views: &mut ViewList,
+    config: &TriangulationConfig,
+    mut start: Option<DVec3>,
+) -> Option<Point3> {
+    let max_r2 = config.max_residual_px * config.max_residual_px;
+    let min_depth2 = config.min_depth_mm * config.min_depth_mm;
     loop {
         if views.len() < 2 {
             return None;
         }
         let n = views.len();
-        for (k, &(c, i)) in views.as_slice().iter().enumerate() {
-            obs[k] = (c as usize, undistorted.point(i as usize));
-        }
-        let solved = triangulate_linear(cameras, &obs[..n]).and_then(|x| refine_until(cameras, &obs[..n], x, REFINE_ITERATIONS, SETTLED_STEP_MM));
-        let Some(x) = solved else {
+        let list = views.as_slice();
+        let view = |k: usize| {
+            let (c, i) = list[k];
+            (c as usize, undistorted.point(i as usize))
+        };
+        let solved = match start {
+            Some(x) => refine_measured(cameras, n, view, x, WARM_ITERATIONS, min_depth2),
+            None => linear_solve(cameras, n, view).and_then(|x| refine_measured(cameras, n, view, x, REFINE_ITERATIONS, min_depth2)),
+        };
+        let Some((x, fit)) = solved else {
+            if start.take().is_some() {
+                continue; // from the linear solution instead
+            }
             if n == 2 {
                 return None;
             }
@@ -637,30 +750,91 @@ pub fn solve_robust(cameras: &[Camera], undistorted: &Centroids, views: &mut Vie
             views.remove(n - 1);
             continue;
         };
-        let mut worst = (0usize, -1.0f64);
-        let mut sum2 = 0.0;
-        let mut too_close = false;
-        for (k, &(c, uv)) in obs[..n].iter().enumerate() {
-            let r = residual_px(&cameras[c], x, uv);
-            if (x - cameras[c].centre()).length() < config.min_depth_mm {
-                too_close = true;
-            }
-            sum2 += r * r;
-            if r > worst.1 {
-                worst = (k, r);
-            }
-        }
-        if too_close {
+        if fit.too_close {
             return None;
         }
-        if worst.1 <= config.max_residual_px {
-            return Some(Point3 { position: x, views: *views, rms_px: (sum2 / n as f64).sqrt(), seed: None });
+        if fit.worst_r2 <= max_r2 {
+            return Some(Point3 { position: x, views: *views, rms_px: (fit.sum2 / n as f64).sqrt(), seed: None });
         }
         if n == 2 {
             return None;
         }
-        views.remove(worst.0);
+        views.remove(fit.worst);
+        start = Some(x);
     }
+}
+
+/// How well a point fits its views: squared reprojection residuals (px²).
+#[derive(Debug, Clone, Copy)]
+struct Fit {
+    /// The view with the largest residual, and that residual squared.
+    worst: usize,
+    worst_r2: f64,
+    /// Sum of the squared residuals.
+    sum2: f64,
+    /// Whether the point is closer than the minimum depth to one of the cameras.
+    too_close: bool,
+}
+
+/// Gauss-Newton refinement of `x` over the `n` views `view(0..n)`, at most `iterations` steps,
+/// stopping after one shorter than [`SETTLED_STEP_MM`]; with the fit of the point. Each pass
+/// measures the residuals where it starts as it builds the normal equations, so the fit returned
+/// is that of the point one settled step (under 50 µm, a few hundredths of a pixel) before the
+/// one returned, at no extra pass; when the iterations run out, one more pass measures it.
+/// None when the point goes behind a camera or the equations are singular.
+#[inline(always)]
+fn refine_measured(
+    cameras: &[Camera],
+    n: usize,
+    view: impl Fn(usize) -> (usize, DVec2),
+    mut x: DVec3,
+    iterations: usize,
+    min_depth2: f64,
+) -> Option<(DVec3, Fit)> {
+    let measure = |x: DVec3, fit: &mut Fit, k: usize, c: usize, r2: f64| {
+        fit.sum2 += r2;
+        if r2 > fit.worst_r2 {
+            fit.worst = k;
+            fit.worst_r2 = r2;
+        }
+        fit.too_close |= (x - cameras[c].centre()).length_squared() < min_depth2;
+    };
+    for _ in 0..iterations {
+        let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+        let mut jtj = Symmetric3::default();
+        let mut jtr = DVec3::ZERO;
+        for k in 0..n {
+            let (c, uv) = view(k);
+            let p = cameras[c].projection_rows();
+            let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+            if !(w > 0.0) {
+                return None;
+            }
+            // One division per view instead of eight (to a rounding of the point's position).
+            let inv_w = 1.0 / w;
+            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+            let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+            let (ru, rv) = (u - uv.x, v - uv.y);
+            jtj.add_two_outers(ju, jv);
+            jtr += ju * ru + jv * rv;
+            measure(x, &mut fit, k, c, ru * ru + rv * rv);
+        }
+        let step = jtj.solve(jtr)?;
+        if step.length_squared() < SETTLED_STEP_MM * SETTLED_STEP_MM {
+            return Some((x - step, fit));
+        }
+        x -= step;
+    }
+    let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+    for k in 0..n {
+        let (c, uv) = view(k);
+        let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
+        measure(x, &mut fit, k, c, r2);
+    }
+    Some((x, fit))
 }
 
 /// Add to `views` the nearest unclaimed centroid of every other camera that the point reprojects
@@ -673,9 +847,26 @@ pub fn collect_support(
     views: &mut ViewList,
     config: &TriangulationConfig,
 ) {
+    collect_support_with(cameras, index, position, views, config, |_, _| false);
+}
+
+/// [`collect_support`], skipping the cameras where `known_empty(camera, pixel)` says that no
+/// centroid lies within the support tolerance of the point's reprojection `pixel` (a caller that
+/// has already searched a wider disc there knows).
+pub(crate) fn collect_support_with(
+    cameras: &[Camera],
+    index: &FrameIndex,
+    position: DVec3,
+    views: &mut ViewList,
+    config: &TriangulationConfig,
+    known_empty: impl Fn(usize, DVec2) -> bool,
+) {
     let mut added = false;
     let mut try_camera = |c: usize, views: &mut ViewList| {
         let Some(p) = cameras[c].project_undistorted(position) else { return };
+        if known_empty(c, p) {
+            return;
+        }
         if let Some((i, _)) = index.nearest_free(c, p, config.support_tolerance_px) {
             added |= views.push(c, i);
         }
@@ -821,26 +1012,53 @@ pub fn reconstruct_free(
             }
         }
     }
-    accept_best_first(cameras, undistorted, index, hypotheses, config)
+    accept_best_first(cameras, undistorted, index, &mut hypotheses, config)
+}
+
+/// `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
+/// top bits), then an insertion sort of each group (a handful of points each, where sorting all
+/// at once would shift each point past most of the others).
+fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
+    let mut start = [0u32; MAX_VIEWS + 2];
+    for r in ranks {
+        start[MAX_VIEWS - r.views.min(MAX_VIEWS) + 1] += 1;
+    }
+    for g in 0..=MAX_VIEWS {
+        start[g + 1] += start[g];
+    }
+    let mut order = vec![(0u64, 0u32); ranks.len()];
+    let mut at = start;
+    for r in ranks {
+        let g = MAX_VIEWS - r.views.min(MAX_VIEWS);
+        order[at[g] as usize] = (r.coarse, r.index as u32);
+        at[g] += 1;
+    }
+    for g in 0..=MAX_VIEWS {
+        let group = &mut order[start[g] as usize..start[g + 1] as usize];
+        sort_small_by(group, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
+    }
+    order
 }
 
 /// Accept competing hypotheses best first (more views, then lower residual): each accepted point
 /// claims its centroids; one that lost a centroid to a better point is re-solved with the rest and
-/// competes again. Trinocular points come out before binocular ones.
+/// competes again. Trinocular points come out before binocular ones. `candidates` is left empty
+/// (its allocation is the caller's to reuse).
 pub fn accept_best_first(
     cameras: &[Camera],
     undistorted: &Centroids,
     index: &mut FrameIndex,
-    candidates: impl IntoIterator<Item = Point3>,
+    candidates: &mut Vec<Point3>,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
     // The queue holds small keys; the points stay in place. Ranks are distinct (the index breaks
     // ties), so one sort plus a heap for the few re-queued points pops exactly the sequence a
-    // single heap of everything would, at a fraction of the comparisons.
-    let mut points: Vec<Point3> = candidates.into_iter().collect();
-    let mut queue: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    sort_small_by(&mut queue, |a, b| a > b);
-    let mut queue = queue.into_iter().peekable();
+    // single heap of everything would, at a fraction of the comparisons. The sort moves
+    // (coarse key, index) pairs and looks at the full rank only when the coarse keys tie.
+    let points = candidates;
+    let ranks: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
+    let order = best_first_order(&ranks);
+    let mut queue = order.into_iter().map(|(_, i)| ranks[i as usize]).peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
     loop {
@@ -861,13 +1079,14 @@ pub fn accept_best_first(
         if point.views.len() >= 2 {
             // Lost a centroid to a better point: re-solve with what is left and compete again.
             let seed = point.seed;
-            if let Some(mut resolved) = solve_robust(cameras, undistorted, &mut point.views, config) {
+            if let Some(mut resolved) = solve_robust_from(cameras, undistorted, &mut point.views, config, Some(point.position)) {
                 resolved.seed = seed;
                 points[rank.index] = resolved;
                 requeued.push(Rank::of(&resolved, rank.index));
             }
         }
     }
+    points.clear();
     accepted
 }
 
