@@ -626,6 +626,14 @@ impl Symmetric3 {
     /// instead of nine.
     #[inline]
     fn solve(self, b: DVec3) -> Option<DVec3> {
+        let x = self.inverse()?.mul(b);
+        x.is_finite().then_some(x)
+    }
+
+    /// The inverse (symmetric too), None when the matrix is (nearly) singular; [`Self::solve`]
+    /// is `inverse().mul(b)`.
+    #[inline]
+    fn inverse(self) -> Option<Self> {
         let Self { xx, xy, xz, yy, yz, zz } = self;
         // glam: tmp0 = col1 x col2, tmp1 = col2 x col0, tmp2 = col0 x col1 (columns (xx, xy, xz),
         // (xy, yy, yz), (xz, yz, zz)); tmp1.x = tmp0.y, tmp2.x = tmp0.z, tmp2.y = tmp1.z.
@@ -642,9 +650,14 @@ impl Symmetric3 {
             return None;
         }
         let inv_det = 1.0 / det;
-        let row = |c0: f64, c1: f64, c2: f64| (c0 * inv_det) * b.x + (c1 * inv_det) * b.y + (c2 * inv_det) * b.z;
-        let x = DVec3::new(row(c00, c01, c02), row(c01, c11, c12), row(c02, c12, c22));
-        x.is_finite().then_some(x)
+        Some(Self { xx: c00 * inv_det, xy: c01 * inv_det, xz: c02 * inv_det, yy: c11 * inv_det, yz: c12 * inv_det, zz: c22 * inv_det })
+    }
+
+    /// `self b`.
+    #[inline]
+    fn mul(&self, b: DVec3) -> DVec3 {
+        let row = |c0: f64, c1: f64, c2: f64| c0 * b.x + c1 * b.y + c2 * b.z;
+        DVec3::new(row(self.xx, self.xy, self.xz), row(self.xy, self.yy, self.yz), row(self.xz, self.yz, self.zz))
     }
 }
 
@@ -781,6 +794,12 @@ struct Fit {
 /// measures the residuals where it starts as it builds the normal equations, so the fit returned
 /// is that of the point one settled step (under 50 µm, a few hundredths of a pixel) before the
 /// one returned, at no extra pass; when the iterations run out, one more pass measures it.
+///
+/// The second pass reuses the first one's Jacobian and inverted normal matrix (a chord step):
+/// the first step moves the point by millimetres at metres from the cameras, which changes the
+/// Jacobian by about a part in a thousand, so the step it gives differs from the Gauss-Newton one
+/// by micrometres, while the pass costs a projection and a product per view instead of the whole
+/// linearisation. Later passes, rarely needed, linearise afresh.
 /// None when the point goes behind a camera or the equations are singular.
 #[inline(always)]
 fn refine_measured(
@@ -791,48 +810,94 @@ fn refine_measured(
     iterations: usize,
     min_depth2: f64,
 ) -> Option<(DVec3, Fit)> {
-    let measure = |x: DVec3, fit: &mut Fit, k: usize, c: usize, r2: f64| {
-        fit.sum2 += r2;
-        if r2 > fit.worst_r2 {
-            fit.worst = k;
-            fit.worst_r2 = r2;
-        }
-        fit.too_close |= (x - cameras[c].centre()).length_squared() < min_depth2;
-    };
-    for _ in 0..iterations {
+    let mut measured = None;
+    // Per view, the Jacobian rows of the last full pass; and its inverted normal matrix.
+    let mut jacobian = [(DVec3::ZERO, DVec3::ZERO); MAX_VIEWS];
+    let mut inverse: Option<Symmetric3> = None;
+    for pass in 0..iterations {
         let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
-        let mut jtj = Symmetric3::default();
-        let mut jtr = DVec3::ZERO;
-        for k in 0..n {
-            let (c, uv) = view(k);
-            let p = cameras[c].projection_rows();
-            let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-            if !(w > 0.0) {
-                return None;
+        let mut measure = |k: usize, r2: f64| {
+            fit.sum2 += r2;
+            if r2 > fit.worst_r2 {
+                fit.worst = k;
+                fit.worst_r2 = r2;
             }
-            // One division per view instead of eight (to a rounding of the point's position).
-            let inv_w = 1.0 / w;
-            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
-            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
-            let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
-            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
-            let (ru, rv) = (u - uv.x, v - uv.y);
-            jtj.add_two_outers(ju, jv);
-            jtr += ju * ru + jv * rv;
-            measure(x, &mut fit, k, c, ru * ru + rv * rv);
+        };
+        let mut jtr = DVec3::ZERO;
+        let chord = if pass == 1 { inverse } else { None };
+        let step = match chord {
+            Some(inverse) => {
+                // Chord pass: residuals only, against the kept Jacobian.
+                for (k, &(ju, jv)) in jacobian[..n].iter().enumerate() {
+                    let (c, uv) = view(k);
+                    let p = cameras[c].projection_rows();
+                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+                    if !(w > 0.0) {
+                        return None;
+                    }
+                    let inv_w = 1.0 / w;
+                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+                    let (ru, rv) = (u - uv.x, v - uv.y);
+                    jtr += ju * ru + jv * rv;
+                    measure(k, ru * ru + rv * rv);
+                }
+                inverse.mul(jtr)
+            }
+            None => {
+                let mut jtj = Symmetric3::default();
+                for (k, jacobian) in jacobian[..n].iter_mut().enumerate() {
+                    let (c, uv) = view(k);
+                    let p = cameras[c].projection_rows();
+                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+                    if !(w > 0.0) {
+                        return None;
+                    }
+                    // One division per view instead of eight (to a rounding of the point's position).
+                    let inv_w = 1.0 / w;
+                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+                    let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+                    let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+                    let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+                    let (ru, rv) = (u - uv.x, v - uv.y);
+                    jtj.add_two_outers(ju, jv);
+                    jtr += ju * ru + jv * rv;
+                    *jacobian = (ju, jv);
+                    measure(k, ru * ru + rv * rv);
+                }
+                let inverted = jtj.inverse()?;
+                inverse = Some(inverted);
+                inverted.mul(jtr)
+            }
+        };
+        if !step.is_finite() {
+            return None;
         }
-        let step = jtj.solve(jtr)?;
         if step.length_squared() < SETTLED_STEP_MM * SETTLED_STEP_MM {
-            return Some((x - step, fit));
+            measured = Some((x - step, fit));
+            break;
         }
         x -= step;
     }
-    let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+    let (x, mut fit) = match measured {
+        Some(done) => done,
+        None => {
+            let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+            for k in 0..n {
+                let (c, uv) = view(k);
+                let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
+                fit.sum2 += r2;
+                if r2 > fit.worst_r2 {
+                    fit.worst = k;
+                    fit.worst_r2 = r2;
+                }
+            }
+            (x, fit)
+        }
+    };
     for k in 0..n {
-        let (c, uv) = view(k);
-        let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
-        measure(x, &mut fit, k, c, r2);
+        fit.too_close |= (x - cameras[view(k).0].centre()).length_squared() < min_depth2;
     }
     Some((x, fit))
 }
