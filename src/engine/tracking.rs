@@ -226,9 +226,9 @@ struct Scratch {
     empty_discs: Vec<(DVec2, f64, bool)>,
 }
 
-/// Points bucketed by x into slabs of equal width: slab s holds the points whose x lies in
-/// `[x0 + s w, x0 + (s + 1) w)` (the last one everything beyond), listed in
-/// `by_slab[slab_start[s]..slab_start[s + 1]]` in point order.
+/// Points bucketed by x into slabs of equal width w (the first and the last half as wide): slab s
+/// holds the points whose x lies within w / 2 of `x0 + s w` (the last one everything beyond),
+/// listed in `by_slab[slab_start[s]..slab_start[s + 1]]` in point order.
 #[derive(Debug, Clone, Copy)]
 struct Slabs {
     x0: f64,
@@ -247,7 +247,7 @@ impl Slabs {
         let spread = hi - lo;
         let width = width.max(spread / (MAX_SLABS - 1) as f64);
         let per_mm = if width > 0.0 && width.is_finite() { 1.0 / width } else { 0.0 };
-        let count = if spread.is_finite() && per_mm > 0.0 { ((spread * per_mm) as usize + 1).min(MAX_SLABS) } else { 1 };
+        let count = if spread.is_finite() && per_mm > 0.0 { ((spread * per_mm) as usize + 2).min(MAX_SLABS) } else { 1 };
         let slabs = Self { x0: if lo.is_finite() { lo } else { 0.0 }, per_mm, count };
         reset(start, count + 1, 0);
         for &x in xs {
@@ -269,10 +269,17 @@ impl Slabs {
         slabs
     }
 
-    /// The slab of x: non-decreasing in x (`as` saturates; NaN goes to slab 0).
+    /// The slab of x: non-decreasing in x (NaN goes to slab 0). As the frame index's strips do:
+    /// the scaled position clamped to the slabs, rounded to the nearest integer by adding 2^52
+    /// and read off the bits (cheaper than the saturating `as`).
     #[inline]
     fn of_x(&self, x: f64) -> usize {
-        (((x - self.x0) * self.per_mm) as usize).min(self.count - 1)
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
+        let t = (x - self.x0) * self.per_mm;
+        let t = if t > 0.0 { t } else { 0.0 };
+        let last = (self.count - 1) as f64;
+        let t = if t < last { t } else { last };
+        ((t + TWO_52).to_bits() - TWO_52.to_bits()) as usize
     }
 
     /// The points of the slabs `x - reach ..= x + reach` touches: every point whose x lies in

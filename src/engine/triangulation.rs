@@ -543,9 +543,16 @@ impl EpipolarLine {
         Self { line, norm: (line.x * line.x + line.y * line.y).sqrt() }
     }
 
-    #[inline]
+    /// The distance (px) of `xb` from the line (what [`Self::within`] compares, as a quotient).
+    #[cfg(test)]
     fn distance(&self, xb: DVec2) -> f64 {
         (self.line.x * xb.x + self.line.y * xb.y + self.line.z).abs() / self.norm
+    }
+
+    /// Whether `xb` lies within `tolerance_px` of the line, as a product (no division per test).
+    #[inline]
+    fn within(&self, xb: DVec2, tolerance_px: f64) -> bool {
+        (self.line.x * xb.x + self.line.y * xb.y + self.line.z).abs() <= tolerance_px * self.norm
     }
 }
 
@@ -1051,7 +1058,7 @@ pub fn reconstruct_free(
                 let line = EpipolarLine::new(&rig.fundamentals[a][b], xa);
                 for eb in free_of(b) {
                     let (ib, xb) = (eb.index as usize, eb.pixel());
-                    if line.distance(xb) > config.epipolar_tolerance_px {
+                    if !line.within(xb, config.epipolar_tolerance_px) {
                         continue;
                     }
                     // The linear solution is close enough to look for support; the full solve
@@ -1379,7 +1386,11 @@ mod tests {
             let xa = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
             let xb = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
             let f = &rig.fundamentals[a][b];
-            assert_eq!(EpipolarLine::new(f, xa).distance(xb).to_bits(), epipolar_distance(f, xa, xb).to_bits());
+            let line = EpipolarLine::new(f, xa);
+            assert_eq!(line.distance(xb).to_bits(), epipolar_distance(f, xa, xb).to_bits());
+            // The test by product agrees with the quotient (away from rounding at the boundary).
+            let tolerance = rng.random_range(0.0..2.0 * line.distance(xb));
+            assert_eq!(line.within(xb, tolerance), line.distance(xb) <= tolerance);
         }
     }
 
