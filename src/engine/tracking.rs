@@ -500,7 +500,7 @@ impl<'a> Tracker<'a> {
                 let (centre, radius_px, empty) = empty_discs[c];
                 empty && (p - centre).length() + tolerance <= radius_px * (1.0 - 1e-9) - 1e-9
             };
-            collect_support_with(cameras, &self.now, first.position, &mut views, &config.triangulation, known_empty);
+            collect_support_with(cameras, &self.now, first.position, &mut views, &config.triangulation, u64::MAX, known_empty);
             let mut point = if views.len() == linked {
                 first
             } else {

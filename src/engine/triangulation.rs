@@ -919,18 +919,21 @@ pub fn collect_support(
     views: &mut ViewList,
     config: &TriangulationConfig,
 ) {
-    collect_support_with(cameras, index, position, views, config, |_, _| false);
+    collect_support_with(cameras, index, position, views, config, u64::MAX, |_, _| false);
 }
 
-/// [`collect_support`], skipping the cameras where `known_empty(camera, pixel)` says that no
-/// centroid lies within the support tolerance of the point's reprojection `pixel` (a caller that
-/// has already searched a wider disc there knows).
+/// [`collect_support`], skipping the cameras not in the `searchable` mask (bit c for camera c,
+/// with up to 64 cameras: those known to hold no unclaimed centroid need not be projected into)
+/// and those where `known_empty(camera, pixel)` says that no centroid lies within the support
+/// tolerance of the point's reprojection `pixel` (a caller that has already searched a wider disc
+/// there knows).
 pub(crate) fn collect_support_with(
     cameras: &[Camera],
     index: &FrameIndex,
     position: DVec3,
     views: &mut ViewList,
     config: &TriangulationConfig,
+    searchable: u64,
     known_empty: impl Fn(usize, DVec2) -> bool,
 ) {
     let mut added = false;
@@ -946,7 +949,7 @@ pub(crate) fn collect_support_with(
     if cameras.len() <= 64 {
         // Visit the cameras without a view through the bits of a mask: a test per camera would
         // be mispredicted for every marker occluded in a different set of views.
-        let mut missing = if cameras.len() == 64 { u64::MAX } else { (1u64 << cameras.len()) - 1 };
+        let mut missing = if cameras.len() == 64 { u64::MAX } else { (1u64 << cameras.len()) - 1 } & searchable;
         for &(c, _) in views.as_slice() {
             missing &= !(1u64 << (c & 63));
         }
@@ -1050,6 +1053,8 @@ pub fn reconstruct_free(
         free_start.push(free.len());
     }
     let free_of = |c: usize| &free[free_start[c]..free_start[c + 1]];
+    // Cameras left without unclaimed centroids cannot support anything.
+    let searchable = (0..n_cam.min(64)).filter(|&c| !free_of(c).is_empty()).fold(0u64, |mask, c| mask | 1 << c);
     for a in 0..n_cam {
         for ea in free_of(a) {
             let (ia, xa) = (ea.index as usize, ea.pixel());
@@ -1070,7 +1075,7 @@ pub fn reconstruct_free(
                     let mut views = ViewList::default();
                     views.push(a, ia);
                     views.push(b, ib);
-                    collect_support(cameras, index_view, pair, &mut views, config);
+                    collect_support_with(cameras, index_view, pair, &mut views, config, searchable, |_, _| false);
                     // A marker seen in k views is proposed by up to k(k-1)/2 pairs, which nearly
                     // always gather the same views; their solutions would be identical (views are
                     // in camera order), so each set of views is solved once.
