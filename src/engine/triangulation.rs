@@ -275,6 +275,20 @@ pub struct FrameIndex {
     claimed: Vec<bool>,
     /// Build scratch: the strip of each centroid of the cell being indexed.
     strip_of: Vec<u8>,
+    /// Working memory of [`reconstruct_free`] and [`accept_best_first`], kept between frames.
+    scratch: MatchScratch,
+}
+
+/// The lists stereo matching and acceptance fill every frame, kept so that their allocations are
+/// reused.
+#[derive(Debug, Default, Clone)]
+struct MatchScratch {
+    free: Vec<IndexedCentroid>,
+    free_start: Vec<usize>,
+    hypotheses: Vec<Point3>,
+    solved: HashSet<ViewList, SmallKeyBuild>,
+    ranks: Vec<Rank>,
+    order: Vec<(u64, u32)>,
 }
 
 impl FrameIndex {
@@ -1039,14 +1053,17 @@ pub fn reconstruct_free(
     index: &mut FrameIndex,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
-    let mut hypotheses = Vec::new();
-    let mut solved: HashSet<ViewList, SmallKeyBuild> = HashSet::default();
+    let mut hypotheses = std::mem::take(&mut index.scratch.hypotheses);
+    let mut solved = std::mem::take(&mut index.scratch.solved);
+    let (mut free, mut free_start) = (std::mem::take(&mut index.scratch.free), std::mem::take(&mut index.scratch.free_start));
+    hypotheses.clear();
+    solved.clear();
+    free.clear();
+    free_start.clear();
     let n_cam = cameras.len();
     let index_view: &FrameIndex = index;
     // Only unclaimed centroids take part, and nothing is claimed before the end: list them once
     // per camera, in index order (the order the loops below would meet them in anyway).
-    let mut free: Vec<IndexedCentroid> = Vec::new();
-    let mut free_start = Vec::with_capacity(n_cam + 1);
     free_start.push(0);
     for c in 0..n_cam {
         free.extend(index_view.camera_entries(c).iter().filter(|e| !index_view.is_claimed(e.index as usize)));
@@ -1089,13 +1106,18 @@ pub fn reconstruct_free(
             }
         }
     }
-    accept_best_first(cameras, undistorted, index, &mut hypotheses, config)
+    let accepted = accept_best_first(cameras, undistorted, index, &mut hypotheses, config);
+    index.scratch.hypotheses = hypotheses;
+    index.scratch.solved = solved;
+    index.scratch.free = free;
+    index.scratch.free_start = free_start;
+    accepted
 }
 
-/// `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
+/// `order` = `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
 /// top bits), then an insertion sort of each group (a handful of points each, where sorting all
 /// at once would shift each point past most of the others).
-fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
+fn best_first_order(ranks: &[Rank], order: &mut Vec<(u64, u32)>) {
     let mut start = [0u32; MAX_VIEWS + 2];
     for r in ranks {
         start[MAX_VIEWS - r.views.min(MAX_VIEWS) + 1] += 1;
@@ -1103,7 +1125,8 @@ fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
     for g in 0..=MAX_VIEWS {
         start[g + 1] += start[g];
     }
-    let mut order = vec![(0u64, 0u32); ranks.len()];
+    order.clear();
+    order.resize(ranks.len(), (0, 0));
     let mut at = start;
     for r in ranks {
         let g = MAX_VIEWS - r.views.min(MAX_VIEWS);
@@ -1114,7 +1137,6 @@ fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
         let group = &mut order[start[g] as usize..start[g + 1] as usize];
         sort_small_by(group, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
     }
-    order
 }
 
 /// Accept competing hypotheses best first (more views, then lower residual): each accepted point
@@ -1133,9 +1155,11 @@ pub fn accept_best_first(
     // single heap of everything would, at a fraction of the comparisons. The sort moves
     // (coarse key, index) pairs and looks at the full rank only when the coarse keys tie.
     let points = candidates;
-    let ranks: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    let order = best_first_order(&ranks);
-    let mut queue = order.into_iter().map(|(_, i)| ranks[i as usize]).peekable();
+    let (mut ranks, mut order) = (std::mem::take(&mut index.scratch.ranks), std::mem::take(&mut index.scratch.order));
+    ranks.clear();
+    ranks.extend(points.iter().enumerate().map(|(i, p)| Rank::of(p, i)));
+    best_first_order(&ranks, &mut order);
+    let mut queue = order.iter().map(|&(_, i)| ranks[i as usize]).peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
     loop {
@@ -1164,6 +1188,9 @@ pub fn accept_best_first(
         }
     }
     points.clear();
+    drop(queue);
+    index.scratch.ranks = ranks;
+    index.scratch.order = order;
     accepted
 }
 
