@@ -1099,7 +1099,9 @@ pub fn reconstruct_free(
                     if !solved.insert(views) {
                         continue;
                     }
-                    if let Some(point) = solve_robust(cameras, undistorted, &mut views, config) {
+                    // Refined from the pair's point (a linear solution of its own) rather than
+                    // from another linear solution over all the views.
+                    if let Some(point) = solve_robust_from(cameras, undistorted, &mut views, config, Some(pair)) {
                         hypotheses.push(point);
                     }
                 }
