@@ -275,6 +275,20 @@ pub struct FrameIndex {
     claimed: Vec<bool>,
     /// Build scratch: the strip of each centroid of the cell being indexed.
     strip_of: Vec<u8>,
+    /// Working memory of [`reconstruct_free`] and [`accept_best_first`], kept between frames.
+    scratch: MatchScratch,
+}
+
+/// The lists stereo matching and acceptance fill every frame, kept so that their allocations are
+/// reused.
+#[derive(Debug, Default, Clone)]
+struct MatchScratch {
+    free: Vec<IndexedCentroid>,
+    free_start: Vec<usize>,
+    hypotheses: Vec<Point3>,
+    solved: HashSet<ViewList, SmallKeyBuild>,
+    ranks: Vec<Rank>,
+    order: Vec<(u64, u32)>,
 }
 
 impl FrameIndex {
@@ -543,9 +557,16 @@ impl EpipolarLine {
         Self { line, norm: (line.x * line.x + line.y * line.y).sqrt() }
     }
 
-    #[inline]
+    /// The distance (px) of `xb` from the line (what [`Self::within`] compares, as a quotient).
+    #[cfg(test)]
     fn distance(&self, xb: DVec2) -> f64 {
         (self.line.x * xb.x + self.line.y * xb.y + self.line.z).abs() / self.norm
+    }
+
+    /// Whether `xb` lies within `tolerance_px` of the line, as a product (no division per test).
+    #[inline]
+    fn within(&self, xb: DVec2, tolerance_px: f64) -> bool {
+        (self.line.x * xb.x + self.line.y * xb.y + self.line.z).abs() <= tolerance_px * self.norm
     }
 }
 
@@ -626,6 +647,14 @@ impl Symmetric3 {
     /// instead of nine.
     #[inline]
     fn solve(self, b: DVec3) -> Option<DVec3> {
+        let x = self.inverse()?.mul(b);
+        x.is_finite().then_some(x)
+    }
+
+    /// The inverse (symmetric too), None when the matrix is (nearly) singular; [`Self::solve`]
+    /// is `inverse().mul(b)`.
+    #[inline]
+    fn inverse(self) -> Option<Self> {
         let Self { xx, xy, xz, yy, yz, zz } = self;
         // glam: tmp0 = col1 x col2, tmp1 = col2 x col0, tmp2 = col0 x col1 (columns (xx, xy, xz),
         // (xy, yy, yz), (xz, yz, zz)); tmp1.x = tmp0.y, tmp2.x = tmp0.z, tmp2.y = tmp1.z.
@@ -642,9 +671,14 @@ impl Symmetric3 {
             return None;
         }
         let inv_det = 1.0 / det;
-        let row = |c0: f64, c1: f64, c2: f64| (c0 * inv_det) * b.x + (c1 * inv_det) * b.y + (c2 * inv_det) * b.z;
-        let x = DVec3::new(row(c00, c01, c02), row(c01, c11, c12), row(c02, c12, c22));
-        x.is_finite().then_some(x)
+        Some(Self { xx: c00 * inv_det, xy: c01 * inv_det, xz: c02 * inv_det, yy: c11 * inv_det, yz: c12 * inv_det, zz: c22 * inv_det })
+    }
+
+    /// `self b`.
+    #[inline]
+    fn mul(&self, b: DVec3) -> DVec3 {
+        let row = |c0: f64, c1: f64, c2: f64| c0 * b.x + c1 * b.y + c2 * b.z;
+        DVec3::new(row(self.xx, self.xy, self.xz), row(self.xy, self.yy, self.yz), row(self.xz, self.yz, self.zz))
     }
 }
 
@@ -781,6 +815,12 @@ struct Fit {
 /// measures the residuals where it starts as it builds the normal equations, so the fit returned
 /// is that of the point one settled step (under 50 µm, a few hundredths of a pixel) before the
 /// one returned, at no extra pass; when the iterations run out, one more pass measures it.
+///
+/// The second pass reuses the first one's Jacobian and inverted normal matrix (a chord step):
+/// the first step moves the point by millimetres at metres from the cameras, which changes the
+/// Jacobian by about a part in a thousand, so the step it gives differs from the Gauss-Newton one
+/// by micrometres, while the pass costs a projection and a product per view instead of the whole
+/// linearisation. Later passes, rarely needed, linearise afresh.
 /// None when the point goes behind a camera or the equations are singular.
 #[inline(always)]
 fn refine_measured(
@@ -791,48 +831,94 @@ fn refine_measured(
     iterations: usize,
     min_depth2: f64,
 ) -> Option<(DVec3, Fit)> {
-    let measure = |x: DVec3, fit: &mut Fit, k: usize, c: usize, r2: f64| {
-        fit.sum2 += r2;
-        if r2 > fit.worst_r2 {
-            fit.worst = k;
-            fit.worst_r2 = r2;
-        }
-        fit.too_close |= (x - cameras[c].centre()).length_squared() < min_depth2;
-    };
-    for _ in 0..iterations {
+    let mut measured = None;
+    // Per view, the Jacobian rows of the last full pass; and its inverted normal matrix.
+    let mut jacobian = [(DVec3::ZERO, DVec3::ZERO); MAX_VIEWS];
+    let mut inverse: Option<Symmetric3> = None;
+    for pass in 0..iterations {
         let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
-        let mut jtj = Symmetric3::default();
-        let mut jtr = DVec3::ZERO;
-        for k in 0..n {
-            let (c, uv) = view(k);
-            let p = cameras[c].projection_rows();
-            let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-            if !(w > 0.0) {
-                return None;
+        let mut measure = |k: usize, r2: f64| {
+            fit.sum2 += r2;
+            if r2 > fit.worst_r2 {
+                fit.worst = k;
+                fit.worst_r2 = r2;
             }
-            // One division per view instead of eight (to a rounding of the point's position).
-            let inv_w = 1.0 / w;
-            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
-            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
-            let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
-            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
-            let (ru, rv) = (u - uv.x, v - uv.y);
-            jtj.add_two_outers(ju, jv);
-            jtr += ju * ru + jv * rv;
-            measure(x, &mut fit, k, c, ru * ru + rv * rv);
+        };
+        let mut jtr = DVec3::ZERO;
+        let chord = if pass == 1 { inverse } else { None };
+        let step = match chord {
+            Some(inverse) => {
+                // Chord pass: residuals only, against the kept Jacobian.
+                for (k, &(ju, jv)) in jacobian[..n].iter().enumerate() {
+                    let (c, uv) = view(k);
+                    let p = cameras[c].projection_rows();
+                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+                    if !(w > 0.0) {
+                        return None;
+                    }
+                    let inv_w = 1.0 / w;
+                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+                    let (ru, rv) = (u - uv.x, v - uv.y);
+                    jtr += ju * ru + jv * rv;
+                    measure(k, ru * ru + rv * rv);
+                }
+                inverse.mul(jtr)
+            }
+            None => {
+                let mut jtj = Symmetric3::default();
+                for (k, jacobian) in jacobian[..n].iter_mut().enumerate() {
+                    let (c, uv) = view(k);
+                    let p = cameras[c].projection_rows();
+                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+                    if !(w > 0.0) {
+                        return None;
+                    }
+                    // One division per view instead of eight (to a rounding of the point's position).
+                    let inv_w = 1.0 / w;
+                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+                    let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+                    let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
+                    let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+                    let (ru, rv) = (u - uv.x, v - uv.y);
+                    jtj.add_two_outers(ju, jv);
+                    jtr += ju * ru + jv * rv;
+                    *jacobian = (ju, jv);
+                    measure(k, ru * ru + rv * rv);
+                }
+                let inverted = jtj.inverse()?;
+                inverse = Some(inverted);
+                inverted.mul(jtr)
+            }
+        };
+        if !step.is_finite() {
+            return None;
         }
-        let step = jtj.solve(jtr)?;
         if step.length_squared() < SETTLED_STEP_MM * SETTLED_STEP_MM {
-            return Some((x - step, fit));
+            measured = Some((x - step, fit));
+            break;
         }
         x -= step;
     }
-    let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+    let (x, mut fit) = match measured {
+        Some(done) => done,
+        None => {
+            let mut fit = Fit { worst: 0, worst_r2: -1.0, sum2: 0.0, too_close: false };
+            for k in 0..n {
+                let (c, uv) = view(k);
+                let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
+                fit.sum2 += r2;
+                if r2 > fit.worst_r2 {
+                    fit.worst = k;
+                    fit.worst_r2 = r2;
+                }
+            }
+            (x, fit)
+        }
+    };
     for k in 0..n {
-        let (c, uv) = view(k);
-        let r2 = cameras[c].project_undistorted(x).map_or(f64::INFINITY, |p| (p - uv).length_squared());
-        measure(x, &mut fit, k, c, r2);
+        fit.too_close |= (x - cameras[view(k).0].centre()).length_squared() < min_depth2;
     }
     Some((x, fit))
 }
@@ -847,18 +933,21 @@ pub fn collect_support(
     views: &mut ViewList,
     config: &TriangulationConfig,
 ) {
-    collect_support_with(cameras, index, position, views, config, |_, _| false);
+    collect_support_with(cameras, index, position, views, config, u64::MAX, |_, _| false);
 }
 
-/// [`collect_support`], skipping the cameras where `known_empty(camera, pixel)` says that no
-/// centroid lies within the support tolerance of the point's reprojection `pixel` (a caller that
-/// has already searched a wider disc there knows).
+/// [`collect_support`], skipping the cameras not in the `searchable` mask (bit c for camera c,
+/// with up to 64 cameras: those known to hold no unclaimed centroid need not be projected into)
+/// and those where `known_empty(camera, pixel)` says that no centroid lies within the support
+/// tolerance of the point's reprojection `pixel` (a caller that has already searched a wider disc
+/// there knows).
 pub(crate) fn collect_support_with(
     cameras: &[Camera],
     index: &FrameIndex,
     position: DVec3,
     views: &mut ViewList,
     config: &TriangulationConfig,
+    searchable: u64,
     known_empty: impl Fn(usize, DVec2) -> bool,
 ) {
     let mut added = false;
@@ -874,7 +963,7 @@ pub(crate) fn collect_support_with(
     if cameras.len() <= 64 {
         // Visit the cameras without a view through the bits of a mask: a test per camera would
         // be mispredicted for every marker occluded in a different set of views.
-        let mut missing = if cameras.len() == 64 { u64::MAX } else { (1u64 << cameras.len()) - 1 };
+        let mut missing = if cameras.len() == 64 { u64::MAX } else { (1u64 << cameras.len()) - 1 } & searchable;
         for &(c, _) in views.as_slice() {
             missing &= !(1u64 << (c & 63));
         }
@@ -964,20 +1053,25 @@ pub fn reconstruct_free(
     index: &mut FrameIndex,
     config: &TriangulationConfig,
 ) -> Vec<Point3> {
-    let mut hypotheses = Vec::new();
-    let mut solved: HashSet<ViewList, SmallKeyBuild> = HashSet::default();
+    let mut hypotheses = std::mem::take(&mut index.scratch.hypotheses);
+    let mut solved = std::mem::take(&mut index.scratch.solved);
+    let (mut free, mut free_start) = (std::mem::take(&mut index.scratch.free), std::mem::take(&mut index.scratch.free_start));
+    hypotheses.clear();
+    solved.clear();
+    free.clear();
+    free_start.clear();
     let n_cam = cameras.len();
     let index_view: &FrameIndex = index;
     // Only unclaimed centroids take part, and nothing is claimed before the end: list them once
     // per camera, in index order (the order the loops below would meet them in anyway).
-    let mut free: Vec<IndexedCentroid> = Vec::new();
-    let mut free_start = Vec::with_capacity(n_cam + 1);
     free_start.push(0);
     for c in 0..n_cam {
         free.extend(index_view.camera_entries(c).iter().filter(|e| !index_view.is_claimed(e.index as usize)));
         free_start.push(free.len());
     }
     let free_of = |c: usize| &free[free_start[c]..free_start[c + 1]];
+    // Cameras left without unclaimed centroids cannot support anything.
+    let searchable = (0..n_cam.min(64)).filter(|&c| !free_of(c).is_empty()).fold(0u64, |mask, c| mask | 1 << c);
     for a in 0..n_cam {
         for ea in free_of(a) {
             let (ia, xa) = (ea.index as usize, ea.pixel());
@@ -986,7 +1080,7 @@ pub fn reconstruct_free(
                 let line = EpipolarLine::new(&rig.fundamentals[a][b], xa);
                 for eb in free_of(b) {
                     let (ib, xb) = (eb.index as usize, eb.pixel());
-                    if line.distance(xb) > config.epipolar_tolerance_px {
+                    if !line.within(xb, config.epipolar_tolerance_px) {
                         continue;
                     }
                     // The linear solution is close enough to look for support; the full solve
@@ -998,27 +1092,34 @@ pub fn reconstruct_free(
                     let mut views = ViewList::default();
                     views.push(a, ia);
                     views.push(b, ib);
-                    collect_support(cameras, index_view, pair, &mut views, config);
+                    collect_support_with(cameras, index_view, pair, &mut views, config, searchable, |_, _| false);
                     // A marker seen in k views is proposed by up to k(k-1)/2 pairs, which nearly
                     // always gather the same views; their solutions would be identical (views are
                     // in camera order), so each set of views is solved once.
                     if !solved.insert(views) {
                         continue;
                     }
-                    if let Some(point) = solve_robust(cameras, undistorted, &mut views, config) {
+                    // Refined from the pair's point (a linear solution of its own) rather than
+                    // from another linear solution over all the views.
+                    if let Some(point) = solve_robust_from(cameras, undistorted, &mut views, config, Some(pair)) {
                         hypotheses.push(point);
                     }
                 }
             }
         }
     }
-    accept_best_first(cameras, undistorted, index, &mut hypotheses, config)
+    let accepted = accept_best_first(cameras, undistorted, index, &mut hypotheses, config);
+    index.scratch.hypotheses = hypotheses;
+    index.scratch.solved = solved;
+    index.scratch.free = free;
+    index.scratch.free_start = free_start;
+    accepted
 }
 
-/// `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
+/// `order` = `(coarse key, index)` of the ranks, best first: a counting sort by number of views (the key's
 /// top bits), then an insertion sort of each group (a handful of points each, where sorting all
 /// at once would shift each point past most of the others).
-fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
+fn best_first_order(ranks: &[Rank], order: &mut Vec<(u64, u32)>) {
     let mut start = [0u32; MAX_VIEWS + 2];
     for r in ranks {
         start[MAX_VIEWS - r.views.min(MAX_VIEWS) + 1] += 1;
@@ -1026,7 +1127,8 @@ fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
     for g in 0..=MAX_VIEWS {
         start[g + 1] += start[g];
     }
-    let mut order = vec![(0u64, 0u32); ranks.len()];
+    order.clear();
+    order.resize(ranks.len(), (0, 0));
     let mut at = start;
     for r in ranks {
         let g = MAX_VIEWS - r.views.min(MAX_VIEWS);
@@ -1037,7 +1139,6 @@ fn best_first_order(ranks: &[Rank]) -> Vec<(u64, u32)> {
         let group = &mut order[start[g] as usize..start[g + 1] as usize];
         sort_small_by(group, |a, b| a.0 > b.0 || (a.0 == b.0 && ranks[a.1 as usize] > ranks[b.1 as usize]));
     }
-    order
 }
 
 /// Accept competing hypotheses best first (more views, then lower residual): each accepted point
@@ -1056,9 +1157,11 @@ pub fn accept_best_first(
     // single heap of everything would, at a fraction of the comparisons. The sort moves
     // (coarse key, index) pairs and looks at the full rank only when the coarse keys tie.
     let points = candidates;
-    let ranks: Vec<Rank> = points.iter().enumerate().map(|(i, p)| Rank::of(p, i)).collect();
-    let order = best_first_order(&ranks);
-    let mut queue = order.into_iter().map(|(_, i)| ranks[i as usize]).peekable();
+    let (mut ranks, mut order) = (std::mem::take(&mut index.scratch.ranks), std::mem::take(&mut index.scratch.order));
+    ranks.clear();
+    ranks.extend(points.iter().enumerate().map(|(i, p)| Rank::of(p, i)));
+    best_first_order(&ranks, &mut order);
+    let mut queue = order.iter().map(|&(_, i)| ranks[i as usize]).peekable();
     let mut requeued: BinaryHeap<Rank> = BinaryHeap::new();
     let mut accepted = Vec::with_capacity(points.len());
     loop {
@@ -1087,6 +1190,9 @@ pub fn accept_best_first(
         }
     }
     points.clear();
+    drop(queue);
+    index.scratch.ranks = ranks;
+    index.scratch.order = order;
     accepted
 }
 
@@ -1314,7 +1420,11 @@ mod tests {
             let xa = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
             let xb = DVec2::new(rng.random_range(0.0..2048.0), rng.random_range(0.0..2048.0));
             let f = &rig.fundamentals[a][b];
-            assert_eq!(EpipolarLine::new(f, xa).distance(xb).to_bits(), epipolar_distance(f, xa, xb).to_bits());
+            let line = EpipolarLine::new(f, xa);
+            assert_eq!(line.distance(xb).to_bits(), epipolar_distance(f, xa, xb).to_bits());
+            // The test by product agrees with the quotient (away from rounding at the boundary).
+            let tolerance = rng.random_range(0.0..2.0 * line.distance(xb));
+            assert_eq!(line.within(xb, tolerance), line.distance(xb) <= tolerance);
         }
     }
 
