@@ -689,6 +689,27 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, ite
     refine_until(cameras, observations, x, iterations, 1e-3)
 }
 
+/// The undistorted pixel (u, v) where projection rows `p` put `x`, and 1/w; None behind the
+/// camera. One division per view instead of eight (to a rounding of the point's position).
+#[inline]
+fn project_rows(p: &[[f64; 4]; 3], x: DVec3) -> Option<(f64, f64, f64)> {
+    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
+    if !(w > 0.0) {
+        return None;
+    }
+    let inv_w = 1.0 / w;
+    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
+    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+    Some((u, v, inv_w))
+}
+
+/// d(u, v)/dx at a point [`project_rows`] put at (u, v) with 1/w.
+#[inline]
+fn projection_jacobian(p: &[[f64; 4]; 3], u: f64, v: f64, inv_w: f64) -> (DVec3, DVec3) {
+    let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
+    ((DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w, (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w)
+}
+
 /// [`refine`], stopping after a step shorter than `settled_mm`.
 fn refine_until(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, iterations: usize, settled_mm: f64) -> Option<DVec3> {
     refine_views(cameras, observations.len(), |k| observations[k], x, iterations, settled_mm)
@@ -710,17 +731,8 @@ fn refine_views(
         for k in 0..n {
             let (c, uv) = view(k);
             let p = cameras[c].projection_rows();
-            let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-            if !(w > 0.0) {
-                return None;
-            }
-            // One division per view instead of eight (to a rounding of the point's position).
-            let inv_w = 1.0 / w;
-            let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
-            let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
-            let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-            let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
-            let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+            let (u, v, inv_w) = project_rows(p, x)?;
+            let (ju, jv) = projection_jacobian(p, u, v, inv_w);
             let (ru, rv) = (u - uv.x, v - uv.y);
             jtj.add_two_outers(ju, jv);
             jtr += ju * ru + jv * rv;
@@ -851,14 +863,7 @@ fn refine_measured(
                 // Chord pass: residuals only, against the kept Jacobian.
                 for (k, &(ju, jv)) in jacobian[..n].iter().enumerate() {
                     let (c, uv) = view(k);
-                    let p = cameras[c].projection_rows();
-                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-                    if !(w > 0.0) {
-                        return None;
-                    }
-                    let inv_w = 1.0 / w;
-                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
-                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
+                    let (u, v, _) = project_rows(cameras[c].projection_rows(), x)?;
                     let (ru, rv) = (u - uv.x, v - uv.y);
                     jtr += ju * ru + jv * rv;
                     measure(k, ru * ru + rv * rv);
@@ -870,17 +875,8 @@ fn refine_measured(
                 for (k, jacobian) in jacobian[..n].iter_mut().enumerate() {
                     let (c, uv) = view(k);
                     let p = cameras[c].projection_rows();
-                    let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-                    if !(w > 0.0) {
-                        return None;
-                    }
-                    // One division per view instead of eight (to a rounding of the point's position).
-                    let inv_w = 1.0 / w;
-                    let u = (p[0][0] * x.x + p[0][1] * x.y + p[0][2] * x.z + p[0][3]) * inv_w;
-                    let v = (p[1][0] * x.x + p[1][1] * x.y + p[1][2] * x.z + p[1][3]) * inv_w;
-                    let p3 = DVec3::new(p[2][0], p[2][1], p[2][2]);
-                    let ju = (DVec3::new(p[0][0], p[0][1], p[0][2]) - u * p3) * inv_w;
-                    let jv = (DVec3::new(p[1][0], p[1][1], p[1][2]) - v * p3) * inv_w;
+                    let (u, v, inv_w) = project_rows(p, x)?;
+                    let (ju, jv) = projection_jacobian(p, u, v, inv_w);
                     let (ru, rv) = (u - uv.x, v - uv.y);
                     jtj.add_two_outers(ju, jv);
                     jtr += ju * ru + jv * rv;
