@@ -220,9 +220,10 @@ impl Camera {
         self.camera_from_world_rotation * p + self.camera_from_world_translation
     }
 
-    /// Undistorted pixel of a world point, or None when the point is not in front of the camera.
+    /// The projection rows applied to a world point: (u·w, v·w, w), or None when the point is not
+    /// in front of the camera.
     #[inline]
-    pub fn project_undistorted(&self, p: DVec3) -> Option<DVec2> {
+    fn project_homogeneous(&self, p: DVec3) -> Option<(f64, f64, f64)> {
         let r = &self.projection_rows;
         let w = r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3];
         if !(w > 1e-9) {
@@ -230,6 +231,13 @@ impl Camera {
         }
         let u = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
         let v = r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3];
+        Some((u, v, w))
+    }
+
+    /// Undistorted pixel of a world point, or None when the point is not in front of the camera.
+    #[inline]
+    pub fn project_undistorted(&self, p: DVec3) -> Option<DVec2> {
+        let (u, v, w) = self.project_homogeneous(p)?;
         Some(DVec2::new(u / w, v / w))
     }
 
@@ -238,13 +246,7 @@ impl Camera {
     /// its w is computed with the very operations of the depth, so it is the same number.
     #[inline]
     pub fn project_undistorted_with_depth(&self, p: DVec3) -> Option<(DVec2, f64)> {
-        let r = &self.projection_rows;
-        let w = r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3];
-        if !(w > 1e-9) {
-            return None;
-        }
-        let u = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
-        let v = r[1][0] * p.x + r[1][1] * p.y + r[1][2] * p.z + r[1][3];
+        let (u, v, w) = self.project_homogeneous(p)?;
         let depth = if self.depth_is_w { w } else { self.camera_from_world(p).z };
         Some((DVec2::new(u / w, v / w), depth))
     }
