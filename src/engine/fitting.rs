@@ -26,7 +26,7 @@
 //! [`Fitter::fit`] is the per-frame warm-started fit; [`Fitter::fit_cold`] starts a take (root
 //! first, then the joints without and with limits).
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DQuat, DVec3};
 
 use crate::engine::kinematics::{
     apply_increment, forward_kinematics_into, JointFrames, KinematicsError, Parametrisation, PoseTwists,
@@ -141,6 +141,16 @@ pub struct FitConfig {
     /// bending cost as much as a 1.7 mm marker miss: small next to what the torso markers see, big
     /// next to the nothing they see of twist between vertebrae.
     pub spine_stiffness_mm_per_rad: f64,
+    /// Posture prior stiffness (mm of marker error per radian): every active joint's world
+    /// orientation is pulled towards the reference set by [`Fitter::set_posture_prior`] (the
+    /// previous frame's posture), residual = stiffness · rotation vector of `R Rᵣₑ𝒻ᵀ`. It holds what
+    /// the markers do not determine (a forearm's roll under the sphere model, how a shrug shares
+    /// itself between clavicle and shoulder) where it was, instead of letting it jump tens of
+    /// degrees between frames and the next frame's extrapolation run away with the jump. 0 (the
+    /// default) or no reference turns it off. At 10 mm/rad, a segment followed 0.2 rad (a fast
+    /// elbow's turn in one frame at 120 Hz) costs 4 mm², against ~400 mm² for a marker 100 mm
+    /// out left 20 mm behind.
+    pub posture_prior_mm_per_rad: f64,
     /// Keep active joints inside their limits.
     pub enforce_limits: bool,
 }
@@ -161,6 +171,7 @@ impl Default for FitConfig {
             limit_stiffness_relative: 1e6,
             max_step_rad: 0.5,
             spine_stiffness_mm_per_rad: 100.0,
+            posture_prior_mm_per_rad: 0.0,
             enforce_limits: true,
         }
     }
@@ -232,6 +243,8 @@ pub struct Fitter<'s> {
     spine_pairs: Vec<(usize, usize)>,
     /// Active anchored spine joints.
     spine_anchors: Vec<usize>,
+    /// World orientations of the posture prior's reference, per joint (empty: no prior).
+    prior_rotations: Vec<DQuat>,
     frames: JointFrames,
     trial_frames: JointFrames,
     trial: Pose,
@@ -261,6 +274,7 @@ impl<'s> Fitter<'s> {
             skeleton,
             spine_pairs,
             spine_anchors,
+            prior_rotations: Vec::new(),
             frames: JointFrames::default(),
             trial_frames: JointFrames::default(),
             trial: Pose::rest(skeleton),
@@ -277,6 +291,24 @@ impl<'s> Fitter<'s> {
     /// The parametrisation the fitter moves.
     pub fn parametrisation(&self) -> &Parametrisation {
         &self.params
+    }
+
+    /// Set (or with `None` clear) the reference posture of the posture prior
+    /// ([`FitConfig::posture_prior_mm_per_rad`]) for the fits that follow.
+    pub fn set_posture_prior(&mut self, reference: Option<&Pose>) -> Result<(), FitError> {
+        self.prior_rotations.clear();
+        if let Some(reference) = reference {
+            let mut frames = JointFrames::default();
+            forward_kinematics_into(self.skeleton, reference, &mut frames)?;
+            self.prior_rotations = frames.rotations;
+        }
+        Ok(())
+    }
+
+    /// The joints the posture prior holds, with their reference orientations, when it is on.
+    fn prior_joints<'a>(&'a self, config: &FitConfig) -> impl Iterator<Item = (usize, DQuat)> + 'a {
+        let on = config.posture_prior_mm_per_rad > 0.0;
+        self.prior_rotations.iter().enumerate().filter(move |&(j, _)| on && self.params.is_active(j)).map(|(j, &q)| (j, q))
     }
 
     /// Fit one frame: `pose` is the start (the previous frame's result) and receives the result.
@@ -398,7 +430,11 @@ impl<'s> Fitter<'s> {
 
     /// Σ weight |residual|² + the spine regulariser, mm².
     fn cost(&self, targets: &[Target], pose: &Pose, frames: &JointFrames, config: &FitConfig) -> f64 {
-        let data: f64 = targets.iter().map(|t| t.weight * target_error_mm(frames, t).powi(2)).sum();
+        let mut data: f64 = targets.iter().map(|t| t.weight * target_error_mm(frames, t).powi(2)).sum();
+        let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
+        for (j, reference) in self.prior_joints(config) {
+            data += prior_k2 * log_rotation(frames.rotations[j] * reference.inverse()).length_squared();
+        }
         let k2 = config.spine_stiffness_mm_per_rad.powi(2);
         if k2 == 0.0 {
             return data;
@@ -455,6 +491,18 @@ impl<'s> Fitter<'s> {
             };
             c.f_angular += p.cross(weighted_residual);
             c.f_linear += weighted_residual;
+        }
+        // Posture prior: r = k log(R Rᵣₑ𝒻ᵀ) turns with the joint's frame (dr/dδ ≈ the twist's
+        // angular part), so it adds k² I to the angular block and k² r to the angular force.
+        let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
+        for j in 0..self.prior_rotations.len() {
+            if prior_k2 == 0.0 || !self.params.is_active(j) {
+                continue;
+            }
+            let r = log_rotation(self.frames.rotations[j] * self.prior_rotations[j].inverse());
+            let c = &mut self.composites[j];
+            c.aa += DMat3::from_diagonal(DVec3::splat(prior_k2));
+            c.f_angular += r * prior_k2;
         }
         for j in (1..skeleton.len()).rev() {
             if let Some(parent) = skeleton.joints()[j].parent {
@@ -760,6 +808,58 @@ mod tests {
         h.solve(&mut x);
         let error = x.iter().zip(expected.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(error < 1e-9, "{error:e}");
+    }
+
+    #[test]
+    fn the_posture_prior_holds_what_sphere_targets_leave_free() {
+        // Sphere targets say nothing of how a segment turns about its markers' joint (the head,
+        // the hands): without the prior the fit leaves those turns where the start put them.
+        let s = Skeleton::default_template().unwrap();
+        let markers = s.default_rigid_markers().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut truth = Pose::rest(&s);
+        for (joint, q) in s.joints().iter().zip(truth.rotations.iter_mut()).skip(1) {
+            let mut c = [0.0; 3];
+            for (k, [lo, hi]) in joint.dofs.limits_rad().iter().enumerate() {
+                c[k] = rng.random_range(*lo..*hi) * 0.3;
+            }
+            *q = joint.dofs.from_coordinates(c);
+        }
+        let true_frames = forward_kinematics(&s, &truth).unwrap();
+        let targets: Vec<Target> = markers
+            .iter()
+            .map(|m| Target::sphere(m.joint, m.offset_in_segment.length(), true_frames.point(m.joint, m.offset_in_segment)))
+            .collect();
+        let mut start = truth.clone();
+        for (joint, q) in s.joints().iter().zip(start.rotations.iter_mut()).skip(1) {
+            let axis = DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+            let turned = *q * DQuat::from_axis_angle(axis, 4f64.to_radians());
+            let c = joint.dofs.coordinates(turned);
+            *q = joint.dofs.from_coordinates(c);
+        }
+        let worst_turn_deg = |pose: &Pose| {
+            let frames = forward_kinematics(&s, pose).unwrap();
+            markers
+                .iter()
+                .map(|m| (frames.rotations[m.joint] * true_frames.rotations[m.joint].inverse()).to_axis_angle().1.to_degrees())
+                .map(|a| a.min(360.0 - a))
+                .fold(0.0, f64::max)
+        };
+        let marker_rms = |pose: &Pose| {
+            let frames = forward_kinematics(&s, pose).unwrap();
+            (targets.iter().map(|t| target_error_mm(&frames, t).powi(2)).sum::<f64>() / targets.len() as f64).sqrt()
+        };
+        let mut fitter = Fitter::new(&s, &s.full_mask()).unwrap();
+        let free = FitConfig { spine_stiffness_mm_per_rad: 0.0, ..FitConfig::default() };
+        let mut without = start.clone();
+        fitter.fit(&targets, &mut without, &free).unwrap();
+        fitter.set_posture_prior(Some(&truth)).unwrap();
+        let mut with = start.clone();
+        fitter.fit(&targets, &mut with, &FitConfig { posture_prior_mm_per_rad: 10.0, ..free.clone() }).unwrap();
+        let (turn_without, turn_with) = (worst_turn_deg(&without), worst_turn_deg(&with));
+        assert!(turn_without > 2.0, "without the prior a free turn stays where the start put it: {turn_without:.2}°");
+        assert!(turn_with < 0.5, "the prior brings it back to the reference: {turn_with:.2}°");
+        assert!(marker_rms(&with) < 0.05, "and costs the markers nothing: {:.3} mm", marker_rms(&with));
     }
 
     #[test]
