@@ -16,6 +16,9 @@
 //!    the head sphere) decide first whether the camera can see it at all; only then is the
 //!    nearest centroid to its projection taken, unless another marker's projection claims it as
 //!    closely. The marker's point is triangulated from those views, dropping views that disagree.
+//!    A point on the marker's own trajectory is its word against the predicted skeleton's: it is
+//!    not gated by the model here (an extrapolated posture that overshoots would cost a whole
+//!    arm's tracks at once), only by the fit of step 5, which is looser for tracked markers.
 //! 2. *Reconstruction of the rest (§3.1.1, step 1)*: the unclaimed centroids are matched in
 //!    stereo; trinocular points first, binocular ones kept for markers still missing.
 //! 3. *Identification by the joint (step 3)*: missing markers and anonymous points are assigned
@@ -27,7 +30,9 @@
 //! 4. *Binding (step 4)*: an identified binocular or joint-identified point that lies off its
 //!    joint sphere is moved onto it; trinocular tracked points are left untouched.
 //! 5. The skeleton is fitted to the identified markers (rigid offsets where the calibration found
-//!    the marker rigid, spheres otherwise); a marker the fit cannot explain loses its identity.
+//!    the marker rigid, spheres otherwise), with a weak posture prior towards f−1
+//!    ([`FitConfig::posture_prior_mm_per_rad`]) that keeps what the markers leave free from
+//!    jumping between frames; a marker the fit cannot explain loses its identity.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them, or, for markers without a rigid model, extrapolated from f−3..f−1 and bound to their
 //!    joint sphere.
@@ -111,7 +116,7 @@ impl Default for CaptureConfig {
             body: BodyConfig::default(),
             // Fast limbs move the warm start far from the answer; 12 iterations left fits 5-10 mm short
             // in a karate kick, 60 converge (most frames still take 3-5).
-            fit: FitConfig { max_iterations: 60, ..FitConfig::default() },
+            fit: FitConfig { max_iterations: 60, posture_prior_mm_per_rad: 10.0, ..FitConfig::default() },
             search_radius_mm: 12.0,
             radius_per_acceleration: 2.0,
             max_search_radius_mm: 45.0,
@@ -432,7 +437,7 @@ impl<'a> Capture<'a> {
                 self.targets.push(t);
             }
         }
-        let fit_config = FitConfig { max_iterations: 100, ..self.config.fit.clone() };
+        let fit_config = FitConfig { max_iterations: 100, posture_prior_mm_per_rad: 0.0, ..self.config.fit.clone() };
         self.fitter.fit_cold(&self.targets, &mut pose, &fit_config)?;
         let samples: Vec<Option<MarkerSample>> = found
             .iter()
@@ -502,10 +507,8 @@ impl<'a> Capture<'a> {
         let taken = self.mutual_choices(&candidates, n, anonymous.len());
         let mut used = vec![false; anonymous.len()];
         for (m, k) in taken {
-            if self.fits_model(m, anonymous[k].position) {
-                found[m] = Some((anonymous[k], Ident::Tracked));
-                used[k] = true;
-            }
+            found[m] = Some((anonymous[k], Ident::Tracked));
+            used[k] = true;
         }
         remove_used(&mut anonymous, &used);
         self.repredict(&mut predicted, &found);
@@ -521,6 +524,8 @@ impl<'a> Capture<'a> {
     fn predict(&mut self) -> Pose {
         let [p1, p2] = &self.poses;
         let mut pose = p1.clone();
+        // The fits of this frame are held near the last posture where the markers say nothing.
+        self.fitter.set_posture_prior(Some(p1)).expect("a pose of the subject's skeleton");
         if self.frames_seen >= 2 {
             pose.root_translation = 2.0 * p1.root_translation - p2.root_translation;
             for (j, q) in pose.rotations.iter_mut().enumerate() {
@@ -633,7 +638,7 @@ impl<'a> Capture<'a> {
             views[m].sort_by_camera();
             let mut v = views[m];
             let Some(point) = solve_robust(self.cameras, &self.undistorted, &mut v, &self.config.triangulation) else { continue };
-            if (point.position - centres[m]).length() > radii[m] || !self.fits_model(m, point.position) {
+            if (point.position - centres[m]).length() > radii[m] {
                 continue;
             }
             if point.views.as_slice().iter().any(|&(_, i)| self.index.is_claimed(i as usize)) {
