@@ -17,6 +17,7 @@
 use glam::DVec3;
 
 use crate::engine::calibration::{median, MarkerModel};
+use crate::engine::joint_localisation::register;
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::skeleton::{Pose, Skeleton};
@@ -36,6 +37,12 @@ pub fn refine_rigid_offsets(
     let label_joint: Vec<Option<usize>> = markers.iter().map(|m| skeleton.joint_index(&m.joint)).collect();
     let mut segment: Vec<Option<usize>> = markers.iter().map(|m| skeleton.joint_index(&m.segment_joint)).collect();
     let mut offsets: Vec<DVec3> = markers.iter().map(|m| DVec3::from_array(m.offset_in_segment_mm)).collect();
+    // Start from the offsets each segment's own rigid shape gives.
+    for (m, shaped) in shape_offsets(skeleton, trajectories, &segment, poses).into_iter().enumerate() {
+        if let Some(offset) = shaped {
+            offsets[m] = offset;
+        }
+    }
     let mut fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
     let mut frames = JointFrames::default();
     let mut targets = Vec::new();
@@ -100,6 +107,95 @@ pub fn refine_rigid_offsets(
     }
     progress(total, total);
     Ok(())
+}
+
+/// Rounds of [`shape_offsets`]' alternation between the segments' turns and their markers' shape.
+const SHAPE_ROUNDS: usize = 3;
+
+/// Each marker's offset in its segment's frame from the segment's own rigid shape, for the
+/// refinement to start from: the sphere postures leave a segment's turn free wherever its
+/// markers do not pin it (a head's 4 markers, all on spheres around the skull base, say nothing
+/// of how the head is turned), so offsets measured in those frames spread as the real segment
+/// turns. Per segment, its markers and the centres of its children that carry markers (the
+/// elbow for the upper arm) are a rigid body: each frame's turn is the least-squares rotation
+/// (Arun et al. 1987) of the body's local shape onto those points about the segment's joint
+/// (the child centres' local positions are the skeleton's bones; the markers' start as seen in
+/// the first frame where all are, in that frame's posture), and each marker's offset is then the
+/// median of its local positions; three rounds. `None` for markers whose segment is turned in
+/// fewer than a tenth of the frames (under three points).
+fn shape_offsets(skeleton: &Skeleton, trajectories: &Trajectories, segment: &[Option<usize>], poses: &[Option<Pose>]) -> Vec<Option<DVec3>> {
+    let joints = skeleton.joints();
+    let markers = segment.len();
+    let frames: Vec<Option<JointFrames>> = poses
+        .iter()
+        .map(|pose| {
+            let mut frames = JointFrames::default();
+            pose.as_ref().and_then(|pose| forward_kinematics_into(skeleton, pose, &mut frames).ok()).map(|_| frames)
+        })
+        .collect();
+    // Joints whose subtree carries a marker: their centres are where the data put them.
+    let mut carries = vec![false; joints.len()];
+    for &j in segment.iter().flatten() {
+        let mut at = Some(j);
+        while let Some(k) = at {
+            carries[k] = true;
+            at = joints[k].parent;
+        }
+    }
+    let mut out = vec![None; markers];
+    let mut segments: Vec<usize> = segment.iter().flatten().copied().collect();
+    segments.sort_unstable();
+    segments.dedup();
+    for s in segments {
+        let members: Vec<usize> = (0..markers).filter(|&m| segment[m] == Some(s)).collect();
+        let children: Vec<usize> = (0..joints.len()).filter(|&c| joints[c].parent == Some(s) && carries[c] && joints[c].offset.length() > 1.0).collect();
+        // The members' local shape, first as seen where all (else most) are.
+        let seen = |f: usize| members.iter().filter(|&&m| trajectories.get(f, m).is_some()).count();
+        let Some(first) = (0..frames.len()).filter(|&f| frames[f].is_some()).max_by_key(|&f| (seen(f), std::cmp::Reverse(f))) else { continue };
+        let at_first = frames[first].as_ref().expect("posed");
+        let mut local: Vec<Option<DVec3>> = members
+            .iter()
+            .map(|&m| trajectories.get(first, m).map(|x| at_first.rotations[s].inverse() * (x.position - at_first.positions[s])))
+            .collect();
+        let mut reference = Vec::new();
+        let mut current = Vec::new();
+        for _ in 0..SHAPE_ROUNDS {
+            let mut samples: Vec<Vec<DVec3>> = vec![Vec::new(); members.len()];
+            for (f, posed) in frames.iter().enumerate() {
+                let Some(posed) = posed else { continue };
+                let origin = posed.positions[s];
+                reference.clear();
+                current.clear();
+                reference.push(DVec3::ZERO);
+                current.push(origin);
+                for &c in &children {
+                    reference.push(joints[c].offset);
+                    current.push(posed.positions[c]);
+                }
+                for (k, &m) in members.iter().enumerate() {
+                    if let (Some(x), Some(l)) = (trajectories.get(f, m), local[k]) {
+                        reference.push(l);
+                        current.push(x.position);
+                    }
+                }
+                let Some((turn, _)) = register(&reference, &current) else { continue };
+                for (k, &m) in members.iter().enumerate() {
+                    if let Some(x) = trajectories.get(f, m) {
+                        samples[k].push(turn.inverse() * (x.position - origin));
+                    }
+                }
+            }
+            for (k, samples) in samples.iter().enumerate() {
+                if samples.len() * 10 >= frames.len() {
+                    local[k] = Some(median_offset(samples).0);
+                }
+            }
+        }
+        for (k, &m) in members.iter().enumerate() {
+            out[m] = local[k];
+        }
+    }
+    out
 }
 
 /// Per-axis median and the RMS distance from it; (0, ∞) for no samples.
