@@ -3,9 +3,9 @@
 //!
 //! The subject model here is the simulator's own (truth/subject.json: its skeleton and rigid marker
 //! offsets), so the test measures the capture stage alone; calibration accuracy has its
-//! own tests. Figures measured when written: 99.96% of marker-frames correct, 0 swaps, trinocular
-//! RMS 0.67 mm, joints 0.56 mm RMS. The same motion is then given as an unlabeled C3D of 3-D
-//! points with 10% gaps: 99.95% of present points relabeled, gaps filled to 1.45 mm RMS, 10 swaps.
+//! own tests. Figures measured (2026-12-13, posture prior): 99.993% of marker-frames correct, 0
+//! swaps, trinocular RMS 0.69 mm. The same motion is then given as an unlabeled C3D of 3-D points
+//! with 10% gaps: 99.978% of present points relabeled, gaps filled to 2.41 mm RMS, 7 swaps.
 
 use std::path::Path;
 use std::process::Command;

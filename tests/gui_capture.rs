@@ -344,7 +344,8 @@ fn the_demo_calibrates_in_the_gui_and_captures_with_the_result() {
     let run = h.state().session().unwrap().run.as_ref().unwrap();
     assert_eq!(run.report.command, "capture");
     assert!(Arc::ptr_eq(&run.skeleton.as_ref().unwrap().subject, &subject), "capture ran with the calibrated subject");
-    // Measured 96.7% of marker-frames from observations (the bundled subject: 92.3%).
+    // Measured 97.6% of marker-frames from observations by `skelcap calibrate` + `capture`, the same
+    // engine calls (the bundled subject: 97.8%).
     let observed = run.report.identified_percent_overall;
     assert!(observed > 94.0, "{observed:.2}% of marker-frames observed");
 
