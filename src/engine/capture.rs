@@ -22,8 +22,9 @@
 //! 2. *Reconstruction of the rest (§3.1.1, step 1)*: the unclaimed centroids are matched in
 //!    stereo; trinocular points first, binocular ones kept for markers still missing.
 //! 3. *Identification by the joint (step 3)*: missing markers and anonymous points are assigned
-//!    (Hungarian) by their distance to where the predicted skeleton carries the marker (its rigid
-//!    offset, §4.3.5), gated by the marker model's distance to its joint. An assignment that a
+//!    (Hungarian) by their distance to where the predicted skeleton carries the marker (its
+//!    offset, §4.3.5, even for a marker fitted by its sphere), gated by the marker model's
+//!    distance to its joint. An assignment that a
 //!    rival explains almost as well is not made (recorded as contested). The chosen point's views
 //!    then undergo the visibility and occlusion checks; views that fail are dropped and the point
 //!    is re-solved from the rest.
@@ -34,8 +35,8 @@
 //!    ([`FitConfig::posture_prior_mm_per_rad`]) that keeps what the markers leave free from
 //!    jumping between frames; a marker the fit cannot explain loses its identity.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
-//!    them, or, for markers without a rigid model, extrapolated from f−3..f−1 and bound to their
-//!    joint sphere.
+//!    them, or, for markers without a rigid model observed in each of f−3..f−1, extrapolated from
+//!    those and bound to their joint sphere.
 
 use glam::DVec3;
 
@@ -580,7 +581,7 @@ impl<'a> Capture<'a> {
 
     /// Distance to the model position when within both gates, else ∞.
     fn model_cost(&self, m: usize, position: DVec3) -> f64 {
-        model_cost(&self.subject.markers[m], self.rigid[m], &self.config, &self.predicted_frames, position)
+        model_cost(&self.subject.markers[m], &self.config, &self.predicted_frames, position)
     }
 
     /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
@@ -918,7 +919,11 @@ impl<'a> Capture<'a> {
                 continue;
             }
             let marker = &subject.markers[m];
-            let position = if self.rigid[m] {
+            // Extrapolating a marker's own track is only sound one frame into a gap; beyond, the
+            // recurrence feeds on its own guesses and swings (hundreds of mm on the real karate
+            // take), so the skeleton carries it at its offset however loosely that fits.
+            let track_observed = self.history[m].observed == [true; 3];
+            let position = if self.rigid[m] || !track_observed {
                 self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment)
             } else {
                 let [x1, x2, x3] = self.history[m].positions;
@@ -1028,17 +1033,17 @@ fn sphere_gate(marker: &SubjectMarker, config: &CaptureConfig) -> f64 {
     config.sphere_gate_mm + config.sphere_gate_spreads * marker.sphere_spread_mm
 }
 
-/// Distance of `position` from where the skeleton posed in `frames` carries `marker` (its rigid
-/// position, or for a marker without a rigid model its joint sphere) when within both gates,
+/// Distance of `position` from where the skeleton posed in `frames` carries `marker` (at its
+/// offset, rigid model or not) when within both gates (the offset's and the joint sphere's),
 /// else ∞.
-fn model_cost(marker: &SubjectMarker, rigid: bool, config: &CaptureConfig, frames: &JointFrames, position: DVec3) -> f64 {
+fn model_cost(marker: &SubjectMarker, config: &CaptureConfig, frames: &JointFrames, position: DVec3) -> f64 {
     let off_sphere = ((position - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs();
     if off_sphere > sphere_gate(marker, config) {
         return f64::INFINITY;
     }
-    if !rigid {
-        return off_sphere;
-    }
+    // Markers without a rigid model are still told apart by where their offset puts them: on the
+    // sphere alone the marker pairs that share a joint and a radius (C7 and CLAV on the neck,
+    // T10 and STRN on the thorax) are the same marker. Their wide gate holds them loosely.
     let d = (position - frames.point(marker.segment_joint, marker.offset_in_segment)).length();
     if d <= model_gate(marker, config) { d } else { f64::INFINITY }
 }
@@ -1140,7 +1145,7 @@ pub fn skeleton_opinion(
         .expect("a subject has markers");
     let claimed_distance_mm = (carried(claimed) - candidate).length();
     let off_sphere_mm = ((candidate - frames.positions[claimed_marker.joint]).length() - claimed_marker.sphere_radius_mm).abs();
-    let within_gate = model_cost(claimed_marker, is_rigid(claimed_marker, config), config, &frames, candidate).is_finite();
+    let within_gate = model_cost(claimed_marker, config, &frames, candidate).is_finite();
     Ok(SkeletonOpinion {
         nearest_marker,
         nearest_distance_mm,
