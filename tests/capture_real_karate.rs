@@ -4,8 +4,8 @@
 //!
 //! This is the issue's karate line on the frames the subject was calibrated on (the issue asks for
 //! 99.9% on frames 1200..5202, where capture is still lost; the closing notes quote that figure).
-//! A regression guard, not the target: measured when written (2026-12-13, seed 1) 81.8% of
-//! marker-frames correct, 88 swaps (the skeleton-free baseline identifies 78.8%). The figure
+//! A regression guard, not the target: measured when written (2026-12-13, seed 1) 83.3% of
+//! marker-frames correct, 103 swaps (the skeleton-free baseline identifies 78.8%). The figure
 //! depends on the noise draw through the calibration: seeds 2 and 3 give 48% and 59%, and the same
 //! frames cut from a 5,202-frame simulation 95.0%; their calibrated limbs differ by up to 47 mm
 //! (a forearm located from 144 frames in one draw, 556 in another).

@@ -33,7 +33,9 @@
 //! 5. The skeleton is fitted to the identified markers (rigid offsets where the calibration found
 //!    the marker rigid, spheres otherwise), with a weak posture prior towards f−1
 //!    ([`FitConfig::posture_prior_mm_per_rad`]) that keeps what the markers leave free from
-//!    jumping between frames; a marker the fit cannot explain loses its identity.
+//!    jumping between frames; a fit that still misses the markers by more than
+//!    [`CaptureConfig::restart_rms_mm`] is tried again from the automatic initial posture (§4.3)
+//!    and kept if it explains them better; a marker the fit cannot explain loses its identity.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them, or, for markers without a rigid model observed in each of f−3..f−1, extrapolated from
 //!    those and bound to their joint sphere.
@@ -108,6 +110,9 @@ pub struct CaptureConfig {
     /// marker within `recovery_accept_mm` (plus `model_gate_spreads` spreads) of it.
     pub recovery_weight: f64,
     pub recovery_accept_mm: f64,
+    /// A frame's fit whose weighted RMS residual exceeds this is tried again from the automatic
+    /// initial posture ([`Capture::restart`]), mm.
+    pub restart_rms_mm: f64,
 }
 
 impl Default for CaptureConfig {
@@ -140,6 +145,7 @@ impl Default for CaptureConfig {
             recovery_gate_mm: 300.0,
             recovery_weight: 0.05,
             recovery_accept_mm: 6.0,
+            restart_rms_mm: 40.0,
         }
     }
 }
@@ -284,6 +290,8 @@ pub struct Capture<'a> {
     config: CaptureConfig,
     fitter: Fitter<'a>,
     rigid: Vec<bool>,
+    /// Each marker's segment and offset, for the automatic initial posture.
+    placements: Vec<MarkerPlacement>,
     history: Vec<MarkerHistory>,
     poses: [Pose; 2],
     frames_seen: usize,
@@ -351,6 +359,7 @@ impl<'a> Capture<'a> {
             config,
             fitter,
             rigid,
+            placements: placements(subject),
             history: vec![MarkerHistory::default(); subject.markers.len()],
             poses: [Pose::rest(skeleton), Pose::rest(skeleton)],
             frames_seen: 0,
@@ -430,7 +439,7 @@ impl<'a> Capture<'a> {
         }
         // Place the skeleton segment by segment on the labelled markers, then fit.
         let seen: Vec<Option<DVec3>> = found.iter().map(|o| o.map(|o| o.position)).collect();
-        let mut pose = initial_pose(skeleton, &placements(subject), &seen).unwrap_or_else(|| Pose::rest(skeleton));
+        let mut pose = initial_pose(skeleton, &self.placements, &seen).unwrap_or_else(|| Pose::rest(skeleton));
         self.targets.clear();
         for m in 0..n {
             if let Some(o) = found[m] {
@@ -561,6 +570,20 @@ impl<'a> Capture<'a> {
             forward_kinematics_into(&self.subject.skeleton, predicted, &mut self.predicted_frames).expect("a pose of the subject's skeleton");
             self.shape.pose(&self.predicted_frames, &mut self.body);
         }
+    }
+
+    /// A warm-started fit that lands far from the markers has fallen into the wrong basin (a
+    /// leg turned the wrong way about its bone, frame after frame): start again from the posture
+    /// the observed markers give segment by segment (§4.3's automatic initialisation), fitted
+    /// cold. Returns it when it explains the same targets better than `warm`.
+    fn restart(&mut self, samples: &[Option<MarkerSample>], warm: &crate::engine::fitting::FitReport) -> Option<Pose> {
+        let skeleton = &self.subject.skeleton;
+        let seen: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        let mut fresh = initial_pose(skeleton, &self.placements, &seen)?;
+        self.fitter.set_posture_prior(None).ok()?;
+        let cold = self.fitter.fit_cold(&self.targets, &mut fresh, &self.config.fit);
+        self.fitter.set_posture_prior(Some(&self.poses[0])).ok()?;
+        (cold.ok()?.cost < warm.cost).then_some(fresh)
     }
 
     /// Where the predicted skeleton carries marker m.
@@ -854,9 +877,15 @@ impl<'a> Capture<'a> {
                 break;
             }
             pose = predicted.clone();
-            if self.fitter.fit(&self.targets, &mut pose, &self.config.fit).is_err() {
+            let Ok(warm) = self.fitter.fit(&self.targets, &mut pose, &self.config.fit) else {
                 pose = self.poses[0].clone();
                 break;
+            };
+            let weight: f64 = self.targets.iter().map(|t| t.weight).sum();
+            if pass == 0 && (warm.cost / weight.max(1.0)).sqrt() > self.config.restart_rms_mm {
+                if let Some(fresh) = self.restart(&samples, &warm) {
+                    pose = fresh;
+                }
             }
             if pass == 1 {
                 break;
