@@ -177,6 +177,23 @@ impl Default for FitConfig {
     }
 }
 
+/// The posture prior's turns at `frames`, `(joint, log(R Rᵣₑ𝒻ᵀ))` (its residual divided by the
+/// stiffness), for every active joint of the reference `prior_rotations`; none when the prior is
+/// off or has no reference.
+fn prior_turns<'a>(
+    prior_rotations: &'a [DQuat],
+    params: &'a Parametrisation,
+    frames: &'a JointFrames,
+    config: &FitConfig,
+) -> impl Iterator<Item = (usize, DVec3)> + 'a {
+    let on = config.posture_prior_mm_per_rad > 0.0;
+    prior_rotations
+        .iter()
+        .enumerate()
+        .filter(move |&(j, _)| on && params.is_active(j))
+        .map(move |(j, &reference)| (j, log_rotation(frames.rotations[j] * reference.inverse())))
+}
+
 /// What a fit did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FitReport {
@@ -305,12 +322,6 @@ impl<'s> Fitter<'s> {
         Ok(())
     }
 
-    /// The joints the posture prior holds, with their reference orientations, when it is on.
-    fn prior_joints<'a>(&'a self, config: &FitConfig) -> impl Iterator<Item = (usize, DQuat)> + 'a {
-        let on = config.posture_prior_mm_per_rad > 0.0;
-        self.prior_rotations.iter().enumerate().filter(move |&(j, _)| on && self.params.is_active(j)).map(|(j, &q)| (j, q))
-    }
-
     /// Fit one frame: `pose` is the start (the previous frame's result) and receives the result.
     pub fn fit(&mut self, targets: &[Target], pose: &mut Pose, config: &FitConfig) -> Result<FitReport, FitError> {
         self.validate(targets)?;
@@ -432,8 +443,8 @@ impl<'s> Fitter<'s> {
     fn cost(&self, targets: &[Target], pose: &Pose, frames: &JointFrames, config: &FitConfig) -> f64 {
         let mut data: f64 = targets.iter().map(|t| t.weight * target_error_mm(frames, t).powi(2)).sum();
         let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
-        for (j, reference) in self.prior_joints(config) {
-            data += prior_k2 * log_rotation(frames.rotations[j] * reference.inverse()).length_squared();
+        for (_, turn) in prior_turns(&self.prior_rotations, &self.params, frames, config) {
+            data += prior_k2 * turn.length_squared();
         }
         let k2 = config.spine_stiffness_mm_per_rad.powi(2);
         if k2 == 0.0 {
@@ -495,14 +506,10 @@ impl<'s> Fitter<'s> {
         // Posture prior: r = k log(R Rᵣₑ𝒻ᵀ) turns with the joint's frame (dr/dδ ≈ the twist's
         // angular part), so it adds k² I to the angular block and k² r to the angular force.
         let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
-        for j in 0..self.prior_rotations.len() {
-            if prior_k2 == 0.0 || !self.params.is_active(j) {
-                continue;
-            }
-            let r = log_rotation(self.frames.rotations[j] * self.prior_rotations[j].inverse());
+        for (j, turn) in prior_turns(&self.prior_rotations, &self.params, &self.frames, config) {
             let c = &mut self.composites[j];
             c.aa += DMat3::from_diagonal(DVec3::splat(prior_k2));
-            c.f_angular += r * prior_k2;
+            c.f_angular += turn * prior_k2;
         }
         for j in (1..skeleton.len()).rev() {
             if let Some(parent) = skeleton.joints()[j].parent {
@@ -810,6 +817,20 @@ mod tests {
         assert!(error < 1e-9, "{error:e}");
     }
 
+    /// The rest pose with every non-root joint's coordinates drawn uniformly within its limits,
+    /// scaled by `fraction` towards neutral.
+    fn posture_within_limits(s: &Skeleton, rng: &mut ChaCha8Rng, fraction: f64) -> Pose {
+        let mut pose = Pose::rest(s);
+        for (joint, q) in s.joints().iter().zip(pose.rotations.iter_mut()).skip(1) {
+            let mut c = [0.0; 3];
+            for (k, [lo, hi]) in joint.dofs.limits_rad().iter().enumerate() {
+                c[k] = rng.random_range(*lo..*hi) * fraction;
+            }
+            *q = joint.dofs.from_coordinates(c);
+        }
+        pose
+    }
+
     #[test]
     fn the_posture_prior_holds_what_sphere_targets_leave_free() {
         // Sphere targets say nothing of how a segment turns about its markers' joint (the head,
@@ -817,14 +838,7 @@ mod tests {
         let s = Skeleton::default_template().unwrap();
         let markers = s.default_rigid_markers().unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let mut truth = Pose::rest(&s);
-        for (joint, q) in s.joints().iter().zip(truth.rotations.iter_mut()).skip(1) {
-            let mut c = [0.0; 3];
-            for (k, [lo, hi]) in joint.dofs.limits_rad().iter().enumerate() {
-                c[k] = rng.random_range(*lo..*hi) * 0.3;
-            }
-            *q = joint.dofs.from_coordinates(c);
-        }
+        let truth = posture_within_limits(&s, &mut rng, 0.3);
         let true_frames = forward_kinematics(&s, &truth).unwrap();
         let targets: Vec<Target> = markers
             .iter()
@@ -867,14 +881,7 @@ mod tests {
         let s = Skeleton::default_template().unwrap();
         let markers = s.default_rigid_markers().unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let mut pose = Pose::rest(&s);
-        for (joint, q) in s.joints().iter().zip(pose.rotations.iter_mut()).skip(1) {
-            let mut c = [0.0; 3];
-            for (k, [lo, hi]) in joint.dofs.limits_rad().iter().enumerate() {
-                c[k] = rng.random_range(*lo..*hi) * 0.5;
-            }
-            *q = joint.dofs.from_coordinates(c);
-        }
+        let pose = posture_within_limits(&s, &mut rng, 0.5);
         let frames = forward_kinematics(&s, &pose).unwrap();
         // Targets: markers 5 mm off, a sphere and a joint target, with weights.
         let mut targets: Vec<Target> = markers
