@@ -5,22 +5,12 @@
 //! under the talocrural pulls the sphere fit laterally), the shanks (-1.1%, -2.2%) and the bones
 //! that come from the anthropometric table (spine, clavicles, feet: 2-5%).
 
-use std::path::Path;
-use std::process::Command;
-
-fn skelcap(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().expect("run skelcap");
-    assert!(out.status.success(), "skelcap {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod cli;
+use cli::{skelcap, shared_c3d};
 
 #[test]
 fn calibrate_a_skeleton_driven_gym() {
-    let asf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135.asf");
-    if !asf.exists() {
-        eprintln!("skipping: {} not found (../shared/data is absent)", asf.display());
-        return;
-    }
+    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "gym", "--out", &p("take"), "--truth", &p("truth")]);
@@ -75,11 +65,7 @@ fn calibrate_a_skeleton_driven_gym() {
 /// RFIN spread 29-41 mm about their spheres: real hands move on more than one joint).
 #[test]
 fn calibrate_a_real_gym_take() {
-    let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/hdm05/HDM_bd_05-01_01_120.c3d");
-    if !c3d.exists() {
-        eprintln!("skipping: {} not found (../shared/data is absent)", c3d.display());
-        return;
-    }
+    let Some(c3d) = shared_c3d("hdm05/HDM_bd_05-01_01_120.c3d") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     skelcap(&["simulate", "--c3d", c3d.to_str().unwrap(), "--out", &p("take"), "--truth", &p("truth")]);

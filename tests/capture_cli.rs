@@ -7,6 +7,9 @@
 //! swaps, trinocular RMS 0.69 mm. The same motion is then given as an unlabeled C3D of 3-D points
 //! with 10% gaps: 99.978% of present points relabeled, gaps filled to 2.41 mm RMS, 7 swaps.
 
+mod cli;
+use cli::{read_json, shared_c3d, skelcap};
+
 use std::path::Path;
 use std::process::Command;
 
@@ -14,18 +17,7 @@ use glam::DVec3;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::Value;
 use skelcap::engine::c3d::C3dPoints;
-
-fn skelcap(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().expect("run skelcap");
-    assert!(out.status.success(), "skelcap {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn read_json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
-}
 
 /// The truth's markers.csv (`frame,marker,x,y,z`) as frames × markers (markers in order of first
 /// appearance).
@@ -52,11 +44,7 @@ fn truth_markers(path: &Path) -> Vec<Vec<Option<DVec3>>> {
 
 #[test]
 fn capture_identifies_every_marker_of_a_fast_take() {
-    let asf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135.asf");
-    if !asf.exists() {
-        eprintln!("skipping: {} not found (../shared/data is absent)", asf.display());
-        return;
-    }
+    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &p("take"), "--truth", &p("truth")]);

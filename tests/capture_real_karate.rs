@@ -10,26 +10,12 @@
 //! frames cut from a 5,202-frame simulation 95.0%; their calibrated limbs differ by up to 47 mm
 //! (a forearm located from 144 frames in one draw, 556 in another).
 
-use std::path::Path;
-use std::process::Command;
-
-fn skelcap(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().expect("run skelcap");
-    assert!(out.status.success(), "skelcap {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn read_json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
-}
+mod cli;
+use cli::{read_json, shared_c3d, skelcap};
 
 #[test]
 fn capture_real_karate_with_a_subject_calibrated_on_it() {
-    let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
-    if !c3d.exists() {
-        eprintln!("skipping: {} not found (../shared/data is absent)", c3d.display());
-        return;
-    }
+    let Some(c3d) = shared_c3d("cmu/135_02.c3d") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     skelcap(&["simulate", "--c3d", c3d.to_str().unwrap(), "--frames", "0..1200", "--out", &p("take"), "--truth", &p("truth")]);

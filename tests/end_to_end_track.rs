@@ -1,24 +1,10 @@
 //! simulate → track → evaluate, through the real binary, on real motion (CMU 135_02 karate, the
 //! issue's acceptance figures) and on the bundled clip (always available).
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod cli;
+use cli::{shared_c3d, skelcap};
 
-fn skelcap(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().expect("run skelcap");
-    assert!(out.status.success(), "skelcap {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn shared_c3d(name: &str) -> Option<PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d").join(name);
-    if path.exists() {
-        Some(path)
-    } else {
-        eprintln!("skipping: {} not found (../shared/data is absent)", path.display());
-        None
-    }
-}
+use std::path::Path;
 
 /// The figures the acceptance lines speak of, read from evaluation.json.
 struct Figures {

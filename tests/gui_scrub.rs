@@ -3,7 +3,10 @@
 //! frame's markers exactly where the file has them, runs no job, and keeps the same stored run
 //! (no reconstruction is redone). Skips when ../shared/data is absent.
 
-use std::path::{Path, PathBuf};
+mod cli;
+use cli::{shared_c3d};
+
+use std::path::PathBuf;
 
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
@@ -27,11 +30,7 @@ impl FileDialogs for NoDialogs {
 
 #[test]
 fn scrubbing_a_5000_frame_take_reads_stored_frames_and_recomputes_nothing() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
-    if !path.exists() {
-        eprintln!("skipping: {} not found (../shared/data is absent)", path.display());
-        return;
-    }
+    let Some(path) = shared_c3d("cmu/135_02.c3d") else { return };
     let file = C3dPoints::read(&path).unwrap();
     assert!(file.frame_count >= 5000, "{} frames", file.frame_count);
     let mut h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(|cc| {
