@@ -881,8 +881,7 @@ impl<'a> Capture<'a> {
                 pose = self.poses[0].clone();
                 break;
             };
-            let weight: f64 = self.targets.iter().map(|t| t.weight).sum();
-            if pass == 0 && (warm.cost / weight.max(1.0)).sqrt() > self.config.restart_rms_mm {
+            if pass == 0 && (warm.cost / self.targets.iter().map(|t| t.weight).sum::<f64>().max(1.0)).sqrt() > self.config.restart_rms_mm {
                 if let Some(fresh) = self.restart(&samples, &warm) {
                     pose = fresh;
                 }
