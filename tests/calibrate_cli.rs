@@ -1,12 +1,12 @@
 //! `skelcap calibrate` end to end on a skeleton-driven gym (CMU subject 135's proportions, the
 //! procedural gym routine, ring of 8, default realism): the files of the contract, and the figures
 //! measured today, with small margins, as regression guards. Still short of the calibration
-//! issue's targets (1% bones, 10 mm key joints): the ankles (20-27 mm RMS, the subtalar joint
-//! under the talocrural pulls the sphere fit laterally), the shanks (-1.1%, -2.2%) and the bones
-//! that come from the anthropometric table (spine, clavicles, feet: 2-5%).
+//! issue's 1% bones: the shanks (-1.3%: the ankle is located ~5 mm high, the subtalar turn below
+//! it biasing the fit) and the bones that come from the anthropometric table (spine, clavicles,
+//! feet: 2-5%).
 
 mod cli;
-use cli::{skelcap, shared_c3d};
+use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
 
 #[test]
 fn calibrate_a_skeleton_driven_gym() {
@@ -34,23 +34,30 @@ fn calibrate_a_skeleton_driven_gym() {
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
     assert_eq!(e["swaps"], 0);
     assert!(e["percent_correct"].as_f64().unwrap() >= 90.0, "gym tracking {:.2}% correct", e["percent_correct"]);
-    // Joints against the truth: measured 10.1 mm RMS over the 13 key joints; arms and hips
-    // 1.4-4.6 mm, knees 5.3-5.5 mm, ankles 20-27.5 mm.
+    // Joints against the truth: measured 3.77 mm RMS over the 13 key joints; arms, hips and knees
+    // 1.1-4.4 mm, ankles 6.2-6.3 mm, spine base 6.6 mm (10.1 mm, ankles 20-27.5 mm, before the
+    // ankle's hinge rule and the thigh markers' reattachment).
     let joints = &e["joint_positions"];
     let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
-    assert!(key_rms < 12.0, "key joints {key_rms:.2} mm RMS");
+    assert!(key_rms < 5.0, "key joints {key_rms:.2} mm RMS");
     for j in joints["key_joints"].as_array().unwrap() {
         let name = j["joint"].as_str().unwrap();
         let rms = j["rms_mm"].as_f64().unwrap();
-        let limit = if name.ends_with("talocrural") { 32.0 } else { 9.0 };
-        assert!(rms < limit, "{name}: {rms:.2} mm RMS (limit {limit})");
+        assert!(rms < 8.5, "{name}: {rms:.2} mm RMS (limit 8.5)");
     }
-    // Limb bones: measured thighs 0.00%, shanks -1.1% and -2.2%, upper arms and forearms <= 0.3%.
+    // No frame-to-frame turn the truth lacks: measured at most 5.0° more than the truth's turn
+    // (a midtarsal and a hip; 77° at the hips before the global fit's posture prior).
+    let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
+    let true_bvh = std::fs::read_to_string(dir.path().join("truth/motion.bvh")).unwrap();
+    let (jump, joint, frame) = worst_extra_rotation_jump(&bvh, &true_bvh);
+    eprintln!("largest extra rotation jump {jump:.1}° ({joint}, frame {frame})");
+    assert!(jump <= 10.0, "{joint} turns {jump:.1}° more than the truth at frame {frame}");
+    // Limb bones: measured thighs 0.00%, shanks -1.28% and -1.29%, upper arms and forearms <= 0.3%.
     for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
         let name = b["joint"].as_str().unwrap();
         let limit = match name.split_once('_').map(|(_, j)| j) {
             Some("knee" | "elbow" | "radiocarpal") => 1.0,
-            Some("talocrural") => 3.0,
+            Some("talocrural") => 1.6,
             _ => continue,
         };
         let error = b["error_percent"].as_f64().unwrap().abs();
@@ -61,7 +68,7 @@ fn calibrate_a_skeleton_driven_gym() {
 /// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
 /// ring of 8: calibrates from the first-frame labels alone, and report.json carries per-joint
 /// coverage and residuals and the marker-fit residual. Measured: 13 of 13 key joints, tracking
-/// 83.9% correct with no wrong label, marker residual 26.7 mm RMS (the single hand markers LFIN and
+/// 86.9% correct with no wrong label, marker residual 22.7 mm RMS (the single hand markers LFIN and
 /// RFIN spread 29-41 mm about their spheres: real hands move on more than one joint).
 #[test]
 fn calibrate_a_real_gym_take() {
@@ -80,11 +87,11 @@ fn calibrate_a_real_gym_take() {
         assert!(f["residual_rms_mm"].as_f64().unwrap() < 15.0, "{}: residual {}", f["joint"], f["residual_rms_mm"]);
     }
     let residual = report["marker_residual_rms_mm"].as_f64().unwrap();
-    assert!(residual.is_finite() && residual < 35.0, "marker residual {residual:.2} mm RMS");
+    assert!(residual.is_finite() && residual < 26.0, "marker residual {residual:.2} mm RMS");
     let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
     assert!(bvh.starts_with("HIERARCHY") && bvh.contains("MOTION\nFrames: 5920"), "motion.bvh");
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
-    assert!(e["percent_correct"].as_f64().unwrap() >= 80.0, "gym tracking {:.2}% correct", e["percent_correct"]);
+    assert!(e["percent_correct"].as_f64().unwrap() >= 84.0, "gym tracking {:.2}% correct", e["percent_correct"]);
 }

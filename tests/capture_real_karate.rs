@@ -4,11 +4,13 @@
 //!
 //! This is the issue's karate line on the frames the subject was calibrated on (the issue asks for
 //! 99.9% on frames 1200..5202, where capture is still lost; the closing notes quote that figure).
-//! A regression guard, not the target: measured when written (2026-12-13, seed 1) 83.3% of
-//! marker-frames correct, 103 swaps (the skeleton-free baseline identifies 78.8%). The figure
-//! depends on the noise draw through the calibration: seeds 2 and 3 give 48% and 59%, and the same
-//! frames cut from a 5,202-frame simulation 95.0%; their calibrated limbs differ by up to 47 mm
-//! (a forearm located from 144 frames in one draw, 556 in another).
+//! A regression guard, not the target: measured (2026-12-13, seed 1) 82.8% of marker-frames
+//! correct, 73 swaps (the skeleton-free baseline identifies 78.8%); the calm first 600 frames
+//! 97.9%, and the capture is lost in the fast part after frame 650 (an open issue). The figure
+//! depends on the noise draw through the calibration: noise draws 2 and 3 give 50.6% and 57.8%
+//! (first 600 frames 94.7% and 93.6%; with the calibration before the ankle rule, the reattached
+//! thigh markers and the global fit's posture prior: 49.5% and 47.9%, first 600 frames 93.8% and
+//! 79.2%).
 
 mod cli;
 use cli::{read_json, shared_c3d, skelcap};
@@ -28,5 +30,9 @@ fn capture_real_karate_with_a_subject_calibrated_on_it() {
     eprintln!("real karate 0..1200: {correct:.2}% correct, {swaps} swaps");
     assert_eq!(e["missing"], 0, "every truth marker-frame has a row");
     assert!(correct >= 78.0, "{correct:.2}% of marker-frames correct");
-    assert!(swaps <= 120, "{swaps} swaps");
+    assert!(swaps <= 100, "{swaps} swaps");
+    let per_frame: Vec<f64> = e["per_frame_percent_correct"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let calm = per_frame[..600].iter().sum::<f64>() / 600.0;
+    eprintln!("first 600 frames: {calm:.2}% correct");
+    assert!(calm >= 96.0, "the calm first 600 frames: {calm:.2}% correct");
 }

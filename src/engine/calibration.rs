@@ -61,6 +61,13 @@ pub struct CalibrationConfig {
     /// and the better fit kept: a fast turn or kick (karate) can leave the previous frame's
     /// posture in another basin, and warm starts would then stay lost.
     pub restart_rms_mm: f64,
+    /// Stiffness of the global fit's pull towards the previous frame's posture
+    /// ([`FitConfig::posture_prior_mm_per_rad`]). Spheres leave a thigh's or forearm's turn about
+    /// its bone free whenever the limb is straight, and the fit then spun it: on the
+    /// skeleton-driven gym the hips jumped 70-77° in one frame where the truth turns 0.5°
+    /// (§4.3.4's spurious twisting). At 20 mm/rad the largest jump the truth lacks is 5°, the key
+    /// joints move by under 0.1 mm, and the fit converges in fewer iterations.
+    pub posture_prior_mm_per_rad: f64,
 }
 
 impl Default for CalibrationConfig {
@@ -71,6 +78,7 @@ impl Default for CalibrationConfig {
             centre_weight: 1.0,
             min_joints_per_frame: 6,
             restart_rms_mm: 15.0,
+            posture_prior_mm_per_rad: 20.0,
         }
     }
 }
@@ -308,6 +316,7 @@ pub fn calibrate_with_body_parts(
     };
     let initial_radii = sphere_radius(&initial, &mut frames_fk);
     let mut global_fitter = Fitter::new(&skeleton, &skeleton.full_mask())?;
+    let global_fit = FitConfig { posture_prior_mm_per_rad: config.posture_prior_mm_per_rad, ..config.fit.clone() };
     let mut poses: Vec<Option<Pose>> = vec![None; frames];
     let mut last: Option<Pose> = None;
     for f in 0..frames {
@@ -337,12 +346,15 @@ pub fn calibrate_with_body_parts(
             continue;
         }
         let mut pose = start;
-        let warm = global_fitter.fit(&targets, &mut pose, &config.fit)?;
+        if let Some(previous) = &last {
+            global_fitter.set_posture_prior(Some(previous))?;
+        }
+        let warm = global_fitter.fit(&targets, &mut pose, &global_fit)?;
         let weight: f64 = targets.iter().map(|t| t.weight).sum();
         if (warm.cost / weight.max(1.0)).sqrt() > config.restart_rms_mm {
             // From scratch: the neutral pose registered onto the targets' joints, then a cold fit.
             let mut fresh = registered_rest(&skeleton, &targets);
-            if global_fitter.fit_cold(&targets, &mut fresh, &config.fit)?.cost < warm.cost {
+            if global_fitter.fit_cold(&targets, &mut fresh, &global_fit)?.cost < warm.cost {
                 pose = fresh;
             }
         }
@@ -436,8 +448,9 @@ pub struct TakeCalibration {
     /// The segmented skeleton-free tracking of the gym the calibration was computed from.
     pub run: crate::engine::tracking::TrackRun,
     /// The calibration, its markers' rigid offsets refined. Its postures are the global fit's
-    /// (the refinement's only serve the offsets: the global fit's joints are nearer the truth,
-    /// key joints 10.1 vs 12.4 mm RMS on the skeleton-driven gym).
+    /// (the refinement's only serve the offsets: the global fit's joints are held by the located
+    /// centres, the refinement's by the markers alone, key joints 10.1 vs 12.4 mm RMS on the
+    /// skeleton-driven gym when measured before the ankle's hinge rule).
     pub calibration: Calibration,
     /// RMS marker residual of the global fit over the take, mm.
     pub marker_residual_rms_mm: f64,

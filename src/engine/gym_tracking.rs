@@ -26,7 +26,11 @@ pub struct GymTrackingConfig {
     /// that the rigidity statistics are reliable. 120 frames is one second at 120 Hz.
     pub segment_frames: usize,
     /// Largest standard deviation (mm) of a marker's distance to a neighbour for that neighbour to
-    /// carry it.
+    /// carry it. A thigh marker has one segment-mate (the knee marker) and needs three carriers:
+    /// at 3 mm the skeleton-driven gym lost RTHI for its last 2,876 frames, so the right knee and
+    /// ankle were located from 6,784 frames (and the ankle 27.6 mm off); at 8 mm the pelvis
+    /// markers nearest the hip also carry it and it is back within a segment (9,604 frames),
+    /// still with no wrong label.
     pub carrier_std_mm: f64,
     /// Frames a marker and a neighbour must have been seen together.
     pub carrier_min_frames: usize,
@@ -34,7 +38,7 @@ pub struct GymTrackingConfig {
 
 impl Default for GymTrackingConfig {
     fn default() -> Self {
-        Self { tracking: TrackingConfig::default(), segment_frames: 120, carrier_std_mm: 3.0, carrier_min_frames: 30 }
+        Self { tracking: TrackingConfig::default(), segment_frames: 120, carrier_std_mm: 8.0, carrier_min_frames: 30 }
     }
 }
 

@@ -23,7 +23,13 @@
 //!    shared centre (one radius per marker, eliminated analytically). For a hinge (markers on circles
 //!    about one axis: the fit is singular along it), the centre is the point of the axis nearest to
 //!    the neighbouring key joint (the bone meets its hinge at right angles), or to the frame's
-//!    centroid.
+//!    centroid. The ankle is a hinge whose foot also turns at the subtalar joint below it: seen
+//!    from the shank, the foot's markers then leave the hinge plane a little, the fit is no longer
+//!    singular along the axis, yet what fixes the centre there is the subtalar turn, not the
+//!    ankle's (on a skeleton-driven gym the ankle slid 20-27 mm along its axis). Its centre is put
+//!    by the hinge rule while the axis stays the clearly weakest direction, unless the rule would
+//!    move it further along the axis than a subtalar offset explains (on real karate, with little
+//!    ankle motion and a tibia not square to the axis found, the rule asked for 50-120 mm).
 //!
 //! Joints are located in rounds until no more can be, so that centres found early (hips, elbows)
 //! give the thigh or upper arm the third point its frame needs.
@@ -57,6 +63,9 @@ struct JointSides {
     side_a: &'static [&'static str],
     side_b: &'static [&'static str],
     neighbour: Option<&'static str>,
+    /// A hinge in the body although the fit may not look like one (the ankle, over the subtalar
+    /// joint): the anatomical hinge rule applies, seen from side a.
+    anatomical_hinge: bool,
 }
 
 const TRUNK: &[&str] = &["vl5", "vl3", "vl1", "vt10", "vt6", "vt1"];
@@ -64,19 +73,19 @@ const PELVIS: &[&str] = &["humanoid_root", "sacroiliac"];
 
 /// Which label groups meet at each key joint (domain knowledge of the H-Anim body, §3.1.2).
 const SIDES: [JointSides; 13] = [
-    JointSides { joint: "sacroiliac", side_a: PELVIS, side_b: TRUNK, neighbour: None },
-    JointSides { joint: "l_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "l_sternoclavicular"], side_b: &["l_shoulder", "l_elbow"], neighbour: Some("l_elbow") },
-    JointSides { joint: "l_elbow", side_a: &["l_shoulder", "l_elbow"], side_b: &["l_elbow", "l_radiocarpal"], neighbour: Some("l_shoulder") },
-    JointSides { joint: "l_radiocarpal", side_a: &["l_elbow", "l_radiocarpal"], side_b: &["l_radiocarpal"], neighbour: Some("l_elbow") },
-    JointSides { joint: "r_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "r_sternoclavicular"], side_b: &["r_shoulder", "r_elbow"], neighbour: Some("r_elbow") },
-    JointSides { joint: "r_elbow", side_a: &["r_shoulder", "r_elbow"], side_b: &["r_elbow", "r_radiocarpal"], neighbour: Some("r_shoulder") },
-    JointSides { joint: "r_radiocarpal", side_a: &["r_elbow", "r_radiocarpal"], side_b: &["r_radiocarpal"], neighbour: Some("r_elbow") },
-    JointSides { joint: "l_hip", side_a: PELVIS, side_b: &["l_hip", "l_knee"], neighbour: Some("l_knee") },
-    JointSides { joint: "l_knee", side_a: &["l_hip", "l_knee"], side_b: &["l_knee", "l_talocrural"], neighbour: Some("l_hip") },
-    JointSides { joint: "l_talocrural", side_a: &["l_knee", "l_talocrural"], side_b: &["l_talocrural"], neighbour: Some("l_knee") },
-    JointSides { joint: "r_hip", side_a: PELVIS, side_b: &["r_hip", "r_knee"], neighbour: Some("r_knee") },
-    JointSides { joint: "r_knee", side_a: &["r_hip", "r_knee"], side_b: &["r_knee", "r_talocrural"], neighbour: Some("r_hip") },
-    JointSides { joint: "r_talocrural", side_a: &["r_knee", "r_talocrural"], side_b: &["r_talocrural"], neighbour: Some("r_knee") },
+    JointSides { joint: "sacroiliac", side_a: PELVIS, side_b: TRUNK, neighbour: None, anatomical_hinge: false },
+    JointSides { joint: "l_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "l_sternoclavicular"], side_b: &["l_shoulder", "l_elbow"], neighbour: Some("l_elbow"), anatomical_hinge: false },
+    JointSides { joint: "l_elbow", side_a: &["l_shoulder", "l_elbow"], side_b: &["l_elbow", "l_radiocarpal"], neighbour: Some("l_shoulder"), anatomical_hinge: false },
+    JointSides { joint: "l_radiocarpal", side_a: &["l_elbow", "l_radiocarpal"], side_b: &["l_radiocarpal"], neighbour: Some("l_elbow"), anatomical_hinge: false },
+    JointSides { joint: "r_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "r_sternoclavicular"], side_b: &["r_shoulder", "r_elbow"], neighbour: Some("r_elbow"), anatomical_hinge: false },
+    JointSides { joint: "r_elbow", side_a: &["r_shoulder", "r_elbow"], side_b: &["r_elbow", "r_radiocarpal"], neighbour: Some("r_shoulder"), anatomical_hinge: false },
+    JointSides { joint: "r_radiocarpal", side_a: &["r_elbow", "r_radiocarpal"], side_b: &["r_radiocarpal"], neighbour: Some("r_elbow"), anatomical_hinge: false },
+    JointSides { joint: "l_hip", side_a: PELVIS, side_b: &["l_hip", "l_knee"], neighbour: Some("l_knee"), anatomical_hinge: false },
+    JointSides { joint: "l_knee", side_a: &["l_hip", "l_knee"], side_b: &["l_knee", "l_talocrural"], neighbour: Some("l_hip"), anatomical_hinge: false },
+    JointSides { joint: "l_talocrural", side_a: &["l_knee", "l_talocrural"], side_b: &["l_talocrural"], neighbour: Some("l_knee"), anatomical_hinge: true },
+    JointSides { joint: "r_hip", side_a: PELVIS, side_b: &["r_hip", "r_knee"], neighbour: Some("r_knee"), anatomical_hinge: false },
+    JointSides { joint: "r_knee", side_a: &["r_hip", "r_knee"], side_b: &["r_knee", "r_talocrural"], neighbour: Some("r_hip"), anatomical_hinge: false },
+    JointSides { joint: "r_talocrural", side_a: &["r_knee", "r_talocrural"], side_b: &["r_talocrural"], neighbour: Some("r_knee"), anatomical_hinge: true },
 ];
 
 /// Tolerances of the localisation.
@@ -93,6 +102,13 @@ pub struct LocalisationConfig {
     /// its centre is fixed along the axis by the hinge rule. Measured on synthetic gyms: a true
     /// hinge (knee) gives 0.0005 with 0.3 mm noise, an elbow that also pronates 0.01.
     pub hinge_eigen_ratio: f64,
+    /// For an anatomical hinge (the ankle): the fit is treated as a hinge while its weakest scatter
+    /// eigenvalue is below this fraction of the largest (the skeleton-driven gym's ankles: 0.03-0.04
+    /// with the subtalar turning below) …
+    pub anatomical_hinge_eigen_ratio: f64,
+    /// … and the hinge rule moves the centre along the axis by no more than this (mm) from the
+    /// sphere fit's: about a subtalar offset (25-35 mm on the gym).
+    pub anatomical_hinge_max_shift_mm: f64,
     /// A frame whose moving markers' RMS distance error from their spheres exceeds this multiple of
     /// the take's median is left out of the second solve of a centre …
     pub outlier_factor: f64,
@@ -102,7 +118,10 @@ pub struct LocalisationConfig {
 
 impl Default for LocalisationConfig {
     fn default() -> Self {
-        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004, outlier_factor: 3.0, outlier_floor_mm: 2.0 }
+        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004,
+            anatomical_hinge_eigen_ratio: 0.1,
+            anatomical_hinge_max_shift_mm: 40.0,
+            outlier_factor: 3.0, outlier_floor_mm: 2.0 }
     }
 }
 
@@ -211,7 +230,13 @@ pub fn locate_joints_in_body_parts(
             let fit_from = |frame_group: usize, other_group: usize| {
                 let frame_tracks: Vec<&Track> = members[frame_group].iter().map(point_of).collect();
                 let moving = moving_for(frame_group, other_group);
-                fit_centre(&frame_tracks, &moving.iter().map(|&m| &tracks[m]).collect::<Vec<_>>(), hinge_reference, config)
+                // The neighbour (the knee for the ankle) is fixed in side a's frame only.
+                let rule = if sides.anatomical_hinge && frame_group == a {
+                    HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm }
+                } else {
+                    HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY }
+                };
+                fit_centre(&frame_tracks, &moving.iter().map(|&m| &tracks[m]).collect::<Vec<_>>(), hinge_reference, rule, config)
             };
             let moving = moving_for(reference, other);
             let mut outcome = fit_from(reference, other);
@@ -430,7 +455,13 @@ pub(crate) fn register(reference: &[DVec3], current: &[DVec3]) -> Option<(DQuat,
 }
 
 /// Locate the fixed point about which `moving` tracks turn, in the frame defined by `frame` tracks.
-fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Track>, config: &LocalisationConfig) -> Result<CentreFit, String> {
+fn fit_centre(
+    frame: &[&Track],
+    moving: &[&Track],
+    hinge_reference: Option<&Track>,
+    rule: HingeRule,
+    config: &LocalisationConfig,
+) -> Result<CentreFit, String> {
     let frames = frame.first().map_or(0, |t| t.len());
     // Reference shape: the first frame where every frame point is present.
     let shape_frame = (0..frames)
@@ -479,7 +510,7 @@ fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Trac
         })
         .unwrap_or_else(|| shape.iter().copied().sum::<DVec3>() / shape.len() as f64);
     let local: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().map(|(_, y)| *y).collect()).collect();
-    let (centre, hinge) = solve_centre(&local, hinge_target, config)?;
+    let (centre, hinge) = solve_centre(&local, hinge_target, rule, config)?;
     // Frames where the moving markers leave their spheres (another joint of the chain moving: a
     // shrug under the shoulder, the foot under the knee; the frame's markers bending with the
     // spine) are dropped and the centre solved again from the rest: a marker's distance from the
@@ -499,7 +530,7 @@ fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Trac
     let kept = |f: usize| frame_error[f].1 > 0 && (frame_error[f].0 / frame_error[f].1 as f64).sqrt() <= limit;
     let trimmed: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().filter(|(f, _)| kept(*f)).map(|(_, y)| *y).collect()).collect();
     let frames_used = trimmed.iter().map(Vec::len).max().unwrap_or(0);
-    let (centre, hinge, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, config)) {
+    let (centre, hinge, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, rule, config)) {
         Some(Ok((c, h))) => (c, h, trimmed),
         _ => (centre, hinge, local),
     };
@@ -534,11 +565,21 @@ fn fit_centre(frame: &[&Track], moving: &[&Track], hinge_reference: Option<&Trac
     })
 }
 
+/// When [`solve_centre`] treats a fit as a hinge.
+#[derive(Debug, Clone, Copy)]
+struct HingeRule {
+    /// The weakest scatter eigenvalue is below this fraction of the largest …
+    eigen_ratio: f64,
+    /// … and the hinge rule moves the centre along the axis by no more than this from the sphere
+    /// solution (mm).
+    max_shift_mm: f64,
+}
+
 /// The shared-centre sphere fit of marker samples in a segment frame: 2 (y - ȳ_m)·c = |y|² -
-/// mean_m |y|², per marker m. A hinge (one scatter eigenvalue far below the largest) leaves the
-/// centre free along its axis: there it is put at the point nearest `hinge_target`. Returns the
-/// centre and whether the fit was a hinge.
-fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, config: &LocalisationConfig) -> Result<(DVec3, bool), String> {
+/// mean_m |y|², per marker m. A hinge (one scatter eigenvalue far below the largest, `rule`)
+/// leaves the centre free along its axis: there it is put at the point nearest `hinge_target`.
+/// Returns the centre and whether the fit was a hinge.
+fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, rule: HingeRule, config: &LocalisationConfig) -> Result<(DVec3, bool), String> {
     let mut scatter = DMat3::ZERO;
     let mut rhs = DVec3::ZERO;
     for samples in local.iter().filter(|s| s.len() >= 2) {
@@ -560,20 +601,22 @@ fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, config: &Localisation
         return Err("the markers do not move about the joint".into());
     }
     let vec_of = |i: usize| DVec3::new(eigen.eigenvectors[(0, i)], eigen.eigenvectors[(1, i)], eigen.eigenvectors[(2, i)]);
-    let hinge = eigen.eigenvalues[order[2]] < config.hinge_eigen_ratio * lambda_max;
-    if hinge && eigen.eigenvalues[order[1]] < config.hinge_eigen_ratio * lambda_max {
+    if eigen.eigenvalues[order[1]] < config.hinge_eigen_ratio * lambda_max {
         return Err("the markers hardly move about the joint (less than a hinge's worth of motion)".into());
     }
-    let solved_dims = if hinge { 2 } else { 3 };
     let mut centre = DVec3::ZERO;
-    for &i in &order[..solved_dims] {
+    for &i in &order[..2] {
         let v = vec_of(i);
         centre += v * (v.dot(rhs) / eigen.eigenvalues[i]);
     }
-    if hinge {
-        let axis = vec_of(order[2]);
-        centre += axis * axis.dot(hinge_target - centre);
-    }
+    let axis = vec_of(order[2]);
+    let weakest = eigen.eigenvalues[order[2]];
+    // Along the axis: the sphere fit's position, or the hinge rule's.
+    let by_sphere = (weakest > 0.0).then(|| axis.dot(rhs) / weakest);
+    let by_rule = axis.dot(hinge_target - centre);
+    let hinge = weakest < config.hinge_eigen_ratio * lambda_max
+        || (weakest < rule.eigen_ratio * lambda_max && by_sphere.is_some_and(|s| (by_rule - s).abs() <= rule.max_shift_mm));
+    centre += axis * if hinge { by_rule } else { by_sphere.unwrap_or(by_rule) };
     Ok((centre, hinge))
 }
 
@@ -584,6 +627,56 @@ mod tests {
 
     fn sample(p: DVec3) -> Option<MarkerSample> {
         Some(MarkerSample { position: p, source: Source::Trinocular, ident: Ident::Tracked, views: 3 })
+    }
+
+    /// An ankle over a subtalar joint: the foot's markers turn about the ankle's lateral axis and,
+    /// 25 mm lower, about the subtalar's forward axis. The subtalar turn fixes the sphere fit's
+    /// centre along the ankle's axis, far off; the anatomical hinge rule puts it where the shank
+    /// (the knee above) meets the axis.
+    #[test]
+    fn the_ankle_hinge_rule_holds_the_centre_under_a_turning_subtalar() {
+        let frames = 600;
+        let knee = DVec3::new(0.0, 0.0, 430.0);
+        let shank_markers = [DVec3::new(0.0, 60.0, 250.0), DVec3::new(45.0, 0.0, 0.0)];
+        let subtalar = DVec3::new(0.0, -8.0, -25.0);
+        let foot_markers = [DVec3::new(0.0, -60.0, -20.0), DVec3::new(0.0, 150.0, -40.0), DVec3::new(40.0, 90.0, -35.0)];
+        let mut frame_tracks: Vec<Track> = vec![Vec::new(); 3];
+        let mut moving: Vec<Track> = vec![Vec::new(); 3];
+        let mut truth = Vec::new();
+        for f in 0..frames {
+            let t = f as f64;
+            // The shank swings slowly in the world; the ankle and the subtalar turn at their own paces.
+            let shank = DQuat::from_axis_angle(DVec3::new(1.0, 0.3, 0.0).normalize(), 0.4 * (t / 90.0).sin());
+            let origin = DVec3::new(100.0 + 0.2 * t, 50.0, 90.0);
+            let ankle = DQuat::from_rotation_x((35.0 * (t / 32.0).sin() - 15.0).to_radians());
+            let eversion = DQuat::from_rotation_y((20.0 * (t / 21.0).sin()).to_radians());
+            for (k, p) in shank_markers.iter().chain([&knee]).enumerate() {
+                frame_tracks[k].push(Some(origin + shank * *p));
+            }
+            for (k, p) in foot_markers.iter().enumerate() {
+                moving[k].push(Some(origin + shank * (ankle * (subtalar + eversion * *p))));
+            }
+            truth.push(origin);
+        }
+        let frame: Vec<&Track> = frame_tracks.iter().collect();
+        let foot: Vec<&Track> = moving.iter().collect();
+        let config = LocalisationConfig::default();
+        let error = |rule: HingeRule| {
+            let fit = fit_centre(&frame, &foot, Some(&frame_tracks[2]), rule, &config).unwrap();
+            let sq: f64 = fit.world.iter().zip(&truth).map(|(c, t)| (c.unwrap() - *t).length_squared()).sum();
+            ((sq / frames as f64).sqrt(), fit.hinge)
+        };
+        let (sphere_error, sphere_hinge) = error(HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY });
+        let (rule_error, rule_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm });
+        eprintln!("sphere fit {sphere_error:.2} mm (hinge {sphere_hinge}), ankle rule {rule_error:.2} mm (hinge {rule_hinge})");
+        assert!(!sphere_hinge && rule_hinge);
+        // Measured: 10.55 mm by the sphere fit, 3.81 mm by the rule (what is left is the subtalar
+        // turn's pull across the axis).
+        assert!(sphere_error > 8.0, "the sphere fit alone is off by {sphere_error:.2} mm");
+        assert!(rule_error < 5.0, "the ankle rule leaves {rule_error:.2} mm");
+        // A rule that would move the centre further than a subtalar offset is not applied.
+        let (_, strict_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: 1.0 });
+        assert!(!strict_hinge);
     }
 
     /// A two-segment arm: an upper arm (3 markers) turning in a ball joint at the origin of a
