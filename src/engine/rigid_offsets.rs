@@ -43,26 +43,48 @@ pub fn refine_rigid_offsets(
             offsets[m] = offset;
         }
     }
-    let mut fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
+    // Each frame's fit starts from its own posture, so frames are fitted independently: in
+    // blocks (for progress and cancelling), each block shared among the cores.
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, MAX_WORKERS);
+    let mut fitters: Vec<Fitter> = (0..workers).map(|_| Fitter::new(skeleton, &skeleton.full_mask())).collect::<Result<_, _>>()?;
     let mut frames = JointFrames::default();
-    let mut targets = Vec::new();
     let frame_count = poses.len();
     let total = rounds * frame_count;
     for round in 0..rounds {
-        for (f, pose) in poses.iter_mut().enumerate() {
-            if f % 256 == 0 && !progress(round * frame_count + f, total) {
+        for (block, block_poses) in poses.chunks_mut(PROGRESS_BLOCK_FRAMES).enumerate() {
+            let first = block * PROGRESS_BLOCK_FRAMES;
+            if !progress(round * frame_count + first, total) {
                 return Ok(());
             }
-            let Some(pose) = pose else { continue };
-            targets.clear();
-            for m in 0..markers.len() {
-                if let (Some(s), Some(j)) = (trajectories.get(f, m), segment[m]) {
-                    targets.push(Target::rigid(j, offsets[m], s.position));
-                }
-            }
-            if targets.len() >= 6 {
-                fitter.fit(&targets, pose, fit)?;
-            }
+            let per_worker = block_poses.len().div_ceil(workers);
+            let (segment, offsets) = (&segment, &offsets);
+            std::thread::scope(|scope| {
+                let jobs: Vec<_> = block_poses
+                    .chunks_mut(per_worker)
+                    .zip(fitters.iter_mut())
+                    .enumerate()
+                    .map(|(w, (chunk, fitter))| {
+                        scope.spawn(move || -> Result<(), FitError> {
+                            let mut targets = Vec::new();
+                            for (i, pose) in chunk.iter_mut().enumerate() {
+                                let Some(pose) = pose else { continue };
+                                let f = first + w * per_worker + i;
+                                targets.clear();
+                                for m in 0..segment.len() {
+                                    if let (Some(s), Some(j)) = (trajectories.get(f, m), segment[m]) {
+                                        targets.push(Target::rigid(j, offsets[m], s.position));
+                                    }
+                                }
+                                if targets.len() >= 6 {
+                                    fitter.fit(&targets, pose, fit)?;
+                                }
+                            }
+                            Ok(())
+                        })
+                    })
+                    .collect();
+                jobs.into_iter().try_for_each(|job| job.join().expect("a refinement worker panicked"))
+            })?;
         }
         // Offsets in the label joint's frame and in its parent's, and distances to the label joint.
         let mut own: Vec<Vec<DVec3>> = vec![Vec::new(); markers.len()];
@@ -108,6 +130,12 @@ pub fn refine_rigid_offsets(
     progress(total, total);
     Ok(())
 }
+
+/// Frames between two progress reports (and chances to cancel) of the refinement.
+const PROGRESS_BLOCK_FRAMES: usize = 512;
+
+/// Most threads the refinement's per-frame fits use.
+const MAX_WORKERS: usize = 8;
 
 /// Rounds of [`shape_offsets`]' alternation between the segments' turns and their markers' shape.
 const SHAPE_ROUNDS: usize = 3;
