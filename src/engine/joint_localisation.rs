@@ -118,10 +118,16 @@ pub struct LocalisationConfig {
 
 impl Default for LocalisationConfig {
     fn default() -> Self {
-        Self { rigid_std_mm: 5.0, min_shared_frames: 30, min_fit_frames: 30, hinge_eigen_ratio: 0.004,
+        Self {
+            rigid_std_mm: 5.0,
+            min_shared_frames: 30,
+            min_fit_frames: 30,
+            hinge_eigen_ratio: 0.004,
             anatomical_hinge_eigen_ratio: 0.1,
             anatomical_hinge_max_shift_mm: 40.0,
-            outlier_factor: 3.0, outlier_floor_mm: 2.0 }
+            outlier_factor: 3.0,
+            outlier_floor_mm: 2.0,
+        }
     }
 }
 
