@@ -350,8 +350,7 @@ pub fn calibrate_with_body_parts(
             global_fitter.set_posture_prior(Some(previous))?;
         }
         let warm = global_fitter.fit(&targets, &mut pose, &global_fit)?;
-        let weight: f64 = targets.iter().map(|t| t.weight).sum();
-        if (warm.cost / weight.max(1.0)).sqrt() > config.restart_rms_mm {
+        if warm.weighted_rms_mm(&targets) > config.restart_rms_mm {
             // From scratch: the neutral pose registered onto the targets' joints, then a cold fit.
             let mut fresh = registered_rest(&skeleton, &targets);
             if global_fitter.fit_cold(&targets, &mut fresh, &global_fit)?.cost < warm.cost {

@@ -881,7 +881,7 @@ impl<'a> Capture<'a> {
                 pose = self.poses[0].clone();
                 break;
             };
-            if pass == 0 && (warm.cost / self.targets.iter().map(|t| t.weight).sum::<f64>().max(1.0)).sqrt() > self.config.restart_rms_mm {
+            if pass == 0 && warm.weighted_rms_mm(&self.targets) > self.config.restart_rms_mm {
                 if let Some(fresh) = self.restart(&samples, &warm) {
                     pose = fresh;
                 }

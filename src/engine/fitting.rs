@@ -207,6 +207,14 @@ pub struct FitReport {
     pub converged: bool,
 }
 
+impl FitReport {
+    /// The result's cost as an RMS residual over `targets` (the fit's targets), weighted by their
+    /// weights (a total weight under 1 counts as 1), mm: what a restart threshold compares.
+    pub fn weighted_rms_mm(&self, targets: &[Target]) -> f64 {
+        (self.cost / targets.iter().map(|t| t.weight).sum::<f64>().max(1.0)).sqrt()
+    }
+}
+
 /// `GᵀWG` and `GᵀW r` summed over the targets of a subtree: `aa`, `ab`, `bb` are the angular-angular,
 /// angular-linear and linear-linear blocks.
 #[derive(Debug, Clone, Copy)]
