@@ -113,6 +113,12 @@ pub struct CaptureConfig {
     /// A frame's fit whose weighted RMS residual exceeds this is tried again from the automatic
     /// initial posture ([`Capture::restart`]), mm.
     pub restart_rms_mm: f64,
+    /// The next frame's posture is extrapolated from the last two only when the last fit's
+    /// weighted RMS residual is under this, mm; otherwise it starts from the last posture. A
+    /// frame fitted badly (a restart, a limb in the wrong basin) gives a false velocity that the
+    /// extrapolation would repeat every frame: on the real karate take the whole body ran off at
+    /// 4 m/s and took every marker's identity with it.
+    pub velocity_trust_rms_mm: f64,
 }
 
 impl Default for CaptureConfig {
@@ -122,7 +128,18 @@ impl Default for CaptureConfig {
             body: BodyConfig::default(),
             // Fast limbs move the warm start far from the answer; 12 iterations left fits 5-10 mm short
             // in a karate kick, 60 converge (most frames still take 3-5).
-            fit: FitConfig { max_iterations: 60, posture_prior_mm_per_rad: 10.0, ..FitConfig::default() },
+            // The template's joint limits soft for 30° past them. Held to the table's ranges, the
+            // real karate take's fits stall on their bounds (its wrists, elbows and ankles fitted up
+            // to 100° past) and lose the subject (frames 0..1200, seed 1: 83% correct, 93% with
+            // the soft zone); with no limits at all, turns the markers leave free wander into
+            // postures that mislabel gaps (3-D input of the fast take: 99.80% against 99.97%).
+            fit: FitConfig {
+                max_iterations: 60,
+                posture_prior_mm_per_rad: 10.0,
+                limit_margin_rad: 30f64.to_radians(),
+                soft_limit_mm_per_rad: 30.0,
+                ..FitConfig::default()
+            },
             search_radius_mm: 12.0,
             radius_per_acceleration: 2.0,
             max_search_radius_mm: 45.0,
@@ -140,12 +157,13 @@ impl Default for CaptureConfig {
             weight_binocular: 0.5,
             weight_bound: 0.25,
             fit_outlier_mm: 30.0,
-            tracked_outlier_factor: 2.0,
+            tracked_outlier_factor: 1.5,
             min_fit_markers: 6,
             recovery_gate_mm: 300.0,
             recovery_weight: 0.05,
             recovery_accept_mm: 6.0,
             restart_rms_mm: 40.0,
+            velocity_trust_rms_mm: 30.0,
         }
     }
 }
@@ -308,6 +326,9 @@ pub struct Capture<'a> {
     /// The last frame each (marker, decision kind) was recorded in: a decision that repeats
     /// frame after frame is one episode for the review queue, recorded where it starts.
     last_decided: std::collections::HashMap<(String, String), usize>,
+    /// Whether the last frame's fit explained its markers well enough
+    /// ([`CaptureConfig::velocity_trust_rms_mm`]) for the next prediction to extrapolate from it.
+    velocity_trusted: bool,
 }
 
 impl<'a> Capture<'a> {
@@ -371,6 +392,7 @@ impl<'a> Capture<'a> {
             body: PosedBody::default(),
             targets: Vec::new(),
             last_decided: std::collections::HashMap::new(),
+            velocity_trusted: true,
         })
     }
 
@@ -536,7 +558,7 @@ impl<'a> Capture<'a> {
         let mut pose = p1.clone();
         // The fits of this frame are held near the last posture where the markers say nothing.
         self.fitter.set_posture_prior(Some(p1)).expect("a pose of the subject's skeleton");
-        if self.frames_seen >= 2 {
+        if self.frames_seen >= 2 && self.velocity_trusted {
             pose.root_translation = 2.0 * p1.root_translation - p2.root_translation;
             for (j, q) in pose.rotations.iter_mut().enumerate() {
                 let step = p2.rotations[j].inverse() * p1.rotations[j];
@@ -881,6 +903,9 @@ impl<'a> Capture<'a> {
                 pose = self.poses[0].clone();
                 break;
             };
+            if pass == 0 {
+                self.velocity_trusted = warm.weighted_rms_mm(&self.targets) <= self.config.velocity_trust_rms_mm;
+            }
             if pass == 0 && warm.weighted_rms_mm(&self.targets) > self.config.restart_rms_mm {
                 if let Some(fresh) = self.restart(&samples, &warm) {
                     pose = fresh;

@@ -151,8 +151,18 @@ pub struct FitConfig {
     /// elbow's turn in one frame at 120 Hz) costs 4 mm², against ~400 mm² for a marker 100 mm
     /// out left 20 mm behind.
     pub posture_prior_mm_per_rad: f64,
-    /// Keep active joints inside their limits.
+    /// Keep active joints inside their limits …
     pub enforce_limits: bool,
+    /// … widened by this on each side (radians). The template's limits are a generic adult's
+    /// range from a table; a real performer's fitted joints pass them (a karateka's wrist, a
+    /// calibrated hand frame a few tens of degrees off the template's), and a fit held on a bound
+    /// it should cross stalls against it frame after frame.
+    pub limit_margin_rad: f64,
+    /// Stiffness of the soft zone between a limit and its widened bound (mm of marker error per
+    /// radian past the limit): a coordinate the markers carry past its table limit costs this
+    /// much, so only marker evidence moves it there, and a turn the markers leave free stays
+    /// inside. 0 turns it off.
+    pub soft_limit_mm_per_rad: f64,
 }
 
 impl Default for FitConfig {
@@ -173,6 +183,8 @@ impl Default for FitConfig {
             spine_stiffness_mm_per_rad: 100.0,
             posture_prior_mm_per_rad: 0.0,
             enforce_limits: true,
+            limit_margin_rad: 0.0,
+            soft_limit_mm_per_rad: 0.0,
         }
     }
 }
@@ -335,7 +347,7 @@ impl<'s> Fitter<'s> {
         self.validate(targets)?;
         let skeleton = self.skeleton;
         if config.enforce_limits {
-            clamp_active(skeleton, &self.params, pose);
+            clamp_active(skeleton, &self.params, pose, config.limit_margin_rad);
         }
         forward_kinematics_into(skeleton, pose, &mut self.frames)?;
         let mut cost = self.cost(targets, pose, &self.frames, config);
@@ -357,7 +369,7 @@ impl<'s> Fitter<'s> {
                 self.trial.clone_from(pose);
                 apply_increment(skeleton, &self.params, &mut self.trial, &self.step)?;
                 if config.enforce_limits {
-                    clamp_active(skeleton, &self.params, &mut self.trial);
+                    clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad);
                 }
                 forward_kinematics_into(skeleton, &self.trial, &mut self.trial_frames)?;
                 let trial_cost = self.cost(targets, &self.trial, &self.trial_frames, config);
@@ -447,9 +459,17 @@ impl<'s> Fitter<'s> {
         })
     }
 
-    /// Σ weight |residual|² + the spine regulariser, mm².
+    /// Σ weight |residual|² + the spine regulariser + the soft limit zones, mm².
     fn cost(&self, targets: &[Target], pose: &Pose, frames: &JointFrames, config: &FitConfig) -> f64 {
         let mut data: f64 = targets.iter().map(|t| t.weight * target_error_mm(frames, t).powi(2)).sum();
+        if config.enforce_limits && config.soft_limit_mm_per_rad > 0.0 {
+            let k2 = config.soft_limit_mm_per_rad.powi(2);
+            for (j, joint) in self.skeleton.joints().iter().enumerate() {
+                if self.params.is_active(j) {
+                    data += k2 * limit_excess(&joint.dofs, pose.rotations[j]).iter().map(|e| e * e).sum::<f64>();
+                }
+            }
+        }
         let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
         for (_, turn) in prior_turns(&self.prior_rotations, &self.params, frames, config) {
             data += prior_k2 * turn.length_squared();
@@ -565,6 +585,34 @@ impl<'s> Fitter<'s> {
             }
         }
 
+        // Soft limit zones: r = k (c - bound) for a coordinate c past its table bound.
+        if config.enforce_limits && config.soft_limit_mm_per_rad > 0.0 {
+            let k2 = config.soft_limit_mm_per_rad.powi(2);
+            for (j, joint) in skeleton.joints().iter().enumerate() {
+                let params = self.params.joint_params(j);
+                if params.is_empty() || joint.dofs.limits_rad().is_empty() {
+                    continue;
+                }
+                let excess = limit_excess(&joint.dofs, pose.rotations[j]);
+                if excess.iter().all(|e| *e == 0.0) {
+                    continue;
+                }
+                let jacobian = joint.dofs.coordinate_jacobian(pose.rotations[j]);
+                for (k, &e) in excess.iter().enumerate() {
+                    if e == 0.0 {
+                        continue;
+                    }
+                    let row = jacobian[k];
+                    for (a, pa) in params.clone().enumerate() {
+                        self.gradient[pa] += k2 * e * row[a];
+                        for (b, pb) in params.clone().enumerate().take(a + 1) {
+                            *self.hessian.entry_mut(pa, pb) += k2 * row[a] * row[b];
+                        }
+                    }
+                }
+            }
+        }
+
         // Limit coordinates on a bound that the descent direction (-g) pushes against get a
         // stiff spring along their gradient, so the step slides along the bound.
         if config.enforce_limits {
@@ -578,8 +626,9 @@ impl<'s> Fitter<'s> {
                 }
                 let c = joint.dofs.coordinates(pose.rotations[j]);
                 let mut jacobian: Option<[[f64; 3]; 3]> = None;
+                let margin = config.limit_margin_rad;
                 for (k, [lo, hi]) in limits.iter().enumerate() {
-                    let (at_lower, at_upper) = (c[k] <= lo + 1e-9, c[k] >= hi - 1e-9);
+                    let (at_lower, at_upper) = (c[k] <= lo - margin + 1e-9, c[k] >= hi + margin - 1e-9);
                     if !(at_lower || at_upper) {
                         continue;
                     }
@@ -663,11 +712,22 @@ impl<'s> Fitter<'s> {
     }
 }
 
+/// How far (radians, signed) each limit coordinate of `q` lies past the joint's table limits; 0
+/// inside.
+fn limit_excess(dofs: &Dofs, q: DQuat) -> [f64; 3] {
+    let c = dofs.coordinates(q);
+    let mut excess = [0.0; 3];
+    for (k, [lo, hi]) in dofs.limits_rad().iter().enumerate() {
+        excess[k] = if c[k] > *hi { c[k] - hi } else if c[k] < *lo { c[k] - lo } else { 0.0 };
+    }
+    excess
+}
+
 /// Move the active joints of `pose` into their limits.
-fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose) {
+fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, margin_rad: f64) {
     for ((j, joint), q) in skeleton.joints().iter().enumerate().zip(pose.rotations.iter_mut()) {
         if params.is_active(j) {
-            *q = joint.dofs.clamp(*q);
+            *q = joint.dofs.clamp_within(*q, margin_rad);
         }
     }
 }
@@ -837,6 +897,33 @@ mod tests {
             *q = joint.dofs.from_coordinates(c);
         }
         pose
+    }
+
+    #[test]
+    fn a_soft_limit_zone_lets_markers_carry_a_joint_past_its_limit_and_no_further_than_they_say() {
+        // A knee hyperextended 20° past the table's 10° (a performer's, or a calibrated frame a
+        // little off the template's): hard limits hold it on the bound and miss the shank and
+        // foot markers; the soft zone follows the markers nearly all the way.
+        let s = Skeleton::default_template().unwrap();
+        let markers = s.default_rigid_markers().unwrap();
+        let knee = s.joint_index("l_knee").unwrap();
+        let [_, upper] = s.joints()[knee].dofs.limits_rad()[0];
+        let mut truth = Pose::rest(&s);
+        truth.rotations[knee] = s.joints()[knee].dofs.from_coordinates([upper + 20f64.to_radians(), 0.0, 0.0]);
+        let true_frames = forward_kinematics(&s, &truth).unwrap();
+        let targets: Vec<Target> =
+            markers.iter().map(|m| Target::rigid(m.joint, m.offset_in_segment, true_frames.point(m.joint, m.offset_in_segment))).collect();
+        let knee_deg = |pose: &Pose| s.joints()[knee].dofs.coordinates(pose.rotations[knee])[0].to_degrees();
+        let mut fitter = Fitter::new(&s, &s.full_mask()).unwrap();
+        let hard = FitConfig::default();
+        let soft = FitConfig { limit_margin_rad: 30f64.to_radians(), soft_limit_mm_per_rad: 30.0, ..FitConfig::default() };
+        let (mut held, mut followed) = (Pose::rest(&s), Pose::rest(&s));
+        fitter.fit(&targets, &mut held, &hard).unwrap();
+        fitter.fit(&targets, &mut followed, &soft).unwrap();
+        let true_deg = knee_deg(&truth);
+        assert!((knee_deg(&held) - upper.to_degrees()).abs() < 0.01, "hard limits hold the knee on its bound: {:.2}°", knee_deg(&held));
+        assert!((knee_deg(&followed) - true_deg).abs() < 1.0, "the soft zone follows the markers: {:.2}° of {true_deg:.2}°", knee_deg(&followed));
+        assert!(knee_deg(&followed) < true_deg, "but the zone's cost keeps it a little short: {:.3}°", knee_deg(&followed));
     }
 
     #[test]

@@ -36,6 +36,18 @@ pub fn refine_rigid_offsets(
 ) -> Result<(), FitError> {
     let label_joint: Vec<Option<usize>> = markers.iter().map(|m| skeleton.joint_index(&m.joint)).collect();
     let mut segment: Vec<Option<usize>> = markers.iter().map(|m| skeleton.joint_index(&m.segment_joint)).collect();
+    // Markers start on their label joint's segment when three or more are labelled to it. The
+    // sphere postures of the global fit leave such a segment's own turn free (a sphere around a
+    // joint says nothing of how the joint turns), so the offsets measured there spread and the
+    // global fit's model puts its markers on the parent (the feet on the shank, the hands on the
+    // forearm); the rigid fits below turn it by its markers, and each round then keeps the
+    // steadier of the two frames again.
+    for m in 0..markers.len() {
+        let Some(j) = label_joint[m] else { continue };
+        if label_joint.iter().filter(|&&l| l == Some(j)).count() >= 3 {
+            segment[m] = Some(j);
+        }
+    }
     let mut offsets: Vec<DVec3> = markers.iter().map(|m| DVec3::from_array(m.offset_in_segment_mm)).collect();
     // Start from the offsets each segment's own rigid shape gives.
     for (m, shaped) in shape_offsets(skeleton, trajectories, &segment, poses).into_iter().enumerate() {

@@ -238,6 +238,11 @@ impl Dofs {
 
     /// The rotation moved into the joint's limits (unchanged when already inside).
     pub fn clamp(&self, q: DQuat) -> DQuat {
+        self.clamp_within(q, 0.0)
+    }
+
+    /// The rotation moved into the joint's limits widened by `margin_rad` on each side.
+    pub fn clamp_within(&self, q: DQuat, margin_rad: f64) -> DQuat {
         let limits = self.limits_rad();
         if limits.is_empty() {
             return q;
@@ -246,7 +251,7 @@ impl Dofs {
         let mut clamped = c;
         let mut changed = false;
         for (k, [lo, hi]) in limits.iter().enumerate() {
-            clamped[k] = c[k].clamp(*lo, *hi);
+            clamped[k] = c[k].clamp(lo - margin_rad, hi + margin_rad);
             changed |= clamped[k] != c[k];
         }
         if changed {
