@@ -5,10 +5,11 @@
 //! 1200, with its own first-frame labels there).
 //!
 //! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
-//! (2026-12-14, seed 1): frames 0..1200 92.96% of marker-frames correct, 57 swaps, the calm first
-//! 600 frames 97.9%; frames 1200..5202 87.7%, 177 swaps. Nine errors in ten are forearm and hand
-//! markers: this performer's wrist markers sit 150 mm apart, and the calibration take tracks
-//! them in under half its frames. Noise draws 2 and 3 give 89.8% and 90.5% on frames 0..1200.
+//! (2026-12-14, seed 1): frames 0..1200 93.31% of marker-frames correct, 68 swaps, the calm first
+//! 600 frames 97.96%; frames 1200..5202 89.44%, 181 swaps, the last 1,002 frames 91.1%. Nine
+//! errors in ten are forearm and hand markers: this performer's wrist markers sit 150 mm apart,
+//! and the calibration take tracks them in under half its frames. Noise draws 2 and 3 give
+//! 90.15% and 90.15% on frames 0..1200.
 
 mod cli;
 use cli::{read_json, shared_c3d, skelcap};
@@ -49,8 +50,8 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("rest"), &p("subject.json"), &p("rest_truth"), &p("out_rest"));
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 84.0, "frames 1200..5202: {correct:.2}% of marker-frames correct");
+    assert!(correct >= 86.0, "frames 1200..5202: {correct:.2}% of marker-frames correct");
     assert!(swaps <= 250, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
-    assert!(last_thousand >= 70.0, "frames 4200..5202: {last_thousand:.2}% correct");
+    assert!(last_thousand >= 80.0, "frames 4200..5202: {last_thousand:.2}% correct");
 }

@@ -138,6 +138,12 @@ impl Default for CaptureConfig {
                 posture_prior_mm_per_rad: 10.0,
                 limit_margin_rad: 30f64.to_radians(),
                 soft_limit_mm_per_rad: 30.0,
+                // Real markers on soft tissue leave residuals of 10-30 mm, where Gauss-Newton
+                // converges only linearly: at the default 1e-6 a karate frame took 13 iterations
+                // per fit and one fit in fifteen ran to the cap. A last 0.1% of cost is a few
+                // hundredths of a millimetre; karate 1200..5202 runs 3x faster (and 87.7% -> 89.4%
+                // correct).
+                cost_tolerance_relative: 1e-3,
                 ..FitConfig::default()
             },
             search_radius_mm: 12.0,

@@ -284,6 +284,10 @@ pub struct Fitter<'s> {
     prior_rotations: Vec<DQuat>,
     frames: JointFrames,
     trial_frames: JointFrames,
+    /// Per joint, how far its limit coordinates lie past the table limits in `pose` and in
+    /// `trial` (radians; see [`limit_excess`]), kept from the clamping that computed them.
+    excess: Vec<[f64; 3]>,
+    trial_excess: Vec<[f64; 3]>,
     trial: Pose,
     twists: PoseTwists,
     composites: Vec<Composite>,
@@ -314,6 +318,8 @@ impl<'s> Fitter<'s> {
             prior_rotations: Vec::new(),
             frames: JointFrames::default(),
             trial_frames: JointFrames::default(),
+            excess: vec![[0.0; 3]; skeleton.len()],
+            trial_excess: vec![[0.0; 3]; skeleton.len()],
             trial: Pose::rest(skeleton),
             twists: PoseTwists::default(),
             composites: vec![Composite::ZERO; skeleton.len()],
@@ -346,11 +352,12 @@ impl<'s> Fitter<'s> {
     pub fn fit(&mut self, targets: &[Target], pose: &mut Pose, config: &FitConfig) -> Result<FitReport, FitError> {
         self.validate(targets)?;
         let skeleton = self.skeleton;
+        let mut excess2 = 0.0;
         if config.enforce_limits {
-            clamp_active(skeleton, &self.params, pose, config.limit_margin_rad);
+            excess2 = clamp_active(skeleton, &self.params, pose, config.limit_margin_rad, &mut self.excess);
         }
         forward_kinematics_into(skeleton, pose, &mut self.frames)?;
-        let mut cost = self.cost(targets, pose, &self.frames, config);
+        let mut cost = self.cost(targets, pose, &self.frames, excess2, config);
         let initial_cost = cost;
         let mut lambda = config.initial_lambda;
         let mut nu = 2.0;
@@ -368,17 +375,19 @@ impl<'s> Fitter<'s> {
             if solved {
                 self.trial.clone_from(pose);
                 apply_increment(skeleton, &self.params, &mut self.trial, &self.step)?;
+                let mut trial_excess2 = 0.0;
                 if config.enforce_limits {
-                    clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad);
+                    trial_excess2 = clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad, &mut self.trial_excess);
                 }
                 forward_kinematics_into(skeleton, &self.trial, &mut self.trial_frames)?;
-                let trial_cost = self.cost(targets, &self.trial, &self.trial_frames, config);
+                let trial_cost = self.cost(targets, &self.trial, &self.trial_frames, trial_excess2, config);
                 let predicted = self.predicted_decrease();
                 if trial_cost < cost && predicted > 0.0 {
                     gain = (cost - trial_cost) / predicted;
                     let decrease = cost - trial_cost;
                     std::mem::swap(pose, &mut self.trial);
                     std::mem::swap(&mut self.frames, &mut self.trial_frames);
+                    std::mem::swap(&mut self.excess, &mut self.trial_excess);
                     cost = trial_cost;
                     built = false;
                     converged = self.step_is_small(config)
@@ -459,16 +468,12 @@ impl<'s> Fitter<'s> {
         })
     }
 
-    /// Σ weight |residual|² + the spine regulariser + the soft limit zones, mm².
-    fn cost(&self, targets: &[Target], pose: &Pose, frames: &JointFrames, config: &FitConfig) -> f64 {
+    /// Σ weight |residual|² + the spine regulariser + the soft limit zones (`excess2`: Σ of the
+    /// squared limit excesses, rad²), mm².
+    fn cost(&self, targets: &[Target], pose: &Pose, frames: &JointFrames, excess2: f64, config: &FitConfig) -> f64 {
         let mut data: f64 = targets.iter().map(|t| t.weight * target_error_mm(frames, t).powi(2)).sum();
-        if config.enforce_limits && config.soft_limit_mm_per_rad > 0.0 {
-            let k2 = config.soft_limit_mm_per_rad.powi(2);
-            for (j, joint) in self.skeleton.joints().iter().enumerate() {
-                if self.params.is_active(j) {
-                    data += k2 * limit_excess(&joint.dofs, pose.rotations[j]).iter().map(|e| e * e).sum::<f64>();
-                }
-            }
+        if config.enforce_limits {
+            data += config.soft_limit_mm_per_rad.powi(2) * excess2;
         }
         let prior_k2 = config.posture_prior_mm_per_rad.powi(2);
         for (_, turn) in prior_turns(&self.prior_rotations, &self.params, frames, config) {
@@ -593,7 +598,7 @@ impl<'s> Fitter<'s> {
                 if params.is_empty() || joint.dofs.limits_rad().is_empty() {
                     continue;
                 }
-                let excess = limit_excess(&joint.dofs, pose.rotations[j]);
+                let excess = self.excess[j];
                 if excess.iter().all(|e| *e == 0.0) {
                     continue;
                 }
@@ -712,10 +717,9 @@ impl<'s> Fitter<'s> {
     }
 }
 
-/// How far (radians, signed) each limit coordinate of `q` lies past the joint's table limits; 0
-/// inside.
-fn limit_excess(dofs: &Dofs, q: DQuat) -> [f64; 3] {
-    let c = dofs.coordinates(q);
+/// How far (radians, signed) each of limit coordinates `c` lies past the joint's table limits;
+/// 0 inside.
+fn limit_excess(dofs: &Dofs, c: [f64; 3]) -> [f64; 3] {
     let mut excess = [0.0; 3];
     for (k, [lo, hi]) in dofs.limits_rad().iter().enumerate() {
         excess[k] = if c[k] > *hi { c[k] - hi } else if c[k] < *lo { c[k] - lo } else { 0.0 };
@@ -723,13 +727,21 @@ fn limit_excess(dofs: &Dofs, q: DQuat) -> [f64; 3] {
     excess
 }
 
-/// Move the active joints of `pose` into their limits.
-fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, margin_rad: f64) {
+/// Move the active joints of `pose` into their limits widened by `margin_rad`; `excess`
+/// receives each joint's [`limit_excess`] (0 for inactive joints). Returns the sum of the
+/// squared excesses (rad²).
+fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, margin_rad: f64, excess: &mut [[f64; 3]]) -> f64 {
+    let mut sum = 0.0;
     for ((j, joint), q) in skeleton.joints().iter().enumerate().zip(pose.rotations.iter_mut()) {
+        excess[j] = [0.0; 3];
         if params.is_active(j) {
-            *q = joint.dofs.clamp_within(*q, margin_rad);
+            let (clamped, c) = joint.dofs.clamp_within_coordinates(*q, margin_rad);
+            *q = clamped;
+            excess[j] = limit_excess(&joint.dofs, c);
+            sum += excess[j].iter().map(|e| e * e).sum::<f64>();
         }
     }
+    sum
 }
 
 /// A symmetric matrix over the pose parameters whose off-diagonal nonzeros follow the parameter

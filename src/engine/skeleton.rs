@@ -243,9 +243,14 @@ impl Dofs {
 
     /// The rotation moved into the joint's limits widened by `margin_rad` on each side.
     pub fn clamp_within(&self, q: DQuat, margin_rad: f64) -> DQuat {
+        self.clamp_within_coordinates(q, margin_rad).0
+    }
+
+    /// [`Dofs::clamp_within`], with the limit coordinates of the result.
+    pub fn clamp_within_coordinates(&self, q: DQuat, margin_rad: f64) -> (DQuat, [f64; 3]) {
         let limits = self.limits_rad();
         if limits.is_empty() {
-            return q;
+            return (q, [0.0; 3]);
         }
         let c = self.coordinates(q);
         let mut clamped = c;
@@ -255,9 +260,9 @@ impl Dofs {
             changed |= clamped[k] != c[k];
         }
         if changed {
-            self.from_coordinates(clamped)
+            (self.from_coordinates(clamped), clamped)
         } else {
-            q
+            (q, c)
         }
     }
 
