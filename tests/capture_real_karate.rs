@@ -5,11 +5,11 @@
 //! 1200, with its own first-frame labels there).
 //!
 //! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
-//! (2026-12-14, seed 1): frames 0..1200 93.31% of marker-frames correct, 68 swaps, the calm first
-//! 600 frames 97.96%; frames 1200..5202 89.44%, 181 swaps, the last 1,002 frames 91.1%. Nine
+//! (2026-12-14, seed 1): frames 0..1200 94.07% of marker-frames correct, 55 swaps, the calm first
+//! 600 frames 97.45%; frames 1200..5202 88.46%, 165 swaps, the last 1,002 frames 86.8%. Nine
 //! errors in ten are forearm and hand markers: this performer's wrist markers sit 150 mm apart,
 //! and the calibration take tracks them in under half its frames. Noise draws 2 and 3 give
-//! 90.15% and 90.15% on frames 0..1200.
+//! 88.7% and 90.1% on frames 0..1200.
 
 mod cli;
 use cli::{read_json, shared_c3d, skelcap};

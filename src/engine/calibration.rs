@@ -68,6 +68,15 @@ pub struct CalibrationConfig {
     /// (§4.3.4's spurious twisting). At 20 mm/rad the largest jump the truth lacks is 5°, the key
     /// joints move by under 0.1 mm, and the fit converges in fewer iterations.
     pub posture_prior_mm_per_rad: f64,
+    /// Most linear solves of a frame's global fit. On real soft tissue the sphere model leaves
+    /// flat directions where the fit creeps on without changing the model: on 1,200 frames of
+    /// real karate a third of the frames ran to 100, and the fit took 4 of the calibration's 6.5
+    /// s. At 30 the calibration takes 3.5-4.2 s, the skeleton-driven gym's key joints, bones and
+    /// rotation jumps are unchanged (3.77 mm, the same bone errors, largest extra jump 5.5°), and
+    /// capture with the subjects it gives is as good (real karate frames 0..1200, seeds 1-3:
+    /// 94.1 / 88.7 / 90.1% correct against 93.3 / 90.2 / 90.2%; frames 1200..5202 88.5% against
+    /// 89.4%). Looser tolerances instead cost more (1e-3: 85.7% on frames 1200..5202).
+    pub global_fit_max_iterations: usize,
 }
 
 impl Default for CalibrationConfig {
@@ -79,6 +88,7 @@ impl Default for CalibrationConfig {
             min_joints_per_frame: 6,
             restart_rms_mm: 15.0,
             posture_prior_mm_per_rad: 20.0,
+            global_fit_max_iterations: 30,
         }
     }
 }
@@ -316,7 +326,11 @@ pub fn calibrate_with_body_parts(
     };
     let initial_radii = sphere_radius(&initial, &mut frames_fk);
     let mut global_fitter = Fitter::new(&skeleton, &skeleton.full_mask())?;
-    let global_fit = FitConfig { posture_prior_mm_per_rad: config.posture_prior_mm_per_rad, ..config.fit.clone() };
+    let global_fit = FitConfig {
+        posture_prior_mm_per_rad: config.posture_prior_mm_per_rad,
+        max_iterations: config.global_fit_max_iterations,
+        ..config.fit.clone()
+    };
     let mut poses: Vec<Option<Pose>> = vec![None; frames];
     let mut last: Option<Pose> = None;
     for f in 0..frames {
