@@ -3,16 +3,23 @@
 //! Vicon 41 markers rigidly attached, filmed by the ring of 8 with default realism; the subject is
 //! the simulator's own, so the figure measures capture, not calibration.
 //!
+//! A second run is the karate line: CMU 135_02 (real markers) filmed by the same ring,
+//! the subject calibrated on frames 0..1200 with only the first-frame labels, frames 1200..5202
+//! captured as a take of their own (as `tests/capture_real_karate.rs` does through the CLI). It
+//! needs `../shared/data` and is skipped with a message when that is absent.
+//!
 //! `cargo bench --bench capture`; the README quotes the figures. The latency distribution of the
-//! streaming API (one frame in, one out) is printed before the run.
+//! streaming API (one frame in, one out) is printed before each run.
 
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use skelcap::engine::c3d::C3dPoints;
+use skelcap::engine::calibration::{calibrate_take, TakeCalibrationConfig};
 use skelcap::engine::capture::{capture_frames, CaptureConfig};
 use skelcap::engine::simulate::{self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
 use skelcap::engine::skeleton::Skeleton;
-use skelcap::engine::subject::Subject;
+use skelcap::engine::subject::{Subject, SubjectFile};
 use skelcap::engine::take::{FrameRange, Take, Units};
 
 fn fast_take(dir: &Path) -> (Take, Subject) {
@@ -27,16 +34,39 @@ fn fast_take(dir: &Path) -> (Take, Subject) {
     (Take::load(&dir.join("take")).unwrap(), Subject::load(&dir.join("truth/subject.json")).unwrap())
 }
 
-fn benches(c: &mut Criterion) {
-    let dir = tempfile::tempdir().unwrap();
-    let (take, subject) = fast_take(dir.path());
+/// The karate capture take (frames 1200..5202 of CMU 135_02) and the subject calibrated on
+/// frames 0..1200; None when `../shared/data` is absent.
+fn karate_take(dir: &Path) -> Option<(Take, Subject)> {
+    let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
+    if !c3d.exists() {
+        eprintln!("skipping the karate capture bench: {} not found (../shared/data is absent)", c3d.display());
+        return None;
+    }
+    let points = C3dPoints::read(&c3d).unwrap();
+    let set = MarkerSet::cmu41().unwrap();
+    for (name, start, end) in [("calm", 0, 1200), ("rest", 1200, points.frame_count)] {
+        let setup = SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start, end }, seed: 1, projection_form: false };
+        let sim = simulate::simulate(&points, &set, &setup, &SimulationConfig::default()).unwrap();
+        let info = TakeInfo { name: "135_02_ring8".into(), units: Units::Millimetres, source: c3d.display().to_string() };
+        sim.write(&dir.join(name), &dir.join(format!("{name}_truth")), &info).unwrap();
+    }
+    let calm = Take::load(&dir.join("calm")).unwrap();
+    let range = FrameRange { start: 0, end: calm.frame_count() };
+    let calibrated = calibrate_take(&calm, &calm.labels, range, &TakeCalibrationConfig::default(), &mut |_, _, _| true).unwrap();
+    let file = SubjectFile::from_calibration("135_02_ring8", &dir.join("calm"), [range.start, range.end], &calibrated.calibration, calibrated.marker_residual_rms_mm);
+    let subject = Subject::from_file(&dir.join("subject.json"), file).unwrap();
+    Some((Take::load(&dir.join("rest")).unwrap(), subject))
+}
+
+/// Capture `take` whole once for its latency distribution, then benchmark it as `name`.
+fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
     let frames = take.frame_count();
-    let run = |_: ()| {
-        capture_frames(&subject, &take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, CaptureConfig::default(), &mut |_, _| true).unwrap()
+    let run = || {
+        capture_frames(subject, &take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, CaptureConfig::default(), &mut |_, _| true).unwrap()
     };
-    let once = run(());
+    let once = run();
     eprintln!(
-        "capture latency per frame: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {frames} frames",
+        "{name}: capture latency per frame p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {frames} frames",
         1e3 * once.latency_quantile(0.5),
         1e3 * once.latency_quantile(0.99),
         1e3 * once.latency_quantile(1.0)
@@ -44,9 +74,23 @@ fn benches(c: &mut Criterion) {
     let mut group = c.benchmark_group("capture");
     group.sample_size(10);
     group.throughput(Throughput::Elements(frames as u64));
-    group.bench_function(format!("fast_routine_41_markers_8_cameras_{frames}_frames"), |b| b.iter(|| run(())));
+    group.bench_function(name, |b| b.iter(run));
     group.finish();
 }
 
-criterion_group!(capture, benches);
+fn karate(c: &mut Criterion) {
+    let dir = tempfile::tempdir().unwrap();
+    if let Some((take, subject)) = karate_take(dir.path()) {
+        bench_take(c, "real_karate_135_02_frames_1200_5202_calibrated_on_0_1200", &take, &subject);
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let dir = tempfile::tempdir().unwrap();
+    let (take, subject) = fast_take(dir.path());
+    let name = format!("fast_routine_41_markers_8_cameras_{}_frames", take.frame_count());
+    bench_take(c, &name, &take, &subject);
+}
+
+criterion_group!(capture, benches, karate);
 criterion_main!(capture);
