@@ -122,8 +122,9 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     .sqrt();
     eprintln!("3-D input: {relabeled:.3}% of {present} present points relabeled correctly; {gaps} gaps, {filled_rows} filled rows, RMS {filled_rms:.2} mm; swaps {}", e["swaps"]);
     assert_eq!(e["missing"], 0);
-    // Measured 10 short swaps of the wrist pairs (RWRA/RWRB, LWRA/LWRB) through gaps at
-    // 45 mm/frame; the issue asks for 0, so this is a regression guard, not the goal.
+    // Measured (2026-12-14) 99.967% relabeled and 5 short swaps of the wrist pairs (RWRA/RWRB,
+    // LWRA/LWRB) through gaps at 45 mm/frame; the issue asks for 0, so this is a regression guard,
+    // not the goal.
     assert!(e["swaps"].as_u64().unwrap() <= 10, "swaps {}", e["swaps"]);
     assert!(relabeled >= 99.9, "{relabeled:.3}% relabeled");
     assert!(filled_rms <= 15.0, "gap filling {filled_rms:.2} mm RMS");
