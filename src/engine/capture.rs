@@ -909,10 +909,11 @@ impl<'a> Capture<'a> {
                 pose = self.poses[0].clone();
                 break;
             };
+            let warm_rms_mm = warm.weighted_rms_mm(&self.targets);
             if pass == 0 {
-                self.velocity_trusted = warm.weighted_rms_mm(&self.targets) <= self.config.velocity_trust_rms_mm;
+                self.velocity_trusted = warm_rms_mm <= self.config.velocity_trust_rms_mm;
             }
-            if pass == 0 && warm.weighted_rms_mm(&self.targets) > self.config.restart_rms_mm {
+            if pass == 0 && warm_rms_mm > self.config.restart_rms_mm {
                 if let Some(fresh) = self.restart(&samples, &warm) {
                     pose = fresh;
                 }

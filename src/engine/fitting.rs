@@ -594,14 +594,12 @@ impl<'s> Fitter<'s> {
         if config.enforce_limits && config.soft_limit_mm_per_rad > 0.0 {
             let k2 = config.soft_limit_mm_per_rad.powi(2);
             for (j, joint) in skeleton.joints().iter().enumerate() {
-                let params = self.params.joint_params(j);
-                if params.is_empty() || joint.dofs.limits_rad().is_empty() {
-                    continue;
-                }
+                // Zero for inactive joints and joints without limits.
                 let excess = self.excess[j];
                 if excess.iter().all(|e| *e == 0.0) {
                     continue;
                 }
+                let params = self.params.joint_params(j);
                 let jacobian = joint.dofs.coordinate_jacobian(pose.rotations[j]);
                 for (k, &e) in excess.iter().enumerate() {
                     if e == 0.0 {
@@ -610,10 +608,8 @@ impl<'s> Fitter<'s> {
                     let row = jacobian[k];
                     for (a, pa) in params.clone().enumerate() {
                         self.gradient[pa] += k2 * e * row[a];
-                        for (b, pb) in params.clone().enumerate().take(a + 1) {
-                            *self.hessian.entry_mut(pa, pb) += k2 * row[a] * row[b];
-                        }
                     }
+                    self.add_coordinate_curvature(params.clone(), row, k2);
                 }
             }
         }
@@ -640,13 +636,19 @@ impl<'s> Fitter<'s> {
                     let row = jacobian.get_or_insert_with(|| joint.dofs.coordinate_jacobian(pose.rotations[j]))[k];
                     let rate: f64 = params.clone().enumerate().map(|(i, p)| -row[i] * self.gradient[p]).sum();
                     if (at_upper && rate > 0.0) || (at_lower && rate < 0.0) {
-                        for (a, pa) in params.clone().enumerate() {
-                            for (b, pb) in params.clone().enumerate().take(a + 1) {
-                                *self.hessian.entry_mut(pa, pb) += stiffness * row[a] * row[b];
-                            }
-                        }
+                        self.add_coordinate_curvature(params.clone(), row, stiffness);
                     }
                 }
+            }
+        }
+    }
+
+    /// Add `weight · row rowᵀ` to H over one joint's parameters `params` (`row`: a limit
+    /// coordinate's derivative by them, [`Dofs::coordinate_jacobian`]); lower triangle only.
+    fn add_coordinate_curvature(&mut self, params: std::ops::Range<usize>, row: [f64; 3], weight: f64) {
+        for (a, pa) in params.clone().enumerate() {
+            for (b, pb) in params.clone().enumerate().take(a + 1) {
+                *self.hessian.entry_mut(pa, pb) += weight * row[a] * row[b];
             }
         }
     }
@@ -735,7 +737,7 @@ fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, 
     for ((j, joint), q) in skeleton.joints().iter().enumerate().zip(pose.rotations.iter_mut()) {
         excess[j] = [0.0; 3];
         if params.is_active(j) {
-            let (clamped, c) = joint.dofs.clamp_within_coordinates(*q, margin_rad);
+            let (clamped, c) = joint.dofs.clamp_within(*q, margin_rad);
             *q = clamped;
             excess[j] = limit_excess(&joint.dofs, c);
             sum += excess[j].iter().map(|e| e * e).sum::<f64>();

@@ -238,16 +238,12 @@ impl Dofs {
 
     /// The rotation moved into the joint's limits (unchanged when already inside).
     pub fn clamp(&self, q: DQuat) -> DQuat {
-        self.clamp_within(q, 0.0)
+        self.clamp_within(q, 0.0).0
     }
 
-    /// The rotation moved into the joint's limits widened by `margin_rad` on each side.
-    pub fn clamp_within(&self, q: DQuat, margin_rad: f64) -> DQuat {
-        self.clamp_within_coordinates(q, margin_rad).0
-    }
-
-    /// [`Dofs::clamp_within`], with the limit coordinates of the result.
-    pub fn clamp_within_coordinates(&self, q: DQuat, margin_rad: f64) -> (DQuat, [f64; 3]) {
+    /// The rotation moved into the joint's limits widened by `margin_rad` on each side, with the
+    /// limit coordinates of the result.
+    pub fn clamp_within(&self, q: DQuat, margin_rad: f64) -> (DQuat, [f64; 3]) {
         let limits = self.limits_rad();
         if limits.is_empty() {
             return (q, [0.0; 3]);
