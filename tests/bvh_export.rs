@@ -6,6 +6,9 @@
 
 use std::process::Command;
 
+#[path = "common/bvh_reader.rs"]
+mod bvh_reader;
+
 use glam::{DQuat, DVec3};
 use skelcap::engine::bvh::{self, from_euler_zxy_deg, BvhConfig};
 use skelcap::engine::kinematics::forward_kinematics;
@@ -96,80 +99,12 @@ fn bvhio_reads_our_joints_frames_and_positions() {
     }
 }
 
-/// A minimal BVH reader written from the file format, for the check without Python: joint
-/// offsets and channels in hierarchy order, then per frame the world position of every joint
-/// with `world = parent_world * translate(offset) * Rz Rx Ry` (channel order as listed).
-fn read_world_positions(text: &str) -> (Vec<String>, Vec<Vec<DVec3>>) {
-    let mut names = Vec::new();
-    let mut parents: Vec<Option<usize>> = Vec::new();
-    let mut offsets = Vec::new();
-    let mut channels: Vec<Vec<String>> = Vec::new();
-    let mut stack: Vec<usize> = Vec::new();
-    let mut lines = text.lines().map(str::trim);
-    let mut in_end_site = false;
-    for line in lines.by_ref() {
-        let t: Vec<&str> = line.split_whitespace().collect();
-        match t.first().copied() {
-            Some("ROOT") | Some("JOINT") => {
-                names.push(t[1].to_string());
-                parents.push(stack.last().copied());
-                offsets.push(DVec3::ZERO);
-                channels.push(Vec::new());
-            }
-            Some("End") => in_end_site = true,
-            Some("{") if !in_end_site => stack.push(names.len() - 1),
-            Some("}") if in_end_site => in_end_site = false,
-            Some("}") => {
-                stack.pop();
-            }
-            Some("OFFSET") if !in_end_site => {
-                let v: Vec<f64> = t[1..4].iter().map(|s| s.parse().unwrap()).collect();
-                *offsets.last_mut().unwrap() = DVec3::new(v[0], v[1], v[2]);
-            }
-            Some("CHANNELS") => *channels.last_mut().unwrap() = t[2..].iter().map(|s| s.to_string()).collect(),
-            Some("MOTION") => break,
-            _ => {}
-        }
-    }
-    let _frames = lines.next();
-    let _time = lines.next();
-    let mut worlds = Vec::new();
-    for line in lines {
-        let values: Vec<f64> = line.split_whitespace().map(|s| s.parse().unwrap()).collect();
-        let mut at = 0;
-        let mut position = vec![DVec3::ZERO; names.len()];
-        let mut rotation = vec![DQuat::IDENTITY; names.len()];
-        for j in 0..names.len() {
-            let (mut p, mut q) = (offsets[j], DQuat::IDENTITY);
-            for c in &channels[j] {
-                let v = values[at];
-                at += 1;
-                match c.as_str() {
-                    "Xposition" => p.x = v,
-                    "Yposition" => p.y = v,
-                    "Zposition" => p.z = v,
-                    "Xrotation" => q *= DQuat::from_rotation_x(v.to_radians()),
-                    "Yrotation" => q *= DQuat::from_rotation_y(v.to_radians()),
-                    "Zrotation" => q *= DQuat::from_rotation_z(v.to_radians()),
-                    other => panic!("unknown channel {other}"),
-                }
-            }
-            match parents[j] {
-                None => (position[j], rotation[j]) = (p, q),
-                Some(k) => (position[j], rotation[j]) = (position[k] + rotation[k] * p, rotation[k] * q),
-            }
-        }
-        assert_eq!(at, values.len());
-        worlds.push(position);
-    }
-    (names, worlds)
-}
-
 #[test]
 fn the_bvh_read_back_by_hand_matches_forward_kinematics_to_a_micrometre() {
     for (name, skeleton, poses, units) in cases() {
         let text = bvh::to_bvh(&skeleton, &poses, 120.0, units, &BvhConfig::default()).unwrap();
-        let (names, worlds) = read_world_positions(&text);
+        let read = bvh_reader::read_bvh(&text);
+        let (names, worlds) = (read.names.clone(), read.world_positions());
         assert_eq!(names.len(), skeleton.len());
         assert_eq!(worlds.len(), poses.len());
         let mm = units.mm_per_unit();

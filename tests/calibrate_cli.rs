@@ -45,7 +45,7 @@ fn calibrate_a_skeleton_driven_gym() {
         let rms = j["rms_mm"].as_f64().unwrap();
         assert!(rms < 8.5, "{name}: {rms:.2} mm RMS (limit 8.5)");
     }
-    // No frame-to-frame turn the truth lacks: measured at most 5.0° more than the truth's turn
+    // No frame-to-frame turn the truth lacks: measured at most 5.5° more than the truth's turn
     // (a midtarsal and a hip; 77° at the hips before the global fit's posture prior).
     let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
     let true_bvh = std::fs::read_to_string(dir.path().join("truth/motion.bvh")).unwrap();
@@ -68,7 +68,7 @@ fn calibrate_a_skeleton_driven_gym() {
 /// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
 /// ring of 8: calibrates from the first-frame labels alone, and report.json carries per-joint
 /// coverage and residuals and the marker-fit residual. Measured: 13 of 13 key joints, tracking
-/// 86.9% correct with no wrong label, marker residual 22.7 mm RMS (the single hand markers LFIN and
+/// 86.9% correct with no wrong label, marker residual 23.0 mm RMS (the single hand markers LFIN and
 /// RFIN spread 29-41 mm about their spheres: real hands move on more than one joint).
 #[test]
 fn calibrate_a_real_gym_take() {
