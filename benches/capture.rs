@@ -5,8 +5,10 @@
 //!
 //! A second run is the karate line: CMU 135_02 (real markers) filmed by the same ring,
 //! the subject calibrated on frames 0..1200 with only the first-frame labels, frames 1200..5202
-//! captured as a take of their own (as `tests/capture_real_karate.rs` does through the CLI). It
-//! needs `../shared/data` and is skipped with a message when that is absent.
+//! captured as a take of their own (as `tests/capture_real_karate.rs` does through the CLI); and
+//! the calibration itself on those 1,200 frames (the calibration issue's 5 s line, the engine call
+//! `skelcap calibrate` makes). These need `../shared/data` and are skipped with a message when it
+//! is absent.
 //!
 //! `cargo bench --bench capture`; the README quotes the figures. The latency distribution of the
 //! streaming API (one frame in, one out) is printed before each run.
@@ -15,7 +17,7 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use skelcap::engine::c3d::C3dPoints;
-use skelcap::engine::calibration::{calibrate_take, TakeCalibrationConfig};
+use skelcap::engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
 use skelcap::engine::capture::{capture_frames, CaptureConfig};
 use skelcap::engine::simulate::{self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
 use skelcap::engine::skeleton::Skeleton;
@@ -34,9 +36,9 @@ fn fast_take(dir: &Path) -> (Take, Subject) {
     (Take::load(&dir.join("take")).unwrap(), Subject::load(&dir.join("truth/subject.json")).unwrap())
 }
 
-/// The karate capture take (frames 1200..5202 of CMU 135_02) and the subject calibrated on
-/// frames 0..1200; None when `../shared/data` is absent.
-fn karate_take(dir: &Path) -> Option<(Take, Subject)> {
+/// The karate calibration take (frames 0..1200 of CMU 135_02), the capture take (frames
+/// 1200..5202) and the subject calibrated on the first; None when `../shared/data` is absent.
+fn karate_takes(dir: &Path) -> Option<(Take, Take, Subject)> {
     let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
     if !c3d.exists() {
         eprintln!("skipping the karate capture bench: {} not found (../shared/data is absent)", c3d.display());
@@ -51,11 +53,17 @@ fn karate_take(dir: &Path) -> Option<(Take, Subject)> {
         sim.write(&dir.join(name), &dir.join(format!("{name}_truth")), &info).unwrap();
     }
     let calm = Take::load(&dir.join("calm")).unwrap();
-    let range = FrameRange { start: 0, end: calm.frame_count() };
-    let calibrated = calibrate_take(&calm, &calm.labels, range, &TakeCalibrationConfig::default(), &mut |_, _, _| true).unwrap();
-    let file = SubjectFile::from_calibration("135_02_ring8", &dir.join("calm"), [range.start, range.end], &calibrated.calibration, calibrated.marker_residual_rms_mm);
+    let calibrated = calibrate(&calm);
+    let range = [0, calm.frame_count()];
+    let file = SubjectFile::from_calibration("135_02_ring8", &dir.join("calm"), range, &calibrated.calibration, calibrated.marker_residual_rms_mm);
     let subject = Subject::from_file(&dir.join("subject.json"), file).unwrap();
-    Some((Take::load(&dir.join("rest")).unwrap(), subject))
+    Some((calm, Take::load(&dir.join("rest")).unwrap(), subject))
+}
+
+/// The whole calibration of `take` from its first-frame labels.
+fn calibrate(take: &Take) -> TakeCalibration {
+    let range = FrameRange { start: 0, end: take.frame_count() };
+    calibrate_take(take, &take.labels, range, &TakeCalibrationConfig::default(), &mut |_, _, _| true).unwrap()
 }
 
 /// Capture `take` whole once for its latency distribution, then benchmark it as `name`.
@@ -80,8 +88,13 @@ fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
 
 fn karate(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
-    if let Some((take, subject)) = karate_take(dir.path()) {
+    if let Some((calm, take, subject)) = karate_takes(dir.path()) {
         bench_take(c, "real_karate_135_02_frames_1200_5202_calibrated_on_0_1200", &take, &subject);
+        let mut group = c.benchmark_group("calibrate");
+        group.sample_size(10);
+        group.throughput(Throughput::Elements(calm.frame_count() as u64));
+        group.bench_function("real_karate_135_02_frames_0_1200", |b| b.iter(|| calibrate(&calm)));
+        group.finish();
     }
 }
 
