@@ -8,39 +8,11 @@
 //! with 10% gaps: 99.978% of present points relabeled, gaps filled to 2.41 mm RMS, 7 swaps.
 
 mod cli;
-use cli::{read_json, shared_c3d, skelcap};
+use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 use std::path::Path;
 use std::process::Command;
 
-use glam::DVec3;
-use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use skelcap::engine::c3d::C3dPoints;
-
-/// The truth's markers.csv (`frame,marker,x,y,z`) as frames × markers (markers in order of first
-/// appearance).
-fn truth_markers(path: &Path) -> Vec<Vec<Option<DVec3>>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut names: Vec<String> = Vec::new();
-    let mut rows: Vec<(usize, usize, DVec3)> = Vec::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let m = names.iter().position(|n| n == f[1]).unwrap_or_else(|| {
-            names.push(f[1].to_string());
-            names.len() - 1
-        });
-        let v = |k: usize| f[k].parse::<f64>().unwrap();
-        rows.push((f[0].parse().unwrap(), m, DVec3::new(v(2), v(3), v(4))));
-    }
-    let frames = rows.iter().map(|r| r.0).max().unwrap() + 1;
-    let mut out = vec![vec![None; names.len()]; frames];
-    for (f, m, p) in rows {
-        out[f][m] = Some(p);
-    }
-    out
-}
 
 #[test]
 fn capture_identifies_every_marker_of_a_fast_take() {
@@ -76,33 +48,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
 
     // The same motion as already reconstructed 3-D points (what Vicon, QTM or Motive export):
     // the truth markers with labels stripped, shuffled in every frame, 10% punched out as gaps.
-    let truth = truth_markers(&dir.path().join("truth/markers.csv"));
-    let (frames, markers) = (truth.len(), truth[0].len());
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut positions = Vec::with_capacity(frames * markers);
-    let mut gaps = 0usize;
-    for f in 0..frames {
-        let mut row: Vec<DVec3> = (0..markers)
-            .map(|m| match truth[f][m] {
-                Some(p) if f == 0 || rng.random::<f64>() >= 0.10 => p,
-                _ => {
-                    gaps += 1;
-                    DVec3::NAN
-                }
-            })
-            .collect();
-        row.shuffle(&mut rng);
-        positions.extend(row);
-    }
-    let unlabeled = C3dPoints {
-        labels: (0..markers).map(|k| format!("U{k}")).collect(),
-        frame_rate: 120.0,
-        first_frame: 0,
-        frame_count: frames,
-        units: "mm".into(),
-        positions,
-    };
-    unlabeled.write(&dir.path().join("unlabeled.c3d")).unwrap();
+    let (gaps, _present) = write_unlabeled_c3d(&dir.path().join("truth/markers.csv"), &dir.path().join("unlabeled.c3d"), 0.10, 7);
     let summary = skelcap(&[
         "capture", &p("unlabeled.c3d"), "--subject", &p("truth/subject.json"), "--labels", &p("take/labels.csv"), "--out-dir", &p("out3d"),
     ]);

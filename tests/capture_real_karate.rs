@@ -9,10 +9,19 @@
 //! 600 frames 97.45%; frames 1200..5202 88.46%, 165 swaps, the last 1,002 frames 86.8%. Nine
 //! errors in ten are forearm and hand markers: this performer's wrist markers sit 150 mm apart,
 //! and the calibration take tracks them in under half its frames. Noise draws 2 and 3 give
-//! 88.7% and 90.1% on frames 0..1200.
+//! 88.7% and 90.1% on frames 0..1200. The two harder lines on frames 1200..5202 (it asks
+//! 99.5% / 0 swaps and 99.9%): with 2 ghosts per view, 0.6 px noise and 3% dropouts 85.43%
+//! correct, 273 swaps; as unlabeled 3-D points with 10% gaps 82.06% of present points relabeled
+//! correctly, 969 swaps.
 
 mod cli;
-use cli::{read_json, shared_c3d, skelcap};
+
+// Regression limits of the harder lines, a little under today's measurements (see the module doc).
+const HARD_MIN_CORRECT: f64 = 82.0;
+const HARD_MAX_SWAPS: u64 = 340;
+const THREE_D_MIN_RELABELED: f64 = 78.0;
+const THREE_D_MAX_SWAPS: u64 = 1200;
+use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).
 fn capture_and_score(take: &str, subject: &str, truth: &str, out: &str) -> (f64, u64, Vec<f64>, f64) {
@@ -54,4 +63,27 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     assert!(swaps <= 250, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
     assert!(last_thousand >= 80.0, "frames 4200..5202: {last_thousand:.2}% correct");
+
+    // The harder realism on the same frames: 2 ghosts per view per frame, 0.6 px noise,
+    // 3% dropouts.
+    let rest = ["--frames", "1200..5202", "--ghosts", "2", "--noise-px", "0.6", "--dropout", "0.03"];
+    skelcap(&[&["simulate", "--c3d", c3d, "--out", &p("hard"), "--truth", &p("hard_truth")][..], &rest[..]].concat());
+    let (correct, swaps, _, _) = capture_and_score(&p("hard"), &p("subject.json"), &p("hard_truth"), &p("out_hard"));
+    eprintln!("real karate 1200..5202, 2 ghosts, 0.6 px, 3% dropouts: {correct:.2}% correct, {swaps} swaps");
+    assert!(correct >= HARD_MIN_CORRECT, "harder realism: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= HARD_MAX_SWAPS, "harder realism: {swaps} swaps");
+
+    // The same frames as already reconstructed 3-D points with labels stripped and 10% gaps (the
+    // issue's 3-D input line on 135_02), from the labels of their first frame.
+    let (gaps, present) = write_unlabeled_c3d(&dir.path().join("rest_truth/markers.csv"), &dir.path().join("unlabeled.c3d"), 0.10, 7);
+    skelcap(&["capture", &p("unlabeled.c3d"), "--subject", &p("subject.json"), "--labels", &p("rest/labels.csv"), "--out-dir", &p("out3d")]);
+    skelcap(&["evaluate", &p("out3d"), "--truth", &p("rest_truth")]);
+    let e = read_json(&dir.path().join("out3d/evaluation.json"));
+    let relabeled_rows: f64 = e["by_source"].as_array().unwrap().iter().filter(|b| b["source"] == "trinocular").map(|b| b["correct"].as_f64().unwrap()).sum();
+    let relabeled = 100.0 * relabeled_rows / present as f64;
+    let swaps = e["swaps"].as_u64().unwrap();
+    eprintln!("3-D input, 1200..5202: {relabeled:.2}% of {present} present points relabeled correctly ({gaps} gaps), {swaps} swaps");
+    assert_eq!(e["missing"], 0, "every truth marker-frame has a row");
+    assert!(relabeled >= THREE_D_MIN_RELABELED, "3-D input: {relabeled:.2}% relabeled");
+    assert!(swaps <= THREE_D_MAX_SWAPS, "3-D input: {swaps} swaps");
 }
