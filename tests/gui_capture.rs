@@ -321,7 +321,7 @@ fn the_demo_calibrates_in_the_gui_and_captures_with_the_result() {
         Arc::clone(&fitted.subject)
     };
     assert!(std::ptr::eq(h.state().subject().unwrap(), subject.as_ref()));
-    // Measured 3.16 mm RMS (the command on the same take gives the same subject).
+    // Measured 2.21 mm RMS (the command on the same take gives the same subject).
     let residual = subject.file.marker_residual_rms_mm;
     assert!(residual < 5.0, "marker residual {residual:.2} mm RMS");
 

@@ -64,7 +64,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         run.stats,
         run.decisions,
         take.warnings.clone(),
-        serde_json::json!({ "tracking": tracking.tracking, "segment_frames": tracking.segment_frames }),
+        serde_json::to_value(tracking).unwrap_or_default(),
     );
     let mut report_value = serde_json::to_value(&report)?;
     report_value["joint_fits"] = serde_json::to_value(&result.joint_fits)?;

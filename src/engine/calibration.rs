@@ -77,6 +77,13 @@ pub struct CalibrationConfig {
     /// 94.1 / 88.7 / 90.1% correct against 93.3 / 90.2 / 90.2%; frames 1200..5202 88.5% against
     /// 89.4%). Looser tolerances instead cost more (1e-3: 85.7% on frames 1200..5202).
     pub global_fit_max_iterations: usize,
+    /// The global fit's soft joint limits ([`FitConfig::limit_margin_rad`],
+    /// [`FitConfig::soft_limit_mm_per_rad`]), as in capture. Real kicks go past the template's hip
+    /// limits: with hard limits, the last 35 frames of the demo take (600 frames of real karate)
+    /// drifted 70-140 mm off the pelvis and thigh markers (marker residual 9.0 mm RMS); with a
+    /// 30° zone at 30 mm/rad they follow (2.2 mm), and the skeleton-driven gym is unchanged.
+    pub global_fit_limit_margin_rad: f64,
+    pub global_fit_soft_limit_mm_per_rad: f64,
 }
 
 impl Default for CalibrationConfig {
@@ -89,6 +96,8 @@ impl Default for CalibrationConfig {
             restart_rms_mm: 15.0,
             posture_prior_mm_per_rad: 20.0,
             global_fit_max_iterations: 30,
+            global_fit_limit_margin_rad: 30f64.to_radians(),
+            global_fit_soft_limit_mm_per_rad: 30.0,
         }
     }
 }
@@ -329,6 +338,8 @@ pub fn calibrate_with_body_parts(
     let global_fit = FitConfig {
         posture_prior_mm_per_rad: config.posture_prior_mm_per_rad,
         max_iterations: config.global_fit_max_iterations,
+        limit_margin_rad: config.global_fit_limit_margin_rad,
+        soft_limit_mm_per_rad: config.global_fit_soft_limit_mm_per_rad,
         ..config.fit.clone()
     };
     let mut poses: Vec<Option<Pose>> = vec![None; frames];

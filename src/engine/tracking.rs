@@ -434,6 +434,30 @@ impl<'a> Tracker<'a> {
         &self.names
     }
 
+    /// Take back marker `m`'s point of `frame` (the last step) and count it lost there, when
+    /// something that is not this tracker (e.g. the distances to its rigid neighbours) says the
+    /// point was not its.
+    pub fn lose(&mut self, m: usize, frame: usize) {
+        let state = &mut self.markers[m];
+        state.history = [state.history[1], state.history[2], state.history[2]];
+        state.known = state.known.saturating_sub(1);
+        let radius = state.predict(&self.config).1;
+        state.alive = false;
+        state.lost = Some((frame, radius));
+        if let Err(at) = self.recently_lost.binary_search(&m) {
+            self.recently_lost.insert(at, m);
+        }
+    }
+
+    /// Track lost marker `m` again from `position` (where something that is not this tracker, e.g.
+    /// the rigid motion of its neighbours, found it), as if it had just been labeled there.
+    pub fn revive(&mut self, m: usize, position: DVec3) {
+        self.markers[m] = MarkerState::new(position);
+        if let Ok(at) = self.recently_lost.binary_search(&m) {
+            self.recently_lost.remove(at);
+        }
+    }
+
     /// Track every live marker into `frame` (the frame after the previous call).
     pub fn step(&mut self, frame: usize) -> FrameResult {
         let (cameras, undistorted, config) = (self.cameras, self.undistorted, self.config);
@@ -794,7 +818,7 @@ impl<'a> Tracker<'a> {
     }
 }
 
-fn sample_of(point: &Point3, ident: Ident) -> MarkerSample {
+pub(crate) fn sample_of(point: &Point3, ident: Ident) -> MarkerSample {
     MarkerSample {
         position: point.position,
         source: if point.is_trinocular() { Source::Trinocular } else { Source::Binocular },

@@ -343,7 +343,7 @@ impl Job for CalibrateJob {
             stats: calibrated.run.stats,
             decisions: calibrated.run.decisions,
             seconds: calibrated.seconds,
-            config: serde_json::json!({ "tracking": tracking.tracking, "segment_frames": tracking.segment_frames }),
+            config: serde_json::to_value(tracking).unwrap_or_default(),
             inventory: None,
             views: None,
             calibrated: true,
