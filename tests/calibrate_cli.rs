@@ -1,9 +1,9 @@
 //! `skelcap calibrate` end to end on a skeleton-driven gym (CMU subject 135's proportions, the
 //! procedural gym routine, ring of 8, default realism): the files of the contract, and the figures
 //! measured today, with small margins, as regression guards. Still short of the calibration
-//! issue's 1% bones: the shanks (-1.3%: the ankle is located ~5 mm high, the subtalar turn below
+//! issue's 1% bones: the shanks (-1.45%: the ankle is located ~5 mm high, the subtalar turn below
 //! it biasing the fit) and the bones that come from the anthropometric table (spine, clavicles,
-//! feet: 2-5%).
+//! feet: 2-5%); and of its 3 mm marker-to-joint distances for 7 of the 41 markers.
 
 mod cli;
 use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
@@ -28,14 +28,15 @@ fn calibrate_a_skeleton_driven_gym() {
     // Measured 13 of 13, with the markers' body parts as rigid groups.
     assert_eq!(located, 13, "only {located} of 13 key joints located");
     assert_eq!(report["rigid_groups"], "body parts of the cmu41 marker set");
-    // The segmented gym tracking reattaches lost markers without mislabeling any.
+    // The gym tracking reattaches lost markers without mislabeling any (measured 99.98% of
+    // marker-frames, 0 wrong).
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
     assert_eq!(e["swaps"], 0);
-    assert!(e["percent_correct"].as_f64().unwrap() >= 90.0, "gym tracking {:.2}% correct", e["percent_correct"]);
-    // Joints against the truth: measured 3.77 mm RMS over the 13 key joints; arms, hips and knees
-    // 1.1-4.4 mm, ankles 6.2-6.3 mm, spine base 6.6 mm (10.1 mm, ankles 20-27.5 mm, before the
+    assert!(e["percent_correct"].as_f64().unwrap() >= 99.5, "gym tracking {:.2}% correct", e["percent_correct"]);
+    // Joints against the truth: measured 3.94 mm RMS over the 13 key joints; arms, hips and knees
+    // 0.8-4.4 mm, ankles 6.6-6.9 mm, spine base 7.4 mm (10.1 mm, ankles 20-27.5 mm, before the
     // ankle's hinge rule and the thigh markers' reattachment).
     let joints = &e["joint_positions"];
     let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
@@ -52,7 +53,7 @@ fn calibrate_a_skeleton_driven_gym() {
     let (jump, joint, frame) = worst_extra_rotation_jump(&bvh, &true_bvh);
     eprintln!("largest extra rotation jump {jump:.1}° ({joint}, frame {frame})");
     assert!(jump <= 10.0, "{joint} turns {jump:.1}° more than the truth at frame {frame}");
-    // Limb bones: measured thighs 0.00%, shanks -1.28% and -1.29%, upper arms and forearms <= 0.3%.
+    // Limb bones: measured thighs 0.00%, shanks -1.45% and -1.44%, upper arms and forearms <= 0.3%.
     for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
         let name = b["joint"].as_str().unwrap();
         let limit = match name.split_once('_').map(|(_, j)| j) {
@@ -63,6 +64,55 @@ fn calibrate_a_skeleton_driven_gym() {
         let error = b["error_percent"].as_f64().unwrap().abs();
         assert!(error < limit, "bone {name}: {error:.2}% off (limit {limit}%)");
     }
+    // The marker model's marker-to-joint distances (sphere radii) against the truth's (the median
+    // over the take of each marker's distance to its label joint; the truth's markers are rigid,
+    // so these spread under 1 mm). Measured 34 of 41 within the 3 mm, the worst 6.0 mm
+    // off (the head markers around the skull base, the pelvis, the heels: joints the gym does not
+    // locate from two rigid groups).
+    let within = marker_to_joint_errors(&dir.path().join("take/labels.csv"), &dir.path().join("truth"), &subject);
+    let close = within.iter().filter(|(_, e)| e.abs() <= 3.0).count();
+    let worst = within.iter().map(|(_, e)| e.abs()).fold(0.0, f64::max);
+    eprintln!("marker-to-joint distances: {close} of {} within 3 mm, worst {worst:.1} mm", within.len());
+    assert_eq!(within.len(), 41);
+    assert!(close >= 33, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
+    assert!(worst <= 7.5, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
+}
+
+/// Per marker, the subject's sphere radius minus the truth's median distance from the marker to
+/// its label joint (every 10th frame of the truth's markers.csv and joints.csv).
+fn marker_to_joint_errors(labels_csv: &std::path::Path, truth: &std::path::Path, subject: &serde_json::Value) -> Vec<(String, f64)> {
+    let rows = |path: std::path::PathBuf| -> Vec<Vec<String>> {
+        std::fs::read_to_string(&path).unwrap().lines().skip(1).map(|l| l.split(',').map(str::to_string).collect()).collect()
+    };
+    let label_joint: std::collections::HashMap<String, String> =
+        rows(labels_csv.to_path_buf()).into_iter().map(|r| (r[0].clone(), r[1].clone())).collect();
+    let point = |r: &[String]| glam::DVec3::new(r[2].parse().unwrap(), r[3].parse().unwrap(), r[4].parse().unwrap());
+    let mut joints: std::collections::HashMap<(usize, String), glam::DVec3> = std::collections::HashMap::new();
+    for r in rows(truth.join("joints.csv")) {
+        let frame: usize = r[0].parse().unwrap();
+        if frame % 10 == 0 {
+            joints.insert((frame, r[1].clone()), point(&r));
+        }
+    }
+    let mut distances: std::collections::BTreeMap<String, Vec<f64>> = std::collections::BTreeMap::new();
+    for r in rows(truth.join("markers.csv")) {
+        let frame: usize = r[0].parse().unwrap();
+        if frame % 10 == 0 {
+            let joint = &joints[&(frame, label_joint[&r[1]].clone())];
+            distances.entry(r[1].clone()).or_default().push((point(&r) - *joint).length());
+        }
+    }
+    subject["markers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            let name = m["name"].as_str().unwrap().to_string();
+            let d = distances.get_mut(&name).unwrap_or_else(|| panic!("{name} not in the truth"));
+            d.sort_by(f64::total_cmp);
+            (name, m["sphere_radius_mm"].as_f64().unwrap() - d[d.len() / 2])
+        })
+        .collect()
 }
 
 /// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
