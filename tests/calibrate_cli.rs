@@ -118,8 +118,9 @@ fn marker_to_joint_errors(labels_csv: &std::path::Path, truth: &std::path::Path,
 /// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
 /// ring of 8: calibrates from the first-frame labels alone, and report.json carries per-joint
 /// coverage and residuals and the marker-fit residual. Measured: 13 of 13 key joints, tracking
-/// 86.9% correct with no wrong label, marker residual 23.0 mm RMS (the single hand markers LFIN and
-/// RFIN spread 29-41 mm about their spheres: real hands move on more than one joint).
+/// 95.70% correct with no wrong label, marker residual 6.67 mm RMS (86.9% and 23.0 mm before the
+/// frame-by-frame reattaching and the global fit's soft joint limits; the single hand markers
+/// LFIN and RFIN had spread 29-41 mm about their spheres).
 #[test]
 fn calibrate_a_real_gym_take() {
     let Some(c3d) = shared_c3d("hdm05/HDM_bd_05-01_01_120.c3d") else { return };
@@ -137,11 +138,12 @@ fn calibrate_a_real_gym_take() {
         assert!(f["residual_rms_mm"].as_f64().unwrap() < 15.0, "{}: residual {}", f["joint"], f["residual_rms_mm"]);
     }
     let residual = report["marker_residual_rms_mm"].as_f64().unwrap();
-    assert!(residual.is_finite() && residual < 26.0, "marker residual {residual:.2} mm RMS");
+    assert!(residual.is_finite() && residual < 9.0, "marker residual {residual:.2} mm RMS");
     let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
     assert!(bvh.starts_with("HIERARCHY") && bvh.contains("MOTION\nFrames: 5920"), "motion.bvh");
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
-    assert!(e["percent_correct"].as_f64().unwrap() >= 84.0, "gym tracking {:.2}% correct", e["percent_correct"]);
+    eprintln!("HDM05 gym: marker residual {residual:.2} mm RMS, tracking {:.2}% correct, {} wrong rows", e["percent_correct"], e["wrong_rows"]);
+    assert!(e["percent_correct"].as_f64().unwrap() >= 94.0, "gym tracking {:.2}% correct", e["percent_correct"]);
 }
