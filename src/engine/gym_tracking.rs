@@ -14,6 +14,7 @@
 //! 3. the lost markers no carry reaches (a forearm whose markers were all lost) are looked for
 //!    **together by their distances** to the tracked rigid neighbours and to each other, and
 //!    taken when exactly one assignment explains the most of them.
+//!
 //! A reattached marker is tracked by the tracker again from its new point.
 
 use glam::DVec3;
@@ -196,7 +197,7 @@ fn drop_nonrigid(tracker: &mut Tracker, result: &mut FrameResult, pair: &[Distan
     let dropped: Vec<usize> = (0..result.samples.len())
         .filter(|&m| {
             let Some(sample) = result.samples[m] else { return false };
-            if !revived_at[m].is_some_and(|at| frame - at <= config.probation_frames) {
+            if revived_at[m].is_none_or(|at| frame - at > config.probation_frames) {
                 return false;
             }
             let (anchors, misfits) = neighbour_misfits(sample.position, m, &result.samples, pair, config, config.drop_margin_mm);
