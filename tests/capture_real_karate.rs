@@ -12,8 +12,9 @@
 //! markers that three cameras saw: the foot markers on a one-axis ankle and the wrist markers.
 //! Noise draws 2 and 3 give 98.04% and 98.37% on frames 0..1200. The two harder lines on
 //! frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with 2 ghosts per view, 0.6 px noise
-//! and 3% dropouts 95.24% correct, 33 swaps; as unlabeled 3-D points with 10% gaps 93.31% of
-//! present points relabeled correctly, 145 swaps.
+//! and 3% dropouts 95.22% correct, 50 swaps (33 before capture's refit started where its first
+//! fit ended); as unlabeled 3-D points with 10% gaps 93.28% of present points relabeled
+//! correctly, 145 swaps.
 
 mod cli;
 
