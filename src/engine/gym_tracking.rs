@@ -23,7 +23,7 @@ use crate::engine::camera::Camera;
 use crate::engine::centroids::Centroids;
 use crate::engine::joint_localisation::register;
 use crate::engine::labels::Label;
-use crate::engine::tracking::{sample_of, FrameResult, TrackRun, Tracker, TrackingConfig};
+use crate::engine::tracking::{sample_of, track_frames_with, FrameResult, TrackRun, Tracker, TrackingConfig};
 use crate::engine::trajectories::{Ident, MarkerSample, Trajectories};
 
 /// Reattaching in a gym take.
@@ -106,6 +106,40 @@ impl DistanceStats {
     }
 }
 
+/// The [`DistanceStats`] of every marker pair.
+struct PairStats {
+    markers: usize,
+    /// Pair (a, b), a < b, at `a * markers + b`.
+    stats: Vec<DistanceStats>,
+}
+
+impl PairStats {
+    fn new(markers: usize) -> Self {
+        Self { markers, stats: vec![DistanceStats::default(); markers * markers] }
+    }
+
+    fn of(&self, a: usize, b: usize) -> DistanceStats {
+        self.stats[a.min(b) * self.markers + a.max(b)]
+    }
+
+    /// The statistics of `a` and `b` when they are rigid neighbours.
+    fn rigid(&self, a: usize, b: usize, config: &GymTrackingConfig) -> Option<DistanceStats> {
+        Some(self.of(a, b)).filter(|stats| stats.rigid(config))
+    }
+
+    /// Add the distances of every pair tracked in a frame.
+    fn push_frame(&mut self, samples: &[Option<MarkerSample>]) {
+        for a in 0..self.markers {
+            let Some(pa) = samples[a] else { continue };
+            for b in a + 1..self.markers {
+                if let Some(pb) = samples[b] {
+                    self.stats[a * self.markers + b].push((pa.position - pb.position).length());
+                }
+            }
+        }
+    }
+}
+
 /// Track frames `start..end`, reattaching lost markers frame by frame.
 #[allow(clippy::too_many_arguments)]
 pub fn track_gym(
@@ -118,69 +152,40 @@ pub fn track_gym(
     config: &GymTrackingConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> TrackRun {
-    let clock = std::time::Instant::now();
     let n = labels.len();
-    let undistorted = crate::engine::triangulation::undistort_frames(cameras, centroids, start..end);
-    let (mut tracker, first) = Tracker::start(cameras, &undistorted, labels, start, end, config.tracking);
-    let mut whole = Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
-    let mut stats = Vec::with_capacity(end - start);
-    let mut decisions = Vec::new();
-    let mut pair = vec![DistanceStats::default(); n * n];
+    let mut pair = PairStats::new(n);
     let mut last_seen: Vec<Option<usize>> = vec![None; n];
-    let mut claimed = Vec::new();
     let mut revived_at: Vec<Option<usize>> = vec![None; n];
     let mut was_missing = vec![false; n];
-    let mut record = |offset: usize, result: FrameResult, whole: &mut Trajectories, pair: &mut [DistanceStats], last_seen: &mut [Option<usize>]| {
-        for a in 0..n {
-            let Some(pa) = result.samples[a] else { continue };
-            last_seen[a] = Some(offset);
-            for b in a + 1..n {
-                if let Some(pb) = result.samples[b] {
-                    pair[a * n + b].push((pa.position - pb.position).length());
-                }
-            }
-        }
-        for (m, s) in result.samples.into_iter().enumerate() {
-            whole.set(offset, m, s);
-        }
-        stats.push(result.stats);
-        decisions.extend(result.decisions);
-    };
-    record(0, first, &mut whole, &mut pair, &mut last_seen);
-    for frame in start + 1..end {
-        let offset = frame - start;
-        if offset % 64 == 0 && !progress(offset, end - start) {
-            break;
-        }
-        let mut result = tracker.step(frame);
-        drop_nonrigid(&mut tracker, &mut result, &pair, &revived_at, config);
+    let mut claimed = Vec::new();
+    let mut after_step = |tracker: &mut Tracker, result: &mut FrameResult, so_far: &Trajectories| {
+        let frame = result.stats.frame;
+        drop_nonrigid(tracker, result, &pair, &revived_at, config);
         for (m, sample) in result.samples.iter().enumerate() {
             was_missing[m] = sample.is_none();
         }
-        reattach(&mut tracker, &mut result, &whole, &pair, &last_seen, config, &mut claimed);
-        for m in (0..n).filter(|&m| was_missing[m] && result.samples[m].is_some()) {
-            revived_at[m] = Some(frame);
+        reattach(tracker, result, so_far, &pair, &last_seen, config, &mut claimed);
+        for m in (0..n).filter(|&m| result.samples[m].is_some()) {
+            if was_missing[m] {
+                revived_at[m] = Some(frame);
+            }
+            last_seen[m] = Some(frame - start);
         }
-        record(offset, result, &mut whole, &mut pair, &mut last_seen);
-    }
-    progress(end - start, end - start);
-    TrackRun { trajectories: whole, stats, decisions, seconds: clock.elapsed().as_secs_f64() }
+        pair.push_frame(&result.samples);
+    };
+    track_frames_with(cameras, centroids, labels, start, end, frame_rate, config.tracking, progress, &mut after_step)
 }
 
 /// How many of marker `m`'s rigid neighbours tracked in `samples` there are, and how many of
 /// them `p` is not at the distance of (beyond 3 standard deviations plus `shell_margin_mm`).
-fn neighbour_misfits(p: DVec3, m: usize, samples: &[Option<MarkerSample>], pair: &[DistanceStats], config: &GymTrackingConfig, margin_mm: f64) -> (usize, usize) {
-    let n = samples.len();
+fn neighbour_misfits(p: DVec3, m: usize, samples: &[Option<MarkerSample>], pair: &PairStats, config: &GymTrackingConfig, margin_mm: f64) -> (usize, usize) {
     let (mut anchors, mut misfits) = (0, 0);
     for (k, sample) in samples.iter().enumerate() {
         let Some(sample) = sample else { continue };
         if k == m {
             continue;
         }
-        let stats = pair[m.min(k) * n + m.max(k)];
-        if !stats.rigid(config) {
-            continue;
-        }
+        let Some(stats) = pair.rigid(m, k, config) else { continue };
         anchors += 1;
         misfits += (((p - sample.position).length() - stats.mean).abs() > 3.0 * stats.std() + margin_mm) as usize;
     }
@@ -192,7 +197,7 @@ fn neighbour_misfits(p: DVec3, m: usize, samples: &[Option<MarkerSample>], pair:
 /// position has no velocity yet, and may step onto a lost neighbour's point). Markers tracked
 /// all along are left alone: a limb that starts to move after a long rest breaks distances
 /// that only looked rigid.
-fn drop_nonrigid(tracker: &mut Tracker, result: &mut FrameResult, pair: &[DistanceStats], revived_at: &[Option<usize>], config: &GymTrackingConfig) {
+fn drop_nonrigid(tracker: &mut Tracker, result: &mut FrameResult, pair: &PairStats, revived_at: &[Option<usize>], config: &GymTrackingConfig) {
     let frame = result.stats.frame;
     let dropped: Vec<usize> = (0..result.samples.len())
         .filter(|&m| {
@@ -221,11 +226,14 @@ fn reattach(
     tracker: &mut Tracker,
     result: &mut FrameResult,
     whole: &Trajectories,
-    pair: &[DistanceStats],
+    pair: &PairStats,
     last_seen: &[Option<usize>],
     config: &GymTrackingConfig,
     claimed: &mut Vec<bool>,
 ) {
+    if result.samples.iter().all(Option::is_some) {
+        return;
+    }
     let n = result.samples.len();
     claimed.clear();
     claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
@@ -235,7 +243,7 @@ fn reattach(
             continue;
         }
         let Some(seen) = last_seen[m] else { continue };
-        let Some(carried) = carry(whole, &result.samples, pair, n, m, seen, config) else { continue };
+        let Some(carried) = carry(whole, &result.samples, pair, m, seen, config) else { continue };
         let mut nearest = (f64::INFINITY, usize::MAX);
         let mut second = f64::INFINITY;
         for (k, p) in result.points.iter().enumerate() {
@@ -255,12 +263,7 @@ fn reattach(
         if 2 * misfits > anchors {
             continue;
         }
-        let sample = sample_of(&result.points[k], Ident::Tracked);
-        claimed[k] = true;
-        result.samples[m] = Some(sample);
-        result.stats.identified += 1;
-        result.stats.anonymous = result.stats.anonymous.saturating_sub(1);
-        tracker.revive(m, sample.position);
+        take_point(tracker, result, claimed, m, k);
     }
     reacquire(tracker, result, pair, last_seen, config, claimed);
 }
@@ -276,16 +279,13 @@ fn reattach(
 fn reacquire(
     tracker: &mut Tracker,
     result: &mut FrameResult,
-    pair: &[DistanceStats],
+    pair: &PairStats,
     last_seen: &[Option<usize>],
     config: &GymTrackingConfig,
     claimed: &mut [bool],
 ) {
     let n = result.samples.len();
-    let rigid = |a: usize, b: usize| {
-        let stats = pair[a.min(b) * n + a.max(b)];
-        stats.rigid(config).then_some(stats)
-    };
+    let rigid = |a: usize, b: usize| pair.rigid(a, b, config);
     let missing: Vec<usize> = (0..n).filter(|&m| result.samples[m].is_none() && last_seen[m].is_some()).collect();
     if missing.is_empty() {
         return;
@@ -334,12 +334,7 @@ fn reacquire(
         if anchors + partners < 2 {
             continue;
         }
-        let sample = sample_of(&result.points[k], Ident::Tracked);
-        claimed[k] = true;
-        result.samples[m] = Some(sample);
-        result.stats.identified += 1;
-        result.stats.anonymous = result.stats.anonymous.saturating_sub(1);
-        tracker.revive(m, sample.position);
+        take_point(tracker, result, claimed, m, k);
     }
 }
 
@@ -398,25 +393,31 @@ impl GroupSearch {
     }
 }
 
+/// Give point `k` of the frame to marker `m`, and track the marker again from it.
+fn take_point(tracker: &mut Tracker, result: &mut FrameResult, claimed: &mut [bool], m: usize, k: usize) {
+    let sample = sample_of(&result.points[k], Ident::Tracked);
+    claimed[k] = true;
+    result.samples[m] = Some(sample);
+    result.stats.identified += 1;
+    result.stats.anonymous = result.stats.anonymous.saturating_sub(1);
+    tracker.revive(m, sample.position);
+}
+
 /// Where marker `m`, last seen at frame `seen`, is now: its position then moved by the rigid
 /// motion of the neighbours whose distance to it stayed constant and that are seen at both
 /// frames (at least three of them; `now` holds this frame's samples).
 fn carry(
     t: &Trajectories,
     now: &[Option<MarkerSample>],
-    pair: &[DistanceStats],
-    n: usize,
+    pair: &PairStats,
     m: usize,
     seen: usize,
     config: &GymTrackingConfig,
 ) -> Option<DVec3> {
     let was = t.get(seen, m)?.position;
-    let mut carriers: Vec<(f64, usize)> = (0..n)
-        .filter(|&k| k != m)
-        .filter_map(|k| {
-            let stats = pair[m.min(k) * n + m.max(k)];
-            (stats.rigid(config) && t.get(seen, k).is_some() && now[k].is_some()).then_some((stats.std(), k))
-        })
+    let mut carriers: Vec<(f64, usize)> = (0..now.len())
+        .filter(|&k| k != m && t.get(seen, k).is_some() && now[k].is_some())
+        .filter_map(|k| Some((pair.rigid(m, k, config)?.std(), k)))
         .collect();
     carriers.sort_by(|a, b| a.0.total_cmp(&b.0));
     carriers.truncate(4);

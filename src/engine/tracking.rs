@@ -866,9 +866,28 @@ pub fn track_frames(
     config: TrackingConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> TrackRun {
+    track_frames_with(cameras, centroids, labels, start, end, frame_rate, config, progress, &mut |_, _, _| {})
+}
+
+/// [`track_frames`], with `after_step(tracker, result, so_far)` called on each frame's result
+/// (the labeled frame's too) before it is recorded: it may change the result and the tracker
+/// (e.g. reattach lost markers, [`crate::engine::gym_tracking`]); `so_far` holds the frames
+/// recorded before it.
+#[allow(clippy::too_many_arguments)]
+pub fn track_frames_with(
+    cameras: &[Camera],
+    centroids: &Centroids,
+    labels: &[Label],
+    start: usize,
+    end: usize,
+    frame_rate: f64,
+    config: TrackingConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+    after_step: &mut dyn FnMut(&mut Tracker, &mut FrameResult, &crate::engine::trajectories::Trajectories),
+) -> TrackRun {
     let clock = std::time::Instant::now();
     let undistorted = crate::engine::triangulation::undistort_frames(cameras, centroids, start..end);
-    let (mut tracker, first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
+    let (mut tracker, mut first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
     let mut trajectories =
         crate::engine::trajectories::Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
     let mut stats = Vec::with_capacity(end - start);
@@ -880,12 +899,14 @@ pub fn track_frames(
         stats.push(result.stats);
         decisions.extend(result.decisions);
     };
+    after_step(&mut tracker, &mut first, &trajectories);
     record(0, first, &mut trajectories);
     for frame in start + 1..end {
         if (frame - start) % 64 == 0 && !progress(frame - start, end - start) {
             break;
         }
-        let result = tracker.step(frame);
+        let mut result = tracker.step(frame);
+        after_step(&mut tracker, &mut result, &trajectories);
         record(frame - start, result, &mut trajectories);
     }
     progress(end - start, end - start);
