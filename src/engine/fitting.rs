@@ -284,10 +284,10 @@ pub struct Fitter<'s> {
     prior_rotations: Vec<DQuat>,
     frames: JointFrames,
     trial_frames: JointFrames,
-    /// Per joint, how far its limit coordinates lie past the table limits in `pose` and in
-    /// `trial` (radians; see [`limit_excess`]), kept from the clamping that computed them.
-    excess: Vec<[f64; 3]>,
-    trial_excess: Vec<[f64; 3]>,
+    /// Per joint, its limit coordinates ([`Dofs::coordinates`]) in `pose` and in `trial`, kept
+    /// from the clamping that computed them (zero for inactive joints).
+    coordinates: Vec<[f64; 3]>,
+    trial_coordinates: Vec<[f64; 3]>,
     trial: Pose,
     twists: PoseTwists,
     composites: Vec<Composite>,
@@ -318,8 +318,8 @@ impl<'s> Fitter<'s> {
             prior_rotations: Vec::new(),
             frames: JointFrames::default(),
             trial_frames: JointFrames::default(),
-            excess: vec![[0.0; 3]; skeleton.len()],
-            trial_excess: vec![[0.0; 3]; skeleton.len()],
+            coordinates: vec![[0.0; 3]; skeleton.len()],
+            trial_coordinates: vec![[0.0; 3]; skeleton.len()],
             trial: Pose::rest(skeleton),
             twists: PoseTwists::default(),
             composites: vec![Composite::ZERO; skeleton.len()],
@@ -354,7 +354,7 @@ impl<'s> Fitter<'s> {
         let skeleton = self.skeleton;
         let mut excess2 = 0.0;
         if config.enforce_limits {
-            excess2 = clamp_active(skeleton, &self.params, pose, config.limit_margin_rad, &mut self.excess);
+            excess2 = clamp_active(skeleton, &self.params, pose, config.limit_margin_rad, &mut self.coordinates);
         }
         forward_kinematics_into(skeleton, pose, &mut self.frames)?;
         let mut cost = self.cost(targets, pose, &self.frames, excess2, config);
@@ -377,7 +377,7 @@ impl<'s> Fitter<'s> {
                 apply_increment(skeleton, &self.params, &mut self.trial, &self.step)?;
                 let mut trial_excess2 = 0.0;
                 if config.enforce_limits {
-                    trial_excess2 = clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad, &mut self.trial_excess);
+                    trial_excess2 = clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad, &mut self.trial_coordinates);
                 }
                 forward_kinematics_into(skeleton, &self.trial, &mut self.trial_frames)?;
                 let trial_cost = self.cost(targets, &self.trial, &self.trial_frames, trial_excess2, config);
@@ -387,7 +387,7 @@ impl<'s> Fitter<'s> {
                     let decrease = cost - trial_cost;
                     std::mem::swap(pose, &mut self.trial);
                     std::mem::swap(&mut self.frames, &mut self.trial_frames);
-                    std::mem::swap(&mut self.excess, &mut self.trial_excess);
+                    std::mem::swap(&mut self.coordinates, &mut self.trial_coordinates);
                     cost = trial_cost;
                     built = false;
                     converged = self.step_is_small(config)
@@ -594,12 +594,15 @@ impl<'s> Fitter<'s> {
         if config.enforce_limits && config.soft_limit_mm_per_rad > 0.0 {
             let k2 = config.soft_limit_mm_per_rad.powi(2);
             for (j, joint) in skeleton.joints().iter().enumerate() {
-                // Zero for inactive joints and joints without limits.
-                let excess = self.excess[j];
+                let params = self.params.joint_params(j);
+                if params.is_empty() {
+                    continue;
+                }
+                // Zero for joints without limits.
+                let excess = limit_excess(&joint.dofs, self.coordinates[j]);
                 if excess.iter().all(|e| *e == 0.0) {
                     continue;
                 }
-                let params = self.params.joint_params(j);
                 let jacobian = joint.dofs.coordinate_jacobian(pose.rotations[j]);
                 for (k, &e) in excess.iter().enumerate() {
                     if e == 0.0 {
@@ -625,7 +628,7 @@ impl<'s> Fitter<'s> {
                 if params.is_empty() || limits.is_empty() {
                     continue;
                 }
-                let c = joint.dofs.coordinates(pose.rotations[j]);
+                let c = self.coordinates[j];
                 let mut jacobian: Option<[[f64; 3]; 3]> = None;
                 let margin = config.limit_margin_rad;
                 for (k, [lo, hi]) in limits.iter().enumerate() {
@@ -729,18 +732,18 @@ fn limit_excess(dofs: &Dofs, c: [f64; 3]) -> [f64; 3] {
     excess
 }
 
-/// Move the active joints of `pose` into their limits widened by `margin_rad`; `excess`
-/// receives each joint's [`limit_excess`] (0 for inactive joints). Returns the sum of the
-/// squared excesses (rad²).
-fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, margin_rad: f64, excess: &mut [[f64; 3]]) -> f64 {
+/// Move the active joints of `pose` into their limits widened by `margin_rad`; `coordinates`
+/// receives each joint's limit coordinates after the move (0 for inactive joints). Returns the
+/// sum of the squared [`limit_excess`]es (rad²).
+fn clamp_active(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, margin_rad: f64, coordinates: &mut [[f64; 3]]) -> f64 {
     let mut sum = 0.0;
     for ((j, joint), q) in skeleton.joints().iter().enumerate().zip(pose.rotations.iter_mut()) {
-        excess[j] = [0.0; 3];
+        coordinates[j] = [0.0; 3];
         if params.is_active(j) {
             let (clamped, c) = joint.dofs.clamp_within(*q, margin_rad);
             *q = clamped;
-            excess[j] = limit_excess(&joint.dofs, c);
-            sum += excess[j].iter().map(|e| e * e).sum::<f64>();
+            coordinates[j] = c;
+            sum += limit_excess(&joint.dofs, c).iter().map(|e| e * e).sum::<f64>();
         }
     }
     sum
