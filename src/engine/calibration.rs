@@ -96,8 +96,8 @@ impl Default for CalibrationConfig {
             restart_rms_mm: 15.0,
             posture_prior_mm_per_rad: 20.0,
             global_fit_max_iterations: 30,
-            global_fit_limit_margin_rad: 30f64.to_radians(),
-            global_fit_soft_limit_mm_per_rad: 30.0,
+            global_fit_limit_margin_rad: crate::engine::fitting::SOFT_LIMIT_MARGIN_RAD,
+            global_fit_soft_limit_mm_per_rad: crate::engine::fitting::SOFT_LIMIT_MM_PER_RAD,
         }
     }
 }

@@ -136,8 +136,8 @@ impl Default for CaptureConfig {
             fit: FitConfig {
                 max_iterations: 60,
                 posture_prior_mm_per_rad: 10.0,
-                limit_margin_rad: 30f64.to_radians(),
-                soft_limit_mm_per_rad: 30.0,
+                limit_margin_rad: crate::engine::fitting::SOFT_LIMIT_MARGIN_RAD,
+                soft_limit_mm_per_rad: crate::engine::fitting::SOFT_LIMIT_MM_PER_RAD,
                 // Real markers on soft tissue leave residuals of 10-30 mm, where Gauss-Newton
                 // converges only linearly: at the default 1e-6 a karate frame took 13 iterations
                 // per fit and one fit in fifteen ran to the cap. A last 0.1% of cost is a few

@@ -165,6 +165,11 @@ pub struct FitConfig {
     pub soft_limit_mm_per_rad: f64,
 }
 
+/// The soft limit zone capture and calibration fit with ([`FitConfig::limit_margin_rad`],
+/// [`FitConfig::soft_limit_mm_per_rad`]): 30° past a table limit, at 30 mm per radian.
+pub const SOFT_LIMIT_MARGIN_RAD: f64 = 30f64.to_radians();
+pub const SOFT_LIMIT_MM_PER_RAD: f64 = 30.0;
+
 impl Default for FitConfig {
     fn default() -> Self {
         Self {

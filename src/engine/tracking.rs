@@ -442,8 +442,13 @@ impl<'a> Tracker<'a> {
         state.history = [state.history[1], state.history[2], state.history[2]];
         state.known = state.known.saturating_sub(1);
         let radius = state.predict(&self.config).1;
-        state.alive = false;
-        state.lost = Some((frame, radius));
+        self.mark_lost(m, frame, radius);
+    }
+
+    /// Marker `m` is lost at `frame`, where it was searched for within `radius` mm.
+    fn mark_lost(&mut self, m: usize, frame: usize, radius: f64) {
+        self.markers[m].alive = false;
+        self.markers[m].lost = Some((frame, radius));
         if let Err(at) = self.recently_lost.binary_search(&m) {
             self.recently_lost.insert(at, m);
         }
@@ -661,11 +666,7 @@ impl<'a> Tracker<'a> {
             match result.samples[m] {
                 Some(s) => self.markers[m].push(s.position),
                 None => {
-                    self.markers[m].alive = false;
-                    self.markers[m].lost = Some((frame, predictions[m].1));
-                    if let Err(at) = self.recently_lost.binary_search(&m) {
-                        self.recently_lost.insert(at, m);
-                    }
+                    self.mark_lost(m, frame, predictions[m].1);
                     result.stats.lost += 1;
                     let reason = lost_reason[m].take().unwrap_or_else(|| {
                         if links[m] < 2 {
