@@ -28,6 +28,7 @@ use glam::DVec3;
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
+use crate::engine::marker_pairs::{rigid_marker_pairs, MarkerPair, MarkerPairConfig};
 use crate::engine::rigid_offsets::median_offset;
 use crate::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton, SkeletonError};
 use crate::engine::trajectories::Trajectories;
@@ -84,6 +85,8 @@ pub struct CalibrationConfig {
     /// 30° zone at 30 mm/rad they follow (2.2 mm), and the skeleton-driven gym is unchanged.
     pub global_fit_limit_margin_rad: f64,
     pub global_fit_soft_limit_mm_per_rad: f64,
+    /// Which marker pairs the subject keeps as rigid (for capture's identification by partners).
+    pub marker_pairs: MarkerPairConfig,
 }
 
 impl Default for CalibrationConfig {
@@ -98,6 +101,7 @@ impl Default for CalibrationConfig {
             global_fit_max_iterations: 30,
             global_fit_limit_margin_rad: crate::engine::fitting::SOFT_LIMIT_MARGIN_RAD,
             global_fit_soft_limit_mm_per_rad: crate::engine::fitting::SOFT_LIMIT_MM_PER_RAD,
+            marker_pairs: MarkerPairConfig::default(),
         }
     }
 }
@@ -146,6 +150,8 @@ pub struct Calibration {
     /// Per frame, RMS marker residual of the global fit against the final sphere model, mm.
     pub marker_rms_mm: Vec<Option<f64>>,
     pub localisation: Localisation,
+    /// The marker pairs whose distance kept constant over the take.
+    pub marker_pairs: Vec<MarkerPair>,
 }
 
 /// Index of `sacroiliac` in [`KEY_JOINTS`]. Its located "centre" (where pelvis and trunk turn
@@ -436,7 +442,8 @@ pub fn calibrate_with_body_parts(
             }
         })
         .collect();
-    Ok(Calibration { skeleton, markers, limbs, joint_fits: localisation.fits.clone(), poses, marker_rms_mm, localisation })
+    let marker_pairs = rigid_marker_pairs(trajectories, &config.marker_pairs);
+    Ok(Calibration { skeleton, markers, limbs, joint_fits: localisation.fits.clone(), poses, marker_rms_mm, localisation, marker_pairs })
 }
 
 /// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;

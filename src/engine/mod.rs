@@ -24,6 +24,7 @@ pub mod initial_pose;
 pub mod joint_localisation;
 pub mod joints_csv;
 pub mod labels;
+pub mod marker_pairs;
 pub mod output_dir;
 pub mod report;
 pub mod simulate;

@@ -13,6 +13,7 @@ use glam::DVec3;
 
 use crate::engine::calibration::{Calibration, LimbLength, MarkerModel};
 use crate::engine::joint_localisation::JointFit;
+use crate::engine::marker_pairs::{MarkerPair, Partners};
 use crate::engine::skeleton::{Skeleton, SkeletonError};
 
 pub const SUBJECT_FORMAT: &str = "skelcap-subject";
@@ -32,6 +33,10 @@ pub struct SubjectFile {
     pub joint_fits: Vec<JointFit>,
     /// RMS marker residual of the global fit over the take, mm (soft tissue and noise).
     pub marker_residual_rms_mm: f64,
+    /// Marker pairs whose distance kept constant over the take (absent from files written before
+    /// they were measured: capture then identifies by the skeleton alone).
+    #[serde(default)]
+    pub marker_pairs: Vec<MarkerPair>,
 }
 
 impl SubjectFile {
@@ -49,6 +54,7 @@ impl SubjectFile {
             markers: calibration.markers.clone(),
             joint_fits: calibration.joint_fits.clone(),
             marker_residual_rms_mm,
+            marker_pairs: calibration.marker_pairs.clone(),
         }
     }
 }
@@ -126,6 +132,8 @@ pub struct Subject {
     pub name: String,
     pub skeleton: Skeleton,
     pub markers: Vec<SubjectMarker>,
+    /// Each marker's rigid partners (from the file's `marker_pairs`).
+    pub partners: Partners,
     /// The file as read, for reports.
     pub file: SubjectFile,
 }
@@ -217,7 +225,13 @@ impl Subject {
         if markers.is_empty() {
             return Err(field("markers".into(), "the marker model is empty".into()));
         }
-        Ok(Self { name: file.name.clone(), skeleton, markers, file })
+        let names: Vec<String> = markers.iter().map(|m| m.name.clone()).collect();
+        let partners = Partners::resolve(&names, &file.marker_pairs)
+            .map_err(|(i, name)| field(format!("marker_pairs[{i}]"), format!("no marker named `{name}` in the marker model")))?;
+        if let Some(i) = file.marker_pairs.iter().position(|p| !(p.distance_mm.is_finite() && p.spread_mm.is_finite() && p.spread_mm >= 0.0)) {
+            return Err(field(format!("marker_pairs[{i}]"), "a non-finite distance or a negative spread".into()));
+        }
+        Ok(Self { name: file.name.clone(), skeleton, markers, partners, file })
     }
 
     pub fn marker_index(&self, name: &str) -> Option<usize> {
@@ -274,6 +288,7 @@ mod tests {
             }],
             joint_fits: Vec::new(),
             marker_residual_rms_mm: 1.0,
+            marker_pairs: Vec::new(),
         }
     }
 
@@ -305,6 +320,10 @@ mod tests {
         check(&|v| v["markers"][0]["joint"] = "elbow".into(), "field `markers[0].joint`: no joint named `elbow`");
         check(&|v| v["skeleton"]["joints"][3]["parent"] = "l_knee".into(), "field `skeleton.joints[3].parent`");
         check(&|v| v["skeleton"]["joints"].as_array_mut().unwrap().truncate(5), "field `skeleton.joints`: 5 joints");
+        check(
+            &|v| v["marker_pairs"] = serde_json::json!([{"a": "LELB", "b": "LWRA", "distance_mm": 250.0, "spread_mm": 3.0, "frames": 10}]),
+            "field `marker_pairs[0]`: no marker named `LWRA`",
+        );
         let e = Subject::parse(Path::new("s.json"), "{\"format\": ").unwrap_err().to_string();
         assert!(e.starts_with("s.json:1:"), "{e}");
     }

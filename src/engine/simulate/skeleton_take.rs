@@ -31,6 +31,7 @@ use glam::DVec3;
 use crate::engine::bvh::{self, BvhConfig, BvhError};
 use crate::engine::c3d::C3dPoints;
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames, KinematicsError};
+use crate::engine::marker_pairs::{MarkerPair, MarkerPairConfig};
 use crate::engine::simulate::routines::{Routine, RoutineMotion};
 use crate::engine::skeleton::{Pose, RigidMarker, Skeleton};
 use crate::engine::take::{FrameRange, Units};
@@ -206,6 +207,21 @@ impl SkeletonTruth {
         serde_json::to_string_pretty(&json).unwrap_or_default() + "\n"
     }
 
+    /// The pairs of markers that ride one segment (their distance is exact, spread 0), as far
+    /// apart as `config` keeps.
+    fn true_marker_pairs(&self, config: &MarkerPairConfig) -> Vec<MarkerPair> {
+        let mut pairs = Vec::new();
+        for (i, a) in self.markers.iter().enumerate() {
+            for b in &self.markers[i + 1..] {
+                let distance_mm = (a.offset_in_segment - b.offset_in_segment).length();
+                if a.joint == b.joint && distance_mm <= config.max_distance_mm {
+                    pairs.push(MarkerPair { a: a.name.clone(), b: b.name.clone(), distance_mm, spread_mm: 0.0, frames: self.poses.len() });
+                }
+            }
+        }
+        pairs
+    }
+
     /// `subject.json`: the true subject in the contract's format (its skeleton, and each marker's
     /// rigid offset and the sphere about its label joint that follows from it), so that capture
     /// can be measured apart from calibration. `label_joints[k]` is the label joint of
@@ -244,6 +260,7 @@ impl SkeletonTruth {
             markers,
             joint_fits: Vec::new(),
             marker_residual_rms_mm: 0.0,
+            marker_pairs: self.true_marker_pairs(&MarkerPairConfig::default()),
         };
         serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
     }
