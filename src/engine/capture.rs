@@ -119,6 +119,16 @@ pub struct CaptureConfig {
     /// extrapolation would repeat every frame: on the real karate take the whole body ran off at
     /// 4 m/s and took every marker's identity with it.
     pub velocity_trust_rms_mm: f64,
+    /// Identification by rigid partners ([`Subject::partners`]): a point keeps a partner's
+    /// distance within 3 standard deviations plus this, mm, …
+    pub partner_margin_mm: f64,
+    /// … and is taken only when no other free point, and no other missing marker, does so with
+    /// this much more, mm; …
+    pub partner_doubt_mm: f64,
+    /// … and only this near where the predicted skeleton carries the marker, mm.
+    pub partner_gate_mm: f64,
+    /// Fewest placed partners that must vouch for a point.
+    pub partner_min_anchors: usize,
 }
 
 impl Default for CaptureConfig {
@@ -170,6 +180,10 @@ impl Default for CaptureConfig {
             recovery_accept_mm: 6.0,
             restart_rms_mm: 40.0,
             velocity_trust_rms_mm: 30.0,
+            partner_margin_mm: 3.0,
+            partner_doubt_mm: 8.0,
+            partner_gate_mm: 150.0,
+            partner_min_anchors: 2,
         }
     }
 }
@@ -514,6 +528,7 @@ impl<'a> Capture<'a> {
         let mut anonymous: Vec<Observation> =
             rest.iter().map(Observation::of).collect();
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
+        self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         let trials = self.recovery_trials(&anonymous, &found);
         let mut points = tracked;
         points.extend(rest);
@@ -551,6 +566,7 @@ impl<'a> Capture<'a> {
         remove_used(&mut anonymous, &used);
         self.repredict(&mut predicted, &found);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
+        self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
         let unclaimed = anonymous.len();
         let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut decisions);
@@ -806,6 +822,96 @@ impl<'a> Capture<'a> {
         remove_used(anonymous, &used);
     }
 
+    /// Step 3, by rigid partners (beyond the paper): first, a point step 3 gave a marker is
+    /// taken back when it breaks most of the distances to the marker's partners placed this
+    /// frame ([`Subject::partners`]); then each marker still missing takes the trinocular point
+    /// that keeps its distance to at least `partner_min_anchors` placed partners (within 3
+    /// standard deviations plus `partner_margin_mm`), within `partner_gate_mm` of where the
+    /// predicted skeleton carries it, when that point is the only one that does with every
+    /// tolerance `partner_doubt_mm` wider and no other missing marker claims it so. Repeated
+    /// while markers are found (each found one anchors its partners). The skeleton's model of a
+    /// segment is looser than the markers on it: a real toe sits 20-40 mm off a one-axis ankle's
+    /// sphere, while its distances to the heel and the fifth metatarsal hold within a few mm.
+    fn identify_by_partners(
+        &mut self,
+        frame: usize,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+        check_views: bool,
+    ) {
+        let subject = self.subject;
+        let partners = &subject.partners;
+        let (margin, doubt, min_anchors) = (self.config.partner_margin_mm, self.config.partner_doubt_mm, self.config.partner_min_anchors);
+        for m in 0..found.len() {
+            let Some((o, Ident::Joint)) = found[m] else { continue };
+            let placed = |k: usize| found[k].filter(|_| k != m).map(|(o, _)| o.position);
+            let verdict = partners.verdict(m, o.position, placed, margin + doubt);
+            if verdict.anchors >= min_anchors && 2 * verdict.misfits > verdict.anchors {
+                found[m] = None;
+                anonymous.push(o);
+                decisions.push(Decision {
+                    frame,
+                    marker: subject.markers[m].name.clone(),
+                    kind: "rejected_by_partners".into(),
+                    reason: format!("the point breaks {} of the {} distances to its rigid partners: identity withdrawn", verdict.misfits, verdict.anchors),
+                    doubt: 0.5,
+                });
+            }
+        }
+        loop {
+            let mut choices: Vec<(usize, usize)> = Vec::new();
+            let mut loose_claims = vec![0usize; anonymous.len()];
+            for m in 0..found.len() {
+                if found[m].is_some() {
+                    continue;
+                }
+                let placed = |k: usize| found[k].map(|(o, _)| o.position);
+                if partners.of(m).iter().filter(|p| found[p.marker].is_some()).count() < min_anchors {
+                    continue;
+                }
+                let at = self.model_position(m, &self.predicted_frames);
+                let (mut tight, mut loose) = (Vec::new(), 0usize);
+                for (c, o) in anonymous.iter().enumerate() {
+                    if o.view_count < 3 || (o.position - at).length() > self.config.partner_gate_mm {
+                        continue;
+                    }
+                    if partners.verdict(m, o.position, placed, margin + doubt).misfits == 0 {
+                        loose += 1;
+                        loose_claims[c] += 1;
+                        if partners.verdict(m, o.position, placed, margin).misfits == 0 {
+                            tight.push(c);
+                        }
+                    }
+                }
+                if let (&[c], 1) = (&tight[..], loose) {
+                    choices.push((m, c));
+                }
+            }
+            let mut used = vec![false; anonymous.len()];
+            for &(m, c) in &choices {
+                if loose_claims[c] > 1 {
+                    continue;
+                }
+                let mut o = anonymous[c];
+                if check_views {
+                    let Some(checked) = self.checked_views(m, &o) else { continue };
+                    let placed = |k: usize| found[k].map(|(o, _)| o.position);
+                    if subject.partners.verdict(m, checked.position, placed, margin).misfits > 0 {
+                        continue;
+                    }
+                    o = checked;
+                }
+                used[c] = true;
+                found[m] = Some((o, Ident::Joint));
+            }
+            if !used.contains(&true) {
+                break;
+            }
+            remove_used(anonymous, &used);
+        }
+    }
+
     /// Trial identifications for markers still missing: trinocular points nothing explained,
     /// assigned (Hungarian) by distance to the model positions within the wide recovery gate. The
     /// fit decides which to keep.
@@ -934,15 +1040,23 @@ impl<'a> Capture<'a> {
                 }
             };
             let mut changed = false;
+            let before = samples.clone();
             for m in 0..n {
                 let Some(s) = samples[m] else { continue };
                 let marker = &subject.markers[m];
                 let e = miss(m, s.position, &self.fitted_frames);
+                // Partners that keep their distances to it vouch for it against the fit (a
+                // segment the fit turned wrong, or a joint the skeleton lacks, would take them all).
+                let placed = |k: usize| before[k].filter(|t| k != m && t.source != Source::Bound).map(|t| t.position);
+                let vouched = s.source != Source::Bound && {
+                    let verdict = subject.partners.verdict(m, s.position, placed, self.config.partner_margin_mm);
+                    verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0
+                };
                 // A marker tracked from the previous frame has its own trajectory's word for it;
                 // where a limb has few markers left the fit is the doubtful party.
                 let trust = if s.ident == Ident::Tracked { self.config.tracked_outlier_factor } else { 1.0 };
                 let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
-                if e > limit {
+                if e > limit && !vouched {
                     samples[m] = None;
                     support[m] = None;
                     changed = true;
