@@ -129,6 +129,9 @@ pub struct CaptureConfig {
     pub partner_gate_mm: f64,
     /// Fewest placed partners that must vouch for a point.
     pub partner_min_anchors: usize,
+    /// A gap is filled from where the marker last sat in its segment when it was seen at most
+    /// this many frames ago (else from the calibrated offset).
+    pub live_offset_frames: usize,
 }
 
 impl Default for CaptureConfig {
@@ -184,6 +187,7 @@ impl Default for CaptureConfig {
             partner_doubt_mm: 8.0,
             partner_gate_mm: 150.0,
             partner_min_anchors: 2,
+            live_offset_frames: 240,
         }
     }
 }
@@ -293,6 +297,12 @@ struct MarkerHistory {
     positions: [DVec3; 3],
     /// Whether each was observed (reconstructed and identified, not bound or predicted).
     observed: [bool; 3],
+    /// Where the marker sat in its segment's fitted frame when last observed, and that frame's
+    /// number: a gap is filled from there rather than from the calibrated offset. Real markers
+    /// slip and skin slides (a real toe marker drifts 20-60 mm over a karate take, a wrist's
+    /// offset follows the forearm's pronation), and the segment's fit errs alike before and
+    /// in the gap. The frame is counted from the capture's first frame.
+    live_offset: Option<(DVec3, usize)>,
 }
 
 impl MarkerHistory {
@@ -649,6 +659,12 @@ impl<'a> Capture<'a> {
     /// Distance to the model position when within both gates, else ∞.
     fn model_cost(&self, m: usize, position: DVec3) -> f64 {
         model_cost(&self.subject.markers[m], &self.config, &self.predicted_frames, position)
+    }
+
+    /// Where marker m sat in its segment when last observed, if that is recent.
+    fn live_offset(&self, m: usize) -> Option<DVec3> {
+        let (offset, seen) = self.history[m].live_offset?;
+        (self.frames_seen.saturating_sub(seen) <= self.config.live_offset_frames).then_some(offset)
     }
 
     /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
@@ -1101,7 +1117,8 @@ impl<'a> Capture<'a> {
             // take), so the skeleton carries it at its offset however loosely that fits.
             let track_observed = self.history[m].observed == [true; 3];
             let position = if self.rigid[m] || !track_observed {
-                self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment)
+                let offset = self.live_offset(m).unwrap_or(marker.offset_in_segment);
+                self.fitted_frames.point(marker.segment_joint, offset)
             } else {
                 let [x1, x2, x3] = self.history[m].positions;
                 let guess = 3.0 * x1 - 3.0 * x2 + x3;
@@ -1148,6 +1165,11 @@ impl<'a> Capture<'a> {
         for (m, s) in samples.iter_mut().enumerate() {
             let observed = s.ident != Ident::Predicted;
             self.history[m].push(s.position, observed && s.source != Source::Bound);
+            if observed && s.source != Source::Bound {
+                let segment = subject.markers[m].segment_joint;
+                let local = self.fitted_frames.rotations[segment].inverse() * (s.position - self.fitted_frames.positions[segment]);
+                self.history[m].live_offset = Some((local, self.frames_seen));
+            }
             match s.ident {
                 Ident::Label => by_ident.label += 1,
                 Ident::Tracked => by_ident.tracked += 1,
