@@ -910,13 +910,17 @@ impl<'a> Capture<'a> {
                     continue;
                 }
                 let mut o = anonymous[c];
+                // The views the body lets see the marker are preferred; when they leave too few,
+                // or move the point off its partners, the partners' word stands: the visibility
+                // check judges a normal the skeleton carries, which a wrist's pronation turns
+                // (karate 1200..5202: 97.03% -> 97.25% correct; frames 0..1200 98.29% -> 98.73%).
                 if check_views {
-                    let Some(checked) = self.checked_views(m, &o) else { continue };
                     let placed = |k: usize| found[k].map(|(o, _)| o.position);
-                    if subject.partners.verdict(m, checked.position, placed, margin).misfits > 0 {
-                        continue;
+                    if let Some(checked) = self.checked_views(m, &o) {
+                        if subject.partners.verdict(m, checked.position, placed, margin).misfits == 0 {
+                            o = checked;
+                        }
                     }
-                    o = checked;
                 }
                 used[c] = true;
                 found[m] = Some((o, Ident::Joint));

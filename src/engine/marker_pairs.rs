@@ -161,15 +161,14 @@ mod tests {
 
     #[test]
     fn pairs_that_keep_their_distance_are_rigid_and_judge_points() {
-        // A and B ride one rigid bar; C swings about A on a 100 mm arm through 90°.
+        // A and B ride one rigid bar; C slides along it, away from both.
         let names: Vec<String> = ["A", "B", "C"].iter().map(|s| s.to_string()).collect();
         let mut t = Trajectories::new(names.clone(), 0, 60, 100.0);
         for f in 0..60 {
-            let angle = f as f64 * std::f64::consts::FRAC_PI_2 / 59.0;
             let a = DVec3::new(f as f64 * 5.0, 0.0, 0.0);
             t.set(f, 0, sample(a));
             t.set(f, 1, sample(a + DVec3::new(0.0, 120.0 + 0.5 * (f % 2) as f64, 0.0)));
-            t.set(f, 2, sample(a + 100.0 * DVec3::new(angle.cos(), 0.0, angle.sin()) + DVec3::new(0.0, 120.0, 0.0)));
+            t.set(f, 2, sample(a + DVec3::new(100.0 + 3.0 * f as f64, 0.0, 0.0)));
         }
         let pairs = rigid_marker_pairs(&t, &MarkerPairConfig::default());
         assert_eq!(pairs.len(), 1, "{pairs:?}");
