@@ -993,9 +993,18 @@ impl<'a> Capture<'a> {
             .iter()
             .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
             .collect();
-        // Step 4: bind doubtful points lying off their joint sphere.
+        // Step 4: bind doubtful points lying off their joint sphere, unless the marker's rigid
+        // partners vouch for them: the sphere is the looser model (karate 1200..5202: 774 of
+        // 1,053 bound rows were wrong, and 97.25% -> 97.91% correct, 28 -> 12 swaps, without
+        // binding vouched points; the gym subject on the fast take 98.56% -> 99.23%).
+        let observed: Vec<Option<DVec3>> = samples.iter().map(|s| s.map(|s| s.position)).collect();
         for (m, sample) in samples.iter_mut().enumerate() {
             let Some(s) = sample else { continue };
+            let placed = |k: usize| observed[k].filter(|_| k != m);
+            let verdict = subject.partners.verdict(m, s.position, placed, self.config.partner_margin_mm);
+            if verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0 {
+                continue;
+            }
             // A tracked trinocular point is reliably reconstructed; so is every point of 3-D
             // input (no cameras), whose positions are the data: binding them there would only
             // move a right identity off its point (karate as 3-D points: 3,556 bound rows of
