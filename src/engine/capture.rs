@@ -50,6 +50,7 @@ use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::engine::initial_pose::{initial_pose, MarkerPlacement};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::labels::Label;
+use crate::engine::marker_pairs::Partner;
 use crate::engine::skeleton::Pose;
 use crate::engine::subject::{Subject, SubjectMarker};
 use crate::engine::tracking::{Decision, FrameStats, IdentCounts};
@@ -840,14 +841,17 @@ impl<'a> Capture<'a> {
 
     /// Step 3, by rigid partners (beyond the paper): first, a point step 3 gave a marker is
     /// taken back when it breaks most of the distances to the marker's partners placed this
-    /// frame ([`Subject::partners`]); then each marker still missing takes the trinocular point
-    /// that keeps its distance to at least `partner_min_anchors` placed partners (within 3
-    /// standard deviations plus `partner_margin_mm`), within `partner_gate_mm` of where the
-    /// predicted skeleton carries it, when that point is the only one that does with every
-    /// tolerance `partner_doubt_mm` wider and no other missing marker claims it so. Repeated
-    /// while markers are found (each found one anchors its partners). The skeleton's model of a
-    /// segment is looser than the markers on it: a real toe sits 20-40 mm off a one-axis ankle's
-    /// sphere, while its distances to the heel and the fifth metatarsal hold within a few mm.
+    /// frame ([`Subject::partners`]); then each marker still missing takes the point (binocular
+    /// ones too) that keeps its distance to at least `partner_min_anchors` placed partners
+    /// (within 3 standard deviations plus `partner_margin_mm`), within `partner_gate_mm` of
+    /// where the predicted skeleton carries it, when that point is the only one that does with
+    /// every tolerance `partner_doubt_mm` wider and no other missing marker claims it so.
+    /// Repeated while markers are found (each found one anchors its partners); when none is,
+    /// three missing markers that are partners of each other may be found together
+    /// ([`Self::rigid_triangle`]). The skeleton's model of a segment is looser than the markers
+    /// on it: a real toe sits 20-40 mm off a one-axis ankle's sphere, while its distances to the
+    /// heel and the fifth metatarsal hold within a few mm. Binocular points: karate 1200..5202
+    /// 97.91% -> 98.42% correct (trinocular only: 98.26% with 3 anchors asked of them).
     fn identify_by_partners(
         &mut self,
         frame: usize,
@@ -889,7 +893,7 @@ impl<'a> Capture<'a> {
                 let at = self.model_position(m, &self.predicted_frames);
                 let (mut tight, mut loose) = (Vec::new(), 0usize);
                 for (c, o) in anonymous.iter().enumerate() {
-                    if o.view_count < 3 || (o.position - at).length() > self.config.partner_gate_mm {
+                    if (o.position - at).length() > self.config.partner_gate_mm {
                         continue;
                     }
                     if partners.verdict(m, o.position, placed, margin + doubt).misfits == 0 {
@@ -909,27 +913,89 @@ impl<'a> Capture<'a> {
                 if loose_claims[c] > 1 {
                     continue;
                 }
-                let mut o = anonymous[c];
-                // The views the body lets see the marker are preferred; when they leave too few,
-                // or move the point off its partners, the partners' word stands: the visibility
-                // check judges a normal the skeleton carries, which a wrist's pronation turns
-                // (karate 1200..5202: 97.03% -> 97.25% correct; frames 0..1200 98.29% -> 98.73%).
-                if check_views {
-                    let placed = |k: usize| found[k].map(|(o, _)| o.position);
-                    if let Some(checked) = self.checked_views(m, &o) {
-                        if subject.partners.verdict(m, checked.position, placed, margin).misfits == 0 {
-                            o = checked;
-                        }
-                    }
-                }
+                let o = self.partner_checked_views(m, anonymous[c], found, check_views);
                 used[c] = true;
                 found[m] = Some((o, Ident::Joint));
             }
             if !used.contains(&true) {
-                break;
+                let Some(triangle) = self.rigid_triangle(anonymous, found) else { break };
+                for (m, c) in triangle {
+                    let o = self.partner_checked_views(m, anonymous[c], found, check_views);
+                    used[c] = true;
+                    found[m] = Some((o, Ident::Joint));
+                }
             }
             remove_used(anonymous, &used);
         }
+    }
+
+    /// The point partners chose for marker m, re-solved from the views the body lets see it
+    /// when those still keep its partners' distances. When they leave too few, or move the
+    /// point off its partners, the partners' word stands: the visibility check judges a normal
+    /// the skeleton carries, which a wrist's pronation turns (karate 1200..5202: 97.03% ->
+    /// 97.25% correct; frames 0..1200 98.29% -> 98.73%).
+    fn partner_checked_views(&self, m: usize, o: Observation, found: &[Option<(Observation, Ident)>], check_views: bool) -> Observation {
+        if !check_views {
+            return o;
+        }
+        let placed = |k: usize| found[k].map(|(o, _)| o.position);
+        match self.checked_views(m, &o) {
+            Some(checked) if self.subject.partners.verdict(m, checked.position, placed, self.config.partner_margin_mm).misfits == 0 => checked,
+            _ => o,
+        }
+    }
+
+    /// Three missing markers, partners of each other, found together: the only three
+    /// trinocular points, each within `partner_gate_mm` of where the predicted skeleton carries
+    /// its marker, that keep all three distances (tightly, and no other three loosely). Starts
+    /// a cluster the skeleton lost whole (a foot after a fast kick), whose markers have no placed
+    /// partner to be found by.
+    fn rigid_triangle(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>]) -> Option<[(usize, usize); 3]> {
+        let partners = &self.subject.partners;
+        let (margin, doubt) = (self.config.partner_margin_mm, self.config.partner_doubt_mm);
+        let near = |m: usize| -> Vec<usize> {
+            let at = self.model_position(m, &self.predicted_frames);
+            (0..anonymous.len())
+                .filter(|&c| anonymous[c].view_count >= 3 && (anonymous[c].position - at).length() <= self.config.partner_gate_mm)
+                .collect()
+        };
+        let between = |a: usize, b: usize| partners.of(a).iter().find(|p| p.marker == b).copied();
+        for m in 0..found.len() {
+            if found[m].is_some() {
+                continue;
+            }
+            let missing: Vec<Partner> = partners.of(m).iter().filter(|p| p.marker > m && found[p.marker].is_none()).copied().collect();
+            for (i, pa) in missing.iter().enumerate() {
+                for pb in &missing[i + 1..] {
+                    let Some(ab) = between(pa.marker, pb.marker) else { continue };
+                    let (near_m, near_a, near_b) = (near(m), near(pa.marker), near(pb.marker));
+                    let (mut tight, mut loose) = (Vec::new(), 0usize);
+                    for &c0 in &near_m {
+                        let p0 = anonymous[c0].position;
+                        for &c1 in near_a.iter().filter(|&&c| c != c0) {
+                            let p1 = anonymous[c1].position;
+                            if pa.excess(p1, p0, margin + doubt) > 0.0 {
+                                continue;
+                            }
+                            for &c2 in near_b.iter().filter(|&&c| c != c0 && c != c1) {
+                                let p2 = anonymous[c2].position;
+                                if pb.excess(p2, p0, margin + doubt) > 0.0 || ab.excess(p2, p1, margin + doubt) > 0.0 {
+                                    continue;
+                                }
+                                loose += 1;
+                                if pa.excess(p1, p0, margin) == 0.0 && pb.excess(p2, p0, margin) == 0.0 && ab.excess(p2, p1, margin) == 0.0 {
+                                    tight.push([(m, c0), (pa.marker, c1), (pb.marker, c2)]);
+                                }
+                            }
+                        }
+                    }
+                    if let (&[triangle], 1) = (&tight[..], loose) {
+                        return Some(triangle);
+                    }
+                }
+            }
+        }
+        None
     }
 
     /// Trial identifications for markers still missing: trinocular points nothing explained,
