@@ -3,7 +3,8 @@
 //! measured today, with small margins, as regression guards. Still short of the calibration
 //! issue's 1% bones: the shanks (-1.45%: the ankle is located ~5 mm high, the subtalar turn below
 //! it biasing the fit) and the bones that come from the anthropometric table (spine, clavicles,
-//! feet: 2-5%); and of its 3 mm marker-to-joint distances for 7 of the 41 markers.
+//! feet: 2-5%); and of its 3 mm marker-to-joint distances for 7 of the 41 markers. The subject
+//! it makes then captures the skeleton-driven fast routine.
 
 mod cli;
 use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
@@ -76,6 +77,26 @@ fn calibrate_a_skeleton_driven_gym() {
     assert_eq!(within.len(), 41);
     assert!(close >= 33, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
     assert!(worst <= 7.5, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
+
+    // The subject keeps the marker pairs whose distances held (measured 98), and captures the
+    // fast routine with them: measured 99.72% of marker-frames correct, 0 swaps, key joints
+    // 10.5 mm RMS (98.33% and 1 swap before identification by rigid partners).
+    let pairs = subject["marker_pairs"].as_array().unwrap();
+    assert!(pairs.len() >= 80, "only {} rigid marker pairs", pairs.len());
+    for pair in pairs {
+        assert!(pair["spread_mm"].as_f64().unwrap() <= 8.0 && pair["distance_mm"].as_f64().unwrap() <= 350.0, "{pair}");
+    }
+    skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &p("fast"), "--truth", &p("fast_truth")]);
+    skelcap(&["capture", &p("fast"), "--subject", &p("subject.json"), "--out-dir", &p("fast_out")]);
+    skelcap(&["evaluate", &p("fast_out"), "--truth", &p("fast_truth")]);
+    let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("fast_out/evaluation.json")).unwrap()).unwrap();
+    let correct = e["percent_correct"].as_f64().unwrap();
+    let key_rms = e["joint_positions"]["key_joint_rms_mm"].as_f64().unwrap();
+    eprintln!("fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS", e["swaps"]);
+    assert_eq!(e["missing"], 0);
+    assert!(correct >= 99.5, "fast take with the gym's subject: {correct:.3}% correct");
+    assert!(e["swaps"].as_u64().unwrap() <= 2, "fast take with the gym's subject: {} swaps", e["swaps"]);
+    assert!(key_rms <= 15.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
 }
 
 /// Per marker, the subject's sphere radius minus the truth's median distance from the marker to

@@ -3,9 +3,10 @@
 //!
 //! The subject model here is the simulator's own (truth/subject.json: its skeleton and rigid marker
 //! offsets), so the test measures the capture stage alone; calibration accuracy has its
-//! own tests. Figures measured (2026-12-13, posture prior): 99.993% of marker-frames correct, 0
-//! swaps, trinocular RMS 0.69 mm. The same motion is then given as an unlabeled C3D of 3-D points
-//! with 10% gaps: 99.978% of present points relabeled, gaps filled to 2.41 mm RMS, 7 swaps.
+//! own tests. Figures measured (2026-12-20): 99.993% of marker-frames correct, 0 swaps,
+//! trinocular RMS 0.69 mm. The same motion is then given as an unlabeled C3D of 3-D points with
+//! 10% gaps: 100.000% of present points relabeled, gaps filled to 1.56 mm RMS, 0 swaps (99.978%,
+//! 2.41 mm and 7 swaps on 2026-12-13, before identification by rigid marker pairs).
 
 mod cli;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
@@ -71,7 +72,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     // Measured (2026-12-14) 99.967% relabeled and 5 short swaps of the wrist pairs (RWRA/RWRB,
     // LWRA/LWRB) through gaps at 45 mm/frame; the issue asks for 0, so this is a regression guard,
     // not the goal.
-    assert!(e["swaps"].as_u64().unwrap() <= 10, "swaps {}", e["swaps"]);
+    assert!(e["swaps"].as_u64().unwrap() <= 2, "swaps {}", e["swaps"]);
     assert!(relabeled >= 99.9, "{relabeled:.3}% relabeled");
     assert!(filled_rms <= 15.0, "gap filling {filled_rms:.2} mm RMS");
 }

@@ -5,24 +5,24 @@
 //! 1200, with its own first-frame labels there).
 //!
 //! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
-//! (2026-12-14, seed 1, with the calibration's tracking reattaching lost markers frame by
-//! frame): frames 0..1200 98.01% of marker-frames correct, 3 swaps, the calm first 600 frames
-//! 99.64%; frames 1200..5202 95.69%, 40 swaps, the last 1,002 frames 95.51% (before the
-//! reattaching: 94.07% / 55 swaps and 88.46% / 165 swaps). Most errors left are filled rows of
-//! markers that three cameras saw: the foot markers on a one-axis ankle and the wrist markers.
-//! Noise draws 2 and 3 give 98.04% and 98.37% on frames 0..1200. The issue's two harder lines on
-//! frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with 2 ghosts per view, 0.6 px noise
-//! and 3% dropouts 95.22% correct, 50 swaps (33 before capture's refit started where its first
-//! fit ended); as unlabeled 3-D points with 10% gaps 93.28% of present points relabeled
-//! correctly, 145 swaps.
+//! (2026-12-20, seed 1, with identification by the subject's rigid marker pairs): frames 0..1200
+//! 99.35% of marker-frames correct, 1 swap, the calm first 600 frames 99.95%; frames 1200..5202
+//! 98.42%, 13 swaps, the last 1,002 frames 98.08% (2026-12-14, before the marker pairs: 98.01% /
+//! 3 swaps and 95.69% / 40 swaps). Most errors left are filled rows: the right toe marker, which
+//! moves on the foot in frames ~2180-4800 of the take (its distance to the heel goes from 248 to
+//! 185-200 mm within 20 frames, to the ankle from 189 to 131: 746 wrong rows), and the wrist
+//! markers seen by one or two cameras. The issue's two harder lines on frames 1200..5202 (it
+//! asks 99.5% / 0 swaps and 99.9%): with 2 ghosts per view, 0.6 px noise and 3% dropouts 98.11%
+//! correct, 12 swaps (95.22% / 50 before); as unlabeled 3-D points with 10% gaps 97.39% of
+//! present points relabeled correctly, 121 swaps (93.28% / 145 before).
 
 mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module doc).
-const HARD_MIN_CORRECT: f64 = 94.0;
-const HARD_MAX_SWAPS: u64 = 70;
-const THREE_D_MIN_RELABELED: f64 = 92.0;
-const THREE_D_MAX_SWAPS: u64 = 300;
+const HARD_MIN_CORRECT: f64 = 97.5;
+const HARD_MAX_SWAPS: u64 = 30;
+const THREE_D_MIN_RELABELED: f64 = 96.5;
+const THREE_D_MAX_SWAPS: u64 = 200;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).
@@ -54,17 +54,17 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("calm"), &p("subject.json"), &p("calm_truth"), &p("out_calm"));
     let calm = per_frame[..600].iter().sum::<f64>() / 600.0;
     eprintln!("real karate 0..1200: {correct:.2}% correct, {swaps} swaps, first 600 frames {calm:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 97.0, "frames 0..1200: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 15, "frames 0..1200: {swaps} swaps");
-    assert!(calm >= 99.0, "the calm first 600 frames: {calm:.2}% correct");
+    assert!(correct >= 98.8, "frames 0..1200: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= 8, "frames 0..1200: {swaps} swaps");
+    assert!(calm >= 99.5, "the calm first 600 frames: {calm:.2}% correct");
 
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("rest"), &p("subject.json"), &p("rest_truth"), &p("out_rest"));
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 94.5, "frames 1200..5202: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 80, "frames 1200..5202: {swaps} swaps");
+    assert!(correct >= 97.8, "frames 1200..5202: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= 30, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
-    assert!(last_thousand >= 93.0, "frames 4200..5202: {last_thousand:.2}% correct");
+    assert!(last_thousand >= 97.0, "frames 4200..5202: {last_thousand:.2}% correct");
 
     // The issue's harder realism on the same frames: 2 ghosts per view per frame, 0.6 px noise,
     // 3% dropouts.
