@@ -853,7 +853,7 @@ impl<'a> Capture<'a> {
     /// heel and the fifth metatarsal hold within a few mm. Binocular points: karate 1200..5202
     /// 97.91% -> 98.42% correct (trinocular only: 98.26% with 3 anchors asked of them).
     fn identify_by_partners(
-        &mut self,
+        &self,
         frame: usize,
         anonymous: &mut Vec<Observation>,
         found: &mut [Option<(Observation, Ident)>],
@@ -965,10 +965,17 @@ impl<'a> Capture<'a> {
                 continue;
             }
             let missing: Vec<Partner> = partners.of(m).iter().filter(|p| p.marker > m && found[p.marker].is_none()).copied().collect();
+            if missing.len() < 2 {
+                continue;
+            }
+            let near_m = near(m);
+            if near_m.is_empty() {
+                continue;
+            }
             for (i, pa) in missing.iter().enumerate() {
                 for pb in &missing[i + 1..] {
                     let Some(ab) = between(pa.marker, pb.marker) else { continue };
-                    let (near_m, near_a, near_b) = (near(m), near(pa.marker), near(pb.marker));
+                    let (near_a, near_b) = (near(pa.marker), near(pb.marker));
                     let (mut tight, mut loose) = (Vec::new(), 0usize);
                     for &c0 in &near_m {
                         let p0 = anonymous[c0].position;
