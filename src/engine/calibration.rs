@@ -412,7 +412,7 @@ pub fn calibrate_with_body_parts(
             n += 1;
             offsets_own[m].push(frames_fk.rotations[j].inverse() * to_joint);
             if let Some(p) = skeleton.joints()[j].parent {
-                offsets_parent[m].push(frames_fk.rotations[p].inverse() * (s.position - frames_fk.positions[p]));
+                offsets_parent[m].push(frames_fk.offset_in_segment(p, s.position));
             }
         }
         if n > 0 {

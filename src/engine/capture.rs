@@ -662,6 +662,13 @@ impl<'a> Capture<'a> {
         model_cost(&self.subject.markers[m], &self.config, &self.predicted_frames, position)
     }
 
+    /// Whether at least `partner_min_anchors` of marker m's rigid partners are placed (by
+    /// `placed`) and every one of them keeps its distance to `position`.
+    fn partners_vouch(&self, m: usize, position: DVec3, placed: impl Fn(usize) -> Option<DVec3>) -> bool {
+        let verdict = self.subject.partners.verdict(m, position, placed, self.config.partner_margin_mm);
+        verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0
+    }
+
     /// Where marker m sat in its segment when last observed, if that is recent.
     fn live_offset(&self, m: usize) -> Option<DVec3> {
         let (offset, seen) = self.history[m].live_offset?;
@@ -1073,9 +1080,7 @@ impl<'a> Capture<'a> {
         let observed: Vec<Option<DVec3>> = samples.iter().map(|s| s.map(|s| s.position)).collect();
         for (m, sample) in samples.iter_mut().enumerate() {
             let Some(s) = sample else { continue };
-            let placed = |k: usize| observed[k].filter(|_| k != m);
-            let verdict = subject.partners.verdict(m, s.position, placed, self.config.partner_margin_mm);
-            if verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0 {
+            if self.partners_vouch(m, s.position, |k| observed[k].filter(|_| k != m)) {
                 continue;
             }
             // A tracked trinocular point is reliably reconstructed; so is every point of 3-D
@@ -1154,10 +1159,7 @@ impl<'a> Capture<'a> {
                 // Partners that keep their distances to it vouch for it against the fit (a
                 // segment the fit turned wrong, or a joint the skeleton lacks, would take them all).
                 let placed = |k: usize| before[k].filter(|t| k != m && t.source != Source::Bound).map(|t| t.position);
-                let vouched = s.source != Source::Bound && {
-                    let verdict = subject.partners.verdict(m, s.position, placed, self.config.partner_margin_mm);
-                    verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0
-                };
+                let vouched = s.source != Source::Bound && self.partners_vouch(m, s.position, placed);
                 // A marker tracked from the previous frame has its own trajectory's word for it;
                 // where a limb has few markers left the fit is the doubtful party.
                 let trust = if s.ident == Ident::Tracked { self.config.tracked_outlier_factor } else { 1.0 };
@@ -1254,10 +1256,10 @@ impl<'a> Capture<'a> {
         let mut by_ident = IdentCounts::default();
         for (m, s) in samples.iter_mut().enumerate() {
             let observed = s.ident != Ident::Predicted;
-            self.history[m].push(s.position, observed && s.source != Source::Bound);
-            if observed && s.source != Source::Bound {
-                let segment = subject.markers[m].segment_joint;
-                let local = self.fitted_frames.rotations[segment].inverse() * (s.position - self.fitted_frames.positions[segment]);
+            let seen_at_its_point = observed && s.source != Source::Bound;
+            self.history[m].push(s.position, seen_at_its_point);
+            if seen_at_its_point {
+                let local = self.fitted_frames.offset_in_segment(subject.markers[m].segment_joint, s.position);
                 self.history[m].live_offset = Some((local, self.frames_seen));
             }
             match s.ident {

@@ -46,6 +46,11 @@ impl JointFrames {
     pub fn point(&self, joint: usize, offset_in_segment: DVec3) -> DVec3 {
         self.positions[joint] + self.rotations[joint] * offset_in_segment
     }
+
+    /// Where world point `p` sits in joint `joint`'s frame (mm): the inverse of [`Self::point`].
+    pub fn offset_in_segment(&self, joint: usize, p: DVec3) -> DVec3 {
+        self.rotations[joint].inverse() * (p - self.positions[joint])
+    }
 }
 
 /// World frames of all joints in a pose.

@@ -109,10 +109,10 @@ pub fn refine_rigid_offsets(
             }
             for m in 0..markers.len() {
                 let (Some(s), Some(j)) = (trajectories.get(f, m), label_joint[m]) else { continue };
-                own[m].push(frames.rotations[j].inverse() * (s.position - frames.positions[j]));
+                own[m].push(frames.offset_in_segment(j, s.position));
                 distances[m].push((s.position - frames.positions[j]).length());
                 if let Some(p) = skeleton.joints()[j].parent {
-                    parent[m].push(frames.rotations[p].inverse() * (s.position - frames.positions[p]));
+                    parent[m].push(frames.offset_in_segment(p, s.position));
                 }
             }
         }
@@ -195,7 +195,7 @@ fn shape_offsets(skeleton: &Skeleton, trajectories: &Trajectories, segment: &[Op
         let at_first = frames[first].as_ref().expect("posed");
         let mut local: Vec<Option<DVec3>> = members
             .iter()
-            .map(|&m| trajectories.get(first, m).map(|x| at_first.rotations[s].inverse() * (x.position - at_first.positions[s])))
+            .map(|&m| trajectories.get(first, m).map(|x| at_first.offset_in_segment(s, x.position)))
             .collect();
         let mut reference = Vec::new();
         let mut current = Vec::new();
