@@ -5,24 +5,27 @@
 //! 1200, with its own first-frame labels there).
 //!
 //! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
-//! (2026-12-20, seed 1, with identification by the subject's rigid marker pairs): frames 0..1200
-//! 99.35% of marker-frames correct, 1 swap, the calm first 600 frames 99.95%; frames 1200..5202
-//! 98.42%, 13 swaps, the last 1,002 frames 98.08% (2026-12-14, before the marker pairs: 98.01% /
-//! 3 swaps and 95.69% / 40 swaps). Most errors left are filled rows: the right toe marker, which
-//! moves on the foot in frames ~2180-4800 of the take (its distance to the heel goes from 248 to
-//! 185-200 mm within 20 frames, to the ankle from 189 to 131: 746 wrong rows), and the wrist
-//! markers seen by one or two cameras. The issue's two harder lines on frames 1200..5202 (it
-//! asks 99.5% / 0 swaps and 99.9%): with 2 ghosts per view, 0.6 px noise and 3% dropouts 98.11%
-//! correct, 12 swaps (95.22% / 50 before); as unlabeled 3-D points with 10% gaps 97.39% of
-//! present points relabeled correctly, 121 swaps (93.28% / 145 before).
+//! (2026-12-21, seed 1, with identification by the subject's rigid marker pairs, tried before
+//! the joint's model): frames 0..1200 99.35% of marker-frames correct, 1 swap, the calm first
+//! 600 frames 99.95%; frames 1200..5202 98.47%, 11 swaps, the last 1,002 frames 98.09%
+//! (2026-12-14, before the marker pairs: 98.01% / 3 swaps and 95.69% / 40 swaps). Most errors
+//! left are filled rows: the right toe marker, which moves on the foot in frames ~2180-4800 of
+//! the take (its distance to the heel goes from 248 to 185-200 mm within 20 frames, to the
+//! ankle from 189 to 131: 746 wrong rows), and the wrist markers seen by one or two cameras.
+//! The issue's two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 98.13% correct, 13 swaps (95.22% / 50
+//! before the pairs); as unlabeled 3-D points with 10% gaps 98.96% of present points relabeled
+//! correctly, 92 swaps (97.39% / 121 when tracks did not span gaps; 93.28% / 145 before the
+//! pairs). What is left there is a left wrist marker and the finger marker of that hand, which
+//! come within 20 mm of each other while one of them is in a gap (frames ~1814-2325).
 
 mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module doc).
 const HARD_MIN_CORRECT: f64 = 97.5;
 const HARD_MAX_SWAPS: u64 = 30;
-const THREE_D_MIN_RELABELED: f64 = 96.5;
-const THREE_D_MAX_SWAPS: u64 = 200;
+const THREE_D_MIN_RELABELED: f64 = 98.5;
+const THREE_D_MAX_SWAPS: u64 = 130;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).

@@ -133,6 +133,14 @@ pub struct CaptureConfig {
     /// A gap is filled from where the marker last sat in its segment when it was seen at most
     /// this many frames ago (else from the calibrated offset).
     pub live_offset_frames: usize,
+    /// In 3-D input a marker's track spans gaps of up to this many frames (see
+    /// `MarkerHistory::tracked_prediction`): karate 1200..5202 as unlabeled points with 10% gaps,
+    /// two draws of the gaps, 98.27% -> 98.96% and 97.56% -> 99.80% of present points
+    /// relabeled (a slipping toe marker the model no longer places is kept by its track). In
+    /// 2-D input tracks do not span gaps: a marker missed there was often hidden behind, or
+    /// merged with, a neighbour whose centroids its extrapolation then takes (karate 0..1200,
+    /// three noise seeds: 99.35/99.10/99.17% -> 98.06/97.77/99.06% correct).
+    pub point_track_gap_frames: usize,
 }
 
 impl Default for CaptureConfig {
@@ -189,6 +197,7 @@ impl Default for CaptureConfig {
             partner_gate_mm: 150.0,
             partner_min_anchors: 2,
             live_offset_frames: 240,
+            point_track_gap_frames: 3,
         }
     }
 }
@@ -304,30 +313,63 @@ struct MarkerHistory {
     /// offset follows the forearm's pronation), and the segment's fit errs alike before and
     /// in the gap. The frame is counted from the capture's first frame.
     live_offset: Option<(DVec3, usize)>,
+    last_track: Option<LastTrack>,
 }
 
 impl MarkerHistory {
-    fn push(&mut self, position: DVec3, observed: bool) {
+    /// Records this frame's position; `gap_frames` as in [`Self::tracked_prediction`].
+    fn push(&mut self, position: DVec3, observed: bool, frame_index: usize, gap_frames: usize) {
         self.positions = [position, self.positions[0], self.positions[1]];
         self.observed = [observed, self.observed[0], self.observed[1]];
-    }
-    /// Where to look for the marker this frame and how far around (mm): its position
-    /// extrapolated from f−1 and f−2, in a neighbourhood growing with its last acceleration
-    /// (§4.3.1), when both were observed; its f−1 position in the wide `start_radius_mm` when only
-    /// f−1 was and f−1 is the labelled first frame (`just_started`). A marker that comes back
-    /// later waits a frame for its velocity: a zero-velocity guess there grabs neighbours.
-    fn tracked_prediction(&self, config: &CaptureConfig, just_started: bool) -> Option<(DVec3, f64)> {
-        let [x1, x2, x3] = self.positions;
-        match self.observed {
+        self.last_track = match self.observed {
             [true, true, third] => {
+                let [x1, x2, x3] = self.positions;
                 let acceleration = if third { (x1 - 2.0 * x2 + x3).length() } else { 0.0 };
-                let radius = (config.search_radius_mm + config.radius_per_acceleration * acceleration).min(config.max_search_radius_mm);
-                Some((2.0 * x1 - x2, radius))
+                Some(LastTrack { position: x1, velocity: x1 - x2, acceleration, frame_index })
             }
-            [true, false, _] if just_started => Some((x1, config.start_radius_mm)),
-            _ => None,
-        }
+            // Back after a gap its track spans: the velocity across it.
+            [true, false, _] => self.last_track.filter(|last| frame_index <= last.frame_index + 1 + gap_frames).map(|last| {
+                let frames = frame_index.saturating_sub(last.frame_index).max(1) as f64;
+                LastTrack { position, velocity: (position - last.position) / frames, acceleration: 0.0, frame_index }
+            }),
+            _ => self.last_track,
+        };
     }
+
+    /// Where to look for the marker this frame and how far around (mm): its position
+    /// extrapolated from its last two observations, in a neighbourhood growing with its last
+    /// acceleration (§4.3.1), when they were f−1 and f−2; across a gap of up to
+    /// `gap_frames` frames since (0 in 2-D input), at constant velocity in a neighbourhood as
+    /// many times wider as frames have passed. Its f−1 position in the wide `start_radius_mm`
+    /// when only f−1 was observed and f−1 is the labelled first frame (`just_started`). A
+    /// marker that comes back after one observation and no track waits a frame for its
+    /// velocity: a zero-velocity guess there grabs neighbours.
+    fn tracked_prediction(&self, config: &CaptureConfig, frame_index: usize, just_started: bool, gap_frames: usize) -> Option<(DVec3, f64)> {
+        if just_started && self.observed[..2] == [true, false] {
+            return Some((self.positions[0], config.start_radius_mm));
+        }
+        let track = self.last_track?;
+        let frames = frame_index.checked_sub(track.frame_index)?;
+        if frames == 0 || frames > 1 + gap_frames {
+            return None;
+        }
+        let k = frames as f64;
+        let radius = ((config.search_radius_mm + config.radius_per_acceleration * track.acceleration) * k).min(config.max_search_radius_mm);
+        Some((track.position + k * track.velocity, radius))
+    }
+}
+
+/// A marker's last observation and its velocity: from the observation before it, in the frame
+/// before or across a gap the track spans.
+#[derive(Debug, Clone, Copy)]
+struct LastTrack {
+    position: DVec3,
+    /// Per frame.
+    velocity: DVec3,
+    /// |x1 − 2x2 + x3| when the frame before was observed too, else 0, mm/frame².
+    acceleration: f64,
+    /// Counted from the capture's first frame.
+    frame_index: usize,
 }
 
 /// Frame-at-a-time skeleton-based capture.
@@ -538,6 +580,12 @@ impl<'a> Capture<'a> {
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
         let mut anonymous: Vec<Observation> =
             rest.iter().map(Observation::of).collect();
+        // Rigid partners first, the joint's model after, then partners again for what that
+        // placed: a limb whose markers all lost their tracks at once (a foot landing) is found
+        // by its markers' distances to each other before the loose model hands one of them a
+        // neighbour's point (karate 1200..5202: 98.42% -> 98.47% correct, 13 -> 11 swaps; the
+        // gym subject on the fast take, seed 4: 99.40% / 2 swaps -> 99.62% / 0).
+        self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         let trials = self.recovery_trials(&anonymous, &found);
@@ -560,7 +608,7 @@ impl<'a> Capture<'a> {
         // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for (m, h) in self.history.iter().enumerate() {
-            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen == 1) else { continue };
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.track_gap_frames()) else { continue };
             for (k, o) in anonymous.iter().enumerate() {
                 let d = (o.position - at).length();
                 if d <= radius * self.config.ambiguity_ratio {
@@ -576,6 +624,9 @@ impl<'a> Capture<'a> {
         }
         remove_used(&mut anonymous, &used);
         self.repredict(&mut predicted, &found);
+        // Partners, joint, partners, as in `push_frame` (karate 1200..5202 as 3-D points: 97.2%
+        // -> 98.9% of present points relabeled, 247 -> 92 swaps).
+        self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
         let trials = self.recovery_trials(&anonymous, &found);
@@ -669,6 +720,11 @@ impl<'a> Capture<'a> {
         verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0
     }
 
+    /// Frames of gap a marker's track spans: `point_track_gap_frames` in 3-D input, none in 2-D.
+    fn track_gap_frames(&self) -> usize {
+        if self.cameras.is_empty() { self.config.point_track_gap_frames } else { 0 }
+    }
+
     /// Where marker m sat in its segment when last observed, if that is recent.
     fn live_offset(&self, m: usize) -> Option<DVec3> {
         let (offset, seen) = self.history[m].live_offset?;
@@ -684,7 +740,7 @@ impl<'a> Capture<'a> {
         let mut radii = vec![0.0; n];
         let mut centres = vec![DVec3::ZERO; n];
         for m in 0..n {
-            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen == 1) else { continue };
+            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.track_gap_frames()) else { continue };
             radii[m] = radius;
             centres[m] = at;
             let segment = self.subject.markers[m].segment_joint;
@@ -1254,10 +1310,11 @@ impl<'a> Capture<'a> {
         let (mut sq, mut count) = (0.0, 0usize);
         let mut stats = FrameStats { frame, anonymous, ..FrameStats::default() };
         let mut by_ident = IdentCounts::default();
+        let gap_frames = self.track_gap_frames();
         for (m, s) in samples.iter_mut().enumerate() {
             let observed = s.ident != Ident::Predicted;
             let seen_at_its_point = observed && s.source != Source::Bound;
-            self.history[m].push(s.position, seen_at_its_point);
+            self.history[m].push(s.position, seen_at_its_point, self.frames_seen, gap_frames);
             if seen_at_its_point {
                 let local = self.fitted_frames.offset_in_segment(subject.markers[m].segment_joint, s.position);
                 self.history[m].live_offset = Some((local, self.frames_seen));
