@@ -14,18 +14,20 @@
 //! ankle from 189 to 131: 746 wrong rows), and the wrist markers seen by one or two cameras.
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
 //! 2 ghosts per view, 0.6 px noise and 3% dropouts 98.13% correct, 13 swaps (95.22% / 50
-//! before the pairs); as unlabeled 3-D points with 10% gaps 98.96% of present points relabeled
-//! correctly, 92 swaps (97.39% / 121 when tracks did not span gaps; 93.28% / 145 before the
-//! pairs). What is left there is a left wrist marker and the finger marker of that hand, which
-//! come within 20 mm of each other while one of them is in a gap (frames ~1814-2325).
+//! before the pairs); as unlabeled 3-D points with 10% gaps 99.75% of present points relabeled
+//! correctly, 22 swaps, the 16,705 filled rows 8.8 mm RMS from the truth (97.39% / 121 when
+//! tracks neither spanned gaps nor were exchanged by partners; 93.28% / 145 before the pairs).
+//! What is left there is the left toe marker, which comes off the foot in frames 3284-3290 and
+//! lies still on the floor 340 mm from the heel (131 rows), and a left wrist marker and the
+//! finger marker of that hand, which come within 20 mm of each other (frames ~1814-1890).
 
 mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module doc).
 const HARD_MIN_CORRECT: f64 = 97.5;
 const HARD_MAX_SWAPS: u64 = 30;
-const THREE_D_MIN_RELABELED: f64 = 98.5;
-const THREE_D_MAX_SWAPS: u64 = 130;
+const THREE_D_MIN_RELABELED: f64 = 99.5;
+const THREE_D_MAX_SWAPS: u64 = 40;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).
@@ -87,7 +89,11 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let relabeled_rows: f64 = e["by_source"].as_array().unwrap().iter().filter(|b| b["source"] == "trinocular").map(|b| b["correct"].as_f64().unwrap()).sum();
     let relabeled = 100.0 * relabeled_rows / present as f64;
     let swaps = e["swaps"].as_u64().unwrap();
-    eprintln!("3-D input, 1200..5202: {relabeled:.2}% of {present} present points relabeled correctly ({gaps} gaps), {swaps} swaps");
+    let filled = e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == "predicted").unwrap();
+    eprintln!(
+        "3-D input, 1200..5202: {relabeled:.2}% of {present} present points relabeled correctly ({gaps} gaps), {swaps} swaps; {} filled rows, RMS {:.1} mm",
+        filled["rows"], filled["rms_mm"].as_f64().unwrap()
+    );
     assert_eq!(e["missing"], 0, "every truth marker-frame has a row");
     assert!(relabeled >= THREE_D_MIN_RELABELED, "3-D input: {relabeled:.2}% relabeled");
     assert!(swaps <= THREE_D_MAX_SWAPS, "3-D input: {swaps} swaps");

@@ -133,6 +133,13 @@ pub struct CaptureConfig {
     /// A gap is filled from where the marker last sat in its segment when it was seen at most
     /// this many frames ago (else from the calibrated offset).
     pub live_offset_frames: usize,
+    /// Two tracked markers exchange points ([`Capture::swap_tracked_by_partners`]) when the
+    /// points are this near each other, mm, …
+    pub swap_radius_mm: f64,
+    /// … the points break their partner distances by this much in all, mm, …
+    pub swap_min_excess_mm: f64,
+    /// … and exchanged by this many times less.
+    pub swap_gain: f64,
     /// In 3-D input a marker's track spans gaps of up to this many frames (see
     /// `MarkerHistory::tracked_prediction`): karate 1200..5202 as unlabeled points with 10% gaps,
     /// two draws of the gaps, 98.27% -> 98.96% and 97.56% -> 99.80% of present points
@@ -198,6 +205,9 @@ impl Default for CaptureConfig {
             partner_min_anchors: 2,
             live_offset_frames: 240,
             point_track_gap_frames: 3,
+            swap_radius_mm: 120.0,
+            swap_min_excess_mm: 10.0,
+            swap_gain: 4.0,
         }
     }
 }
@@ -575,6 +585,7 @@ impl<'a> Capture<'a> {
 
         // Step 2 first: tracked markers, through the cameras that can see them.
         let tracked = self.track_in_views(&mut found);
+        self.swap_tracked_by_partners(frame, &mut found, &mut decisions);
         self.repredict(&mut predicted, &found);
         // Steps 1 and 3 on what is left.
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
@@ -623,6 +634,7 @@ impl<'a> Capture<'a> {
             used[k] = true;
         }
         remove_used(&mut anonymous, &used);
+        self.swap_tracked_by_partners(frame, &mut found, &mut decisions);
         self.repredict(&mut predicted, &found);
         // Partners, joint, partners, as in `push_frame` (karate 1200..5202 as 3-D points: 97.2%
         // -> 98.9% of present points relabeled, 247 -> 92 swaps).
@@ -989,6 +1001,60 @@ impl<'a> Capture<'a> {
                 }
             }
             remove_used(anonymous, &used);
+        }
+    }
+
+    /// Sum of the excesses of point p over marker m's partner distances, against the partners
+    /// placed in `found` other than `skip`, and how many partners that was.
+    fn partner_excess(&self, m: usize, p: DVec3, found: &[Option<(Observation, Ident)>], skip: [usize; 2]) -> (usize, f64) {
+        let (mut anchors, mut total) = (0, 0.0);
+        for partner in self.subject.partners.of(m) {
+            if skip.contains(&partner.marker) {
+                continue;
+            }
+            let Some((o, _)) = found[partner.marker] else { continue };
+            anchors += 1;
+            total += partner.excess(o.position, p, self.config.partner_margin_mm);
+        }
+        (anchors, total)
+    }
+
+    /// Step 2's check (beyond the paper): two tracked markers whose points lie within
+    /// `swap_radius_mm` of each other exchange them when their partners placed this frame say
+    /// so, the excesses over the partner distances summing over `swap_min_excess_mm` as tracked
+    /// and under a `swap_gain`-th of that exchanged. Tracks of neighbouring markers that crossed
+    /// while one was in a gap (a wrist and a finger marker within 20 mm of each other) otherwise
+    /// keep the crossed identities for hundreds of frames (karate 1200..5202 as 3-D points:
+    /// 98.96% -> 99.75% of present points relabeled, 92 -> 22 swaps; 2-D input unchanged).
+    fn swap_tracked_by_partners(&self, frame: usize, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+        let n = found.len();
+        for a in 0..n {
+            for b in a + 1..n {
+                let (Some((oa, Ident::Tracked)), Some((ob, Ident::Tracked))) = (found[a], found[b]) else { continue };
+                if (oa.position - ob.position).length() > self.config.swap_radius_mm {
+                    continue;
+                }
+                let skip = [a, b];
+                let (na, ea) = self.partner_excess(a, oa.position, found, skip);
+                let (nb, eb) = self.partner_excess(b, ob.position, found, skip);
+                if na == 0 || nb == 0 {
+                    continue;
+                }
+                let (_, sa) = self.partner_excess(a, ob.position, found, skip);
+                let (_, sb) = self.partner_excess(b, oa.position, found, skip);
+                let (current, swapped) = (ea + eb, sa + sb);
+                if current > self.config.swap_min_excess_mm && swapped * self.config.swap_gain < current {
+                    found[a] = Some((ob, Ident::Tracked));
+                    found[b] = Some((oa, Ident::Tracked));
+                    decisions.push(Decision {
+                        frame,
+                        marker: self.subject.markers[a].name.clone(),
+                        kind: "swapped_by_partners".into(),
+                        reason: format!("tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged", self.subject.markers[a].name, self.subject.markers[b].name),
+                        doubt: 0.5,
+                    });
+                }
+            }
         }
     }
 
