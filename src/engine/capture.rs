@@ -140,14 +140,15 @@ pub struct CaptureConfig {
     pub swap_min_excess_mm: f64,
     /// … and exchanged by this many times less.
     pub swap_gain: f64,
-    /// In 3-D input a marker's track spans gaps of up to this many frames (see
-    /// `MarkerHistory::tracked_prediction`): karate 1200..5202 as unlabeled points with 10% gaps,
+    /// A marker's track spans gaps of up to this many frames (see
+    /// `MarkerHistory::tracked_prediction`): in 3-D input in step 2; in 2-D input only for
+    /// points steps 1-3 left over ([`Capture::continue_tracks`]). In 3-D input, karate 1200..5202 as unlabeled points with 10% gaps,
     /// two draws of the gaps, 98.27% -> 98.96% and 97.56% -> 99.80% of present points
     /// relabeled (a slipping toe marker the model no longer places is kept by its track). In
-    /// 2-D input tracks do not span gaps: a marker missed there was often hidden behind, or
-    /// merged with, a neighbour whose centroids its extrapolation then takes (karate 0..1200,
-    /// three noise seeds: 99.35/99.10/99.17% -> 98.06/97.77/99.06% correct).
-    pub point_track_gap_frames: usize,
+    /// 2-D step 2 a marker missed was often hidden behind, or merged with, a neighbour whose
+    /// centroids its extrapolation would take (karate 0..1200, three noise seeds: 99.35/99.10/
+    /// 99.17% -> 98.06/97.77/99.06% correct).
+    pub track_gap_frames: usize,
 }
 
 impl Default for CaptureConfig {
@@ -204,7 +205,7 @@ impl Default for CaptureConfig {
             partner_gate_mm: 150.0,
             partner_min_anchors: 2,
             live_offset_frames: 240,
-            point_track_gap_frames: 3,
+            track_gap_frames: 3,
             swap_radius_mm: 120.0,
             swap_min_excess_mm: 10.0,
             swap_gain: 4.0,
@@ -599,6 +600,7 @@ impl<'a> Capture<'a> {
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
+        self.continue_tracks(&mut anonymous, &mut found);
         let trials = self.recovery_trials(&anonymous, &found);
         let mut points = tracked;
         points.extend(rest);
@@ -619,7 +621,7 @@ impl<'a> Capture<'a> {
         // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for (m, h) in self.history.iter().enumerate() {
-            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.track_gap_frames()) else { continue };
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames()) else { continue };
             for (k, o) in anonymous.iter().enumerate() {
                 let d = (o.position - at).length();
                 if d <= radius * self.config.ambiguity_ratio {
@@ -732,9 +734,9 @@ impl<'a> Capture<'a> {
         verdict.anchors >= self.config.partner_min_anchors && verdict.misfits == 0
     }
 
-    /// Frames of gap a marker's track spans: `point_track_gap_frames` in 3-D input, none in 2-D.
-    fn track_gap_frames(&self) -> usize {
-        if self.cameras.is_empty() { self.config.point_track_gap_frames } else { 0 }
+    /// Frames of gap a marker's track spans in step 2: `track_gap_frames` in 3-D input, none in 2-D.
+    fn step2_gap_frames(&self) -> usize {
+        if self.cameras.is_empty() { self.config.track_gap_frames } else { 0 }
     }
 
     /// Where marker m sat in its segment when last observed, if that is recent.
@@ -752,7 +754,7 @@ impl<'a> Capture<'a> {
         let mut radii = vec![0.0; n];
         let mut centres = vec![DVec3::ZERO; n];
         for m in 0..n {
-            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.track_gap_frames()) else { continue };
+            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames()) else { continue };
             radii[m] = radius;
             centres[m] = at;
             let segment = self.subject.markers[m].segment_joint;
@@ -809,6 +811,47 @@ impl<'a> Capture<'a> {
             points.push(point);
         }
         points
+    }
+
+    /// In 2-D input, after steps 1-3: a marker in a gap of up to `track_gap_frames` frames
+    /// takes the trinocular point nothing else explained near where its track's constant
+    /// velocity carries it (mutual choice as in tracking), unless another missing marker's
+    /// model places that point better. Tracking itself does not span gaps in 2-D (the
+    /// extrapolation takes a hidden marker's neighbour's centroids: karate 0..1200 99.35% ->
+    /// 98.06% correct), but a point left over after identification is the marker whose track
+    /// it continues: a toe marker that slid 60 mm on the foot is found by nothing else (karate
+    /// 1200..5202: 98.47% -> 98.95% correct, 11 swaps both, its right toe 745 -> 192 wrong rows;
+    /// with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.66%, 13 -> 14 swaps; frames 0..1200
+    /// 99.35% -> 99.43% on seed 1, 99.10/99.16% -> 99.19/99.24% on seeds 2/3).
+    fn continue_tracks(&self, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>]) {
+        let gap = self.config.track_gap_frames;
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        for (m, h) in self.history.iter().enumerate() {
+            if found[m].is_some() || h.observed[0] {
+                continue;
+            }
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, false, gap) else { continue };
+            for (k, o) in anonymous.iter().enumerate() {
+                if o.view_count < 3 {
+                    continue;
+                }
+                let d = (o.position - at).length();
+                if d <= radius * self.config.ambiguity_ratio {
+                    candidates.push((d / radius, m, k));
+                }
+            }
+        }
+        let taken = self.mutual_choices(&candidates, found.len(), anonymous.len());
+        let mut used = vec![false; anonymous.len()];
+        for (m, k) in taken {
+            let own = self.model_cost(m, anonymous[k].position);
+            if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, anonymous[k].position) < own) {
+                continue;
+            }
+            found[m] = Some((anonymous[k], Ident::Tracked));
+            used[k] = true;
+        }
+        remove_used(anonymous, &used);
     }
 
     /// From (cost, row, column) candidates, the pairs that are each other's clear best (cost ≤ 1).
@@ -1376,7 +1419,7 @@ impl<'a> Capture<'a> {
         let (mut sq, mut count) = (0.0, 0usize);
         let mut stats = FrameStats { frame, anonymous, ..FrameStats::default() };
         let mut by_ident = IdentCounts::default();
-        let gap_frames = self.track_gap_frames();
+        let gap_frames = self.config.track_gap_frames;
         for (m, s) in samples.iter_mut().enumerate() {
             let observed = s.ident != Ident::Predicted;
             let seen_at_its_point = observed && s.source != Source::Bound;
