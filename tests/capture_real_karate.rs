@@ -7,26 +7,26 @@
 //! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
 //! (2026-12-21, seed 1, with identification by the subject's rigid marker pairs, tried before
 //! the joint's model, and tracks continued across short gaps onto leftover points): frames
-//! 0..1200 99.43% of marker-frames correct, 2 swaps, the calm first 600 frames 99.96%; frames
-//! 1200..5202 98.95%, 11 swaps, the last 1,002 frames 98.14% (2026-12-14, before the marker
-//! pairs: 98.01% / 3 swaps and 95.69% / 40 swaps). Most errors left are filled rows of the
-//! wrist and forearm markers seen by one or two cameras, and the right toe marker, which moves
-//! on the foot in frames ~2180-4800 of the take (its distance to the heel goes from 248 to
-//! 185-200 mm within 20 frames, to the ankle from 189 to 131: 192 wrong rows, 745 before its
-//! track was continued across gaps).
+//! 0..1200 99.46% of marker-frames correct, 2 swaps, the calm first 600 frames 99.96%; frames
+//! 1200..5202 99.03%, 10 swaps, the last 1,002 frames 98.21% (2026-12-14, before the marker
+//! pairs: 98.01% / 3 swaps and 95.69% / 40 swaps). Most errors left are rows of the wrist and
+//! forearm markers seen by one or two cameras (the right wrist's WRB 325 wrong rows), and of
+//! the toe markers: the right one moves on the foot in frames ~2180-4800 of the take (its
+//! distance to the heel goes from 248 to 185-200 mm within 20 frames, to the ankle from 189 to
+//! 131: 200 wrong rows, 745 before its track was continued across gaps), the left one comes
+//! off the foot in frames 3284-3290 and lies on the floor 340 mm from the heel (160 rows).
 //! The issue's two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 98.66% correct, 14 swaps (95.22% / 50
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 98.73% correct, 11 swaps (95.22% / 50
 //! before the pairs); as unlabeled 3-D points with 10% gaps 99.75% of present points relabeled
 //! correctly, 22 swaps, the 16,705 filled rows 8.8 mm RMS from the truth (97.39% / 121 when
 //! tracks neither spanned gaps nor were exchanged by partners; 93.28% / 145 before the pairs).
-//! What is left there is the left toe marker, which comes off the foot in frames 3284-3290 and
-//! lies still on the floor 340 mm from the heel (131 rows), and a left wrist marker and the
-//! finger marker of that hand, which come within 20 mm of each other (frames ~1814-1890).
+//! What is left there is the fallen left toe marker (131 rows), and a left wrist marker and
+//! the finger marker of that hand, which come within 20 mm of each other (frames ~1814-1890).
 
 mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module doc).
-const HARD_MIN_CORRECT: f64 = 98.2;
+const HARD_MIN_CORRECT: f64 = 98.3;
 const HARD_MAX_SWAPS: u64 = 30;
 const THREE_D_MIN_RELABELED: f64 = 99.5;
 const THREE_D_MAX_SWAPS: u64 = 40;
@@ -68,7 +68,7 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("rest"), &p("subject.json"), &p("rest_truth"), &p("out_rest"));
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 98.5, "frames 1200..5202: {correct:.2}% of marker-frames correct");
+    assert!(correct >= 98.6, "frames 1200..5202: {correct:.2}% of marker-frames correct");
     assert!(swaps <= 30, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
     assert!(last_thousand >= 97.5, "frames 4200..5202: {last_thousand:.2}% correct");

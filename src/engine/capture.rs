@@ -600,7 +600,7 @@ impl<'a> Capture<'a> {
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
-        self.continue_tracks(&mut anonymous, &mut found);
+        self.continue_tracks(frame, &mut anonymous, &mut found, &mut decisions);
         let trials = self.recovery_trials(&anonymous, &found);
         let mut points = tracked;
         points.extend(rest);
@@ -814,27 +814,27 @@ impl<'a> Capture<'a> {
     }
 
     /// In 2-D input, after steps 1-3: a marker in a gap of up to `track_gap_frames` frames
-    /// takes the trinocular point nothing else explained near where its track's constant
-    /// velocity carries it (mutual choice as in tracking), unless another missing marker's
-    /// model places that point better. Tracking itself does not span gaps in 2-D (the
-    /// extrapolation takes a hidden marker's neighbour's centroids: karate 0..1200 99.35% ->
-    /// 98.06% correct), but a point left over after identification is the marker whose track
-    /// it continues: a toe marker that slid 60 mm on the foot is found by nothing else (karate
-    /// 1200..5202: 98.47% -> 98.95% correct, 11 swaps both, its right toe 745 -> 192 wrong rows;
-    /// with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.66%, 13 -> 14 swaps; frames 0..1200
-    /// 99.35% -> 99.43% on seed 1, 99.10/99.16% -> 99.19/99.24% on seeds 2/3).
-    fn continue_tracks(&self, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>]) {
+    /// takes the point nothing else explained near where its track's constant velocity carries
+    /// it (mutual choice as in tracking), unless another missing marker's model places that
+    /// point better; a binocular one is recorded as a binocular match. Tracking itself does not
+    /// span gaps in 2-D (the extrapolation takes a hidden marker's neighbour's centroids:
+    /// karate 0..1200 99.35% -> 98.06% correct), but a point left over after identification is
+    /// the marker whose track it continues: a toe marker that slid 60 mm on the foot is found by
+    /// nothing else. Karate 1200..5202: 98.47% -> 99.04% correct, 11 -> 10 swaps (its right toe
+    /// 745 -> 192 wrong rows); with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.73%, 13 -> 11
+    /// swaps; frames 0..1200 99.35% -> 99.46% on seed 1, 99.10/99.16% -> 99.21/99.25% on seeds
+    /// 2/3 (trinocular points only: 98.95%, 98.66%, 99.43%).
+    fn continue_tracks(&self, frame: usize, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
         let gap = self.config.track_gap_frames;
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        let mut radii = vec![0.0; found.len()];
         for (m, h) in self.history.iter().enumerate() {
             if found[m].is_some() || h.observed[0] {
                 continue;
             }
             let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, false, gap) else { continue };
+            radii[m] = radius;
             for (k, o) in anonymous.iter().enumerate() {
-                if o.view_count < 3 {
-                    continue;
-                }
                 let d = (o.position - at).length();
                 if d <= radius * self.config.ambiguity_ratio {
                     candidates.push((d / radius, m, k));
@@ -844,11 +844,22 @@ impl<'a> Capture<'a> {
         let taken = self.mutual_choices(&candidates, found.len(), anonymous.len());
         let mut used = vec![false; anonymous.len()];
         for (m, k) in taken {
-            let own = self.model_cost(m, anonymous[k].position);
-            if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, anonymous[k].position) < own) {
+            let o = anonymous[k];
+            let own = self.model_cost(m, o.position);
+            if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, o.position) < own) {
                 continue;
             }
-            found[m] = Some((anonymous[k], Ident::Tracked));
+            if o.view_count < 3 {
+                let d = candidates.iter().find(|c| c.1 == m && c.2 == k).map_or(1.0, |c| c.0);
+                decisions.push(Decision {
+                    frame,
+                    marker: self.subject.markers[m].name.clone(),
+                    kind: "binocular_match".into(),
+                    reason: format!("binocular point {:.1} mm from where the marker's track leads across its gap: accepted by the track", d * radii[m]),
+                    doubt: (d * 0.8).clamp(0.0, 0.8),
+                });
+            }
+            found[m] = Some((o, Ident::Tracked));
             used[k] = true;
         }
         remove_used(anonymous, &used);
