@@ -17,19 +17,20 @@
 //! off the foot in frames 3284-3290 and lies on the floor 340 mm from the heel (160 rows).
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
 //! 2 ghosts per view, 0.6 px noise and 3% dropouts 98.73% correct, 11 swaps (95.22% / 50
-//! before the pairs); as unlabeled 3-D points with 10% gaps 99.75% of present points relabeled
-//! correctly, 22 swaps, the 16,705 filled rows 8.8 mm RMS from the truth (97.39% / 121 when
-//! tracks neither spanned gaps nor were exchanged by partners; 93.28% / 145 before the pairs).
-//! What is left there is the fallen left toe marker (131 rows), and a left wrist marker and
-//! the finger marker of that hand, which come within 20 mm of each other (frames ~1814-1890).
+//! before the pairs); as unlabeled 3-D points with 10% gaps 99.98% of present points relabeled
+//! correctly, 6 swaps, the 16,476 filled rows 8.8 mm RMS from the truth (another draw of the
+//! gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% / 121 swaps when tracks neither
+//! spanned gaps nor were exchanged by partners and nothing was identified by elimination;
+//! 93.28% / 145 before the pairs).
 
 mod cli;
 
-// Regression limits of the harder lines, a little under today's measurements (see the module doc).
+// Regression limits of the harder lines, a little under today's measurements (see the module
+// doc); the 3-D line's is the issue's own.
 const HARD_MIN_CORRECT: f64 = 98.3;
 const HARD_MAX_SWAPS: u64 = 30;
-const THREE_D_MIN_RELABELED: f64 = 99.5;
-const THREE_D_MAX_SWAPS: u64 = 40;
+const THREE_D_MIN_RELABELED: f64 = 99.9;
+const THREE_D_MAX_SWAPS: u64 = 12;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).
