@@ -40,7 +40,7 @@ pub struct Camera {
     pub name: String,
     /// Width and height in pixels.
     pub size: [u32; 2],
-    /// Intrinsic matrix K (upper triangular, K[2][2] = 1). glam matrices are column-major:
+    /// Intrinsic matrix K (upper triangular, `K[2][2] = 1`). glam matrices are column-major:
     /// `intrinsics.col(2)` is (cx, cy, 1).
     pub intrinsics: DMat3,
     /// OpenCV distortion coefficients k1, k2, p1, p2, k3.
@@ -354,7 +354,7 @@ pub fn rotation_from_rodrigues(v: DVec3) -> DMat3 {
 }
 
 /// Fundamental matrix F_ba of the undistorted images of cameras a and b: `x_b^T F x_a = 0` for
-/// corresponding homogeneous pixels. Built from the relative pose (F = K_b^-T [t]x R K_a^-1).
+/// corresponding homogeneous pixels. Built from the relative pose (`F = K_b^-T [t]x R K_a^-1`).
 pub fn fundamental_matrix(a: &Camera, b: &Camera) -> DMat3 {
     let rotation = b.camera_from_world_rotation * a.camera_from_world_rotation.transpose();
     let translation = b.camera_from_world_translation - rotation * a.camera_from_world_translation;

@@ -11,34 +11,43 @@
 //! Per frame f, with the posture predicted from f−1 and f−2 (constant joint velocities):
 //! 1. *Skeleton-based tracking (§3.2.1, step 2 of §3.2.2)*: each marker tracked in f−1 and f−2 is
 //!    looked for around its own extrapolated position, within a neighbourhood that grows with its
-//!    acceleration (§4.3.1). In every camera, the visibility check (its surface normal against
-//!    the line of sight) and the occlusion check (the line of sight against the limb cylinders and
-//!    the head sphere) decide first whether the camera can see it at all; only then is the
-//!    nearest centroid to its projection taken, unless another marker's projection claims it as
-//!    closely. The marker's point is triangulated from those views, dropping views that disagree.
-//!    A point on the marker's own trajectory is its word against the predicted skeleton's: it is
-//!    not gated by the model here (an extrapolated posture that overshoots would cost a whole
-//!    arm's tracks at once), only by the fit of step 5, which is looser for tracked markers.
+//!    acceleration (§4.3.1); in 3-D input also across a gap of up to
+//!    [`CaptureConfig::track_gap_frames`]. In every camera, the visibility check (its surface
+//!    normal against the line of sight) and the occlusion check (the line of sight against the
+//!    limb cylinders and the head sphere) decide first whether the camera can see it at all; only
+//!    then is the nearest centroid to its projection taken, unless another marker's projection
+//!    claims it as closely. The marker's point is triangulated from those views, dropping views
+//!    that disagree. A point on the marker's own trajectory is its word against the predicted
+//!    skeleton's: it is not gated by the model here (an extrapolated posture that overshoots
+//!    would cost a whole arm's tracks at once), only by the fit of step 5, which is looser for
+//!    tracked markers. Two tracks whose points their rigid partners say crossed are exchanged.
 //! 2. *Reconstruction of the rest (§3.1.1, step 1)*: the unclaimed centroids are matched in
 //!    stereo; trinocular points first, binocular ones kept for markers still missing.
-//! 3. *Identification by the joint (step 3)*: missing markers and anonymous points are assigned
+//! 3. *Identification (step 3)*: first by the subject's rigid marker pairs (a point that keeps its
+//!    distances to a marker's placed partners, and no other point does; three lost partners
+//!    together); then by the joint: missing markers and anonymous points are assigned
 //!    (Hungarian) by their distance to where the predicted skeleton carries the marker (its
 //!    offset, §4.3.5, even for a marker fitted by its sphere), gated by the marker model's
-//!    distance to its joint. An assignment that a
-//!    rival explains almost as well is not made (recorded as contested). The chosen point's views
-//!    then undergo the visibility and occlusion checks; views that fail are dropped and the point
-//!    is re-solved from the rest.
+//!    distance to its joint. An assignment that a rival explains almost as well is not made
+//!    (recorded as contested). The chosen point's views then undergo the visibility and
+//!    occlusion checks; views that fail are dropped and the point is re-solved from the rest.
+//!    Then partners again (and a joint-identified point that breaks most of its partners is
+//!    withdrawn). Last, in 2-D input, a marker in a short gap takes the leftover point its track
+//!    leads to; in 3-D input, a leftover point with one missing marker near it is that marker.
 //! 4. *Binding (step 4)*: an identified binocular or joint-identified point that lies off its
-//!    joint sphere is moved onto it; trinocular tracked points are left untouched.
+//!    joint sphere is moved onto it, unless its partners vouch for it; trinocular tracked points
+//!    and 3-D input are left untouched.
 //! 5. The skeleton is fitted to the identified markers (rigid offsets where the calibration found
 //!    the marker rigid, spheres otherwise), with a weak posture prior towards f−1
 //!    ([`FitConfig::posture_prior_mm_per_rad`]) that keeps what the markers leave free from
 //!    jumping between frames; a fit that still misses the markers by more than
 //!    [`CaptureConfig::restart_rms_mm`] is tried again from the automatic initial posture (§4.3)
-//!    and kept if it explains them better; a marker the fit cannot explain loses its identity.
+//!    and kept if it explains them better; a marker the fit cannot explain loses its identity
+//!    unless its partners vouch for it.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
-//!    them, or, for markers without a rigid model observed in each of f−3..f−1, extrapolated from
-//!    those and bound to their joint sphere.
+//!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
+//!    without a rigid model observed in each of f−3..f−1, extrapolated from those and bound to
+//!    their joint sphere.
 
 use glam::DVec3;
 
@@ -112,7 +121,7 @@ pub struct CaptureConfig {
     pub recovery_weight: f64,
     pub recovery_accept_mm: f64,
     /// A frame's fit whose weighted RMS residual exceeds this is tried again from the automatic
-    /// initial posture ([`Capture::restart`]), mm.
+    /// initial posture (`Capture::restart`), mm.
     pub restart_rms_mm: f64,
     /// The next frame's posture is extrapolated from the last two only when the last fit's
     /// weighted RMS residual is under this, mm; otherwise it starts from the last posture. A
@@ -134,9 +143,9 @@ pub struct CaptureConfig {
     /// this many frames ago (else from the calibrated offset).
     pub live_offset_frames: usize,
     /// In 3-D input, a point still unexplained after step 3 is the one missing marker within
-    /// this distance of it ([`Capture::identify_by_elimination`]), mm.
+    /// this distance of it (`Capture::identify_by_elimination`), mm.
     pub elimination_reach_mm: f64,
-    /// Two tracked markers exchange points ([`Capture::swap_tracked_by_partners`]) when the
+    /// Two tracked markers exchange points (`Capture::swap_tracked_by_partners`) when the
     /// points are this near each other, mm, …
     pub swap_radius_mm: f64,
     /// … the points break their partner distances by this much in all, mm, …
@@ -145,7 +154,7 @@ pub struct CaptureConfig {
     pub swap_gain: f64,
     /// A marker's track spans gaps of up to this many frames (see
     /// `MarkerHistory::tracked_prediction`): in 3-D input in step 2; in 2-D input only for
-    /// points steps 1-3 left over ([`Capture::continue_tracks`]). In 3-D input, karate 1200..5202 as unlabeled points with 10% gaps,
+    /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202 as unlabeled points with 10% gaps,
     /// two draws of the gaps, 98.27% -> 98.96% and 97.56% -> 99.80% of present points
     /// relabeled (a slipping toe marker the model no longer places is kept by its track). In
     /// 2-D step 2 a marker missed was often hidden behind, or merged with, a neighbour whose

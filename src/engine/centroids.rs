@@ -47,7 +47,8 @@ impl Centroids {
         Self { camera_count, cell_start, x, y }
     }
 
-    /// An empty store with `frame_count` frames, to be filled frame by frame with [`Self::push`].
+    /// An empty store for `camera_count` cameras with room for `points` centroids, to be filled
+    /// cell by cell (frame by frame, camera by camera) with [`Self::push_cell`].
     pub fn with_capacity(camera_count: usize, points: usize) -> Self {
         Self { camera_count, cell_start: vec![0], x: Vec::with_capacity(points), y: Vec::with_capacity(points) }
     }

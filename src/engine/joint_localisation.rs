@@ -1,4 +1,4 @@
-//! Initial joint localisation from tracked gym markers (§3.1.2, after Silaghi et al. 1998 [11]).
+//! Initial joint localisation from tracked gym markers (§3.1.2, after Silaghi et al. 1998, the paper's reference 11).
 //!
 //! In: labeled marker trajectories of a gym take (mm, gaps allowed) and each marker's label joint
 //! (the joint whose sphere it lives on). Out: the 13 key joints (`sacroiliac` and left/right

@@ -14,7 +14,7 @@
 //!    remaining views to collect their support. Competing seeds are accepted best first.
 //! 3. The centroids left over go through full stereo matching ([`reconstruct_free`]): anonymous
 //!    trinocular and binocular points.
-//! 4. **3-D tracking with the four-frame window** (Malik et al. 1993, the paper's [8]): f-1 → f
+//! 4. **3-D tracking with the four-frame window** (Malik et al. 1993, the paper's reference 8): f-1 → f
 //!    predicts f+1; a candidate point is taken only when it is clearly the best for its marker and
 //!    the marker clearly the best for the point; when alternatives are alike, each is extrapolated to
 //!    f+1 and the one the f+1 centroids confirm wins. When nothing decides, the marker is **lost**:
