@@ -162,7 +162,9 @@ impl Subject {
             Some(v) => return Err(field("version".into(), format!("version {v} is not supported (this skelcap reads version {SUBJECT_VERSION})"))),
             None => return Err(field("version".into(), "missing or not a whole number".into())),
         }
-        let file: SubjectFile = serde_json::from_value(head).map_err(|e| field("(structure)".into(), e.to_string()))?;
+        // From the text, not the parsed value: serde then says on which line and column a field
+        // is missing or of the wrong type.
+        let file: SubjectFile = serde_json::from_str(text).map_err(|e| syntax(path, &e))?;
         Self::from_file(path, file)
     }
 
@@ -326,5 +328,13 @@ mod tests {
         );
         let e = Subject::parse(Path::new("s.json"), "{\"format\": ").unwrap_err().to_string();
         assert!(e.starts_with("s.json:1:"), "{e}");
+        // A value of the wrong type is placed by line and column in the pretty-printed file.
+        let mut v = serde_json::to_value(minimal_file()).unwrap();
+        v["markers"][0]["sphere_radius_mm"] = "wide".into();
+        let text = serde_json::to_string_pretty(&v).unwrap();
+        let line = 1 + text.lines().position(|l| l.contains("\"wide\"")).unwrap();
+        let e = Subject::parse(Path::new("s.json"), &text).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("s.json:{line}:")) && e.contains("invalid type: string \"wide\""), "{e}");
+        assert!(!e.contains('\n'));
     }
 }
