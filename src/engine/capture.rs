@@ -1193,11 +1193,15 @@ impl<'a> Capture<'a> {
     fn rigid_triangle(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>]) -> Option<[(usize, usize); 3]> {
         let partners = &self.subject.partners;
         let (margin, doubt) = (self.config.partner_margin_mm, self.config.partner_doubt_mm);
-        let near = |m: usize| -> Vec<usize> {
-            let at = self.model_position(m, &self.predicted_frames);
-            (0..anonymous.len())
-                .filter(|&c| anonymous[c].view_count >= 3 && (anonymous[c].position - at).length() <= self.config.partner_gate_mm)
-                .collect()
+        // Each marker's trinocular points within the partner gate, computed once when first asked.
+        let near_cache: Vec<std::cell::OnceCell<Vec<usize>>> = (0..found.len()).map(|_| std::cell::OnceCell::new()).collect();
+        let near = |m: usize| -> &[usize] {
+            near_cache[m].get_or_init(|| {
+                let at = self.model_position(m, &self.predicted_frames);
+                (0..anonymous.len())
+                    .filter(|&c| anonymous[c].view_count >= 3 && (anonymous[c].position - at).length() <= self.config.partner_gate_mm)
+                    .collect()
+            })
         };
         let between = |a: usize, b: usize| partners.of(a).iter().find(|p| p.marker == b).copied();
         for m in 0..found.len() {
@@ -1217,7 +1221,7 @@ impl<'a> Capture<'a> {
                     let Some(ab) = between(pa.marker, pb.marker) else { continue };
                     let (near_a, near_b) = (near(pa.marker), near(pb.marker));
                     let (mut tight, mut loose) = (Vec::new(), 0usize);
-                    for &c0 in &near_m {
+                    for &c0 in near_m {
                         let p0 = anonymous[c0].position;
                         for &c1 in near_a.iter().filter(|&&c| c != c0) {
                             let p1 = anonymous[c1].position;
