@@ -154,10 +154,10 @@ pub struct CaptureConfig {
     pub swap_gain: f64,
     /// A marker's track spans gaps of up to this many frames (see
     /// `MarkerHistory::tracked_prediction`): in 3-D input in step 2; in 2-D input only for
-    /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202 as unlabeled points with 10% gaps,
-    /// two draws of the gaps, 98.27% -> 98.96% and 97.56% -> 99.80% of present points
-    /// relabeled (a slipping toe marker the model no longer places is kept by its track). In
-    /// 2-D step 2 a marker missed was often hidden behind, or merged with, a neighbour whose
+    /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202
+    /// as unlabeled points with 10% gaps, two draws of the gaps, 98.27% -> 98.96% and 97.56% ->
+    /// 99.80% of present points relabeled (a slipping toe marker the model no longer places is
+    /// kept by its track). In 2-D step 2 a marker missed was often hidden behind, or merged with, a neighbour whose
     /// centroids its extrapolation would take (karate 0..1200, three noise seeds: 99.35/99.10/
     /// 99.17% -> 98.06/97.77/99.06% correct).
     pub track_gap_frames: usize,
@@ -352,7 +352,7 @@ impl MarkerHistory {
                 Some(LastTrack { position: x1, velocity: x1 - x2, acceleration, frame_index })
             }
             // Back after a gap its track spans: the velocity across it.
-            [true, false, _] => self.last_track.filter(|last| frame_index <= last.frame_index + 1 + gap_frames).map(|last| {
+            [true, false, _] => self.last_track.filter(|last| last.reaches(frame_index, gap_frames)).map(|last| {
                 let frames = frame_index.saturating_sub(last.frame_index).max(1) as f64;
                 LastTrack { position, velocity: (position - last.position) / frames, acceleration: 0.0, frame_index }
             }),
@@ -374,7 +374,7 @@ impl MarkerHistory {
         }
         let track = self.last_track?;
         let frames = frame_index.checked_sub(track.frame_index)?;
-        if frames == 0 || frames > 1 + gap_frames {
+        if frames == 0 || !track.reaches(frame_index, gap_frames) {
             return None;
         }
         let k = frames as f64;
@@ -394,6 +394,22 @@ struct LastTrack {
     acceleration: f64,
     /// Counted from the capture's first frame.
     frame_index: usize,
+}
+
+impl LastTrack {
+    /// Whether a track that spans gaps of up to `gap_frames` frames reaches frame `frame_index`.
+    fn reaches(&self, frame_index: usize, gap_frames: usize) -> bool {
+        frame_index <= self.frame_index + 1 + gap_frames
+    }
+}
+
+/// A point a tracked marker takes ([`Capture::track_choices`]).
+struct TrackChoice {
+    marker: usize,
+    point: usize,
+    /// From where the track leads, and that neighbourhood's radius.
+    distance_mm: f64,
+    radius_mm: f64,
 }
 
 /// Frame-at-a-time skeleton-based capture.
@@ -632,21 +648,10 @@ impl<'a> Capture<'a> {
         let mut found: Vec<Option<(Observation, Ident)>> = vec![None; n];
         let mut anonymous: Vec<Observation> = points.iter().map(|&p| point_observation(p)).collect();
         // Step 2: tracked markers take the nearest point in their neighbourhood, unless contested.
-        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
-        for (m, h) in self.history.iter().enumerate() {
-            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames()) else { continue };
-            for (k, o) in anonymous.iter().enumerate() {
-                let d = (o.position - at).length();
-                if d <= radius * self.config.ambiguity_ratio {
-                    candidates.push((d / radius, m, k));
-                }
-            }
-        }
-        let taken = self.mutual_choices(&candidates, n, anonymous.len());
         let mut used = vec![false; anonymous.len()];
-        for (m, k) in taken {
-            found[m] = Some((anonymous[k], Ident::Tracked));
-            used[k] = true;
+        for choice in self.track_choices(&anonymous, self.frames_seen == 1, self.step2_gap_frames(), |_| true) {
+            found[choice.marker] = Some((anonymous[choice.point], Ident::Tracked));
+            used[choice.point] = true;
         }
         remove_used(&mut anonymous, &used);
         self.swap_tracked_by_partners(frame, &mut found, &mut decisions);
@@ -839,38 +844,22 @@ impl<'a> Capture<'a> {
     /// swaps; frames 0..1200 99.35% -> 99.46% on seed 1, 99.10/99.16% -> 99.21/99.25% on seeds
     /// 2/3 (trinocular points only: 98.95%, 98.66%, 99.43%).
     fn continue_tracks(&self, frame: usize, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
-        let gap = self.config.track_gap_frames;
-        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
-        let mut radii = vec![0.0; found.len()];
-        for (m, h) in self.history.iter().enumerate() {
-            if found[m].is_some() || h.observed[0] {
-                continue;
-            }
-            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, false, gap) else { continue };
-            radii[m] = radius;
-            for (k, o) in anonymous.iter().enumerate() {
-                let d = (o.position - at).length();
-                if d <= radius * self.config.ambiguity_ratio {
-                    candidates.push((d / radius, m, k));
-                }
-            }
-        }
-        let taken = self.mutual_choices(&candidates, found.len(), anonymous.len());
+        let in_gap = |m: usize| found[m].is_none() && !self.history[m].observed[0];
+        let choices = self.track_choices(anonymous, false, self.config.track_gap_frames, in_gap);
         let mut used = vec![false; anonymous.len()];
-        for (m, k) in taken {
+        for TrackChoice { marker: m, point: k, distance_mm, radius_mm } in choices {
             let o = anonymous[k];
             let own = self.model_cost(m, o.position);
             if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, o.position) < own) {
                 continue;
             }
             if o.view_count < 3 {
-                let d = candidates.iter().find(|c| c.1 == m && c.2 == k).map_or(1.0, |c| c.0);
                 decisions.push(Decision {
                     frame,
                     marker: self.subject.markers[m].name.clone(),
                     kind: "binocular_match".into(),
-                    reason: format!("binocular point {:.1} mm from where the marker's track leads across its gap: accepted by the track", d * radii[m]),
-                    doubt: (d * 0.8).clamp(0.0, 0.8),
+                    reason: format!("binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"),
+                    doubt: (distance_mm / radius_mm * 0.8).clamp(0.0, 0.8),
                 });
             }
             found[m] = Some((o, Ident::Tracked));
@@ -894,7 +883,7 @@ impl<'a> Capture<'a> {
         let centres: Vec<DVec3> = missing
             .iter()
             .map(|&m| match self.history[m].last_track {
-                Some(t) if self.frames_seen - t.frame_index <= 1 + self.config.track_gap_frames => t.position,
+                Some(t) if t.reaches(self.frames_seen, self.config.track_gap_frames) => t.position,
                 _ => self.model_position(m, &self.predicted_frames),
             })
             .collect();
@@ -920,6 +909,36 @@ impl<'a> Capture<'a> {
             });
         }
         remove_used(anonymous, &used);
+    }
+
+    /// The points of `anonymous` that markers with a track (those `include` admits, see
+    /// [`MarkerHistory::tracked_prediction`] for `just_started` and `gap_frames`) take: each
+    /// marker the nearest point in its neighbourhood and each point the nearest marker, when
+    /// clearly so ([`Self::mutual_choices`]).
+    fn track_choices(&self, anonymous: &[Observation], just_started: bool, gap_frames: usize, include: impl Fn(usize) -> bool) -> Vec<TrackChoice> {
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        let mut radii = vec![0.0; self.history.len()];
+        for (m, h) in self.history.iter().enumerate() {
+            if !include(m) {
+                continue;
+            }
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, just_started, gap_frames) else { continue };
+            radii[m] = radius;
+            for (k, o) in anonymous.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= radius * self.config.ambiguity_ratio {
+                    candidates.push((d / radius, m, k));
+                }
+            }
+        }
+        let taken = self.mutual_choices(&candidates, self.history.len(), anonymous.len());
+        taken
+            .into_iter()
+            .map(|(m, k)| {
+                let scaled = candidates.iter().find(|c| c.1 == m && c.2 == k).map_or(1.0, |c| c.0);
+                TrackChoice { marker: m, point: k, distance_mm: scaled * radii[m], radius_mm: radii[m] }
+            })
+            .collect()
     }
 
     /// From (cost, row, column) candidates, the pairs that are each other's clear best (cost ≤ 1).
