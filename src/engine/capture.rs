@@ -43,11 +43,15 @@
 //!    jumping between frames; a fit that still misses the markers by more than
 //!    [`CaptureConfig::restart_rms_mm`] is tried again from the automatic initial posture (§4.3)
 //!    and kept if it explains them better; a marker the fit cannot explain loses its identity
-//!    unless its partners vouch for it.
+//!    unless its partners vouch for it. In 2-D input a marker still missing then takes a leftover
+//!    point of three or more views near where the fitted skeleton carries it, when nothing else
+//!    claims it.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
 //!    without a rigid model observed in each of f−3..f−1, extrapolated from those and bound to
-//!    their joint sphere.
+//!    their joint sphere. In 2-D input, a predicted marker one camera still sees is moved onto
+//!    that view's line of sight, at the depth where its rigid partners' distances hold (still
+//!    `predicted`, 0 views: no point was reconstructed).
 
 use glam::DVec3;
 
@@ -87,6 +91,17 @@ pub struct CaptureConfig {
     /// A centroid (or point) is given to the nearer of two claimants only when the other is at
     /// least this many times as far; otherwise to neither.
     pub ambiguity_ratio: f64,
+    /// How far from where the fitted skeleton carries a missing marker a point nothing explained
+    /// is given to it, mm (2-D input, after the fit).
+    pub leftover_reach_mm: f64,
+    /// How far such a point must lie from every identified marker, mm (nearer, it is a duplicate).
+    pub leftover_clearance_mm: f64,
+    /// How far from where the fitted skeleton puts a predicted marker a lone view of it is looked
+    /// for, mm (step 5: the marker is moved onto that view's line of sight).
+    pub single_view_reach_mm: f64,
+    /// How far the fitted skeleton's depth of a marker placed on a lone view is trusted, mm: its
+    /// rigid partners' distances weigh against it, searched within three of these.
+    pub single_view_depth_sigma_mm: f64,
     /// Gate around where the predicted skeleton carries a marker, for any identification: this
     /// plus `model_gate_spreads` times the marker's rigid-offset spread.
     pub model_gate_mm: f64,
@@ -194,6 +209,10 @@ impl Default for CaptureConfig {
             start_radius_mm: 40.0,
             min_gate_px: 2.0,
             ambiguity_ratio: 1.5,
+            leftover_reach_mm: 60.0,
+            leftover_clearance_mm: 20.0,
+            single_view_reach_mm: 40.0,
+            single_view_depth_sigma_mm: 30.0,
             model_gate_mm: 35.0,
             model_gate_spreads: 4.0,
             sphere_gate_mm: 25.0,
@@ -634,7 +653,7 @@ impl<'a> Capture<'a> {
         let mut points = tracked;
         points.extend(rest);
         let unclaimed = anonymous.len();
-        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut decisions);
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &anonymous, &mut decisions);
         let mut out = self.finish_frame(frame, samples, support, decisions, unclaimed);
         out.points = points;
         out
@@ -664,7 +683,7 @@ impl<'a> Capture<'a> {
         self.identify_by_elimination(frame, &mut anonymous, &mut found, &mut decisions);
         let trials = self.recovery_trials(&anonymous, &found);
         let unclaimed = anonymous.len();
-        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &mut decisions);
+        let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &anonymous, &mut decisions);
         self.finish_frame(frame, samples, support, decisions, unclaimed)
     }
 
@@ -1320,6 +1339,7 @@ impl<'a> Capture<'a> {
         predicted: &Pose,
         found: Vec<Option<(Observation, Ident)>>,
         mut trials: Vec<(usize, Observation)>,
+        leftover: &[Observation],
         decisions: &mut Vec<Decision>,
     ) -> (Vec<Option<MarkerSample>>, Vec<Option<Observation>>) {
         let subject = self.subject;
@@ -1454,6 +1474,7 @@ impl<'a> Capture<'a> {
             }
         }
         forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+        self.identify_leftover_points(frame, leftover, &mut samples, &mut support, decisions);
         // Step 5: the rest are predicted.
         for m in 0..n {
             if samples[m].is_some() {
@@ -1477,8 +1498,155 @@ impl<'a> Capture<'a> {
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
+        self.place_on_single_views(&mut samples);
         self.poses = [pose, self.poses[0].clone()];
         (samples, support)
+    }
+
+    /// After the fit, 2-D input: a marker still missing takes a point of three or more views that
+    /// nothing explained within `leftover_reach_mm` of where the fitted skeleton carries it, when
+    /// each is the other's only candidate, no other marker's fitted place is nearer the point, at
+    /// most one of its placed partners breaks its distance to it, and no identified marker lies
+    /// within `leftover_clearance_mm` of it. The fitted skeleton is surer than the predicted one
+    /// the identification steps asked: a wrist marker the gates turned away is found here.
+    /// Karate 1200..5202: 99.28% -> 99.36% correct, 10 -> 9 swaps; with 2 ghosts, 0.6 px and 3%
+    /// dropouts 99.03% -> 99.14%, 12 -> 14 swaps (a wrist marker within 20 mm of its finger
+    /// marker and the waist); the gym subject on the fast take, seeds 2/3/4: 99.76/99.80/99.78%
+    /// -> 99.95/99.97/99.94%, 0/0/1 -> 0/1/0 swaps. With no partner in disagreement allowed
+    /// instead of one: 99.29%, 99.06% / 12 swaps, 99.82%.
+    fn identify_leftover_points(
+        &self,
+        frame: usize,
+        leftover: &[Observation],
+        samples: &mut [Option<MarkerSample>],
+        support: &mut [Option<Observation>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        if self.cameras.is_empty() {
+            return;
+        }
+        let taken = |o: &Observation| samples.iter().any(|s| s.is_some_and(|s| s.position == o.position));
+        let clear = |o: &Observation| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm));
+        let points: Vec<&Observation> = leftover.iter().filter(|o| o.view_count >= 3 && !taken(o) && clear(o)).collect();
+        if points.is_empty() {
+            return;
+        }
+        let reach = self.config.leftover_reach_mm;
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        for m in (0..samples.len()).filter(|&m| samples[m].is_none()) {
+            let marker = &self.subject.markers[m];
+            let at = self.fitted_frames.point(marker.segment_joint, self.live_offset(m).unwrap_or(marker.offset_in_segment));
+            for (k, o) in points.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= reach * self.config.ambiguity_ratio {
+                    candidates.push((d / reach, m, k));
+                }
+            }
+        }
+        let placed: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        for (m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
+            let o = *points[k];
+            let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
+            let fitted = |j: usize| {
+                let marker = &self.subject.markers[j];
+                self.fitted_frames.point(marker.segment_joint, self.live_offset(j).unwrap_or(marker.offset_in_segment))
+            };
+            let own = (fitted(m) - o.position).length();
+            if verdict.misfits > 1 || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
+                continue;
+            }
+            samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
+            support[m] = Some(o);
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: "identified_by_elimination".into(),
+                reason: format!(
+                    "the only point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
+                    verdict.anchors - verdict.misfits,
+                    verdict.anchors
+                ),
+                doubt: 0.3,
+            });
+        }
+    }
+
+    /// Step 5, 2-D input: a predicted marker that one camera still sees (a centroid no point
+    /// used lies within `single_view_reach_mm` of where the fitted skeleton puts it, and no
+    /// identified marker's image is nearly as near) is moved onto that centroid's line of sight:
+    /// the view fixes two of its three coordinates; the depth is where its placed rigid partners'
+    /// distances hold best, against the skeleton's depth
+    /// ([`Partners::depth_on_ray`](crate::engine::marker_pairs::Partners::depth_on_ray)), else
+    /// the skeleton's. The nearest such view of each marker is used, each centroid for one marker at
+    /// most. Not gated by the visibility check: its prediction is a hidden marker's, and 161 of
+    /// the 613 lone views of wrong predicted rows on karate 1200..5202 failed it. Karate
+    /// 1200..5202: 99.03% -> 99.13% correct with the skeleton's depth, 99.28% with the
+    /// partners' (the predicted rows 47% -> 63% correct); with 2 ghosts, 0.6 px and 3% dropouts
+    /// 98.73% -> 98.84% -> 99.03% (11 -> 12 swaps); frames 0..1200 99.46% -> 99.69%.
+    fn place_on_single_views(&self, samples: &mut [Option<MarkerSample>]) {
+        if self.cameras.is_empty() {
+            return;
+        }
+        let reach = self.config.single_view_reach_mm;
+        let ratio = self.config.ambiguity_ratio;
+        // (distance / gate, marker, camera, centroid) of every free centroid near a predicted
+        // marker, unless an identified marker's image lies nearly as near it: that centroid is
+        // the identified marker's, seen in a view its point left out.
+        let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        for (m, s) in samples.iter().enumerate() {
+            let Some(s) = s.filter(|s| s.ident == Ident::Predicted) else { continue };
+            for (c, camera) in self.cameras.iter().enumerate() {
+                let Some((px, depth)) = camera.project_undistorted_with_depth(s.position) else { continue };
+                if depth <= 0.0 {
+                    continue;
+                }
+                let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
+                self.index.for_each_near(c, px, gate * ratio, |i, d| {
+                    if self.index.is_claimed(i) {
+                        return;
+                    }
+                    let at = self.undistorted.point(i);
+                    let someone_elses = samples.iter().enumerate().any(|(k, t)| {
+                        k != m && t.is_some_and(|t| t.ident != Ident::Predicted && camera.project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
+                    });
+                    if !someone_elses {
+                        claims.push((d / gate, m as u32, c as u16, i as u32));
+                    }
+                });
+            }
+        }
+        if claims.is_empty() {
+            return;
+        }
+        let n_cam = self.cameras.len();
+        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; samples.len() * n_cam];
+        let mut best_centroid: std::collections::HashMap<u32, [f64; 2]> = std::collections::HashMap::new();
+        for &(d, m, c, i) in &claims {
+            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
+            keep_two(best_centroid.entry(i).or_insert([f64::INFINITY; 2]), d);
+        }
+        // Per marker, its nearest unambiguous view.
+        let mut chosen: Vec<Option<(f64, u16, u32)>> = vec![None; samples.len()];
+        for &(d, m, c, i) in &claims {
+            let view = best_view[m as usize * n_cam + c as usize];
+            let centroid = best_centroid[&i];
+            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
+                let slot = &mut chosen[m as usize];
+                if slot.is_none_or(|(best, _, _)| d < best) {
+                    *slot = Some((d, c, i));
+                }
+            }
+        }
+        let placed: Vec<Option<DVec3>> =
+            samples.iter().map(|s| s.filter(|s| s.ident != Ident::Predicted && s.source != Source::Bound).map(|s| s.position)).collect();
+        for (m, choice) in chosen.into_iter().enumerate() {
+            let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
+            let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
+            let t_skeleton = (s.position - origin).dot(direction);
+            let sigma = self.config.single_view_depth_sigma_mm;
+            let t = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
+            s.position = origin + direction * t.unwrap_or(t_skeleton);
+        }
     }
 
     fn finish_frame(

@@ -148,6 +148,40 @@ impl Partners {
         }
         verdict
     }
+
+    /// Where along the ray `origin + t * direction` (unit direction) marker m best keeps its
+    /// distances to the partners `placed` gives a position for, each weighted by its spread,
+    /// against a prior `t_prior` of standard deviation `prior_sigma_mm`: a 1 mm grid search within
+    /// `search_mm` of the prior (a ray meets each partner's sphere twice; the prior and the other
+    /// partners choose). None when no partner is placed.
+    pub fn depth_on_ray(
+        &self,
+        m: usize,
+        origin: DVec3,
+        direction: DVec3,
+        t_prior: f64,
+        prior_sigma_mm: f64,
+        search_mm: f64,
+        placed: impl Fn(usize) -> Option<DVec3>,
+    ) -> Option<f64> {
+        let mut anchors: Vec<(DVec3, f64, f64)> = Vec::new();
+        for partner in self.of(m) {
+            if let Some(at) = placed(partner.marker) {
+                anchors.push((at, partner.distance_mm, 1.0 / (partner.spread_mm * partner.spread_mm + 1.0)));
+            }
+        }
+        if anchors.is_empty() {
+            return None;
+        }
+        let prior_weight = 1.0 / (prior_sigma_mm * prior_sigma_mm);
+        let cost = |t: f64| {
+            let p = origin + direction * t;
+            let fit: f64 = anchors.iter().map(|&(at, d, w)| w * ((p - at).length() - d).powi(2)).sum();
+            fit + prior_weight * (t - t_prior).powi(2)
+        };
+        let steps = search_mm.max(0.0).round() as i64;
+        (-steps..=steps).map(|k| t_prior + k as f64).min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+    }
 }
 
 #[cfg(test)]
@@ -157,6 +191,30 @@ mod tests {
 
     fn sample(position: DVec3) -> Option<MarkerSample> {
         Some(MarkerSample { position, source: Source::Trinocular, ident: Ident::Tracked, views: 3 })
+    }
+
+    #[test]
+    fn a_ray_meets_its_partners_where_their_distances_hold() {
+        // The marker sits at (0, 0, 1000) on a ray along z; partners A and B are 100 mm from it,
+        // A's sphere meets the ray at 840 and 1000, B's at 1000 and 1160.
+        let names: Vec<String> = ["M", "A", "B", "C"].iter().map(|s| s.to_string()).collect();
+        let marker = DVec3::new(0.0, 0.0, 1000.0);
+        let (a, b, c) = (marker + DVec3::new(60.0, 0.0, -80.0), marker + DVec3::new(0.0, 60.0, 80.0), marker + DVec3::new(100.0, 0.0, 0.0));
+        let pair = |other: &str, at: DVec3| MarkerPair { a: "M".into(), b: other.into(), distance_mm: (at - marker).length(), spread_mm: 2.0, frames: 100 };
+        let partners = Partners::resolve(&names, &[pair("A", a), pair("B", b), pair("C", c)]).unwrap();
+        let only = |keep: &'static [usize]| move |k: usize| keep.contains(&k).then(|| [marker, a, b, c][k]);
+        let depth = |prior: f64, placed: &'static [usize]| partners.depth_on_ray(0, DVec3::ZERO, DVec3::Z, prior, 30.0, 90.0, only(placed));
+        // The skeleton's depth 40 mm off: the partners bring it back to the 1 mm grid.
+        assert_eq!(depth(1040.0, &[1, 2]), Some(1000.0));
+        // One partner: the nearer of its two meetings with the ray.
+        assert_eq!(depth(1040.0, &[1]), Some(1000.0));
+        assert_eq!(depth(1150.0, &[2]), Some(1160.0));
+        // C beside the ray's point: its distance barely changes along the ray, the skeleton keeps
+        // most of its say.
+        let grazing = depth(1040.0, &[3]).unwrap();
+        assert!(grazing > 1000.0 && grazing < 1040.0, "depth {grazing}");
+        // No partner placed: nothing said.
+        assert_eq!(depth(1040.0, &[]), None);
     }
 
     #[test]
