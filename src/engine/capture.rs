@@ -112,6 +112,8 @@ pub struct CaptureConfig {
     pub sphere_gate_spreads: f64,
     /// … and by this before it is bound onto the sphere (step 4).
     pub bind_tolerance_mm: f64,
+    /// A point within this of where its marker last sat in its segment is not bound, mm.
+    pub bind_live_offset_mm: f64,
     /// Markers whose rigid offset varied less than this over the gym take are modelled rigidly
     /// (§4.3.5); others by their joint sphere.
     pub rigid_max_spread_mm: f64,
@@ -218,6 +220,7 @@ impl Default for CaptureConfig {
             sphere_gate_mm: 25.0,
             sphere_gate_spreads: 4.0,
             bind_tolerance_mm: 12.0,
+            bind_live_offset_mm: 8.0,
             rigid_max_spread_mm: 15.0,
             label_gate_mm: 45.0,
             weight_trinocular: 1.0,
@@ -1367,6 +1370,15 @@ impl<'a> Capture<'a> {
                 continue;
             }
             let marker = &subject.markers[m];
+            // Nor is a point where the marker last sat in its segment: a toe marker that slid on
+            // the shoe keeps its new place, and its sphere is the one that is wrong (karate
+            // 1200..5202: 99.51% -> 99.59% correct, its right toe 159 -> 61 wrong rows; with 2
+            // ghosts, 0.6 px and 3% dropouts 99.27% -> 99.34%; the gym subject on the fast take
+            // 99.96% / 0 swaps -> 99.94% / 1 on seed 2, seeds 3 and 4 unchanged; within 15 mm
+            // instead of 8: 99.61%, but 99.18% / 21 swaps with ghosts).
+            if self.live_offset(m).is_some_and(|offset| (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm) {
+                continue;
+            }
             let joint = self.predicted_frames.positions[marker.joint];
             let to = s.position - joint;
             let d = to.length();
@@ -1503,17 +1515,20 @@ impl<'a> Capture<'a> {
         (samples, support)
     }
 
-    /// After the fit, 2-D input: a marker still missing takes a point of three or more views that
-    /// nothing explained within `leftover_reach_mm` of where the fitted skeleton carries it, when
+    /// After the fit, 2-D input: a marker still missing takes a point (binocular ones too, recorded
+    /// as binocular matches) that nothing explained within `leftover_reach_mm` of where the
+    /// fitted skeleton carries it, when
     /// each is the other's only candidate, no other marker's fitted place is nearer the point, at
     /// most one of its placed partners breaks its distance to it, and no identified marker lies
     /// within `leftover_clearance_mm` of it. The fitted skeleton is surer than the predicted one
     /// the identification steps asked: a wrist marker the gates turned away is found here.
-    /// Karate 1200..5202: 99.28% -> 99.36% correct, 10 -> 9 swaps; with 2 ghosts, 0.6 px and 3%
-    /// dropouts 99.03% -> 99.14%, 12 -> 14 swaps (a wrist marker within 20 mm of its finger
-    /// marker and the waist); the gym subject on the fast take, seeds 2/3/4: 99.76/99.80/99.78%
-    /// -> 99.95/99.97/99.94%, 0/0/1 -> 0/1/0 swaps. With no partner in disagreement allowed
-    /// instead of one: 99.29%, 99.06% / 12 swaps, 99.82%.
+    /// Karate 1200..5202: 99.28% -> 99.51% correct, 10 -> 8 swaps (99.36% / 9 with points of
+    /// three or more views only); with 2 ghosts, 0.6 px and 3% dropouts 99.03% -> 99.27%, 12 ->
+    /// 14 swaps (a wrist marker within 20 mm of its finger marker and the waist); frames 0..1200,
+    /// seeds 1/2/3: 99.69/99.50/99.52% -> 99.74/99.68/99.67%; the gym subject on the fast take,
+    /// seeds 2/3/4: 99.76/99.80/99.75% -> 99.96/99.97/99.92%, 0/0/0 -> 0/1/1 swaps. With no
+    /// partner in disagreement allowed instead of one (points of 3+ views): 99.29%, 99.06% / 12
+    /// swaps, 99.82%.
     fn identify_leftover_points(
         &self,
         frame: usize,
@@ -1527,7 +1542,7 @@ impl<'a> Capture<'a> {
         }
         let taken = |o: &Observation| samples.iter().any(|s| s.is_some_and(|s| s.position == o.position));
         let clear = |o: &Observation| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm));
-        let points: Vec<&Observation> = leftover.iter().filter(|o| o.view_count >= 3 && !taken(o) && clear(o)).collect();
+        let points: Vec<&Observation> = leftover.iter().filter(|o| !taken(o) && clear(o)).collect();
         if points.is_empty() {
             return;
         }
@@ -1557,16 +1572,18 @@ impl<'a> Capture<'a> {
             }
             samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
             support[m] = Some(o);
+            let binocular = o.view_count < 3;
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
-                kind: "identified_by_elimination".into(),
+                kind: if binocular { "binocular_match" } else { "identified_by_elimination" }.into(),
                 reason: format!(
-                    "the only point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
+                    "the only {}point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
+                    if binocular { "binocular " } else { "" },
                     verdict.anchors - verdict.misfits,
                     verdict.anchors
                 ),
-                doubt: 0.3,
+                doubt: if binocular { 0.5 } else { 0.3 },
             });
         }
     }
