@@ -49,11 +49,12 @@
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
 //!    without a rigid model observed in each of f−3..f−1, extrapolated from those and bound to
-//!    their joint sphere. In 2-D input, a predicted marker one camera still sees is moved onto
-//!    that view's line of sight, at the depth where its rigid partners' distances hold (still
+//!    their joint sphere. In 2-D input, a predicted marker one camera still sees (where its image
+//!    track in that camera leads, or near where the skeleton puts it) is moved onto that view's
+//!    line of sight, at the depth where its rigid partners' distances hold (still
 //!    `predicted`, 0 views: no point was reconstructed).
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 
 use crate::engine::assignment::assign;
 use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
@@ -102,6 +103,8 @@ pub struct CaptureConfig {
     /// How far the fitted skeleton's depth of a marker placed on a lone view is trusted, mm: its
     /// rigid partners' distances weigh against it, searched within three of these.
     pub single_view_depth_sigma_mm: f64,
+    /// Gate around where a marker's image track in a camera leads, px, plus half its last step.
+    pub image_track_gate_px: f64,
     /// Gate around where the predicted skeleton carries a marker, for any identification: this
     /// plus `model_gate_spreads` times the marker's rigid-offset spread.
     pub model_gate_mm: f64,
@@ -215,6 +218,7 @@ impl Default for CaptureConfig {
             leftover_clearance_mm: 20.0,
             single_view_reach_mm: 40.0,
             single_view_depth_sigma_mm: 30.0,
+            image_track_gate_px: 4.0,
             model_gate_mm: 35.0,
             model_gate_spreads: 4.0,
             sphere_gate_mm: 25.0,
@@ -461,6 +465,14 @@ pub struct Capture<'a> {
     /// The last frame each (marker, decision kind) was recorded in: a decision that repeats
     /// frame after frame is one episode for the review queue, recorded where it starts.
     last_decided: std::collections::HashMap<(String, String), usize>,
+    /// Per marker and camera (`m * cameras + c`), where its image was in the last two frames
+    /// (undistorted pixels; `[f-1, f-2]`), while it was seen there frame after frame: the lone
+    /// views of step 5 follow these image tracks.
+    image_tracks: Vec<[Option<DVec2>; 2]>,
+    /// Per marker, the lone view step 5 placed it on in this frame (camera, centroid).
+    lone_views: Vec<Option<(u16, u32)>>,
+    /// Scratch of `image_tracks`' update: where each marker was seen in each camera this frame.
+    image_now: Vec<Option<DVec2>>,
     /// Whether the last frame's fit explained its markers well enough
     /// ([`CaptureConfig::velocity_trust_rms_mm`]) for the next prediction to extrapolate from it.
     velocity_trusted: bool,
@@ -527,6 +539,9 @@ impl<'a> Capture<'a> {
             body: PosedBody::default(),
             targets: Vec::new(),
             last_decided: std::collections::HashMap::new(),
+            image_tracks: vec![[None; 2]; subject.markers.len() * cameras.len()],
+            lone_views: vec![None; subject.markers.len()],
+            image_now: vec![None; subject.markers.len() * cameras.len()],
             velocity_trusted: true,
         })
     }
@@ -1589,8 +1604,10 @@ impl<'a> Capture<'a> {
     }
 
     /// Step 5, 2-D input: a predicted marker that one camera still sees (a centroid no point
-    /// used lies within `single_view_reach_mm` of where the fitted skeleton puts it, and no
-    /// identified marker's image is nearly as near) is moved onto that centroid's line of sight:
+    /// used lies where the marker's image track in that camera leads, within
+    /// `image_track_gate_px`; else within `single_view_reach_mm` of where the fitted skeleton
+    /// puts it; and no identified marker's image is nearly as near) is moved onto that
+    /// centroid's line of sight:
     /// the view fixes two of its three coordinates; the depth is where its placed rigid partners'
     /// distances hold best, against the skeleton's depth
     /// ([`Partners::depth_on_ray`](crate::engine::marker_pairs::Partners::depth_on_ray)), else
@@ -1599,59 +1616,64 @@ impl<'a> Capture<'a> {
     /// the 613 lone views of wrong predicted rows on karate 1200..5202 failed it. Karate
     /// 1200..5202: 99.03% -> 99.13% correct with the skeleton's depth, 99.28% with the
     /// partners' (the predicted rows 47% -> 63% correct); with 2 ghosts, 0.6 px and 3% dropouts
-    /// 98.73% -> 98.84% -> 99.03% (11 -> 12 swaps); frames 0..1200 99.46% -> 99.69%.
-    fn place_on_single_views(&self, samples: &mut [Option<MarkerSample>]) {
+    /// 98.73% -> 98.84% -> 99.03% (11 -> 12 swaps); frames 0..1200 99.46% -> 99.69%. The image
+    /// tracks (the paper's 2-D tracking, kept up while one camera alone sees the marker) find the
+    /// views of markers the skeleton carries further off: later, 99.59% -> 99.62%, with ghosts
+    /// 99.34% -> 99.39%, frames 0..1200 99.74% -> 99.76% (seeds 2/3: 99.68/99.68% ->
+    /// 99.68/99.69%).
+    fn place_on_single_views(&mut self, samples: &mut [Option<MarkerSample>]) {
+        self.lone_views.iter_mut().for_each(|v| *v = None);
         if self.cameras.is_empty() {
             return;
         }
-        let reach = self.config.single_view_reach_mm;
+        let n_cam = self.cameras.len();
         let ratio = self.config.ambiguity_ratio;
-        // (distance / gate, marker, camera, centroid) of every free centroid near a predicted
-        // marker, unless an identified marker's image lies nearly as near it: that centroid is
-        // the identified marker's, seen in a view its point left out.
+        let predicted = |m: usize| samples[m].is_some_and(|s| s.ident == Ident::Predicted);
+        // A free centroid is someone else's when an identified marker's image lies nearly as near
+        // it: that marker's, seen in a view its point left out.
+        let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
+            samples.iter().enumerate().any(|(k, t)| {
+                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
+            })
+        };
+        // First the image tracks: the free centroid nearest where the marker's image in a camera
+        // is carried by its last two positions there.
+        let mut track_claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        for m in (0..samples.len()).filter(|&m| predicted(m)) {
+            for c in 0..n_cam {
+                let [Some(p1), p2] = self.image_tracks[m * n_cam + c] else { continue };
+                let step = p2.map_or(DVec2::ZERO, |p2| p1 - p2);
+                let gate = self.config.image_track_gate_px + 0.5 * step.length();
+                self.index.for_each_near(c, p1 + step, gate * ratio, |i, d| {
+                    if !self.index.is_claimed(i) && !someone_elses(m, c, self.undistorted.point(i), d) {
+                        track_claims.push((d / gate, m as u32, c as u16, i as u32));
+                    }
+                });
+            }
+        }
+        let mut chosen = self.lone_view_choices(&track_claims, samples.len());
+        // Then near where the fitted skeleton puts the markers still without one.
+        let reach = self.config.single_view_reach_mm;
+        let taken: std::collections::HashSet<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
         let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
-        for (m, s) in samples.iter().enumerate() {
-            let Some(s) = s.filter(|s| s.ident == Ident::Predicted) else { continue };
+        for m in (0..samples.len()).filter(|&m| predicted(m) && chosen[m].is_none()) {
+            let position = samples[m].map(|s| s.position).unwrap_or_default();
             for (c, camera) in self.cameras.iter().enumerate() {
-                let Some((px, depth)) = camera.project_undistorted_with_depth(s.position) else { continue };
+                let Some((px, depth)) = camera.project_undistorted_with_depth(position) else { continue };
                 if depth <= 0.0 {
                     continue;
                 }
                 let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
                 self.index.for_each_near(c, px, gate * ratio, |i, d| {
-                    if self.index.is_claimed(i) {
-                        return;
-                    }
-                    let at = self.undistorted.point(i);
-                    let someone_elses = samples.iter().enumerate().any(|(k, t)| {
-                        k != m && t.is_some_and(|t| t.ident != Ident::Predicted && camera.project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
-                    });
-                    if !someone_elses {
+                    if !self.index.is_claimed(i) && !taken.contains(&(i as u32)) && !someone_elses(m, c, self.undistorted.point(i), d) {
                         claims.push((d / gate, m as u32, c as u16, i as u32));
                     }
                 });
             }
         }
-        if claims.is_empty() {
-            return;
-        }
-        let n_cam = self.cameras.len();
-        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; samples.len() * n_cam];
-        let mut best_centroid: std::collections::HashMap<u32, [f64; 2]> = std::collections::HashMap::new();
-        for &(d, m, c, i) in &claims {
-            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
-            keep_two(best_centroid.entry(i).or_insert([f64::INFINITY; 2]), d);
-        }
-        // Per marker, its nearest unambiguous view.
-        let mut chosen: Vec<Option<(f64, u16, u32)>> = vec![None; samples.len()];
-        for &(d, m, c, i) in &claims {
-            let view = best_view[m as usize * n_cam + c as usize];
-            let centroid = best_centroid[&i];
-            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
-                let slot = &mut chosen[m as usize];
-                if slot.is_none_or(|(best, _, _)| d < best) {
-                    *slot = Some((d, c, i));
-                }
+        for (m, choice) in self.lone_view_choices(&claims, samples.len()).into_iter().enumerate() {
+            if chosen[m].is_none() {
+                chosen[m] = choice;
             }
         }
         let placed: Vec<Option<DVec3>> =
@@ -1663,7 +1685,33 @@ impl<'a> Capture<'a> {
             let sigma = self.config.single_view_depth_sigma_mm;
             let t = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
             s.position = origin + direction * t.unwrap_or(t_skeleton);
+            self.lone_views[m] = Some((c, i));
         }
+    }
+
+    /// From (distance / gate, marker, camera, centroid) claims, each marker's nearest view among
+    /// those that are clearly the nearest for both their (marker, camera) and their centroid.
+    fn lone_view_choices(&self, claims: &[(f64, u32, u16, u32)], markers: usize) -> Vec<Option<(f64, u16, u32)>> {
+        let n_cam = self.cameras.len();
+        let ratio = self.config.ambiguity_ratio;
+        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; markers * n_cam];
+        let mut best_centroid: std::collections::HashMap<u32, [f64; 2]> = std::collections::HashMap::new();
+        for &(d, m, c, i) in claims {
+            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
+            keep_two(best_centroid.entry(i).or_insert([f64::INFINITY; 2]), d);
+        }
+        let mut chosen: Vec<Option<(f64, u16, u32)>> = vec![None; markers];
+        for &(d, m, c, i) in claims {
+            let view = best_view[m as usize * n_cam + c as usize];
+            let centroid = best_centroid[&i];
+            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
+                let slot = &mut chosen[m as usize];
+                if slot.is_none_or(|(best, _, _)| d < best) {
+                    *slot = Some((d, c, i));
+                }
+            }
+        }
+        chosen
     }
 
     fn finish_frame(
@@ -1735,6 +1783,22 @@ impl<'a> Capture<'a> {
                 views[m].push(c as usize, self.frame_base + i as usize);
             }
             rms_px[m] = o.rms_px;
+        }
+        // Image tracks: where each marker was seen in each camera this frame (its point's views,
+        // or its lone view), appended to the track there; a camera that did not see it ends it.
+        let n_cam = self.cameras.len();
+        self.image_now.iter_mut().for_each(|p| *p = None);
+        for (m, s) in samples.iter().enumerate() {
+            let point_views = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted).map(|o| o.views);
+            for (c, i) in point_views.iter().flat_map(|v| v.as_slice().iter().copied()).chain(self.lone_views[m]) {
+                self.image_now[m * n_cam + c as usize] = Some(self.undistorted.point(i as usize));
+            }
+        }
+        for (track, now) in self.image_tracks.iter_mut().zip(&self.image_now) {
+            *track = match now {
+                Some(p) => [Some(*p), track[0]],
+                None => [None, None],
+            };
         }
         CaptureFrame {
             frame,
