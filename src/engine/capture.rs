@@ -1690,25 +1690,20 @@ impl<'a> Capture<'a> {
     }
 
     /// From (distance / gate, marker, camera, centroid) claims, each marker's nearest view among
-    /// those that are clearly the nearest for both their (marker, camera) and their centroid.
+    /// those that are clearly the nearest for both their (marker, camera) and their centroid
+    /// ([`Self::mutual_choices`]).
     fn lone_view_choices(&self, claims: &[(f64, u32, u16, u32)], markers: usize) -> Vec<Option<(f64, u16, u32)>> {
-        let n_cam = self.cameras.len();
-        let ratio = self.config.ambiguity_ratio;
-        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; markers * n_cam];
-        let mut best_centroid: std::collections::HashMap<u32, [f64; 2]> = std::collections::HashMap::new();
-        for &(d, m, c, i) in claims {
-            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
-            keep_two(best_centroid.entry(i).or_insert([f64::INFINITY; 2]), d);
-        }
         let mut chosen: Vec<Option<(f64, u16, u32)>> = vec![None; markers];
-        for &(d, m, c, i) in claims {
-            let view = best_view[m as usize * n_cam + c as usize];
-            let centroid = best_centroid[&i];
-            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
-                let slot = &mut chosen[m as usize];
-                if slot.is_none_or(|(best, _, _)| d < best) {
-                    *slot = Some((d, c, i));
-                }
+        if claims.is_empty() {
+            return chosen;
+        }
+        let n_cam = self.cameras.len();
+        let candidates: Vec<(f64, usize, usize)> = claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
+        for (view, i) in self.mutual_choices(&candidates, markers * n_cam, self.undistorted.len()) {
+            let d = candidates.iter().find(|c| c.1 == view && c.2 == i).map_or(f64::INFINITY, |c| c.0);
+            let slot = &mut chosen[view / n_cam];
+            if slot.is_none_or(|(best, _, _)| d < best) {
+                *slot = Some((d, (view % n_cam) as u16, i as u32));
             }
         }
         chosen
