@@ -9,10 +9,10 @@
 //! continued across short gaps onto leftover points, leftover points given after the fit to the
 //! missing marker the fitted skeleton carries near them, predicted markers placed on the line
 //! of sight of a camera that still sees them (found by their image tracks there, or near where
-//! the skeleton puts them), and no binding of a point where its marker last sat in its
-//! segment): frames 0..1200 99.76% of marker-frames correct, 1 swap, the calm first 600 frames
-//! 99.99%; frames 1200..5202 99.62%, 8 swaps, the last 1,002 frames 99.40% (before the last
-//! three: 99.46% / 2, 99.03% / 10, 98.21%; 2026-12-14, before the marker pairs: 98.01%
+//! the skeleton puts them, their lines of sight also fitted), and no binding of a point where
+//! its marker last sat in its segment): frames 0..1200 99.77% of marker-frames correct, 1 swap,
+//! the calm first 600 frames 99.99%; frames 1200..5202 99.63%, 7 swaps, the last 1,002 frames
+//! 99.41% (before the last three: 99.46% / 2, 99.03% / 10, 98.21%; 2026-12-14, before the marker pairs: 98.01%
 //! / 3 swaps and 95.69% / 40 swaps). Most errors left are rows of the wrist markers (the left
 //! wrist's WRB 118 wrong rows: within 20 mm of its finger marker, their images merged), and of
 //! the toe markers: the right one moves on the foot in frames ~2180-4800 of the take (its
@@ -20,7 +20,7 @@
 //! 131: 61 wrong rows), the left one comes off the foot in frames 3284-3290 and lies on the
 //! floor 340 mm from the heel (160 rows).
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.39% correct, 14 swaps (98.73% / 11 before
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.40% correct, 12 swaps (98.73% / 11 before
 //! the last three steps, 95.22% / 50 before the pairs); as unlabeled 3-D points with 10% gaps
 //! 99.98% of present points relabeled correctly, 6 swaps, the 16,476 filled rows 8.8 mm RMS
 //! from the truth (another draw of the gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% /
@@ -32,7 +32,7 @@ mod cli;
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
 const HARD_MIN_CORRECT: f64 = 99.2;
-const HARD_MAX_SWAPS: u64 = 25;
+const HARD_MAX_SWAPS: u64 = 20;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
@@ -74,7 +74,7 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
     assert!(correct >= 99.45, "frames 1200..5202: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 20, "frames 1200..5202: {swaps} swaps");
+    assert!(swaps <= 15, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
     assert!(last_thousand >= 99.0, "frames 4200..5202: {last_thousand:.2}% correct");
 

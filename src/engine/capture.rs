@@ -38,7 +38,8 @@
 //!    joint sphere is moved onto it, unless its partners vouch for it; trinocular tracked points
 //!    and 3-D input are left untouched.
 //! 5. The skeleton is fitted to the identified markers (rigid offsets where the calibration found
-//!    the marker rigid, spheres otherwise), with a weak posture prior towards f−1
+//!    the marker rigid, spheres otherwise) and, in 2-D input, to the lines of sight of missing
+//!    markers one camera alone sees, with a weak posture prior towards f−1
 //!    ([`FitConfig::posture_prior_mm_per_rad`]) that keeps what the markers leave free from
 //!    jumping between frames; a fit that still misses the markers by more than
 //!    [`CaptureConfig::restart_rms_mm`] is tried again from the automatic initial posture (§4.3)
@@ -105,6 +106,8 @@ pub struct CaptureConfig {
     pub single_view_depth_sigma_mm: f64,
     /// Gate around where a marker's image track in a camera leads, px, plus half its last step.
     pub image_track_gate_px: f64,
+    /// Weight in the fit of a lone view's line of sight (0: lone views are used after the fit only).
+    pub lone_view_weight: f64,
     /// Gate around where the predicted skeleton carries a marker, for any identification: this
     /// plus `model_gate_spreads` times the marker's rigid-offset spread.
     pub model_gate_mm: f64,
@@ -219,6 +222,7 @@ impl Default for CaptureConfig {
             single_view_reach_mm: 40.0,
             single_view_depth_sigma_mm: 30.0,
             image_track_gate_px: 4.0,
+            lone_view_weight: 1.0,
             model_gate_mm: 35.0,
             model_gate_spreads: 4.0,
             sphere_gate_mm: 25.0,
@@ -1402,6 +1406,18 @@ impl<'a> Capture<'a> {
                 s.source = Source::Bound;
             }
         }
+        // Lone views of the markers still missing, near where the predicted skeleton carries them
+        // (or where their image tracks lead): each adds its line of sight to the fit, which turns
+        // the segment so that the marker's place lies on it (karate 1200..5202: 99.620% ->
+        // 99.625% correct, 8 -> 7 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.386% ->
+        // 99.403%, 14 -> 12 swaps; frames 0..1200, seeds 1/2/3: 99.76/99.68/99.69% ->
+        // 99.77/99.69/99.71%; weighted 0.3 or 0.5 instead of 1: 16 and 15 swaps with ghosts).
+        let ray_weight = self.config.lone_view_weight;
+        let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
+            self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.model_position(m, &self.predicted_frames)), &[])
+        } else {
+            Vec::new()
+        };
         // The fit, warm-started at the prediction, with the recovery trials weighted lightly;
         // markers it cannot explain lose their identity, trials it carries close are kept.
         let mut pose = predicted.clone();
@@ -1414,6 +1430,13 @@ impl<'a> Capture<'a> {
                 }
             }
             let observed = self.targets.len();
+            for (m, view) in before_fit.iter().enumerate() {
+                let (Some((_, c, i)), None) = (view, samples[m]) else { continue };
+                let marker = &subject.markers[m];
+                let (origin, direction) = self.cameras[*c as usize].ray_undistorted(self.undistorted.point(*i as usize));
+                let offset = self.live_offset(m).unwrap_or(marker.offset_in_segment);
+                self.targets.push(Target { weight: ray_weight, ..Target::ray(marker.segment_joint, offset, origin, direction) });
+            }
             for &(m, o) in &trials {
                 let mut t = self.target(m, o.position, o.source());
                 t.weight = self.config.recovery_weight;
@@ -1525,7 +1548,7 @@ impl<'a> Capture<'a> {
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
-        self.place_on_single_views(&mut samples);
+        self.place_on_single_views(&mut samples, &before_fit);
         self.poses = [pose, self.poses[0].clone()];
         (samples, support)
     }
@@ -1621,57 +1644,16 @@ impl<'a> Capture<'a> {
     /// views of markers the skeleton carries further off: later, 99.59% -> 99.62%, with ghosts
     /// 99.34% -> 99.39%, frames 0..1200 99.74% -> 99.76% (seeds 2/3: 99.68/99.68% ->
     /// 99.68/99.69%).
-    fn place_on_single_views(&mut self, samples: &mut [Option<MarkerSample>]) {
+    fn place_on_single_views(&mut self, samples: &mut [Option<MarkerSample>], before_fit: &[Option<(f64, u16, u32)>]) {
         self.lone_views.iter_mut().for_each(|v| *v = None);
         if self.cameras.is_empty() {
             return;
         }
-        let n_cam = self.cameras.len();
-        let ratio = self.config.ambiguity_ratio;
         let predicted = |m: usize| samples[m].is_some_and(|s| s.ident == Ident::Predicted);
-        // A free centroid is someone else's when an identified marker's image lies nearly as near
-        // it: that marker's, seen in a view its point left out.
-        let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
-            samples.iter().enumerate().any(|(k, t)| {
-                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
-            })
-        };
-        // First the image tracks: the free centroid nearest where the marker's image in a camera
-        // is carried by its last two positions there.
-        let mut track_claims: Vec<(f64, u32, u16, u32)> = Vec::new();
-        for m in (0..samples.len()).filter(|&m| predicted(m)) {
-            for c in 0..n_cam {
-                let [Some(p1), p2] = self.image_tracks[m * n_cam + c] else { continue };
-                let step = p2.map_or(DVec2::ZERO, |p2| p1 - p2);
-                let gate = self.config.image_track_gate_px + 0.5 * step.length();
-                self.index.for_each_near(c, p1 + step, gate * ratio, |i, d| {
-                    if !self.index.is_claimed(i) && !someone_elses(m, c, self.undistorted.point(i), d) {
-                        track_claims.push((d / gate, m as u32, c as u16, i as u32));
-                    }
-                });
-            }
-        }
-        let mut chosen = self.lone_view_choices(&track_claims, samples.len());
-        // Then near where the fitted skeleton puts the markers still without one.
-        let reach = self.config.single_view_reach_mm;
-        let taken: std::collections::HashSet<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
-        let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
-        for m in (0..samples.len()).filter(|&m| predicted(m) && chosen[m].is_none()) {
-            let position = samples[m].map(|s| s.position).unwrap_or_default();
-            for (c, camera) in self.cameras.iter().enumerate() {
-                let Some((px, depth)) = camera.project_undistorted_with_depth(position) else { continue };
-                if depth <= 0.0 {
-                    continue;
-                }
-                let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
-                self.index.for_each_near(c, px, gate * ratio, |i, d| {
-                    if !self.index.is_claimed(i) && !taken.contains(&(i as u32)) && !someone_elses(m, c, self.undistorted.point(i), d) {
-                        claims.push((d / gate, m as u32, c as u16, i as u32));
-                    }
-                });
-            }
-        }
-        for (m, choice) in self.lone_view_choices(&claims, samples.len()).into_iter().enumerate() {
+        let mut chosen: Vec<Option<(f64, u16, u32)>> = (0..samples.len()).map(|m| before_fit.get(m).copied().flatten().filter(|_| predicted(m))).collect();
+        let taken: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
+        let found = self.find_lone_views(samples, |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(), &taken);
+        for (m, choice) in found.into_iter().enumerate() {
             if chosen[m].is_none() {
                 chosen[m] = choice;
             }
@@ -1687,6 +1669,62 @@ impl<'a> Capture<'a> {
             s.position = origin + direction * t.unwrap_or(t_skeleton);
             self.lone_views[m] = Some((c, i));
         }
+    }
+
+    /// The lone views (distance / gate, camera, centroid) of the markers `around` gives a position
+    /// for: free centroids not in `taken`, where the marker's image track leads in a camera, else
+    /// near that position's image, unless an identified marker of `samples` (one not predicted)
+    /// has its image nearly as near (that marker's, seen in a view its point left out).
+    fn find_lone_views(&self, samples: &[Option<MarkerSample>], around: impl Fn(usize) -> Option<DVec3>, taken: &[u32]) -> Vec<Option<(f64, u16, u32)>> {
+        let n_cam = self.cameras.len();
+        let ratio = self.config.ambiguity_ratio;
+        let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
+            samples.iter().enumerate().any(|(k, t)| {
+                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
+            })
+        };
+        let free = |i: usize| !self.index.is_claimed(i) && !taken.contains(&(i as u32));
+        let wanted: Vec<(usize, DVec3)> = (0..samples.len()).filter_map(|m| around(m).map(|p| (m, p))).collect();
+        // First the image tracks: the free centroid nearest where the marker's image in a camera
+        // is carried by its last two positions there.
+        let mut track_claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        for &(m, _) in &wanted {
+            for c in 0..n_cam {
+                let [Some(p1), p2] = self.image_tracks[m * n_cam + c] else { continue };
+                let step = p2.map_or(DVec2::ZERO, |p2| p1 - p2);
+                let gate = self.config.image_track_gate_px + 0.5 * step.length();
+                self.index.for_each_near(c, p1 + step, gate * ratio, |i, d| {
+                    if free(i) && !someone_elses(m, c, self.undistorted.point(i), d) {
+                        track_claims.push((d / gate, m as u32, c as u16, i as u32));
+                    }
+                });
+            }
+        }
+        let mut chosen = self.lone_view_choices(&track_claims, samples.len());
+        // Then near the given positions of the markers still without one.
+        let reach = self.config.single_view_reach_mm;
+        let tracked: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
+        let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        for &(m, position) in wanted.iter().filter(|(m, _)| chosen[*m].is_none()) {
+            for (c, camera) in self.cameras.iter().enumerate() {
+                let Some((px, depth)) = camera.project_undistorted_with_depth(position) else { continue };
+                if depth <= 0.0 {
+                    continue;
+                }
+                let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
+                self.index.for_each_near(c, px, gate * ratio, |i, d| {
+                    if free(i) && !tracked.contains(&(i as u32)) && !someone_elses(m, c, self.undistorted.point(i), d) {
+                        claims.push((d / gate, m as u32, c as u16, i as u32));
+                    }
+                });
+            }
+        }
+        for (m, choice) in self.lone_view_choices(&claims, samples.len()).into_iter().enumerate() {
+            if chosen[m].is_none() {
+                chosen[m] = choice;
+            }
+        }
+        chosen
     }
 
     /// From (distance / gate, marker, camera, centroid) claims, each marker's nearest view among

@@ -3,8 +3,9 @@
 //!
 //! In: a [`Skeleton`], the joints to move (the paper's initial fit moves only 10, §3.1.3), targets
 //! for one frame — world points bound to a joint either exactly, on a sphere of radius r around it
-//! (the paper's marker model: residual `|joint - p| - r`), or at a rigid offset in its segment
-//! (§4.3.5) — and the previous frame's pose as the start. Out: the pose minimising
+//! (the paper's marker model: residual `|joint - p| - r`), at a rigid offset in its segment
+//! (§4.3.5), or at a rigid offset on a camera's line of sight (a marker one camera alone sees:
+//! residual its offset from the line) — and the previous frame's pose as the start. Out: the pose minimising
 //! `Σ weight |residual|²` plus the spine regulariser, within the joint limits.
 //!
 //! Algorithm: Levenberg–Marquardt on the local increments of [`kinematics`](crate::engine::kinematics)
@@ -54,6 +55,10 @@ pub enum Attachment {
     /// The target is fixed in the segment the joint turns, at this offset in the joint's frame
     /// (mm; the translation of `segment_from_marker`, §4.3.5).
     Rigid { offset_in_segment: DVec3 },
+    /// A point fixed in the segment as for `Rigid` lies on the line through the target's
+    /// `position` along the unit `direction`: a camera's line of sight to a marker only that
+    /// camera sees. The residual is the point's offset from the line (two components).
+    Ray { offset_in_segment: DVec3, direction: DVec3 },
 }
 
 /// One observation for a frame.
@@ -77,6 +82,17 @@ impl Target {
     pub fn rigid(joint: usize, offset_in_segment: DVec3, position: DVec3) -> Self {
         Self { joint, attachment: Attachment::Rigid { offset_in_segment }, position, weight: 1.0 }
     }
+    /// The segment point at `offset_in_segment` on the line through `origin` along `direction`
+    /// (normalised here).
+    pub fn ray(joint: usize, offset_in_segment: DVec3, origin: DVec3, direction: DVec3) -> Self {
+        Self { joint, attachment: Attachment::Ray { offset_in_segment, direction: direction.normalize() }, position: origin, weight: 1.0 }
+    }
+}
+
+/// Two unit vectors perpendicular to the unit `direction` and to each other.
+fn perpendiculars(direction: DVec3) -> (DVec3, DVec3) {
+    let e1 = direction.any_orthonormal_vector();
+    (e1, direction.cross(e1))
 }
 
 /// The unweighted error (mm) of a target at a pose: the distance from the model point for
@@ -88,6 +104,10 @@ pub fn target_error_mm(frames: &JointFrames, target: &Target) -> f64 {
             (frames.point(target.joint, offset_in_segment) - target.position).length()
         }
         Attachment::Sphere { radius } => ((frames.positions[target.joint] - target.position).length() - radius).abs(),
+        Attachment::Ray { offset_in_segment, direction } => {
+            let d = frames.point(target.joint, offset_in_segment) - target.position;
+            (d - direction * d.dot(direction)).length()
+        }
     }
 }
 
@@ -461,6 +481,9 @@ impl<'s> Fitter<'s> {
                 Attachment::Rigid { offset_in_segment } if !offset_in_segment.is_finite() => {
                     return Err(FitError::BadTarget { target: i, field: "offset_in_segment", non_negative: false });
                 }
+                Attachment::Ray { offset_in_segment, direction } if !(offset_in_segment.is_finite() && direction.is_normalized()) => {
+                    return Err(FitError::BadTarget { target: i, field: "ray", non_negative: false });
+                }
                 _ => {}
             }
         }
@@ -536,6 +559,20 @@ impl<'s> Fitter<'s> {
                     c.ab += outer(m, normal) * t.weight;
                     c.bb += outer(normal, normal) * t.weight;
                     (rel, normal * ((distance - radius) * t.weight))
+                }
+                Attachment::Ray { offset_in_segment, direction } => {
+                    let p = self.frames.point(t.joint, offset_in_segment);
+                    let rel = p - origin;
+                    // W = w (e1 e1ᵀ + e2 e2ᵀ): the sphere's rank-one term once per perpendicular.
+                    let (e1, e2) = perpendiculars(direction);
+                    for e in [e1, e2] {
+                        let m = rel.cross(e);
+                        c.aa += outer(m, m) * t.weight;
+                        c.ab += outer(m, e) * t.weight;
+                        c.bb += outer(e, e) * t.weight;
+                    }
+                    let d = p - t.position;
+                    (rel, (d - direction * d.dot(direction)) * t.weight)
                 }
             };
             c.f_angular += p.cross(weighted_residual);
@@ -1016,6 +1053,7 @@ mod tests {
             ..Target::sphere(5, 80.0, frames.positions[5] + DVec3::new(60.0, 10.0, -70.0))
         });
         targets.push(Target { weight: 0.5, ..Target::joint(17, frames.positions[17] + DVec3::new(1.0, 2.0, 3.0)) });
+        targets.push(Target { weight: 0.7, ..Target::ray(9, DVec3::new(10.0, -20.0, 30.0), DVec3::new(3000.0, 500.0, 1500.0), DVec3::new(-1.0, -0.1, -0.3)) });
         let config = FitConfig { spine_stiffness_mm_per_rad: 0.0, enforce_limits: false, ..FitConfig::default() };
         let mut fitter = Fitter::new(&s, &s.full_mask()).unwrap();
         fitter.frames = frames.clone();
@@ -1036,10 +1074,18 @@ mod tests {
                     let p = frames.positions[t.joint];
                     (p, vec![(p - t.position).normalize()])
                 }
+                Attachment::Ray { offset_in_segment, direction } => {
+                    let (e1, e2) = perpendiculars(direction);
+                    (frames.point(t.joint, offset_in_segment), vec![e1, e2])
+                }
             };
             let columns = point_jacobian(&s, &fitter.params, &twists, t.joint, p);
             let residual: Vec<f64> = match t.attachment {
                 Attachment::Sphere { radius } => vec![(p - t.position).length() - radius],
+                Attachment::Ray { direction, .. } => {
+                    let (e1, e2) = perpendiculars(direction);
+                    vec![e1.dot(p - t.position), e2.dot(p - t.position)]
+                }
                 _ => (p - t.position).to_array().to_vec(),
             };
             for (row, r) in rows.iter().zip(&residual) {
