@@ -10,7 +10,7 @@
 //! missing marker the fitted skeleton carries near them, predicted markers placed on the line
 //! of sight of a camera that still sees them (found by their image tracks there, or near where
 //! the skeleton puts them, their lines of sight also fitted), and no binding of a point where
-//! its marker last sat in its segment): frames 0..1200 99.77% of marker-frames correct, 1 swap,
+//! its marker last sat in its segment): frames 0..1200 99.78% of marker-frames correct, 1 swap,
 //! the calm first 600 frames 99.99%; frames 1200..5202 99.63%, 7 swaps, the last 1,002 frames
 //! 99.41% (before the last three: 99.46% / 2, 99.03% / 10, 98.21%; 2026-12-14, before the marker pairs: 98.01%
 //! / 3 swaps and 95.69% / 40 swaps). Most errors left are rows of the wrist markers (the left
@@ -20,7 +20,7 @@
 //! 131: 61 wrong rows), the left one comes off the foot in frames 3284-3290 and lies on the
 //! floor 340 mm from the heel (160 rows).
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.40% correct, 12 swaps (98.73% / 11 before
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.42% correct, 12 swaps (98.73% / 11 before
 //! the last three steps, 95.22% / 50 before the pairs); as unlabeled 3-D points with 10% gaps
 //! 99.98% of present points relabeled correctly, 6 swaps, the 16,476 filled rows 8.8 mm RMS
 //! from the truth (another draw of the gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% /

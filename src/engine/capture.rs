@@ -102,7 +102,9 @@ pub struct CaptureConfig {
     /// for, mm (step 5: the marker is moved onto that view's line of sight).
     pub single_view_reach_mm: f64,
     /// How far the fitted skeleton's depth of a marker placed on a lone view is trusted, mm: its
-    /// rigid partners' distances weigh against it, searched within three of these.
+    /// rigid partners' distances weigh against it, searched within three of these. Since the
+    /// fit takes the lines of sight, 15 rather than 30 (karate 1200..5202: 99.625% -> 99.631%;
+    /// with 2 ghosts, 0.6 px and 3% dropouts 99.403% -> 99.420%; 60: 99.620%, 99.390%).
     pub single_view_depth_sigma_mm: f64,
     /// Gate around where a marker's image track in a camera leads, px, plus half its last step.
     pub image_track_gate_px: f64,
@@ -220,7 +222,7 @@ impl Default for CaptureConfig {
             leftover_reach_mm: 60.0,
             leftover_clearance_mm: 20.0,
             single_view_reach_mm: 40.0,
-            single_view_depth_sigma_mm: 30.0,
+            single_view_depth_sigma_mm: 15.0,
             image_track_gate_px: 4.0,
             lone_view_weight: 1.0,
             model_gate_mm: 35.0,
