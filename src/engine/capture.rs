@@ -45,7 +45,7 @@
 //!    [`CaptureConfig::restart_rms_mm`] is tried again from the automatic initial posture (§4.3)
 //!    and kept if it explains them better; a marker the fit cannot explain loses its identity
 //!    unless its partners vouch for it. In 2-D input a marker still missing then takes a leftover
-//!    point of three or more views near where the fitted skeleton carries it, when nothing else
+//!    point (binocular ones too) near where the fitted skeleton carries it, when nothing else
 //!    claims it.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
@@ -182,9 +182,9 @@ pub struct CaptureConfig {
     /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202
     /// as unlabeled points with 10% gaps, two draws of the gaps, 98.27% -> 98.96% and 97.56% ->
     /// 99.80% of present points relabeled (a slipping toe marker the model no longer places is
-    /// kept by its track). In 2-D step 2 a marker missed was often hidden behind, or merged with, a neighbour whose
-    /// centroids its extrapolation would take (karate 0..1200, three noise seeds: 99.35/99.10/
-    /// 99.17% -> 98.06/97.77/99.06% correct).
+    /// kept by its track). In 2-D step 2 a marker missed was often hidden behind, or merged
+    /// with, a neighbour whose centroids its extrapolation would take (karate 0..1200, three
+    /// noise seeds: 99.35/99.10/99.17% -> 98.06/97.77/99.06% correct).
     pub track_gap_frames: usize,
 }
 
@@ -805,6 +805,17 @@ impl<'a> Capture<'a> {
     fn live_offset(&self, m: usize) -> Option<DVec3> {
         let (offset, seen) = self.history[m].live_offset?;
         (self.frames_seen.saturating_sub(seen) <= self.config.live_offset_frames).then_some(offset)
+    }
+
+    /// Marker m's offset in its segment where it last sat when that is recent, else its
+    /// calibrated one: where a missing marker is looked for and filled.
+    fn carried_offset(&self, m: usize) -> DVec3 {
+        self.live_offset(m).unwrap_or(self.subject.markers[m].offset_in_segment)
+    }
+
+    /// Where `frames` carry marker m at its [`Self::carried_offset`].
+    fn carried_position(&self, m: usize, frames: &JointFrames) -> DVec3 {
+        frames.point(self.subject.markers[m].segment_joint, self.carried_offset(m))
     }
 
     /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
@@ -1434,10 +1445,9 @@ impl<'a> Capture<'a> {
             let observed = self.targets.len();
             for (m, view) in before_fit.iter().enumerate() {
                 let (Some((_, c, i)), None) = (view, samples[m]) else { continue };
-                let marker = &subject.markers[m];
                 let (origin, direction) = self.cameras[*c as usize].ray_undistorted(self.undistorted.point(*i as usize));
-                let offset = self.live_offset(m).unwrap_or(marker.offset_in_segment);
-                self.targets.push(Target { weight: ray_weight, ..Target::ray(marker.segment_joint, offset, origin, direction) });
+                let ray = Target::ray(subject.markers[m].segment_joint, self.carried_offset(m), origin, direction);
+                self.targets.push(Target { weight: ray_weight, ..ray });
             }
             for &(m, o) in &trials {
                 let mut t = self.target(m, o.position, o.source());
@@ -1538,8 +1548,7 @@ impl<'a> Capture<'a> {
             // take), so the skeleton carries it at its offset however loosely that fits.
             let track_observed = self.history[m].observed == [true; 3];
             let position = if self.rigid[m] || !track_observed {
-                let offset = self.live_offset(m).unwrap_or(marker.offset_in_segment);
-                self.fitted_frames.point(marker.segment_joint, offset)
+                self.carried_position(m, &self.fitted_frames)
             } else {
                 let [x1, x2, x3] = self.history[m].positions;
                 let guess = 3.0 * x1 - 3.0 * x2 + x3;
@@ -1580,17 +1589,17 @@ impl<'a> Capture<'a> {
         if self.cameras.is_empty() {
             return;
         }
-        let taken = |o: &Observation| samples.iter().any(|s| s.is_some_and(|s| s.position == o.position));
+        // Clear of every identified marker (which also leaves out the recovery trials the fit kept).
         let clear = |o: &Observation| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm));
-        let points: Vec<&Observation> = leftover.iter().filter(|o| !taken(o) && clear(o)).collect();
+        let points: Vec<&Observation> = leftover.iter().filter(|o| clear(o)).collect();
         if points.is_empty() {
             return;
         }
         let reach = self.config.leftover_reach_mm;
+        let fitted = |j: usize| self.carried_position(j, &self.fitted_frames);
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for m in (0..samples.len()).filter(|&m| samples[m].is_none()) {
-            let marker = &self.subject.markers[m];
-            let at = self.fitted_frames.point(marker.segment_joint, self.live_offset(m).unwrap_or(marker.offset_in_segment));
+            let at = fitted(m);
             for (k, o) in points.iter().enumerate() {
                 let d = (o.position - at).length();
                 if d <= reach * self.config.ambiguity_ratio {
@@ -1602,10 +1611,6 @@ impl<'a> Capture<'a> {
         for (m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
             let o = *points[k];
             let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
-            let fitted = |j: usize| {
-                let marker = &self.subject.markers[j];
-                self.fitted_frames.point(marker.segment_joint, self.live_offset(j).unwrap_or(marker.offset_in_segment))
-            };
             let own = (fitted(m) - o.position).length();
             if verdict.misfits > 1 || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
                 continue;
@@ -1630,14 +1635,14 @@ impl<'a> Capture<'a> {
 
     /// Step 5, 2-D input: a predicted marker that one camera still sees (a centroid no point
     /// used lies where the marker's image track in that camera leads, within
-    /// `image_track_gate_px`; else within `single_view_reach_mm` of where the fitted skeleton
-    /// puts it; and no identified marker's image is nearly as near) is moved onto that
-    /// centroid's line of sight:
-    /// the view fixes two of its three coordinates; the depth is where its placed rigid partners'
-    /// distances hold best, against the skeleton's depth
+    /// `image_track_gate_px`; else within `single_view_reach_mm` of where the predicted skeleton
+    /// put it before the fit, or the fitted one after; and no identified marker's image is
+    /// nearly as near) is moved onto that centroid's line of sight: the view fixes two of its
+    /// three coordinates; the depth is where its placed rigid partners' distances hold best,
+    /// against the fitted skeleton's depth
     /// ([`Partners::depth_on_ray`](crate::engine::marker_pairs::Partners::depth_on_ray)), else
-    /// the skeleton's. The nearest such view of each marker is used, each centroid for one marker at
-    /// most. Not gated by the visibility check: its prediction is a hidden marker's, and 161 of
+    /// the skeleton's. The nearest such view of each marker is used, each centroid for one
+    /// marker at most. Not gated by the visibility check: its prediction is a hidden marker's, and 161 of
     /// the 613 lone views of wrong predicted rows on karate 1200..5202 failed it. Karate
     /// 1200..5202: 99.03% -> 99.13% correct with the skeleton's depth, 99.28% with the
     /// partners' (the predicted rows 47% -> 63% correct); with 2 ghosts, 0.6 px and 3% dropouts
@@ -1812,22 +1817,20 @@ impl<'a> Capture<'a> {
         self.frames_seen += 1;
         let inventory = InventoryCounts::of(&samples);
         let (mut views, mut rms_px) = (vec![ViewList::default(); samples.len()], vec![f64::NAN; samples.len()]);
-        for (m, s) in samples.iter().enumerate() {
-            let Some(o) = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted) else { continue };
-            for &(c, i) in o.views.as_slice() {
-                views[m].push(c as usize, self.frame_base + i as usize);
-            }
-            rms_px[m] = o.rms_px;
-        }
         // Image tracks: where each marker was seen in each camera this frame (its point's views,
         // or its lone view), appended to the track there; a camera that did not see it ends it.
         let n_cam = self.cameras.len();
         self.image_now.iter_mut().for_each(|p| *p = None);
         for (m, s) in samples.iter().enumerate() {
-            let point_views = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted).map(|o| o.views);
-            for (c, i) in point_views.iter().flat_map(|v| v.as_slice().iter().copied()).chain(self.lone_views[m]) {
+            if let Some((c, i)) = self.lone_views[m] {
                 self.image_now[m * n_cam + c as usize] = Some(self.undistorted.point(i as usize));
             }
+            let Some(o) = support.get(m).copied().flatten().filter(|_| s.ident != Ident::Predicted) else { continue };
+            for &(c, i) in o.views.as_slice() {
+                views[m].push(c as usize, self.frame_base + i as usize);
+                self.image_now[m * n_cam + c as usize] = Some(self.undistorted.point(i as usize));
+            }
+            rms_px[m] = o.rms_px;
         }
         for (track, now) in self.image_tracks.iter_mut().zip(&self.image_now) {
             *track = match now {

@@ -5,8 +5,8 @@
 //! for one frame — world points bound to a joint either exactly, on a sphere of radius r around it
 //! (the paper's marker model: residual `|joint - p| - r`), at a rigid offset in its segment
 //! (§4.3.5), or at a rigid offset on a camera's line of sight (a marker one camera alone sees:
-//! residual its offset from the line) — and the previous frame's pose as the start. Out: the pose minimising
-//! `Σ weight |residual|²` plus the spine regulariser, within the joint limits.
+//! residual its offset from the line) — and the previous frame's pose as the start. Out: the
+//! pose minimising `Σ weight |residual|²` plus the spine regulariser, within the joint limits.
 //!
 //! Algorithm: Levenberg–Marquardt on the local increments of [`kinematics`](crate::engine::kinematics)
 //! (never singular, §4.3.3). The normal matrix JᵀWJ is built without any Jacobian: a target on
