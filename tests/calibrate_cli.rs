@@ -1,10 +1,10 @@
 //! `skelcap calibrate` end to end on a skeleton-driven gym (CMU subject 135's proportions, the
 //! procedural gym routine, ring of 8, default realism): the files of the contract, and the figures
 //! measured today, with small margins, as regression guards. Still short of the calibration
-//! issue's 1% bones: the shanks (-1.45%: the ankle is located ~5 mm high, the subtalar turn below
-//! it biasing the fit) and the bones that come from the anthropometric table (spine, clavicles,
-//! feet: 2-5%); and of its 3 mm marker-to-joint distances for 7 of the 41 markers. The subject
-//! it makes then captures the skeleton-driven fast routine.
+//! issue's 1% bones: the shanks (-1.45%: the ankle is located ~6 mm high, the subtalar turn below
+//! it biasing the fit) and the bones only the anthropometric table sizes (feet +3.9/+5.4%, neck
+//! +3.9%); and of its 3 mm marker-to-joint distances for 4 of the 41 markers. The subject it
+//! makes then captures the skeleton-driven fast routine.
 
 mod cli;
 use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
@@ -42,6 +42,15 @@ fn calibrate_a_skeleton_driven_gym() {
     let joints = &e["joint_positions"];
     let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
     assert!(key_rms < 5.0, "key joints {key_rms:.2} mm RMS");
+    // All 34 joints: measured 3.48 mm RMS, the worst the ankles (6.8 mm) and the toe joints
+    // (5.0-6.7 mm; 86-89 mm while the foot kept the heading of the first frame, and 23.9 mm over
+    // all joints before the generic placement oriented the foot and the trunk was measured).
+    let all_rms = joints["rms_mm"].as_f64().unwrap();
+    assert!(all_rms < 4.5, "all joints {all_rms:.2} mm RMS");
+    for j in joints["per_joint"].as_array().unwrap() {
+        let (name, rms) = (j["joint"].as_str().unwrap(), j["rms_mm"].as_f64().unwrap());
+        assert!(rms < 8.5, "{name}: {rms:.2} mm RMS (limit 8.5)");
+    }
     for j in joints["key_joints"].as_array().unwrap() {
         let name = j["joint"].as_str().unwrap();
         let rms = j["rms_mm"].as_f64().unwrap();
@@ -54,12 +63,16 @@ fn calibrate_a_skeleton_driven_gym() {
     let (jump, joint, frame) = worst_extra_rotation_jump(&bvh, &true_bvh);
     eprintln!("largest extra rotation jump {jump:.1}° ({joint}, frame {frame})");
     assert!(jump <= 10.0, "{joint} turns {jump:.1}° more than the truth at frame {frame}");
-    // Limb bones: measured thighs 0.00%, shanks -1.45% and -1.44%, upper arms and forearms <= 0.3%.
+    // Bones: measured thighs 0.00%, shanks -1.45% and -1.44%, upper arms and forearms <= 0.3%;
+    // hips -0.14 / +0.08% and shoulder girdles -0.44 / -0.36% (from each side's distance to the
+    // midplane; +-1.4% and +-3% when the widths were split evenly), the spine -0.41% and the pelvis
+    // -0.03% (from the hip-shoulder distances and the hip width; +3.2% and +69% from the table).
     for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
         let name = b["joint"].as_str().unwrap();
-        let limit = match name.split_once('_').map(|(_, j)| j) {
-            Some("knee" | "elbow" | "radiocarpal") => 1.0,
-            Some("talocrural") => 1.6,
+        let limit = match name.split_once('_').map_or(name, |(_, j)| j) {
+            "knee" | "elbow" | "radiocarpal" | "hip" | "sternoclavicular" | "acromioclavicular" | "shoulder" => 1.0,
+            "sacroiliac" | "vl5" | "vl3" | "vl1" | "vt10" | "vt6" | "vt1" => 1.0,
+            "talocrural" => 1.6,
             _ => continue,
         };
         let error = b["error_percent"].as_f64().unwrap().abs();
@@ -67,20 +80,21 @@ fn calibrate_a_skeleton_driven_gym() {
     }
     // The marker model's marker-to-joint distances (sphere radii) against the truth's (the median
     // over the take of each marker's distance to its label joint; the truth's markers are rigid,
-    // so these spread under 1 mm). Measured 34 of 41 within the 3 mm, the worst 6.0 mm
-    // off (the head markers around the skull base, the pelvis, the heels: joints the gym does not
-    // locate from two rigid groups).
+    // so these spread under 1 mm). Measured 37 of 41 within the 3 mm, the worst 5.3 mm
+    // off: the heels (+5.2 mm, the ankle located high) and the back of the head (-3.3 mm, the neck
+    // sized by the table); 34 of 41 and 6.0 mm before the pelvis and trunk were measured.
     let within = marker_to_joint_errors(&dir.path().join("take/labels.csv"), &dir.path().join("truth"), &subject);
     let close = within.iter().filter(|(_, e)| e.abs() <= 3.0).count();
     let worst = within.iter().map(|(_, e)| e.abs()).fold(0.0, f64::max);
     eprintln!("marker-to-joint distances: {close} of {} within 3 mm, worst {worst:.1} mm", within.len());
     assert_eq!(within.len(), 41);
-    assert!(close >= 33, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
-    assert!(worst <= 7.5, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
+    assert!(close >= 36, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
+    assert!(worst <= 6.0, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
 
     // The subject keeps the marker pairs whose distances held (measured 98), and captures the
-    // fast routine with them: measured 99.72% of marker-frames correct, 0 swaps, key joints
-    // 10.5 mm RMS (98.33% and 1 swap before identification by rigid partners).
+    // fast routine with them: measured 100.000% of marker-frames correct, 0 swaps, key joints
+    // 3.1 mm RMS (99.94% and 1 swap before the foot's generic placement; 98.33% before
+    // identification by rigid partners).
     let pairs = subject["marker_pairs"].as_array().unwrap();
     assert!(pairs.len() >= 80, "only {} rigid marker pairs", pairs.len());
     for pair in pairs {
@@ -94,9 +108,9 @@ fn calibrate_a_skeleton_driven_gym() {
     let key_rms = e["joint_positions"]["key_joint_rms_mm"].as_f64().unwrap();
     eprintln!("fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS", e["swaps"]);
     assert_eq!(e["missing"], 0);
-    assert!(correct >= 99.5, "fast take with the gym's subject: {correct:.3}% correct");
-    assert!(e["swaps"].as_u64().unwrap() <= 2, "fast take with the gym's subject: {} swaps", e["swaps"]);
-    assert!(key_rms <= 15.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
+    assert!(correct >= 99.9, "fast take with the gym's subject: {correct:.3}% correct");
+    assert!(e["swaps"].as_u64().unwrap() <= 1, "fast take with the gym's subject: {} swaps", e["swaps"]);
+    assert!(key_rms <= 6.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
 }
 
 /// Per marker, the subject's sphere radius minus the truth's median distance from the marker to
@@ -139,8 +153,9 @@ fn marker_to_joint_errors(labels_csv: &std::path::Path, truth: &std::path::Path,
 /// A real gym-like take (HDM05 `bd` 05-01, 5920 frames of captured markers) filmed through the
 /// ring of 8: calibrates from the first-frame labels alone, and report.json carries per-joint
 /// coverage and residuals and the marker-fit residual. Measured: 13 of 13 key joints, tracking
-/// 95.70% correct with no wrong label, marker residual 6.67 mm RMS (86.9% and 23.0 mm before the
-/// frame-by-frame reattaching and the global fit's soft joint limits; the single hand markers
+/// 95.70% correct with no wrong label, marker residual 3.82 mm RMS (6.67 mm before the trunk and
+/// the shoulder girdles were measured rather than taken from the table; 86.9% and 23.0 mm before
+/// the frame-by-frame reattaching and the global fit's soft joint limits; the single hand markers
 /// LFIN and RFIN had spread 29-41 mm about their spheres).
 #[test]
 fn calibrate_a_real_gym_take() {
@@ -159,7 +174,7 @@ fn calibrate_a_real_gym_take() {
         assert!(f["residual_rms_mm"].as_f64().unwrap() < 15.0, "{}: residual {}", f["joint"], f["residual_rms_mm"]);
     }
     let residual = report["marker_residual_rms_mm"].as_f64().unwrap();
-    assert!(residual.is_finite() && residual < 9.0, "marker residual {residual:.2} mm RMS");
+    assert!(residual.is_finite() && residual < 5.0, "marker residual {residual:.2} mm RMS");
     let bvh = std::fs::read_to_string(dir.path().join("cal/motion.bvh")).unwrap();
     assert!(bvh.starts_with("HIERARCHY") && bvh.contains("MOTION\nFrames: 5920"), "motion.bvh");
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);

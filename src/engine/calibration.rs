@@ -30,7 +30,7 @@ use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, L
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::marker_pairs::{rigid_marker_pairs, MarkerPair, MarkerPairConfig};
 use crate::engine::rigid_offsets::median_offset;
-use crate::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton, SkeletonError};
+use crate::engine::skeleton::{subject_markers, Anthropometry, Pose, RigidMarker, SegmentLength, Skeleton, SkeletonError};
 use crate::engine::trajectories::Trajectories;
 
 /// Errors of a calibration.
@@ -87,6 +87,17 @@ pub struct CalibrationConfig {
     pub global_fit_soft_limit_mm_per_rad: f64,
     /// Which marker pairs the subject keeps as rigid (for capture's identification by partners).
     pub marker_pairs: MarkerPairConfig,
+    /// Weight, relative to a marker's sphere (1), of the template's generic marker placement in
+    /// the global fit, for the markers on segments the spheres leave free to turn
+    /// ([`generic_placements`]: the foot beyond the ankle). A sphere about the ankle does not
+    /// change as the foot turns, so the foot kept whatever heading the first frame gave it, and
+    /// the rigid offsets were measured in that frame: on the skeleton-driven gym the toe joints
+    /// sat 86-89 mm RMS from the truth's, the foot pointing off to one side. With the generic
+    /// placement's pull at 0.1 they sit 5-7 mm from it and the rest of the body moves by well
+    /// under a millimetre; capture with the subjects it gives is as good (real karate frames
+    /// 1200..5202: 99.59% against 99.63%; 0..1200 seeds 1-3 unchanged to 0.01%; the fast routine
+    /// with the gym's subject 100.00 / 100.00 / 99.997% against 99.94 / 99.98 / 99.92%).
+    pub generic_placement_weight: f64,
 }
 
 impl Default for CalibrationConfig {
@@ -102,6 +113,7 @@ impl Default for CalibrationConfig {
             global_fit_limit_margin_rad: crate::engine::fitting::SOFT_LIMIT_MARGIN_RAD,
             global_fit_soft_limit_mm_per_rad: crate::engine::fitting::SOFT_LIMIT_MM_PER_RAD,
             marker_pairs: MarkerPairConfig::default(),
+            generic_placement_weight: 0.1,
         }
     }
 }
@@ -161,7 +173,7 @@ pub struct Calibration {
 const SPINE_BASE: usize = 0;
 
 /// Limbs measured between located key joints (§3.1.3: "the median distances between them").
-const LIMBS: [(&str, &str); 10] = [
+const LIMBS: [(&str, &str); 12] = [
     ("l_hip", "l_knee"),
     ("l_knee", "l_talocrural"),
     ("r_hip", "r_knee"),
@@ -172,7 +184,146 @@ const LIMBS: [(&str, &str); 10] = [
     ("r_elbow", "r_radiocarpal"),
     ("l_hip", "r_hip"),
     ("l_shoulder", "r_shoulder"),
+    ("l_hip", "l_shoulder"),
+    ("r_hip", "r_shoulder"),
 ];
+
+/// The segments the scaled skeleton is built from (§3.1.3), in the order they fix its bones:
+/// 1. each hip's and each shoulder's distance from the body's midplane ([`side_widths`]), which
+///    scales that side's hip bone and shoulder girdle (the widths then find nothing left to scale,
+///    and scale them evenly where the midplane is unknown);
+/// 2. the limbs and the widths, as measured;
+/// 3. the pelvis (humanoid_root to sacroiliac, which no located joint spans) in proportion to the
+///    hip width;
+/// 4. the trunk: the mean of the two sides' hip–shoulder distances, which, the girdles and the
+///    pelvis already fixed, scales the spine from vl5 to vt1. A gym's median frame stands up
+///    straight (its spine bends in few frames), so the median is the upright spine's.
+fn skeleton_measurements(template: &Skeleton, limbs: &[LimbLength], sides: &SideWidths) -> Vec<SegmentLength> {
+    let segment = |from: &str, to: &str, length_mm: f64| SegmentLength { from: from.into(), to: to.into(), length_mm };
+    let is_trunk = |l: &LimbLength| l.from.ends_with("_hip") && l.to.ends_with("_shoulder");
+    let rest = template.rest_positions();
+    let joint = |name: &str| template.joint_index(name);
+    let mut measured = Vec::new();
+    for (widths, from, to) in [(sides.hips_mm, "sacroiliac", "hip"), (sides.shoulders_mm, "vt1", "shoulder")] {
+        let Some(widths) = widths else { continue };
+        for (w, side) in widths.iter().zip(["l", "r"]) {
+            let end = format!("{side}_{to}");
+            let (Some(a), Some(b)) = (joint(from), joint(&end)) else { continue };
+            let template_vector = rest[b] - rest[a];
+            if template_vector.x.abs() > 1e-9 && *w > 0.0 {
+                measured.push(segment(from, &end, template_vector.length() * w / template_vector.x.abs()));
+            }
+        }
+    }
+    measured.extend(limbs.iter().filter(|l| !is_trunk(l)).map(|l| segment(&l.from, &l.to, l.length_mm)));
+    if let (Some(hip_width), Some(l), Some(r), Some(sacroiliac)) =
+        (limbs.iter().find(|l| l.from == "l_hip" && l.to == "r_hip"), joint("l_hip"), joint("r_hip"), joint("sacroiliac"))
+    {
+        let factor = hip_width.length_mm / (rest[l] - rest[r]).length();
+        measured.push(segment("humanoid_root", "sacroiliac", template.bone_length(sacroiliac) * factor));
+    }
+    let trunk: Vec<f64> = limbs.iter().filter(|l| is_trunk(l)).map(|l| l.length_mm).collect();
+    if !trunk.is_empty() {
+        measured.push(segment("l_hip", "l_shoulder", trunk.iter().sum::<f64>() / trunk.len() as f64));
+    }
+    measured
+}
+
+/// Per side (left, right), the median distance of a pair of located joints from the body's
+/// midplane: the hips from the pelvis's, the shoulders from the thorax's (§3.1.3 measures widths;
+/// a width split in two halves hides a subject whose joints sit unevenly, as CMU subject 135's
+/// clavicles do by 6%).
+///
+/// The pelvis's midplane bisects its mirror pairs (markers labeled with the pelvis whose names
+/// differ only in a leading `L`/`R`, over the iliac spines); the thorax's is the plane through its
+/// midline markers (labeled with the spine above the pelvis, names without a side: the spinous
+/// processes, the sternum), fitted per frame. `None` for a pair when a body lacks such markers or
+/// its joints were not located in `min_frames` frames.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SideWidths {
+    pub hips_mm: Option<[f64; 2]>,
+    pub shoulders_mm: Option<[f64; 2]>,
+}
+
+pub fn side_widths(trajectories: &Trajectories, marker_joints: &[String], localisation: &Localisation, min_frames: usize) -> SideWidths {
+    let names = &trajectories.marker_names;
+    let key = |name: &str| KEY_JOINTS.iter().position(|k| *k == name).expect("key joint");
+    let side_of = |name: &str| match name.as_bytes() {
+        [b'L', c, ..] if c.is_ascii_uppercase() => Some(0),
+        [b'R', c, ..] if c.is_ascii_uppercase() => Some(1),
+        _ => None,
+    };
+    let pelvis = |m: usize| PELVIS_JOINTS.contains(&marker_joints[m].as_str());
+    let mirror_pairs: Vec<(usize, usize)> = (0..names.len())
+        .filter(|&l| pelvis(l) && side_of(&names[l]) == Some(0))
+        .filter_map(|l| (0..names.len()).find(|&r| pelvis(r) && side_of(&names[r]) == Some(1) && names[r][1..] == names[l][1..]).map(|r| (l, r)))
+        .collect();
+    let midline: Vec<usize> =
+        (0..names.len()).filter(|&m| THORAX_JOINTS.contains(&marker_joints[m].as_str()) && side_of(&names[m]).is_none()).collect();
+    let (hips, shoulders) = ([key("l_hip"), key("r_hip")], [key("l_shoulder"), key("r_shoulder")]);
+    let mut hip_widths: [Vec<f64>; 2] = Default::default();
+    let mut shoulder_widths: [Vec<f64>; 2] = Default::default();
+    let position = |f: usize, m: usize| trajectories.get(f, m).map(|s| s.position);
+    for (f, centres) in localisation.centres.iter().enumerate() {
+        if let (Some(l), Some(r)) = (centres[hips[0]], centres[hips[1]]) {
+            let present: Vec<(DVec3, DVec3)> = mirror_pairs.iter().filter_map(|&(a, b)| Some((position(f, a)?, position(f, b)?))).collect();
+            if present.len() >= 2 {
+                let normal = present.iter().map(|(a, b)| *a - *b).sum::<DVec3>().normalize_or_zero();
+                let point = present.iter().map(|(a, b)| 0.5 * (*a + *b)).sum::<DVec3>() / present.len() as f64;
+                hip_widths[0].push((l - point).dot(normal));
+                hip_widths[1].push((point - r).dot(normal));
+            }
+        }
+        if let (Some(l), Some(r)) = (centres[shoulders[0]], centres[shoulders[1]]) {
+            let points: Vec<DVec3> = midline.iter().filter_map(|&m| position(f, m)).collect();
+            if let Some((point, normal)) = (points.len() >= 3).then(|| plane_normal(&points)).flatten() {
+                let normal = if normal.dot(l - r) < 0.0 { -normal } else { normal };
+                shoulder_widths[0].push((l - point).dot(normal));
+                shoulder_widths[1].push((point - r).dot(normal));
+            }
+        }
+    }
+    let medians = |widths: &mut [Vec<f64>; 2]| {
+        (widths[0].len() >= min_frames && widths[1].len() >= min_frames).then(|| [median(&mut widths[0]), median(&mut widths[1])])
+    };
+    SideWidths { hips_mm: medians(&mut hip_widths), shoulders_mm: medians(&mut shoulder_widths) }
+}
+
+/// Label joints of the pelvis, and of the spine above it (the thorax's midline markers).
+const PELVIS_JOINTS: [&str; 2] = ["humanoid_root", "sacroiliac"];
+const THORAX_JOINTS: [&str; 7] = ["vl5", "vl3", "vl1", "vt10", "vt6", "vt1", "vc7"];
+
+/// The least-squares plane through `points`: their centroid and the unit normal (the direction
+/// of least scatter). `None` when the points are (nearly) collinear.
+fn plane_normal(points: &[DVec3]) -> Option<(DVec3, DVec3)> {
+    let centroid = points.iter().copied().sum::<DVec3>() / points.len() as f64;
+    let scatter = nalgebra::Matrix3::from_fn(|r, c| points.iter().map(|p| (p[r] - centroid[r]) * (p[c] - centroid[c])).sum::<f64>());
+    let eigen = nalgebra::SymmetricEigen::new(scatter);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]));
+    if eigen.eigenvalues[order[1]] < 1e-6 * eigen.eigenvalues[order[2]].max(1e-12) {
+        return None;
+    }
+    let v = eigen.eigenvectors.column(order[0]);
+    Some((centroid, DVec3::new(v[0], v[1], v[2]).normalize()))
+}
+
+/// Per marker, the template's generic placement of a marker of that name, moved onto the scaled
+/// `skeleton` ([`subject_markers`]), where the sphere model leaves the segment carrying it free to
+/// turn: the placement is on a joint below the marker's label joint (a heel, fifth-metatarsal or
+/// toe marker labeled with the ankle rides the foot's joints) and no located key joint lies below
+/// that joint. Elsewhere `None`: the located joints and the spheres orient the segment.
+fn generic_placements(template: &Skeleton, skeleton: &Skeleton, names: &[String], label_joints: &[usize], located: &[usize]) -> Vec<Option<RigidMarker>> {
+    let generic = subject_markers(template, skeleton, &template.default_rigid_markers().unwrap_or_default());
+    let below = |ancestor: usize, j: usize| j != ancestor && skeleton.path(ancestor, j).0.is_empty();
+    names
+        .iter()
+        .zip(label_joints)
+        .map(|(name, &label)| {
+            generic.iter().find(|g| &g.name == name && below(label, g.joint) && !located.iter().any(|&k| below(g.joint, k))).cloned()
+        })
+        .collect()
+}
 
 /// The neutral pose moved and turned onto the targets' joints (least squares, Arun et al.; a
 /// marker stands in for its joint, which is near enough to find the body's place and heading),
@@ -271,8 +422,8 @@ pub fn calibrate_with_body_parts(
             .join("; ");
         return Err(CalibrationError::TooFewJoints { located, detail });
     }
-    let measured: Vec<SegmentLength> =
-        limbs.iter().map(|l| SegmentLength { from: l.from.clone(), to: l.to.clone(), length_mm: l.length_mm }).collect();
+    let sides = side_widths(trajectories, marker_joints, &localisation, config.localisation.min_fit_frames);
+    let measured = skeleton_measurements(template, &limbs, &sides);
     let skeleton = template.scaled(table, &measured, None)?;
     let key_joint_in_skeleton: Vec<usize> = KEY_JOINTS.iter().map(|k| skeleton.require_joint(k)).collect::<Result<_, _>>()?;
 
@@ -340,6 +491,13 @@ pub fn calibrate_with_body_parts(
             .collect()
     };
     let initial_radii = sphere_radius(&initial, &mut frames_fk);
+    let located: Vec<usize> =
+        localisation.fits.iter().zip(&key_joint_in_skeleton).filter(|(fit, _)| fit.method != "not_located").map(|(_, &j)| j).collect();
+    let generic = if config.generic_placement_weight > 0.0 {
+        generic_placements(template, &skeleton, &trajectories.marker_names, &marker_joint_index, &located)
+    } else {
+        vec![None; marker_joint_index.len()]
+    };
     let mut global_fitter = Fitter::new(&skeleton, &skeleton.full_mask())?;
     let global_fit = FitConfig {
         posture_prior_mm_per_rad: config.posture_prior_mm_per_rad,
@@ -364,6 +522,13 @@ pub fn calibrate_with_body_parts(
             let (radius, _, count) = initial_radii[m];
             if let (Some(s), true) = (trajectories.get(f, m), count > 0 && radius.is_finite()) {
                 targets.push(Target::sphere(j, radius, s.position));
+            }
+        }
+        for (m, placement) in generic.iter().enumerate() {
+            if let (Some(placement), Some(s)) = (placement, trajectories.get(f, m)) {
+                let mut t = Target::rigid(placement.joint, placement.offset_in_segment, s.position);
+                t.weight = config.generic_placement_weight;
+                targets.push(t);
             }
         }
         for (k, centre) in localisation.centres[f].iter().enumerate() {

@@ -862,6 +862,41 @@ impl Skeleton {
     }
 }
 
+/// The template's rigid markers moved onto `subject` (same joints). Segment by segment: on a joint
+/// with one child the marker's component along the bone is stretched with the bone (a knee marker
+/// stays at the knee) and its distance from the bone's axis is kept (skin and marker base do not
+/// scale with bone length); on a joint with several children (pelvis, thorax) the offset scales
+/// with the stature; on a joint with none (head, hand, toes) with the joint's own bone.
+/// `template` and `subject` must have the same joints in the same order.
+pub fn subject_markers(template: &Skeleton, subject: &Skeleton, markers: &[RigidMarker]) -> Vec<RigidMarker> {
+    let joints = template.joints();
+    let stature_ratio = subject.stature_mm() / template.stature_mm();
+    let bone_ratio = |j: usize| {
+        let t = template.bone_length(j);
+        if t > 1e-9 && j < subject.len() {
+            subject.bone_length(j) / t
+        } else {
+            stature_ratio
+        }
+    };
+    markers
+        .iter()
+        .map(|m| {
+            let children: Vec<usize> = (0..joints.len()).filter(|&c| joints[c].parent == Some(m.joint)).collect();
+            let o = m.offset_in_segment;
+            let offset = match children.as_slice() {
+                [c] if joints[*c].offset.length() > 1e-9 => {
+                    let along = joints[*c].offset.normalize();
+                    o + along * (o.dot(along) * (bone_ratio(*c) - 1.0))
+                }
+                [] => o * bone_ratio(m.joint),
+                _ => o * stature_ratio,
+            };
+            RigidMarker { name: m.name.clone(), joint: m.joint, offset_in_segment: offset }
+        })
+        .collect()
+}
+
 fn parse_dofs(rj: &RawJoint, at: &Location) -> Result<Dofs, SkeletonError> {
     let n = rj.axes.len();
     if !(1..=3).contains(&n) {
