@@ -1,10 +1,10 @@
 //! `skelcap calibrate` end to end on a skeleton-driven gym (CMU subject 135's proportions, the
 //! procedural gym routine, ring of 8, default realism): the files of the contract, and the figures
 //! measured today, with small margins, as regression guards. Still short of the calibration
-//! issue's 1% bones: the shanks (-1.45%: the ankle is located ~6 mm high, the subtalar turn below
-//! it biasing the fit) and the bones only the anthropometric table sizes (feet +3.9/+5.4%, neck
-//! +3.9%); and of its 3 mm marker-to-joint distances for 4 of the 41 markers. The subject it
-//! makes then captures the skeleton-driven fast routine.
+//! issue's 1% bones for the bones only the anthropometric table sizes (feet +3.9/+5.4%, neck
+//! +3.9%), and of its 3 mm marker-to-joint distances for the two markers at the back of the head
+//! (3.3-3.4 mm, the neck's length). The subject it makes then captures the skeleton-driven fast
+//! routine.
 
 mod cli;
 use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
@@ -36,17 +36,17 @@ fn calibrate_a_skeleton_driven_gym() {
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
     assert_eq!(e["swaps"], 0);
     assert!(e["percent_correct"].as_f64().unwrap() >= 99.5, "gym tracking {:.2}% correct", e["percent_correct"]);
-    // Joints against the truth: measured 3.94 mm RMS over the 13 key joints; arms, hips and knees
-    // 0.8-4.4 mm, ankles 6.6-6.9 mm, spine base 7.4 mm (10.1 mm, ankles 20-27.5 mm, before the
-    // ankle's hinge rule and the thigh markers' reattachment).
+    // Joints against the truth: measured 2.15 mm RMS over the 13 key joints; arms, hips, knees and
+    // ankles 0.5-4.4 mm (the ankles 6.6-6.9 mm before their axis was fitted as a hinge pair over
+    // the subtalar; 20-27.5 mm before the ankle's hinge rule).
     let joints = &e["joint_positions"];
     let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
-    assert!(key_rms < 5.0, "key joints {key_rms:.2} mm RMS");
-    // All 34 joints: measured 3.48 mm RMS, the worst the ankles (6.8 mm) and the toe joints
-    // (5.0-6.7 mm; 86-89 mm while the foot kept the heading of the first frame, and 23.9 mm over
-    // all joints before the generic placement oriented the foot and the trunk was measured).
+    assert!(key_rms < 3.0, "key joints {key_rms:.2} mm RMS");
+    // All 34 joints: measured 2.93 mm RMS, the worst the toe joints (5.8-8.2 mm, the feet's table
+    // length; 86-89 mm while the foot kept the heading of the first frame, and 23.9 mm over all
+    // joints before the generic placement oriented the foot and the trunk was measured).
     let all_rms = joints["rms_mm"].as_f64().unwrap();
-    assert!(all_rms < 4.5, "all joints {all_rms:.2} mm RMS");
+    assert!(all_rms < 3.5, "all joints {all_rms:.2} mm RMS");
     for j in joints["per_joint"].as_array().unwrap() {
         let (name, rms) = (j["joint"].as_str().unwrap(), j["rms_mm"].as_f64().unwrap());
         assert!(rms < 8.5, "{name}: {rms:.2} mm RMS (limit 8.5)");
@@ -63,16 +63,16 @@ fn calibrate_a_skeleton_driven_gym() {
     let (jump, joint, frame) = worst_extra_rotation_jump(&bvh, &true_bvh);
     eprintln!("largest extra rotation jump {jump:.1}° ({joint}, frame {frame})");
     assert!(jump <= 10.0, "{joint} turns {jump:.1}° more than the truth at frame {frame}");
-    // Bones: measured thighs 0.00%, shanks -1.45% and -1.44%, upper arms and forearms <= 0.3%;
+    // Bones: measured thighs 0.00%, shanks -0.10 / -0.03% (-1.45% before the ankle's hinge pair),
+    // upper arms and forearms <= 0.3%;
     // hips -0.14 / +0.08% and shoulder girdles -0.44 / -0.36% (from each side's distance to the
     // midplane; +-1.4% and +-3% when the widths were split evenly), the spine -0.41% and the pelvis
     // -0.03% (from the hip-shoulder distances and the hip width; +3.2% and +69% from the table).
     for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
         let name = b["joint"].as_str().unwrap();
         let limit = match name.split_once('_').map_or(name, |(_, j)| j) {
-            "knee" | "elbow" | "radiocarpal" | "hip" | "sternoclavicular" | "acromioclavicular" | "shoulder" => 1.0,
+            "knee" | "talocrural" | "elbow" | "radiocarpal" | "hip" | "sternoclavicular" | "acromioclavicular" | "shoulder" => 1.0,
             "sacroiliac" | "vl5" | "vl3" | "vl1" | "vt10" | "vt6" | "vt1" => 1.0,
-            "talocrural" => 1.6,
             _ => continue,
         };
         let error = b["error_percent"].as_f64().unwrap().abs();
@@ -80,21 +80,21 @@ fn calibrate_a_skeleton_driven_gym() {
     }
     // The marker model's marker-to-joint distances (sphere radii) against the truth's (the median
     // over the take of each marker's distance to its label joint; the truth's markers are rigid,
-    // so these spread under 1 mm). Measured 37 of 41 within the 3 mm, the worst 5.3 mm
-    // off: the heels (+5.2 mm, the ankle located high) and the back of the head (-3.3 mm, the neck
-    // sized by the table); 34 of 41 and 6.0 mm before the pelvis and trunk were measured.
+    // so these spread under 1 mm). Measured 39 of 41 within the 3 mm, the worst 3.4 mm
+    // off: the back of the head (-3.3 / -3.4 mm, the neck sized by the table); 37 of 41 (the heels
+    // +5.2 mm) before the ankle's hinge pair, 34 of 41 and 6.0 mm before the trunk was measured.
     let within = marker_to_joint_errors(&dir.path().join("take/labels.csv"), &dir.path().join("truth"), &subject);
     let close = within.iter().filter(|(_, e)| e.abs() <= 3.0).count();
     let worst = within.iter().map(|(_, e)| e.abs()).fold(0.0, f64::max);
     eprintln!("marker-to-joint distances: {close} of {} within 3 mm, worst {worst:.1} mm", within.len());
     assert_eq!(within.len(), 41);
-    assert!(close >= 36, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
-    assert!(worst <= 6.0, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
+    assert!(close >= 38, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
+    assert!(worst <= 4.0, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
 
     // The subject keeps the marker pairs whose distances held (measured 98), and captures the
     // fast routine with them: measured 100.000% of marker-frames correct, 0 swaps, key joints
-    // 3.1 mm RMS (99.94% and 1 swap before the foot's generic placement; 98.33% before
-    // identification by rigid partners).
+    // 1.6 mm RMS (99.94%, 1 swap and 10.5 mm before the foot's generic placement and the trunk's
+    // measurement; 98.33% before identification by rigid partners).
     let pairs = subject["marker_pairs"].as_array().unwrap();
     assert!(pairs.len() >= 80, "only {} rigid marker pairs", pairs.len());
     for pair in pairs {
@@ -110,7 +110,7 @@ fn calibrate_a_skeleton_driven_gym() {
     assert_eq!(e["missing"], 0);
     assert!(correct >= 99.9, "fast take with the gym's subject: {correct:.3}% correct");
     assert!(e["swaps"].as_u64().unwrap() <= 1, "fast take with the gym's subject: {} swaps", e["swaps"]);
-    assert!(key_rms <= 6.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
+    assert!(key_rms <= 3.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
 }
 
 /// Per marker, the subject's sphere radius minus the truth's median distance from the marker to

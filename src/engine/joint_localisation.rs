@@ -30,6 +30,10 @@
 //!    by the hinge rule while the axis stays the clearly weakest direction, unless the rule would
 //!    move it further along the axis than a subtalar offset explains (on real karate, with little
 //!    ankle motion and a tibia not square to the axis found, the rule asked for 50-120 mm).
+//!    Across the axis, a single centre fitted to a foot that turns about two axes falls between
+//!    them (the skeleton-driven gym's ankles 6 mm high, the shanks 1.45% short), so the ankle's
+//!    axis is fitted as the first of two hinges in series ([`crate::engine::hinge_pair`]) and each
+//!    frame's centre moved onto it (ankles then within 1.5 mm, shanks within 0.1%).
 //!
 //! Joints are located in rounds until no more can be, so that centres found early (hips, elbows)
 //! give the thigh or upper arm the third point its frame needs.
@@ -37,6 +41,7 @@
 use glam::{DMat3, DQuat, DVec3};
 use nalgebra::{Matrix3, SymmetricEigen};
 
+use crate::engine::hinge_pair::fit_hinge_pair;
 use crate::engine::trajectories::Trajectories;
 
 /// The 13 key joints of the paper's initial localisation, in the order they are reported.
@@ -238,9 +243,9 @@ pub fn locate_joints_in_body_parts(
                 let moving = moving_for(frame_group, other_group);
                 // The neighbour (the knee for the ankle) is fixed in side a's frame only.
                 let rule = if sides.anatomical_hinge && frame_group == a {
-                    HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm }
+                    HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm, hinge_pair: true }
                 } else {
-                    HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY }
+                    HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY, hinge_pair: false }
                 };
                 fit_centre(&frame_tracks, &moving.iter().map(|&m| &tracks[m]).collect::<Vec<_>>(), hinge_reference, rule, config)
             };
@@ -258,6 +263,31 @@ pub fn locate_joints_in_body_parts(
                     }
                     first.hinge &= second.hinge;
                     first.residual_rms_mm = 0.5 * (first.residual_rms_mm + second.residual_rms_mm);
+                }
+            }
+            // A hinge pair's axis is where the joint lies across the axis; along it, the estimate
+            // above stays. Each frame's centre moves onto the axis, unless that would move it by
+            // more than a subtalar offset explains.
+            if let Ok(fit) = &mut outcome {
+                if let Some((point, direction)) = fit.axis_line {
+                    let onto_axis = |(q, x): (DQuat, DVec3), p: DVec3| {
+                        let local = q.inverse() * (p - x);
+                        q * (point + direction * direction.dot(local - point)) + x
+                    };
+                    let mut shifts: Vec<f64> = fit
+                        .world
+                        .iter()
+                        .zip(&fit.poses)
+                        .filter_map(|(p, pose)| Some((onto_axis((*pose)?, (*p)?) - (*p)?).length()))
+                        .collect();
+                    shifts.sort_by(f64::total_cmp);
+                    if shifts.get(shifts.len() / 2).is_some_and(|s| *s <= config.anatomical_hinge_max_shift_mm) {
+                        for (p, pose) in fit.world.iter_mut().zip(&fit.poses) {
+                            if let (Some(at), Some(pose)) = (p.as_mut(), pose) {
+                                *at = onto_axis(*pose, *at);
+                            }
+                        }
+                    }
                 }
             }
             let describe = |list: &[Member]| -> Vec<String> {
@@ -420,6 +450,10 @@ fn rigid_groups(tracks: &[Track], config: &LocalisationConfig) -> Vec<Vec<usize>
 
 struct CentreFit {
     world: Track,
+    /// For a hinge pair ([`HingeRule::hinge_pair`]): the joint's axis as a line (a point and a
+    /// direction) in the frame's segment, and the segment's pose per frame.
+    axis_line: Option<(DVec3, DVec3)>,
+    poses: Vec<Option<(DQuat, DVec3)>>,
     hinge: bool,
     frames_used: usize,
     residual_rms_mm: f64,
@@ -516,7 +550,7 @@ fn fit_centre(
         })
         .unwrap_or_else(|| shape.iter().copied().sum::<DVec3>() / shape.len() as f64);
     let local: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().map(|(_, y)| *y).collect()).collect();
-    let (centre, hinge) = solve_centre(&local, hinge_target, rule, config)?;
+    let (centre, hinge, axis) = solve_centre(&local, hinge_target, rule, config)?;
     // Frames where the moving markers leave their spheres (another joint of the chain moving: a
     // shrug under the shoulder, the foot under the knee; the frame's markers bending with the
     // spine) are dropped and the centre solved again from the rest: a marker's distance from the
@@ -536,10 +570,24 @@ fn fit_centre(
     let kept = |f: usize| frame_error[f].1 > 0 && (frame_error[f].0 / frame_error[f].1 as f64).sqrt() <= limit;
     let trimmed: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().filter(|(f, _)| kept(*f)).map(|(_, y)| *y).collect()).collect();
     let frames_used = trimmed.iter().map(Vec::len).max().unwrap_or(0);
-    let (centre, hinge, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, rule, config)) {
-        Some(Ok((c, h))) => (c, h, trimmed),
-        _ => (centre, hinge, local),
+    let (centre, hinge, axis, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, rule, config)) {
+        Some(Ok((c, h, a))) => (c, h, a, trimmed),
+        _ => (centre, hinge, axis, local),
     };
+    // An ankle over a subtalar joint: its axis as the proximal one of two hinges in series.
+    let axis_line = (rule.hinge_pair && hinge)
+        .then(|| {
+            let mut by_frame: Vec<Vec<DVec3>> = vec![Vec::new(); frames];
+            for samples in &tagged {
+                for (f, y) in samples {
+                    by_frame[*f].push(*y);
+                }
+            }
+            let complete: Vec<Vec<DVec3>> = by_frame.into_iter().filter(|ys| ys.len() == tagged.len()).collect();
+            fit_hinge_pair(&complete, centre, axis, config.min_fit_frames)
+        })
+        .flatten()
+        .map(|fit| (fit.point, fit.direction));
     let frames_used = local.iter().map(Vec::len).max().unwrap_or(0);
     // Residual and range of motion.
     let (mut sq, mut count) = (0.0, 0usize);
@@ -564,6 +612,8 @@ fn fit_centre(
     let world = poses.iter().map(|pose| pose.map(|(q, x)| q * centre + x)).collect();
     Ok(CentreFit {
         world,
+        axis_line,
+        poses,
         hinge,
         frames_used,
         residual_rms_mm: if count > 0 { (sq / count as f64).sqrt() } else { 0.0 },
@@ -579,13 +629,16 @@ struct HingeRule {
     /// … and the hinge rule moves the centre along the axis by no more than this from the sphere
     /// solution (mm).
     max_shift_mm: f64,
+    /// The moving body also turns about a second axis below the joint (the foot at the
+    /// subtalar): fit the joint's axis as the first of two hinges in series ([`fit_hinge_pair`]).
+    hinge_pair: bool,
 }
 
 /// The shared-centre sphere fit of marker samples in a segment frame: 2 (y - ȳ_m)·c = |y|² -
 /// mean_m |y|², per marker m. A hinge (one scatter eigenvalue far below the largest, `rule`)
 /// leaves the centre free along its axis: there it is put at the point nearest `hinge_target`.
 /// Returns the centre and whether the fit was a hinge.
-fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, rule: HingeRule, config: &LocalisationConfig) -> Result<(DVec3, bool), String> {
+fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, rule: HingeRule, config: &LocalisationConfig) -> Result<(DVec3, bool, DVec3), String> {
     let mut scatter = DMat3::ZERO;
     let mut rhs = DVec3::ZERO;
     for samples in local.iter().filter(|s| s.len() >= 2) {
@@ -623,7 +676,7 @@ fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, rule: HingeRule, conf
     let hinge = weakest < config.hinge_eigen_ratio * lambda_max
         || (weakest < rule.eigen_ratio * lambda_max && by_sphere.is_some_and(|s| (by_rule - s).abs() <= rule.max_shift_mm));
     centre += axis * if hinge { by_rule } else { by_sphere.unwrap_or(by_rule) };
-    Ok((centre, hinge))
+    Ok((centre, hinge, axis))
 }
 
 #[cfg(test)]
@@ -672,8 +725,8 @@ mod tests {
             let sq: f64 = fit.world.iter().zip(&truth).map(|(c, t)| (c.unwrap() - *t).length_squared()).sum();
             ((sq / frames as f64).sqrt(), fit.hinge)
         };
-        let (sphere_error, sphere_hinge) = error(HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY });
-        let (rule_error, rule_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm });
+        let (sphere_error, sphere_hinge) = error(HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY, hinge_pair: false });
+        let (rule_error, rule_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm, hinge_pair: false });
         eprintln!("sphere fit {sphere_error:.2} mm (hinge {sphere_hinge}), ankle rule {rule_error:.2} mm (hinge {rule_hinge})");
         assert!(!sphere_hinge && rule_hinge);
         // Measured: 10.55 mm by the sphere fit, 3.81 mm by the rule (what is left is the subtalar
@@ -681,7 +734,7 @@ mod tests {
         assert!(sphere_error > 8.0, "the sphere fit alone is off by {sphere_error:.2} mm");
         assert!(rule_error < 5.0, "the ankle rule leaves {rule_error:.2} mm");
         // A rule that would move the centre further than a subtalar offset is not applied.
-        let (_, strict_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: 1.0 });
+        let (_, strict_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: 1.0, hinge_pair: false });
         assert!(!strict_hinge);
     }
 

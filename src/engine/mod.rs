@@ -21,6 +21,7 @@ pub mod fitting;
 pub mod kinematics;
 pub mod gym_tracking;
 pub mod initial_pose;
+pub mod hinge_pair;
 pub mod joint_localisation;
 pub mod joints_csv;
 pub mod labels;
