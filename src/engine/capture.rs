@@ -1420,14 +1420,13 @@ impl<'a> Capture<'a> {
             }
         }
         // Lone views of the markers still missing, near where the predicted skeleton carries them
-        // at their carried offsets, as the rays fitted below and the placement after the fit do
-        // (karate 1200..5202 99.584 -> 99.581%, with ghosts 99.362 -> 99.356%, at the calibrated
-        // offsets before; one rule for where a missing marker is) (or where their image tracks
-        // lead): each adds its line of sight to the fit, which turns
+        // (or where their image tracks lead): each adds its line of sight to the fit, which turns
         // the segment so that the marker's place lies on it (karate 1200..5202: 99.620% ->
         // 99.625% correct, 8 -> 7 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.386% ->
         // 99.403%, 14 -> 12 swaps; frames 0..1200, seeds 1/2/3: 99.76/99.68/99.69% ->
         // 99.77/99.69/99.71%; weighted 0.3 or 0.5 instead of 1: 16 and 15 swaps with ghosts).
+        // "Carries" is at the carried offset, as for the rays and the placement after the fit
+        // (at the calibrated offset instead: 99.584 and 99.362%, against 99.581 and 99.356%).
         let ray_weight = self.config.lone_view_weight;
         let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
             self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)), &[])
