@@ -122,6 +122,16 @@ pub struct CaptureConfig {
     pub bind_tolerance_mm: f64,
     /// A point within this of where its marker last sat in its segment is not bound, mm.
     pub bind_live_offset_mm: f64,
+    /// Farthest a point is moved onto its joint sphere (step 4's "acceptable distance"), mm; a
+    /// point farther off is not that marker: its identity is withdrawn and step 5 predicts the
+    /// marker. Binding every point, 70-75% of bound rows were more than 20 mm from the truth
+    /// (karate 1200..5202: 117 of 166; with 2 ghosts, 0.6 px and 3% dropouts 309 of 410). At 20 mm:
+    /// 99.581% -> 99.617% correct (9 -> 10 swaps), with ghosts 99.356% -> 99.465% (8 -> 8),
+    /// frames 0..1200 seeds 1/2/3 99.772/99.569/99.705% -> 99.791/99.697/99.707% (2/9/4 ->
+    /// 2/3/4 swaps), the fast take 99.993% -> 100.000%. At 16, 25, 30 mm, or withdrawing every
+    /// point off its sphere (0 mm): 99.592/99.611/99.595/99.589% and 99.450/99.405/99.372/99.450%;
+    /// keeping such points unbound: 99.655% and 99.604%, but 12 and 18 swaps, 99.671% on 0..1200.
+    pub bind_max_mm: f64,
     /// Markers whose rigid offset varied less than this over the gym take are modelled rigidly
     /// (§4.3.5); others by their joint sphere.
     pub rigid_max_spread_mm: f64,
@@ -230,6 +240,7 @@ impl Default for CaptureConfig {
             sphere_gate_mm: 25.0,
             sphere_gate_spreads: 4.0,
             bind_tolerance_mm: 12.0,
+            bind_max_mm: 20.0,
             bind_live_offset_mm: 8.0,
             rigid_max_spread_mm: 15.0,
             label_gate_mm: 45.0,
@@ -1384,7 +1395,8 @@ impl<'a> Capture<'a> {
             .iter()
             .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
             .collect();
-        // Step 4: bind doubtful points lying off their joint sphere, unless the marker's rigid
+        // Step 4: bind doubtful points lying off their joint sphere (by at most `bind_max_mm`;
+        // farther off, a point is not the marker's), unless the marker's rigid
         // partners vouch for them: the sphere is the looser model (karate 1200..5202: 774 of
         // 1,053 bound rows were wrong, and 97.25% -> 97.91% correct, 28 -> 12 swaps, without
         // binding vouched points; the gym subject on the fast take 98.56% -> 99.23%).
@@ -1415,8 +1427,21 @@ impl<'a> Capture<'a> {
             let to = s.position - joint;
             let d = to.length();
             if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm + 2.0 * marker.sphere_spread_mm {
-                s.position = joint + to * (marker.sphere_radius_mm / d);
-                s.source = Source::Bound;
+                let off_by = (d - marker.sphere_radius_mm).abs();
+                if off_by <= self.config.bind_max_mm {
+                    s.position = joint + to * (marker.sphere_radius_mm / d);
+                    s.source = Source::Bound;
+                } else {
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "rejected_by_sphere".into(),
+                        reason: format!("{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn", self.config.bind_max_mm),
+                        doubt: 0.7,
+                    });
+                    *sample = None;
+                    support[m] = None;
+                }
             }
         }
         // Lone views of the markers still missing, near where the predicted skeleton carries them

@@ -942,7 +942,10 @@ impl SkelcapApp {
             return "the marker has no position in this frame: no opinion".into();
         };
         if sample.ident == Ident::Predicted {
-            return format!("the fit withdrew this match at frame {}: {} is only predicted there", decision.frame, decision.marker);
+            return format!(
+                "capture withdrew this match in frame {} (the fitted skeleton or the joint sphere disowned it): {} is only predicted there",
+                decision.frame, decision.marker
+            );
         }
         // A point the capture bound onto its joint sphere is judged where its two views put it.
         let mut candidate = sample.position;
