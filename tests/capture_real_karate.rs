@@ -11,9 +11,10 @@
 //! skeleton carries near them, predicted markers placed on the line of sight of a camera that
 //! still sees them (found by their image tracks there, or near where the skeleton puts them,
 //! their lines of sight also fitted), no binding of a point where its marker last sat in its
-//! segment, and none farther than 20 mm: such a point loses its identity): frames 0..1200
-//! 99.79% of marker-frames correct, 2 swaps, the calm first 600 frames 99.99%; frames
-//! 1200..5202 99.62%, 10 swaps, the last 1,002 frames 99.35% (99.58% / 9 binding any distance;
+//! segment, and none farther than 20 mm: such a point loses its identity; a rigid marker
+//! missing for one frame extrapolated from its track): frames 0..1200 99.79% of marker-frames
+//! correct, 2 swaps, the calm first 600 frames 99.99%; frames 1200..5202 99.64%, 11 swaps, the
+//! last 1,002 frames 99.36% (99.62% / 10 carried by the skeleton; 99.58% / 9 binding any distance;
 //! 99.63% / 7 with the subject of the table's trunk; 2026-12-14, before the marker pairs: 98.01%
 //! / 3 swaps and 95.69% / 40 swaps). Most errors left are rows of the wrist markers (the left
 //! wrist's WRB: within 20 mm of its finger marker, their images merged), and of the toe
@@ -22,11 +23,11 @@
 //! left one leaves the foot in frames 3284-3290 and the data put it 35 mm under the floor, 180
 //! mm from the fifth metatarsal, for 160 frames (160 rows: 0.1% of the take).
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.46% correct, 8 swaps (99.36% / 8 binding
-//! any distance; 98.73% / 11 before the last steps of 2026-12-21's morning, 95.22% / 50 before
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.49% correct, 8 swaps (99.46% / 8 carried
+//! by the skeleton, 99.36% / 8 binding any distance; 98.73% / 11 before the last steps of 2026-12-21's morning, 95.22% / 50 before
 //! the pairs); as unlabeled 3-D points with 10% gaps 99.98% of present points relabeled
-//! correctly, 6 swaps, the 16,478 filled rows 8.7 mm RMS from the truth (another draw of the
-//! gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% / 121 swaps when tracks neither
+//! correctly, 7 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (8.7 mm and 6 swaps
+//! without the one-frame extrapolation; another draw of the gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% / 121 swaps when tracks neither
 //! spanned gaps nor were exchanged by partners and nothing was identified by elimination;
 //! 93.28% / 145 before the pairs).
 

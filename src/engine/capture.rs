@@ -132,6 +132,13 @@ pub struct CaptureConfig {
     /// point off its sphere (0 mm): 99.592/99.611/99.595/99.589% and 99.450/99.405/99.372/99.450%;
     /// keeping such points unbound: 99.655% and 99.604%, but 12 and 18 swaps, 99.671% on 0..1200.
     pub bind_max_mm: f64,
+    /// A rigid marker missing for one frame is put where its track's acceleration takes it when
+    /// that is within this of where the skeleton carries it, mm (else where the skeleton carries
+    /// it). A toe at karate speed moves 40 mm a frame, and the fitted foot put single-frame gaps
+    /// 20-67 mm off (karate 1200..5202 with 2 ghosts, 0.6 px and 3% dropouts: 99.465% -> 99.487%,
+    /// 8 swaps; without the ghosts 99.617% -> 99.636%, 10 -> 11 swaps; frames 0..1200 seeds
+    /// 1/2/3 99.791/99.697/99.707% -> 99.793/99.701/99.722%; 60 mm: 99.485% and 99.631%).
+    pub extrapolate_reach_mm: f64,
     /// Markers whose rigid offset varied less than this over the gym take are modelled rigidly
     /// (§4.3.5); others by their joint sphere.
     pub rigid_max_spread_mm: f64,
@@ -241,6 +248,7 @@ impl Default for CaptureConfig {
             sphere_gate_spreads: 4.0,
             bind_tolerance_mm: 12.0,
             bind_max_mm: 20.0,
+            extrapolate_reach_mm: 100.0,
             bind_live_offset_mm: 8.0,
             rigid_max_spread_mm: 15.0,
             label_gate_mm: 45.0,
@@ -1570,19 +1578,25 @@ impl<'a> Capture<'a> {
                 continue;
             }
             let marker = &subject.markers[m];
-            // Extrapolating a marker's own track is only sound one frame into a gap; beyond, the
-            // recurrence feeds on its own guesses and swings (hundreds of mm on the real karate
-            // take), so the skeleton carries it at its offset however loosely that fits.
+            // Extrapolating a marker's own track (the paper's step 5: its acceleration over the
+            // three frames before) is only sound one frame into a gap; beyond, the recurrence
+            // feeds on its own guesses and swings (hundreds of mm on the real karate take), so
+            // the skeleton carries it at its offset however loosely that fits. A rigid marker
+            // takes the extrapolation where it stays within `extrapolate_reach_mm` of the
+            // carried place; a sphere marker's is bound to its sphere.
             let track_observed = self.history[m].observed == [true; 3];
-            let position = if self.rigid[m] || !track_observed {
-                self.carried_position(m, &self.fitted_frames)
+            let carried = self.carried_position(m, &self.fitted_frames);
+            let [x1, x2, x3] = self.history[m].positions;
+            let extrapolated = 3.0 * x1 - 3.0 * x2 + x3;
+            let position = if !track_observed {
+                carried
+            } else if self.rigid[m] {
+                if (extrapolated - carried).length() <= self.config.extrapolate_reach_mm { extrapolated } else { carried }
             } else {
-                let [x1, x2, x3] = self.history[m].positions;
-                let guess = 3.0 * x1 - 3.0 * x2 + x3;
                 let joint = self.fitted_frames.positions[marker.joint];
-                let to = guess - joint;
+                let to = extrapolated - joint;
                 let d = to.length();
-                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm { joint + to * (marker.sphere_radius_mm / d) } else { guess }
+                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm { joint + to * (marker.sphere_radius_mm / d) } else { extrapolated }
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
