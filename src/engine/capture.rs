@@ -869,20 +869,11 @@ impl<'a> Capture<'a> {
         // Per (marker, camera) the nearest centroid, and per centroid the nearest marker, each
         // only when clearly nearer than the runner-up.
         let n_cam = self.cameras.len();
-        let mut best_view: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; n * n_cam];
-        let mut best_centroid: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; self.undistorted.len()];
-        for &(d, m, c, i) in &claims {
-            keep_two(&mut best_view[m as usize * n_cam + c as usize], d);
-            keep_two(&mut best_centroid[i as usize], d);
-        }
+        let candidates: Vec<(f64, usize, usize)> =
+            claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
         let mut views: Vec<ViewList> = vec![ViewList::default(); n];
-        let ratio = self.config.ambiguity_ratio;
-        for &(d, m, c, i) in &claims {
-            let view = best_view[m as usize * n_cam + c as usize];
-            let centroid = best_centroid[i as usize];
-            if d <= 1.0 && view[0] == d && centroid[0] == d && view[1] > d * ratio && centroid[1] > d * ratio {
-                views[m as usize].push(c as usize, i as usize);
-            }
+        for (row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
+            views[row / n_cam].push(row % n_cam, i);
         }
         let mut points = Vec::new();
         for m in 0..n {
