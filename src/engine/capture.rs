@@ -1165,10 +1165,11 @@ impl<'a> Capture<'a> {
                     if (o.position - at).length() > self.config.partner_gate_mm {
                         continue;
                     }
-                    if partners.verdict(m, o.position, placed, margin + doubt).misfits == 0 {
+                    let verdict = partners.verdict(m, o.position, placed, margin);
+                    if verdict.worst_mm <= margin + doubt {
                         loose += 1;
                         loose_claims[c] += 1;
-                        if partners.verdict(m, o.position, placed, margin).misfits == 0 {
+                        if verdict.misfits == 0 {
                             tight.push(c);
                         }
                     }

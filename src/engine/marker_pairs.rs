@@ -116,6 +116,9 @@ pub struct PartnerVerdict {
     pub anchors: usize,
     /// Of those, the ones whose distance the point breaks.
     pub misfits: usize,
+    /// The most the point breaks a placed partner's distance by beyond its 3 standard
+    /// deviations, mm (0 when it breaks none): it breaks none at a margin of at least this.
+    pub worst_mm: f64,
 }
 
 impl Partners {
@@ -144,7 +147,9 @@ impl Partners {
         for partner in self.of(m) {
             let Some(at) = placed(partner.marker) else { continue };
             verdict.anchors += 1;
-            verdict.misfits += (partner.excess(p, at, margin_mm) > 0.0) as usize;
+            let beyond = partner.excess(p, at, 0.0);
+            verdict.misfits += (beyond > margin_mm) as usize;
+            verdict.worst_mm = verdict.worst_mm.max(beyond);
         }
         verdict
     }
@@ -235,8 +240,14 @@ mod tests {
 
         let partners = Partners::resolve(&names, &pairs).unwrap();
         let placed = |k: usize| (k == 0).then_some(DVec3::ZERO);
-        assert_eq!(partners.verdict(1, DVec3::new(0.0, 121.0, 0.0), placed, 1.0), PartnerVerdict { anchors: 1, misfits: 0 });
-        assert_eq!(partners.verdict(1, DVec3::new(0.0, 125.0, 0.0), placed, 1.0), PartnerVerdict { anchors: 1, misfits: 1 });
+        // 121 mm is 0.75 mm off the pair's 120.25, its 3 standard deviations; 125 mm breaks it by 4.
+        let keeps = partners.verdict(1, DVec3::new(0.0, 121.0, 0.0), placed, 1.0);
+        assert_eq!((keeps.anchors, keeps.misfits), (1, 0));
+        assert!(keeps.worst_mm < 1e-6, "{keeps:?}");
+        let breaks = partners.verdict(1, DVec3::new(0.0, 125.0, 0.0), placed, 1.0);
+        assert_eq!((breaks.anchors, breaks.misfits), (1, 1));
+        assert!((breaks.worst_mm - 4.0).abs() < 1e-6, "{breaks:?}");
+        assert_eq!(partners.verdict(1, DVec3::new(0.0, 125.0, 0.0), placed, 4.5).misfits, 0, "a 4.5 mm margin covers it");
         assert_eq!(partners.verdict(2, DVec3::ZERO, placed, 1.0), PartnerVerdict::default());
         assert_eq!(Partners::resolve(&names[..2], &[MarkerPair { b: "C".into(), ..pairs[0].clone() }]), Err((0, "C".into())));
     }
