@@ -26,7 +26,7 @@
 use glam::DVec3;
 
 use crate::engine::fitting::{FitConfig, FitError, Fitter, Target};
-use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS};
+use crate::engine::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS, PELVIS};
 use crate::engine::kinematics::{forward_kinematics_into, JointFrames};
 use crate::engine::marker_pairs::{rigid_marker_pairs, MarkerPair, MarkerPairConfig};
 use crate::engine::rigid_offsets::median_offset;
@@ -240,20 +240,20 @@ fn skeleton_measurements(template: &Skeleton, limbs: &[LimbLength], sides: &Side
 /// processes, the sternum), fitted per frame. `None` for a pair when a body lacks such markers or
 /// its joints were not located in `min_frames` frames.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SideWidths {
-    pub hips_mm: Option<[f64; 2]>,
-    pub shoulders_mm: Option<[f64; 2]>,
+struct SideWidths {
+    hips_mm: Option<[f64; 2]>,
+    shoulders_mm: Option<[f64; 2]>,
 }
 
-pub fn side_widths(trajectories: &Trajectories, marker_joints: &[String], localisation: &Localisation, min_frames: usize) -> SideWidths {
+fn side_widths(trajectories: &Trajectories, marker_joints: &[String], localisation: &Localisation, min_frames: usize) -> SideWidths {
     let names = &trajectories.marker_names;
-    let key = |name: &str| KEY_JOINTS.iter().position(|k| *k == name).expect("key joint");
+    let key = |name: &str| Localisation::key_index(name).expect("key joint");
     let side_of = |name: &str| match name.as_bytes() {
         [b'L', c, ..] if c.is_ascii_uppercase() => Some(0),
         [b'R', c, ..] if c.is_ascii_uppercase() => Some(1),
         _ => None,
     };
-    let pelvis = |m: usize| PELVIS_JOINTS.contains(&marker_joints[m].as_str());
+    let pelvis = |m: usize| PELVIS.contains(&marker_joints[m].as_str());
     let mirror_pairs: Vec<(usize, usize)> = (0..names.len())
         .filter(|&l| pelvis(l) && side_of(&names[l]) == Some(0))
         .filter_map(|l| (0..names.len()).find(|&r| pelvis(r) && side_of(&names[r]) == Some(1) && names[r][1..] == names[l][1..]).map(|r| (l, r)))
@@ -289,8 +289,7 @@ pub fn side_widths(trajectories: &Trajectories, marker_joints: &[String], locali
     SideWidths { hips_mm: medians(&mut hip_widths), shoulders_mm: medians(&mut shoulder_widths) }
 }
 
-/// Label joints of the pelvis, and of the spine above it (the thorax's midline markers).
-const PELVIS_JOINTS: [&str; 2] = ["humanoid_root", "sacroiliac"];
+/// Label joints of the spine above the pelvis (the thorax's midline markers).
 const THORAX_JOINTS: [&str; 7] = ["vl5", "vl3", "vl1", "vt10", "vt6", "vt1", "vc7"];
 
 /// The least-squares plane through `points`: their centroid and the unit normal (the direction
@@ -315,7 +314,7 @@ fn plane_normal(points: &[DVec3]) -> Option<(DVec3, DVec3)> {
 /// that joint. Elsewhere `None`: the located joints and the spheres orient the segment.
 fn generic_placements(template: &Skeleton, skeleton: &Skeleton, names: &[String], label_joints: &[usize], located: &[usize]) -> Vec<Option<RigidMarker>> {
     let generic = subject_markers(template, skeleton, &template.default_rigid_markers().unwrap_or_default());
-    let below = |ancestor: usize, j: usize| j != ancestor && skeleton.path(ancestor, j).0.is_empty();
+    let below = |ancestor: usize, j: usize| j != ancestor && skeleton.is_ancestor_or_self(ancestor, j);
     names
         .iter()
         .zip(label_joints)
@@ -391,7 +390,7 @@ pub fn calibrate_with_body_parts(
     // §3.1.2
     progress("locating joints", 0, frames);
     let localisation = locate_joints_in_body_parts(trajectories, marker_joints, body_parts, &config.localisation);
-    let key_index = |name: &str| KEY_JOINTS.iter().position(|k| *k == name).expect("key joint");
+    let key_index = |name: &str| Localisation::key_index(name).expect("key joint");
 
     // §3.1.3: limb lengths and the scaled skeleton.
     let mut limbs = Vec::new();

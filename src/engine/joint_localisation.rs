@@ -74,7 +74,8 @@ struct JointSides {
 }
 
 const TRUNK: &[&str] = &["vl5", "vl3", "vl1", "vt10", "vt6", "vt1"];
-const PELVIS: &[&str] = &["humanoid_root", "sacroiliac"];
+/// The label joints of the pelvis.
+pub(crate) const PELVIS: &[&str] = &["humanoid_root", "sacroiliac"];
 
 /// Which label groups meet at each key joint (domain knowledge of the H-Anim body, §3.1.2).
 const SIDES: [JointSides; 13] = [
