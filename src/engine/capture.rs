@@ -872,7 +872,7 @@ impl<'a> Capture<'a> {
         let candidates: Vec<(f64, usize, usize)> =
             claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
         let mut views: Vec<ViewList> = vec![ViewList::default(); n];
-        for (row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
+        for (_, row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
             views[row / n_cam].push(row % n_cam, i);
         }
         let mut points = Vec::new();
@@ -995,18 +995,15 @@ impl<'a> Capture<'a> {
                 }
             }
         }
-        let taken = self.mutual_choices(&candidates, self.history.len(), anonymous.len());
-        taken
+        self.mutual_choices(&candidates, self.history.len(), anonymous.len())
             .into_iter()
-            .map(|(m, k)| {
-                let scaled = candidates.iter().find(|c| c.1 == m && c.2 == k).map_or(1.0, |c| c.0);
-                TrackChoice { marker: m, point: k, distance_mm: scaled * radii[m], radius_mm: radii[m] }
-            })
+            .map(|(scaled, m, k)| TrackChoice { marker: m, point: k, distance_mm: scaled * radii[m], radius_mm: radii[m] })
             .collect()
     }
 
-    /// From (cost, row, column) candidates, the pairs that are each other's clear best (cost ≤ 1).
-    fn mutual_choices(&self, candidates: &[(f64, usize, usize)], rows: usize, cols: usize) -> Vec<(usize, usize)> {
+    /// From (cost, row, column) candidates, those whose row and column are each other's clear
+    /// best (cost ≤ 1).
+    fn mutual_choices(&self, candidates: &[(f64, usize, usize)], rows: usize, cols: usize) -> Vec<(f64, usize, usize)> {
         let mut best_row: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; rows];
         let mut best_col: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; cols];
         for &(d, r, c) in candidates {
@@ -1019,7 +1016,7 @@ impl<'a> Capture<'a> {
             .filter(|&&(d, r, c)| {
                 d <= 1.0 && best_row[r][0] == d && best_col[c][0] == d && best_row[r][1] > d * ratio && best_col[c][1] > d * ratio
             })
-            .map(|&(_, r, c)| (r, c))
+            .copied()
             .collect()
     }
 
@@ -1641,7 +1638,7 @@ impl<'a> Capture<'a> {
             }
         }
         let placed: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
-        for (m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
+        for (_, m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
             let o = *points[k];
             let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
             let own = (fitted(m) - o.position).length();
@@ -1777,8 +1774,7 @@ impl<'a> Capture<'a> {
         }
         let n_cam = self.cameras.len();
         let candidates: Vec<(f64, usize, usize)> = claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
-        for (view, i) in self.mutual_choices(&candidates, markers * n_cam, self.undistorted.len()) {
-            let d = candidates.iter().find(|c| c.1 == view && c.2 == i).map_or(f64::INFINITY, |c| c.0);
+        for (d, view, i) in self.mutual_choices(&candidates, markers * n_cam, self.undistorted.len()) {
             let slot = &mut chosen[view / n_cam];
             if slot.is_none_or(|(best, _, _)| d < best) {
                 *slot = Some((d, (view % n_cam) as u16, i as u32));
