@@ -542,7 +542,7 @@ impl<'a> Capture<'a> {
 
     fn new(subject: &'a Subject, cameras: &'a [Camera], config: CaptureConfig) -> Result<Self, CaptureError> {
         let skeleton = &subject.skeleton;
-        let fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
+        let fitter = Fitter::new(skeleton, &carrying_mask(subject))?;
         let rigid = subject.markers.iter().map(|m| is_rigid(m, &config)).collect();
         Ok(Self {
             subject,
@@ -1983,7 +1983,7 @@ pub fn skeleton_opinion(
     }
     let targets: Vec<Target> =
         used.iter().map(|&(m, s)| marker_target(&markers[m], is_rigid(&markers[m], config), config, s.position, s.source)).collect();
-    let mut fitter = Fitter::new(skeleton, &skeleton.full_mask())?;
+    let mut fitter = Fitter::new(skeleton, &carrying_mask(subject))?;
     let pose = match start {
         Some(pose) => {
             let mut pose = pose.clone();
@@ -2023,6 +2023,14 @@ pub fn skeleton_opinion(
 }
 
 /// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
+/// The joints capture fits: those that move a marker, on its sphere or its segment. The feet's
+/// joints below the ankle stay neutral when calibration put the foot's markers on the talus
+/// (left free, they drifted 20° off in fast turns and held there: toe joints 23 mm RMS).
+fn carrying_mask(subject: &Subject) -> Vec<bool> {
+    let carriers: Vec<usize> = subject.markers.iter().flat_map(|m| [m.joint, m.segment_joint]).collect();
+    subject.skeleton.carrying_mask(&carriers)
+}
+
 fn placements(subject: &Subject) -> Vec<MarkerPlacement> {
     subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect()
 }

@@ -689,6 +689,13 @@ impl Skeleton {
         vec![true; self.joints.len()]
     }
 
+    /// Active mask of the joints that move one of `carriers` (the root, and each joint that is a
+    /// carrier or one of its ancestors): the joints below every carrier turn nothing a fit sees,
+    /// and keep the rotation they start with.
+    pub fn carrying_mask(&self, carriers: &[usize]) -> Vec<bool> {
+        (0..self.joints.len()).map(|j| self.joints[j].parent.is_none() || carriers.iter().any(|&c| self.is_ancestor_or_self(j, c))).collect()
+    }
+
     /// The skeleton scaled to a subject (§3.1.3): each measured segment gets its measured length;
     /// the stature is `stature_mm` if given, else the median of measured length / fraction over the
     /// table's `distance` segments that were measured, else the template's; every table segment not
@@ -1241,5 +1248,18 @@ mod tests {
             "markers = [\n{ name = \"A\", joint = \"tail\", offset = [0, 0, 0] },\n]\n",
         );
         assert_eq!(e.unwrap_err().to_string(), "m.toml:2: marker 1 `A`: field `joint`: unknown joint `tail`");
+    }
+
+    #[test]
+    fn carrying_mask_keeps_the_chains_to_the_carriers() {
+        let s = template();
+        let j = |n: &str| s.joint_index(n).unwrap();
+        let mask = s.carrying_mask(&[j("l_talocrural"), j("skullbase")]);
+        for on in ["humanoid_root", "l_hip", "l_knee", "l_talocrural", "vt1", "vc2", "skullbase"] {
+            assert!(mask[j(on)], "{on} moves a carrier");
+        }
+        for off in ["l_subtalar", "l_metatarsal", "r_hip", "r_talocrural", "l_shoulder", "l_radiocarpal"] {
+            assert!(!mask[j(off)], "{off} moves no carrier");
+        }
     }
 }
