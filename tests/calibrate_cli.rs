@@ -42,14 +42,15 @@ fn calibrate_a_skeleton_driven_gym() {
     let joints = &e["joint_positions"];
     let key_rms = joints["key_joint_rms_mm"].as_f64().unwrap();
     assert!(key_rms < 3.0, "key joints {key_rms:.2} mm RMS");
-    // All 34 joints: measured 2.93 mm RMS, the worst the toe joints (5.8-8.2 mm, the feet's table
-    // length; 86-89 mm while the foot kept the heading of the first frame, and 23.9 mm over all
-    // joints before the generic placement oriented the foot and the trunk was measured).
+    // All 34 joints: measured 2.15 mm RMS, the worst a shoulder (4.4 mm); 2.93 mm with the toe
+    // joints at 5.8-8.2 mm while the feet had the table's length, 86-89 mm while the foot kept the
+    // heading of the first frame, and 23.9 mm over all joints before the generic placement
+    // oriented the foot and the trunk was measured.
     let all_rms = joints["rms_mm"].as_f64().unwrap();
-    assert!(all_rms < 3.5, "all joints {all_rms:.2} mm RMS");
+    assert!(all_rms < 3.0, "all joints {all_rms:.2} mm RMS");
     for j in joints["per_joint"].as_array().unwrap() {
         let (name, rms) = (j["joint"].as_str().unwrap(), j["rms_mm"].as_f64().unwrap());
-        assert!(rms < 8.5, "{name}: {rms:.2} mm RMS (limit 8.5)");
+        assert!(rms < 6.0, "{name}: {rms:.2} mm RMS (limit 6)");
     }
     for j in joints["key_joints"].as_array().unwrap() {
         let name = j["joint"].as_str().unwrap();
@@ -63,33 +64,32 @@ fn calibrate_a_skeleton_driven_gym() {
     let (jump, joint, frame) = worst_extra_rotation_jump(&bvh, &true_bvh);
     eprintln!("largest extra rotation jump {jump:.1}° ({joint}, frame {frame})");
     assert!(jump <= 10.0, "{joint} turns {jump:.1}° more than the truth at frame {frame}");
-    // Bones: measured thighs 0.00%, shanks -0.10 / -0.03% (-1.45% before the ankle's hinge pair),
-    // upper arms and forearms <= 0.3%;
-    // hips -0.14 / +0.08% and shoulder girdles -0.44 / -0.36% (from each side's distance to the
-    // midplane; +-1.4% and +-3% when the widths were split evenly), the spine -0.41% and the pelvis
-    // -0.03% (from the hip-shoulder distances and the hip width; +3.2% and +69% from the table).
-    for b in e["bone_lengths"]["per_bone"].as_array().unwrap() {
-        let name = b["joint"].as_str().unwrap();
-        let limit = match name.split_once('_').map_or(name, |(_, j)| j) {
-            "knee" | "talocrural" | "elbow" | "radiocarpal" | "hip" | "sternoclavicular" | "acromioclavicular" | "shoulder" => 1.0,
-            "sacroiliac" | "vl5" | "vl3" | "vl1" | "vt10" | "vt6" | "vt1" => 1.0,
-            _ => continue,
-        };
-        let error = b["error_percent"].as_f64().unwrap().abs();
-        assert!(error < limit, "bone {name}: {error:.2}% off (limit {limit}%)");
+    // Bones, all 33 within the 1%: measured thighs 0.00%, shanks -0.10 / -0.03% (-1.45%
+    // before the ankle's hinge pair), upper arms and forearms <= 0.3%; hips -0.14 / +0.08% and
+    // shoulder girdles -0.44 / -0.36% (from each side's distance to the midplane; +-1.4% and +-3%
+    // when the widths were split evenly), the spine -0.41% and the pelvis -0.03% (from the
+    // hip-shoulder distances and the hip width; +3.2% and +69% from the table); the feet +0.35 /
+    // +0.42% and the neck -0.01% (sized by their markers' placement; +5.4 / +3.9% and +3.9% from
+    // the table).
+    let bones = e["bone_lengths"]["per_bone"].as_array().unwrap();
+    assert_eq!(bones.len(), 33);
+    for b in bones {
+        let (name, error) = (b["joint"].as_str().unwrap(), b["error_percent"].as_f64().unwrap().abs());
+        assert!(error < 1.0, "bone {name}: {error:.2}% off (limit 1%)");
     }
+    let placed: Vec<&str> = report["placed_segments"].as_array().unwrap().iter().map(|p| p["to"].as_str().unwrap()).collect();
+    assert_eq!(placed, ["l_metatarsal", "r_metatarsal", "skullbase"], "segments sized by their markers");
     // The marker model's marker-to-joint distances (sphere radii) against the truth's (the median
     // over the take of each marker's distance to its label joint; the truth's markers are rigid,
-    // so these spread under 1 mm). Measured 39 of 41 within the 3 mm, the worst 3.4 mm
-    // off: the back of the head (-3.3 / -3.4 mm, the neck sized by the table); 37 of 41 (the heels
-    // +5.2 mm) before the ankle's hinge pair, 34 of 41 and 6.0 mm before the trunk was measured.
+    // so these spread under 1 mm). Measured 41 of 41 within the 3 mm; 39 of 41 (the back
+    // of the head -3.3 / -3.4 mm) while the table sized the neck, 37 of 41 (the heels +5.2 mm)
+    // before the ankle's hinge pair, 34 of 41 and 6.0 mm before the trunk was measured.
     let within = marker_to_joint_errors(&dir.path().join("take/labels.csv"), &dir.path().join("truth"), &subject);
     let close = within.iter().filter(|(_, e)| e.abs() <= 3.0).count();
     let worst = within.iter().map(|(_, e)| e.abs()).fold(0.0, f64::max);
     eprintln!("marker-to-joint distances: {close} of {} within 3 mm, worst {worst:.1} mm", within.len());
     assert_eq!(within.len(), 41);
-    assert!(close >= 38, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
-    assert!(worst <= 4.0, "a marker-to-joint distance {worst:.1} mm off: {within:?}");
+    assert_eq!(close, 41, "only {close} of 41 marker-to-joint distances within 3 mm: {within:?}");
 
     // The subject keeps the marker pairs whose distances held (measured 98), and captures the
     // fast routine with them: measured 100.000% of marker-frames correct, 0 swaps, key joints
@@ -106,11 +106,15 @@ fn calibrate_a_skeleton_driven_gym() {
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("fast_out/evaluation.json")).unwrap()).unwrap();
     let correct = e["percent_correct"].as_f64().unwrap();
     let key_rms = e["joint_positions"]["key_joint_rms_mm"].as_f64().unwrap();
-    eprintln!("fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS", e["swaps"]);
+    let all_rms = e["joint_positions"]["rms_mm"].as_f64().unwrap();
+    eprintln!("fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS, all {all_rms:.1}", e["swaps"]);
     assert_eq!(e["missing"], 0);
     assert!(correct >= 99.9, "fast take with the gym's subject: {correct:.3}% correct");
     assert!(e["swaps"].as_u64().unwrap() <= 1, "fast take with the gym's subject: {} swaps", e["swaps"]);
     assert!(key_rms <= 3.0, "fast take with the gym's subject: key joints {key_rms:.1} mm RMS");
+    // All joints: measured 1.67 mm RMS (5.53 mm, the toe joints 20-23 mm, while capture left the
+    // foot's joints below the talus free: they turned 20° off in a fast turn and stayed there).
+    assert!(all_rms <= 3.0, "fast take with the gym's subject: all joints {all_rms:.1} mm RMS");
 }
 
 /// Per marker, the subject's sphere radius minus the truth's median distance from the marker to
@@ -181,5 +185,8 @@ fn calibrate_a_real_gym_take() {
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
     eprintln!("HDM05 gym: marker residual {residual:.2} mm RMS, tracking {:.2}% correct, {} wrong rows", e["percent_correct"], e["wrong_rows"]);
+    // Its feet and head markers sit 19-37 mm RMS from the template's placement (a real subject's
+    // own places), so the table sizes the feet and the neck.
+    assert!(report["placed_segments"].is_array(), "report.json lists the segments sized by their markers");
     assert!(e["percent_correct"].as_f64().unwrap() >= 94.0, "gym tracking {:.2}% correct", e["percent_correct"]);
 }

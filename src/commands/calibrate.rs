@@ -69,6 +69,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let mut report_value = serde_json::to_value(&report)?;
     report_value["joint_fits"] = serde_json::to_value(&result.joint_fits)?;
     report_value["limbs"] = serde_json::to_value(&result.limbs)?;
+    report_value["placed_segments"] = serde_json::to_value(&result.placed_segments)?;
     report_value["markers_model"] = serde_json::to_value(&result.markers)?;
     report_value["marker_residual_rms_mm"] = serde_json::json!(marker_residual_rms_mm);
     report_value["rigid_groups"] =
@@ -110,6 +111,17 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             fit.residual_rms_mm,
             fit.range_of_motion_deg,
             fit.problem.as_deref().map(|p| format!("  ({p})")).unwrap_or_default()
+        );
+    }
+    for placed in &result.placed_segments {
+        say!(
+            "  {} to {}: {:.1} mm from its markers' placement ({:.3} of the table, {} distances matched to {:.2} mm RMS)",
+            placed.from,
+            placed.to,
+            placed.length_mm,
+            placed.scale,
+            placed.distances,
+            placed.rms_mm
         );
     }
     Ok(())

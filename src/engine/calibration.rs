@@ -9,7 +9,9 @@
 //! Steps, as in the paper:
 //! 1. **Joint localisation** (§3.1.2, [`locate_joints_in_body_parts`]): the 13 key joints per frame.
 //! 2. **Skeleton initialisation** (§3.1.3): median distances between located joints give the limb
-//!    lengths; the anthropometric table gives the rest ([`Skeleton::scaled`]). The ten active
+//!    lengths; beyond the paper, the feet past the ankles and the neck, which no located joint
+//!    bounds, are sized by their markers where these sit as the template places them
+//!    ([`placement_measurements`]); the anthropometric table gives the rest ([`Skeleton::scaled`]). The ten active
 //!    joints are fitted to the located centres frame by frame, each frame warm-started from the
 //!    previous one.
 //! 3. **Global fitting** (§3.1.4): initial marker-to-joint distances are the medians over those
@@ -164,6 +166,9 @@ pub struct Calibration {
     pub localisation: Localisation,
     /// The marker pairs whose distance kept constant over the take.
     pub marker_pairs: Vec<MarkerPair>,
+    /// The chains no located joint bounds that their markers sized ([`placement_measurements`]);
+    /// the table sized the others.
+    pub placed_segments: Vec<PlacedSegment>,
 }
 
 /// Index of `sacroiliac` in [`KEY_JOINTS`]. Its located "centre" (where pelvis and trunk turn
@@ -307,6 +312,131 @@ fn plane_normal(points: &[DVec3]) -> Option<(DVec3, DVec3)> {
     Some((centroid, DVec3::new(v[0], v[1], v[2]).normalize()))
 }
 
+/// Chains of bones no located joint bounds, each with the located joints its markers are measured
+/// from: the feet beyond the ankles, the neck from the thorax to the skull (its markers are the
+/// head's, seen from the shoulders).
+const PLACEMENT_CHAINS: [(&str, &str, &[&str]); 3] = [
+    ("l_talocrural", "l_metatarsal", &["l_talocrural"]),
+    ("r_talocrural", "r_metatarsal", &["r_talocrural"]),
+    ("vt1", "skullbase", &["l_shoulder", "r_shoulder"]),
+];
+
+/// A chain sized by [`placement_measurements`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PlacedSegment {
+    pub from: String,
+    pub to: String,
+    pub length_mm: f64,
+    /// Its length over the one the anthropometric table gave.
+    pub scale: f64,
+    /// RMS difference (mm) between the measured median marker distances and the placement's.
+    pub rms_mm: f64,
+    /// Marker–joint distances used.
+    pub distances: usize,
+}
+
+/// Scales a chain may take from its table length; beyond, the markers sit too far from the
+/// template's placement to size it (a headband worn high, a toe marker on the shoe tip).
+const PLACEMENT_SCALE_RANGE: [f64; 2] = [0.8, 1.25];
+
+/// Largest RMS difference (mm) between measured and placed marker distances for a chain to be
+/// sized by its markers.
+const PLACEMENT_MAX_RMS_MM: f64 = 6.0;
+
+/// The chains of [`PLACEMENT_CHAINS`], sized by the markers they carry (beyond the paper, whose
+/// table sizes them; Plug-in Gait likewise measures the foot from the ankle centre to the toe
+/// marker). A marker of the template's set placed on a bone of the chain ([`subject_markers`]
+/// moves the placement with the bone's length) lies, in the neutral pose, at a distance from each
+/// anchor joint that grows with the chain's scale; the scale is the one (golden-section search in
+/// [`PLACEMENT_SCALE_RANGE`]) whose placement best matches the markers' median distances from the
+/// anchors' located centres over the take (a gym stands neutral in most frames). A chain is left
+/// to the table when fewer than two distances were measured, when the best match is worse than
+/// [`PLACEMENT_MAX_RMS_MM`] or the scale hits the range's ends.
+pub fn placement_measurements(
+    template: &Skeleton,
+    skeleton: &Skeleton,
+    trajectories: &Trajectories,
+    localisation: &Localisation,
+    min_frames: usize,
+) -> Vec<PlacedSegment> {
+    let rigid = template.default_rigid_markers().unwrap_or_default();
+    let mut placed = Vec::new();
+    for (from, to, anchors) in PLACEMENT_CHAINS {
+        let (Some(a), Some(b)) = (skeleton.joint_index(from), skeleton.joint_index(to)) else { continue };
+        let (up, chain) = skeleton.path(a, b);
+        if !up.is_empty() || chain.is_empty() {
+            continue;
+        }
+        // (marker in the template set, marker in the take, anchor joint, measured median distance)
+        let mut measured: Vec<(usize, usize, usize, f64)> = Vec::new();
+        for (r, marker) in rigid.iter().enumerate() {
+            let Some(m) = trajectories.marker_names.iter().position(|n| *n == marker.name) else { continue };
+            if !chain.contains(&marker.joint) {
+                continue;
+            }
+            for anchor in anchors {
+                let (Some(k), Some(joint)) = (Localisation::key_index(anchor), skeleton.joint_index(anchor)) else { continue };
+                let mut d: Vec<f64> = (0..trajectories.frame_count())
+                    .filter_map(|f| Some((trajectories.get(f, m)?.position - localisation.centres[f][k]?).length()))
+                    .collect();
+                if d.len() >= min_frames {
+                    measured.push((r, m, joint, median(&mut d)));
+                }
+            }
+        }
+        if measured.len() < 2 {
+            continue;
+        }
+        let base: Vec<DVec3> = skeleton.joints().iter().map(|j| j.offset).collect();
+        let misfit = |scale: f64| -> f64 {
+            let mut offsets = base.clone();
+            chain.iter().for_each(|&j| offsets[j] *= scale);
+            let Some(scaled) = skeleton.with_offsets(&offsets) else { return f64::INFINITY };
+            let markers = subject_markers(template, &scaled, &rigid);
+            let rest = scaled.rest_positions();
+            let sq: f64 = measured
+                .iter()
+                .map(|&(r, _, anchor, d)| {
+                    let at = rest[markers[r].joint] + markers[r].offset_in_segment;
+                    ((at - rest[anchor]).length() - d).powi(2)
+                })
+                .sum();
+            (sq / measured.len() as f64).sqrt()
+        };
+        let [mut lo, mut hi] = PLACEMENT_SCALE_RANGE;
+        let golden = (5f64.sqrt() - 1.0) / 2.0;
+        let (mut x1, mut x2) = (hi - golden * (hi - lo), lo + golden * (hi - lo));
+        let (mut f1, mut f2) = (misfit(x1), misfit(x2));
+        while hi - lo > 1e-5 {
+            if f1 < f2 {
+                (hi, x2, f2) = (x2, x1, f1);
+                x1 = hi - golden * (hi - lo);
+                f1 = misfit(x1);
+            } else {
+                (lo, x1, f1) = (x1, x2, f2);
+                x2 = lo + golden * (hi - lo);
+                f2 = misfit(x2);
+            }
+        }
+        let scale = 0.5 * (lo + hi);
+        let rms_mm = misfit(scale);
+        let [min, max] = PLACEMENT_SCALE_RANGE;
+        if rms_mm > PLACEMENT_MAX_RMS_MM || scale < min + 1e-3 || scale > max - 1e-3 {
+            continue;
+        }
+        let rest = skeleton.rest_positions();
+        placed.push(PlacedSegment {
+            from: from.into(),
+            to: to.into(),
+            length_mm: scale * (rest[b] - rest[a]).length(),
+            scale,
+            rms_mm,
+            distances: measured.len(),
+        });
+    }
+    placed
+}
+
 /// Per marker, the template's generic placement of a marker of that name, moved onto the scaled
 /// `skeleton` ([`subject_markers`]), where the sphere model leaves the segment carrying it free to
 /// turn: the placement is on a joint below the marker's label joint (a heel, fifth-metatarsal or
@@ -422,8 +552,11 @@ pub fn calibrate_with_body_parts(
         return Err(CalibrationError::TooFewJoints { located, detail });
     }
     let sides = side_widths(trajectories, marker_joints, &localisation, config.localisation.min_fit_frames);
-    let measured = skeleton_measurements(template, &limbs, &sides);
-    let skeleton = template.scaled(table, &measured, None)?;
+    let mut measured = skeleton_measurements(template, &limbs, &sides);
+    let from_limbs = template.scaled(table, &measured, None)?;
+    let placed = placement_measurements(template, &from_limbs, trajectories, &localisation, config.localisation.min_fit_frames);
+    measured.extend(placed.iter().map(|p| SegmentLength { from: p.from.clone(), to: p.to.clone(), length_mm: p.length_mm }));
+    let skeleton = template.scaled(table, &measured, Some(from_limbs.stature_mm()))?;
     let key_joint_in_skeleton: Vec<usize> = KEY_JOINTS.iter().map(|k| skeleton.require_joint(k)).collect::<Result<_, _>>()?;
 
     // Initial fit: the ten active joints to the located centres, warm-started frame to frame.
@@ -607,7 +740,17 @@ pub fn calibrate_with_body_parts(
         })
         .collect();
     let marker_pairs = rigid_marker_pairs(trajectories, &config.marker_pairs);
-    Ok(Calibration { skeleton, markers, limbs, joint_fits: localisation.fits.clone(), poses, marker_rms_mm, localisation, marker_pairs })
+    Ok(Calibration {
+        skeleton,
+        markers,
+        limbs,
+        joint_fits: localisation.fits.clone(),
+        poses,
+        marker_rms_mm,
+        localisation,
+        marker_pairs,
+        placed_segments: placed,
+    })
 }
 
 /// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;
