@@ -23,9 +23,10 @@
 //! left one leaves the foot in frames 3284-3290 and the data put it 35 mm under the floor, 180
 //! mm from the fifth metatarsal, for 160 frames (160 rows: 0.1% of the take).
 //! The two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.49% correct, 8 swaps (99.46% / 8 carried
-//! by the skeleton, 99.36% / 8 binding any distance; 98.73% / 11 before the last steps of 2026-12-21's morning, 95.22% / 50 before
-//! the pairs); as unlabeled 3-D points with 10% gaps 99.98% of present points relabeled
+//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.56% correct, 8 swaps — the 99.5% met, not
+//! the 0 swaps (99.49% while capture left the foot's joints below the talus free, 99.46% / 8
+//! carried by the skeleton, 99.36% / 8 binding any distance; 98.73% / 11 before the last steps of
+//! 2026-12-21's morning, 95.22% / 50 before the pairs); as unlabeled 3-D points with 10% gaps 99.98% of present points relabeled
 //! correctly, 7 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (8.7 mm and 6 swaps
 //! without the one-frame extrapolation; another draw of the gaps: 99.97%, 5 swaps) — the 99.9% met (97.39% / 121 swaps when tracks neither
 //! spanned gaps nor were exchanged by partners and nothing was identified by elimination;
@@ -35,7 +36,7 @@ mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
-const HARD_MIN_CORRECT: f64 = 99.35;
+const HARD_MIN_CORRECT: f64 = 99.45;
 const HARD_MAX_SWAPS: u64 = 14;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
