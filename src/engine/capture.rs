@@ -29,7 +29,8 @@
 //!    (Hungarian) by their distance to where the predicted skeleton carries the marker (its
 //!    offset, §4.3.5, even for a marker fitted by its sphere), gated by the marker model's
 //!    distance to its joint. An assignment that a rival explains almost as well is not made
-//!    (recorded as contested). The chosen point's views then undergo the visibility and
+//!    (recorded as contested; the recovery of lost markers after it does not try that point
+//!    either). The chosen point's views then undergo the visibility and
 //!    occlusion checks; views that fail are dropped and the point is re-solved from the rest.
 //!    Then partners again (and a joint-identified point that breaks most of its partners is
 //!    withdrawn). Last, in 2-D input, a marker in a short gap takes the leftover point its track
@@ -689,10 +690,11 @@ impl<'a> Capture<'a> {
         // neighbour's point (karate 1200..5202: 98.42% -> 98.47% correct, 13 -> 11 swaps; the
         // gym subject on the fast take, seed 4: 99.40% / 2 swaps -> 99.62% / 0).
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
-        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, true);
+        let mut contested = Vec::new();
+        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, &mut contested, true);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.continue_tracks(frame, &mut anonymous, &mut found, &mut decisions);
-        let trials = self.recovery_trials(&anonymous, &found);
+        let trials = self.recovery_trials(&anonymous, &found, &contested);
         let mut points = tracked;
         points.extend(rest);
         let unclaimed = anonymous.len();
@@ -721,10 +723,11 @@ impl<'a> Capture<'a> {
         // Partners, joint, partners, as in `push_frame` (karate 1200..5202 as 3-D points: 97.2%
         // -> 98.9% of present points relabeled, 247 -> 92 swaps).
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
-        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, false);
+        let mut contested = Vec::new();
+        self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, &mut contested, false);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
         self.identify_by_elimination(frame, &mut anonymous, &mut found, &mut decisions);
-        let trials = self.recovery_trials(&anonymous, &found);
+        let trials = self.recovery_trials(&anonymous, &found, &contested);
         let unclaimed = anonymous.len();
         let (samples, support) = self.inventory_and_fit(frame, &predicted, found, trials, &anonymous, &mut decisions);
         self.finish_frame(frame, samples, support, decisions, unclaimed)
@@ -1023,13 +1026,14 @@ impl<'a> Capture<'a> {
     /// Step 3: missing markers ↔ anonymous points by the skeleton (Hungarian on the distance to
     /// the model position). With `check_views`, a chosen 2-D point's views undergo the visibility
     /// and occlusion checks and the point is re-solved from those that pass. Identified points
-    /// leave `anonymous`.
+    /// leave `anonymous`; the points of an assignment left contested are added to `contested`.
     fn identify_by_joint(
         &mut self,
         frame: usize,
         anonymous: &mut Vec<Observation>,
         found: &mut [Option<(Observation, Ident)>],
         decisions: &mut Vec<Decision>,
+        contested: &mut Vec<DVec3>,
         check_views: bool,
     ) {
         let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none()).collect();
@@ -1059,6 +1063,8 @@ impl<'a> Capture<'a> {
             let rival_marker = (0..missing.len()).any(|r2| r2 != r && cost[r2 * cols + c] < margin);
             let name = &self.subject.markers[m].name;
             if rival_point || rival_marker {
+                contested.push(anonymous[c].position);
+                contested.extend((0..cols).filter(|&c2| c2 != c && cost[r * cols + c2] < margin).map(|c2| anonymous[c2].position));
                 decisions.push(Decision {
                     frame,
                     marker: name.clone(),
@@ -1332,10 +1338,13 @@ impl<'a> Capture<'a> {
 
     /// Trial identifications for markers still missing: trinocular points nothing explained,
     /// assigned (Hungarian) by distance to the model positions within the wide recovery gate. The
-    /// fit decides which to keep.
-    fn recovery_trials(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>]) -> Vec<(usize, Observation)> {
+    /// fit decides which to keep. Points step 3 left contested (`contested`: a rival explained
+    /// them almost as well) are not tried: the recovery's wide gate handed them to a third marker
+    /// (a wrist's point to the hip marker beside it), karate 1200..5202: 11 -> 5 swaps, 99.636%
+    /// -> 99.642% correct; with 2 ghosts, 0.6 px and 3% dropouts 8 -> 5 swaps, 99.555% -> 99.570%.
+    fn recovery_trials(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>], contested: &[DVec3]) -> Vec<(usize, Observation)> {
         let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none() && self.rigid[m]).collect();
-        let candidates: Vec<&Observation> = anonymous.iter().filter(|o| o.view_count >= 3).collect();
+        let candidates: Vec<&Observation> = anonymous.iter().filter(|o| o.view_count >= 3 && !contested.contains(&o.position)).collect();
         if missing.is_empty() || candidates.is_empty() {
             return Vec::new();
         }
