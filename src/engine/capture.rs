@@ -2031,7 +2031,6 @@ pub fn skeleton_opinion(
     })
 }
 
-/// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
 /// The joints capture fits: those that move a marker, on its sphere or its segment. The feet's
 /// joints below the ankle stay neutral when calibration put the foot's markers on the talus
 /// (left free, they drifted 20° off in fast turns and held there: toe joints 23 mm RMS).
@@ -2040,6 +2039,7 @@ fn carrying_mask(subject: &Subject) -> Vec<bool> {
     subject.skeleton.carrying_mask(&carriers)
 }
 
+/// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
 fn placements(subject: &Subject) -> Vec<MarkerPlacement> {
     subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect()
 }
