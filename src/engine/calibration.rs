@@ -91,7 +91,7 @@ pub struct CalibrationConfig {
     pub marker_pairs: MarkerPairConfig,
     /// Weight, relative to a marker's sphere (1), of the template's generic marker placement in
     /// the global fit, for the markers on segments the spheres leave free to turn
-    /// ([`generic_placements`]: the foot beyond the ankle). A sphere about the ankle does not
+    /// (`generic_placements`: the foot beyond the ankle). A sphere about the ankle does not
     /// change as the foot turns, so the foot kept whatever heading the first frame gave it, and
     /// the rigid offsets were measured in that frame: on the skeleton-driven gym the toe joints
     /// sat 86-89 mm RMS from the truth's, the foot pointing off to one side. With the generic
@@ -343,15 +343,16 @@ const PLACEMENT_SCALE_RANGE: [f64; 2] = [0.8, 1.25];
 /// sized by its markers.
 const PLACEMENT_MAX_RMS_MM: f64 = 6.0;
 
-/// The chains of [`PLACEMENT_CHAINS`], sized by the markers they carry (beyond the paper, whose
-/// table sizes them; Plug-in Gait likewise measures the foot from the ankle centre to the toe
-/// marker). A marker of the template's set placed on a bone of the chain ([`subject_markers`]
-/// moves the placement with the bone's length) lies, in the neutral pose, at a distance from each
-/// anchor joint that grows with the chain's scale; the scale is the one (golden-section search in
-/// [`PLACEMENT_SCALE_RANGE`]) whose placement best matches the markers' median distances from the
-/// anchors' located centres over the take (a gym stands neutral in most frames). A chain is left
-/// to the table when fewer than two distances were measured, when the best match is worse than
-/// [`PLACEMENT_MAX_RMS_MM`] or the scale hits the range's ends.
+/// The chains of `PLACEMENT_CHAINS` (the feet past the ankles, the neck), sized by the markers
+/// they carry (beyond the paper, whose table sizes them; Plug-in Gait likewise measures the foot
+/// from the ankle centre to the toe marker). A marker of the template's set placed on a bone of
+/// the chain ([`subject_markers`] moves the placement with the bone's length) lies, in the
+/// neutral pose, at a distance from each anchor joint that grows with the chain's scale; the
+/// scale is the one (golden-section search in `PLACEMENT_SCALE_RANGE`, 0.8-1.25) whose placement
+/// best matches the markers' median distances from the anchors' located centres over the take (a
+/// gym stands neutral in most frames). A chain is left to the table when fewer than two
+/// distances were measured, when the best match is worse than `PLACEMENT_MAX_RMS_MM` (6 mm) or
+/// the scale hits the range's ends.
 pub fn placement_measurements(
     template: &Skeleton,
     skeleton: &Skeleton,
