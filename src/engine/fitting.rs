@@ -377,10 +377,13 @@ impl<'s> Fitter<'s> {
     pub fn fit(&mut self, targets: &[Target], pose: &mut Pose, config: &FitConfig) -> Result<FitReport, FitError> {
         self.validate(targets)?;
         let skeleton = self.skeleton;
-        let mut excess2 = 0.0;
-        if config.enforce_limits {
-            excess2 = clamp_active(skeleton, &self.params, pose, config.limit_margin_rad, &mut self.coordinates);
-        }
+        // The start onto the joints' degrees of freedom (and into their limits): the steps are
+        // taken in them, so a start off them would make every trial, however short, a jump (a
+        // universal elbow extrapolated from two frames: the fast take's fits stalled at their start
+        // for up to 7 frames, the elbow 136 mm off).
+        let margin = if config.enforce_limits { config.limit_margin_rad } else { f64::INFINITY };
+        let excess2 = clamp_active(skeleton, &self.params, pose, margin, &mut self.coordinates);
+        let excess2 = if config.enforce_limits { excess2 } else { 0.0 };
         forward_kinematics_into(skeleton, pose, &mut self.frames)?;
         let mut cost = self.cost(targets, pose, &self.frames, excess2, config);
         let initial_cost = cost;
@@ -983,6 +986,39 @@ mod tests {
         assert!((knee_deg(&held) - upper.to_degrees()).abs() < 0.01, "hard limits hold the knee on its bound: {:.2}°", knee_deg(&held));
         assert!((knee_deg(&followed) - true_deg).abs() < 1.0, "the soft zone follows the markers: {:.2}° of {true_deg:.2}°", knee_deg(&followed));
         assert!(knee_deg(&followed) < true_deg, "but the zone's cost keeps it a little short: {:.3}°", knee_deg(&followed));
+    }
+
+    #[test]
+    fn a_start_extrapolated_off_a_universal_joints_axes_does_not_stall_the_fit() {
+        // Capture predicts a posture by composing each joint's last step onto its last rotation:
+        // for a universal joint (the elbow: flexion, then pronation) that turns about a third axis
+        // too. The fit's steps are taken in the joint's two coordinates, so every trial from such
+        // a start lands back on the axes; where that costs more than the step gains, every step
+        // was refused and the fit ended where it began, off the axes, and the next prediction
+        // went further off (the fast take: the elbow 136 mm from its marker after 7 frames). Here
+        // the markers sit where such an extrapolation put them, and the start is 3° past it.
+        let s = Skeleton::default_template().unwrap();
+        let markers = s.default_rigid_markers().unwrap();
+        let elbow = s.joint_index("l_elbow").unwrap();
+        let dofs = &s.joints()[elbow].dofs;
+        assert!(matches!(dofs, Dofs::Universal { .. }));
+        let at = |flexion_deg: f64, pronation_deg: f64| dofs.from_coordinates([flexion_deg.to_radians(), pronation_deg.to_radians(), 0.0]);
+        let (before, last) = (at(50.0, -40.0), at(64.0, -6.0));
+        let extrapolated = (last * (before.inverse() * last)).normalize();
+        let off_axes_deg = |q: DQuat| (q * dofs.from_coordinates(dofs.coordinates(q)).inverse()).to_axis_angle().1.to_degrees();
+        assert!(off_axes_deg(extrapolated) > 1.0, "the extrapolation leaves the joint's axes: {:.2}°", off_axes_deg(extrapolated));
+        let mut truth = Pose::rest(&s);
+        truth.rotations[elbow] = extrapolated;
+        let true_frames = forward_kinematics(&s, &truth).unwrap();
+        let targets: Vec<Target> =
+            markers.iter().map(|m| Target::rigid(m.joint, m.offset_in_segment, true_frames.point(m.joint, m.offset_in_segment))).collect();
+        let mut start = truth.clone();
+        start.rotations[elbow] = extrapolated * DQuat::from_axis_angle(DVec3::X, 3f64.to_radians());
+        let mut fitter = Fitter::new(&s, &s.full_mask()).unwrap();
+        let report = fitter.fit(&targets, &mut start, &FitConfig::default()).unwrap();
+        let fitted = off_axes_deg(start.rotations[elbow]);
+        assert!(fitted < 1e-6, "the result is a rotation the elbow can make: {fitted:.3}° off its axes");
+        assert!(report.cost < report.initial_cost, "and the fit moved: cost {:.1} from {:.1} mm²", report.cost, report.initial_cost);
     }
 
     #[test]

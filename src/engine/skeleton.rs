@@ -242,7 +242,9 @@ impl Dofs {
     }
 
     /// The rotation moved into the joint's limits widened by `margin_rad` on each side, with the
-    /// limit coordinates of the result.
+    /// limit coordinates of the result. The result is one the joint can make: a hinge's or a
+    /// universal joint's rotation about other axes (a posture extrapolated by composing
+    /// rotations, which for two axes is not one of theirs) is projected onto its axes.
     pub fn clamp_within(&self, q: DQuat, margin_rad: f64) -> (DQuat, [f64; 3]) {
         let limits = self.limits_rad();
         if limits.is_empty() {
@@ -250,7 +252,7 @@ impl Dofs {
         }
         let c = self.coordinates(q);
         let mut clamped = c;
-        let mut changed = false;
+        let mut changed = matches!(self, Dofs::Hinge { .. } | Dofs::Universal { .. });
         for (k, [lo, hi]) in limits.iter().enumerate() {
             clamped[k] = c[k].clamp(lo - margin_rad, hi + margin_rad);
             changed |= clamped[k] != c[k];
