@@ -17,7 +17,8 @@
 //!    limb cylinders and the head sphere) decide first whether the camera can see it at all; only
 //!    then is the nearest centroid to its projection taken, unless another marker's projection
 //!    claims it as closely. The marker's point is triangulated from those views, dropping views
-//!    that disagree. A point on the marker's own trajectory is its word against the predicted
+//!    that disagree, and then takes every other view it reprojects onto, as a free reconstruction
+//!    would (left out, those views make a duplicate point). A point on the marker's own trajectory is its word against the predicted
 //!    skeleton's: it is not gated by the model here (an extrapolated posture that overshoots
 //!    would cost a whole arm's tracks at once), only by the fit of step 5, which is looser for
 //!    tracked markers. Two tracks whose points their rigid partners say crossed are exchanged.
@@ -71,7 +72,7 @@ use crate::engine::skeleton::Pose;
 use crate::engine::subject::{Subject, SubjectMarker};
 use crate::engine::tracking::{Decision, FrameStats, IdentCounts};
 use crate::engine::trajectories::{Ident, MarkerSample, Source};
-use crate::engine::triangulation::{reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList};
+use crate::engine::triangulation::{collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList};
 
 /// Tolerances of skeleton-based capture. Distances in mm.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -878,7 +879,7 @@ impl<'a> Capture<'a> {
         for (_, row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
             views[row / n_cam].push(row % n_cam, i);
         }
-        let mut points = Vec::new();
+        let (mut points, mut point_markers) = (Vec::new(), Vec::new());
         for m in 0..n {
             if views[m].len() < 2 {
                 continue;
@@ -895,6 +896,27 @@ impl<'a> Capture<'a> {
             self.index.claim_views(&point.views);
             found[m] = Some((Observation::of(&point), Ident::Tracked));
             points.push(point);
+            point_markers.push(m);
+        }
+        // A centroid where a tracked point reprojects is that marker's image whether or not the
+        // check chose the camera: the point takes it, as a free reconstruction would. Left
+        // unclaimed, these views made a second, anonymous point at the marker's place that step 3
+        // could hand to another marker (karate 1200..5202: 99.642% -> 99.734% correct, 5 -> 4
+        // swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.570% -> 99.657%, 5 -> 1 swaps; frames
+        // 0..1200, seeds 1/2: 99.791/99.705% -> 99.807/99.774%, 2/2 -> 3/3 swaps).
+        for (point, &m) in points.iter_mut().zip(&point_markers) {
+            let mut views = point.views;
+            collect_support(self.cameras, &self.index, point.position, &mut views, &self.config.triangulation);
+            if views.len() == point.views.len() {
+                continue;
+            }
+            let Some(extended) = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation) else { continue };
+            if extended.views.len() <= point.views.len() || (extended.position - centres[m]).length() > radii[m] {
+                continue;
+            }
+            self.index.claim_views(&extended.views);
+            found[m] = Some((Observation::of(&extended), Ident::Tracked));
+            *point = extended;
         }
         points
     }
