@@ -4,43 +4,29 @@
 //! own (the issue's karate line: the simulator films them as a new take whose first frame is
 //! 1200, with its own first-frame labels there).
 //!
-//! A regression guard, not the target (the issue asks for 99.9% and 0 swaps). Measured
-//! (2026-12-21, seed 1, the subject calibrated with the trunk and both sides measured, with
-//! identification by the subject's rigid marker pairs, tracks continued across short gaps onto
-//! leftover points, leftover points given after the fit to the missing marker the fitted
-//! skeleton carries near them, predicted markers placed on the line of sight of a camera that
-//! still sees them (found by their image tracks there, or near where the skeleton puts them,
-//! their lines of sight also fitted), no binding of a point where its marker last sat in its
-//! segment, and none farther than 20 mm: such a point loses its identity; a rigid marker
-//! missing for one frame extrapolated from its track; no recovery of a point step 3 left
-//! contested): frames 0..1200 99.79% of marker-frames correct, 2 swaps, the calm first 600
-//! frames 99.99%; frames 1200..5202 99.64%, 5 swaps, the last 1,002 frames 99.36% (11 swaps
-//! while the recovery tried contested points; 99.62% / 10 carried by the skeleton; 99.58% / 9 binding any distance;
-//! 99.63% / 7 with the subject of the table's trunk; 2026-12-14, before the marker pairs: 98.01%
-//! / 3 swaps and 95.69% / 40 swaps). Most errors left are rows of the wrist markers (the left
-//! wrist's WRB: within 20 mm of its finger marker, their images merged), and of the toe
-//! markers: the right one moves on the foot in frames ~2180-4800 of the take (its distance to
-//! the heel goes from 248 to 185-200 mm within 20 frames, to the ankle from 189 to 131), the
-//! left one leaves the foot in frames 3284-3290 and the data put it 35 mm under the floor, 180
-//! mm from the fifth metatarsal, for 160 frames (160 rows: 0.1% of the take).
-//! The issue's two harder lines on frames 1200..5202 (it asks 99.5% / 0 swaps and 99.9%): with
-//! 2 ghosts per view, 0.6 px noise and 3% dropouts 99.57% correct, 5 swaps — the 99.5% met, not
-//! the 0 swaps (99.56% / 8 while the recovery tried contested points, 99.49% / 8 while capture
-//! left the foot's joints below the talus free, 99.46% / 8
-//! carried by the skeleton, 99.36% / 8 binding any distance; 98.73% / 11 before the last steps of
-//! 2026-12-21's morning, 95.22% / 50 before the pairs); as unlabeled 3-D points with 10% gaps 99.98% of present points relabeled
-//! correctly, 8 swaps (7 while the recovery tried contested points), the 16,480 filled rows
-//! 4.5 mm RMS from the truth (8.7 mm and 6 swaps
-//! without the one-frame extrapolation; another draw of the gaps: 99.97%, 5 swaps) — the issue's 99.9% met (97.39% / 121 swaps when tracks neither
-//! spanned gaps nor were exchanged by partners and nothing was identified by elimination;
-//! 93.28% / 145 before the pairs).
+//! A regression guard a little under today's figures. Measured 2026-12-21 (seed 1; the subject
+//! calibrated with the trunk, both sides and the feet's placement; identification by rigid
+//! marker pairs, tracked points taking every view they reproject onto, a 100° visibility limit,
+//! and lost markers following their own track off the skeleton onto points nothing explains):
+//! - frames 0..1200: 99.83% of marker-frames correct, 3 swaps, the calm first 600 frames 100.00%;
+//! - frames 1200..5202 (the issue's karate line, 99.9% / 0 swaps): **99.90%, 2 swaps**, the last
+//!   1,002 frames 99.93% (99.64% / 5 swaps before the last three changes; 2026-12-14, before the
+//!   marker pairs, 95.69% / 40). The left toe marker leaves the shoe in frames 3284-3290 and lies
+//!   on the floor, 180 mm from the fifth metatarsal, for 160 frames: its own track now follows it
+//!   there. Most errors left are rows of the wrist markers (the left wrist's WRB within 20-30 mm
+//!   of its finger marker, their images merged in fists); both swaps are there;
+//! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
+//!   0 swaps): 99.71%, 2 swaps (99.57% / 5 before);
+//! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
+//!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
+//!   of the gaps: 99.97%, 5 swaps; 93.28% / 145 before the pairs).
 
 mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
-const HARD_MIN_CORRECT: f64 = 99.45;
-const HARD_MAX_SWAPS: u64 = 8;
+const HARD_MIN_CORRECT: f64 = 99.6;
+const HARD_MAX_SWAPS: u64 = 4;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
@@ -74,17 +60,17 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("calm"), &p("subject.json"), &p("calm_truth"), &p("out_calm"));
     let calm = per_frame[..600].iter().sum::<f64>() / 600.0;
     eprintln!("real karate 0..1200: {correct:.2}% correct, {swaps} swaps, first 600 frames {calm:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 99.65, "frames 0..1200: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 8, "frames 0..1200: {swaps} swaps");
-    assert!(calm >= 99.5, "the calm first 600 frames: {calm:.2}% correct");
+    assert!(correct >= 99.75, "frames 0..1200: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= 5, "frames 0..1200: {swaps} swaps");
+    assert!(calm >= 99.9, "the calm first 600 frames: {calm:.2}% correct");
 
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("rest"), &p("subject.json"), &p("rest_truth"), &p("out_rest"));
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 99.5, "frames 1200..5202: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 8, "frames 1200..5202: {swaps} swaps");
+    assert!(correct >= 99.85, "frames 1200..5202: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= 4, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
-    assert!(last_thousand >= 99.1, "frames 4200..5202: {last_thousand:.2}% correct");
+    assert!(last_thousand >= 99.8, "frames 4200..5202: {last_thousand:.2}% correct");
 
     // The issue's harder realism on the same frames: 2 ghosts per view per frame, 0.6 px noise,
     // 3% dropouts.

@@ -48,7 +48,9 @@
 //!    and kept if it explains them better; a marker the fit cannot explain loses its identity
 //!    unless its partners vouch for it. In 2-D input a marker still missing then takes a leftover
 //!    point (binocular ones too) near where the fitted skeleton carries it, when nothing else
-//!    claims it.
+//!    claims it; one observed in f−1 takes the one point nothing explained near where it was, when
+//!    no other marker is near that point, even off its segment (a marker knocked off onto the
+//!    floor): its track then goes on, unfitted, while its partners disown it.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
 //!    without a rigid model observed in each of f−3..f−1, extrapolated from those and bound to
@@ -100,6 +102,12 @@ pub struct CaptureConfig {
     pub leftover_reach_mm: f64,
     /// How far such a point must lie from every identified marker, mm (nearer, it is a duplicate).
     pub leftover_clearance_mm: f64,
+    /// How far from every other marker (its point, and where the fitted skeleton carries it) a
+    /// point must lie for a lost marker's own track to take it off the skeleton, mm
+    /// ([`Capture`]'s step 5). Karate 1200..5202: 25 / 32 / 40 mm give 99.912 / 99.903 /
+    /// 99.903% correct; with 2 ghosts, 0.6 px and 3% dropouts 99.721 / 99.723 / 99.711%;
+    /// frames 0..1200, seed 2: 99.766 / 99.766 / 99.799% (a wrist marker's track into its fist).
+    pub follow_clearance_mm: f64,
     /// How far from where the fitted skeleton puts a predicted marker a lone view of it is looked
     /// for, mm (step 5: the marker is moved onto that view's line of sight).
     pub single_view_reach_mm: f64,
@@ -240,6 +248,7 @@ impl Default for CaptureConfig {
             ambiguity_ratio: 1.5,
             leftover_reach_mm: 60.0,
             leftover_clearance_mm: 20.0,
+            follow_clearance_mm: 40.0,
             single_view_reach_mm: 40.0,
             single_view_depth_sigma_mm: 15.0,
             image_track_gate_px: 4.0,
@@ -498,6 +507,9 @@ pub struct Capture<'a> {
     image_tracks: Vec<[Option<DVec2>; 2]>,
     /// Per marker, the lone view step 5 placed it on in this frame (camera, centroid).
     lone_views: Vec<Option<(u16, u32)>>,
+    /// Markers followed by their own track off where the skeleton carries them
+    /// ([`Self::follow_unexplained_tracks`]): not fitted, and their offsets not learnt.
+    detached: Vec<bool>,
     /// Scratch of `image_tracks`' update: where each marker was seen in each camera this frame.
     image_now: Vec<Option<DVec2>>,
     /// Whether the last frame's fit explained its markers well enough
@@ -568,6 +580,7 @@ impl<'a> Capture<'a> {
             last_decided: std::collections::HashMap::new(),
             image_tracks: vec![[None; 2]; subject.markers.len() * cameras.len()],
             lone_views: vec![None; subject.markers.len()],
+            detached: vec![false; subject.markers.len()],
             image_now: vec![None; subject.markers.len() * cameras.len()],
             velocity_trusted: true,
         })
@@ -764,7 +777,7 @@ impl<'a> Capture<'a> {
         }
         self.targets.clear();
         for (m, f) in found.iter().enumerate() {
-            if let Some((o, _)) = f {
+            if let (Some((o, _)), false) = (f, self.detached[m]) {
                 let t = self.target(m, o.position, o.source());
                 self.targets.push(t);
             }
@@ -783,7 +796,8 @@ impl<'a> Capture<'a> {
     /// cold. Returns it when it explains the same targets better than `warm`.
     fn restart(&mut self, samples: &[Option<MarkerSample>], warm: &crate::engine::fitting::FitReport) -> Option<Pose> {
         let skeleton = &self.subject.skeleton;
-        let seen: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        let seen: Vec<Option<DVec3>> =
+            samples.iter().enumerate().map(|(m, s)| s.filter(|s| s.source != Source::Bound && !self.detached[m]).map(|s| s.position)).collect();
         let mut fresh = initial_pose(skeleton, &self.placements, &seen)?;
         self.fitter.set_posture_prior(None).ok()?;
         let cold = self.fitter.fit_cold(&self.targets, &mut fresh, &self.config.fit);
@@ -1492,7 +1506,7 @@ impl<'a> Capture<'a> {
         for pass in 0..2 {
             self.targets.clear();
             for (m, s) in samples.iter().enumerate() {
-                if let Some(s) = s {
+                if let (Some(s), false) = (s, self.detached[m]) {
                     let t = self.target(m, s.position, s.source);
                     self.targets.push(t);
                 }
@@ -1546,7 +1560,7 @@ impl<'a> Capture<'a> {
             let mut changed = false;
             let before = samples.clone();
             for m in 0..n {
-                let Some(s) = samples[m] else { continue };
+                let Some(s) = samples[m].filter(|_| !self.detached[m]) else { continue };
                 let marker = &subject.markers[m];
                 let e = miss(m, s.position, &self.fitted_frames);
                 // Partners that keep their distances to it vouch for it against the fit (a
@@ -1592,6 +1606,7 @@ impl<'a> Capture<'a> {
         }
         forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
         self.identify_leftover_points(frame, leftover, &mut samples, &mut support, decisions);
+        self.follow_unexplained_tracks(frame, leftover, &mut samples, &mut support, decisions);
         // Step 5: the rest are predicted.
         for m in 0..n {
             if samples[m].is_some() {
@@ -1690,6 +1705,66 @@ impl<'a> Capture<'a> {
                     verdict.anchors
                 ),
                 doubt: if binocular { 0.5 } else { 0.3 },
+            });
+        }
+    }
+
+    /// A marker still missing that was observed in f−1 takes the one point nothing explained
+    /// within `max_search_radius_mm` of where it was then, when no other marker (its point or
+    /// where the fitted skeleton carries it) lies within `follow_clearance_mm` of that point; it
+    /// is then *detached*: its track goes on in the next frames while its rigid partners disown
+    /// it, but it is neither fitted nor learnt as its segment's offset. The paper's step 2 keeps a
+    /// marker on its own trajectory; the skeleton's checks throw such a point away when the
+    /// marker has left its place in the segment, and nothing else can be it. On the real karate
+    /// take the left toe marker comes off the shoe for 160 frames and lies on the floor, 100 mm
+    /// from where the foot carries it, in 3-5 views; the right toe marker slides 30-90 mm in a
+    /// kick. Karate 1200..5202: 99.781% -> 99.903% correct (the toes 194 -> 1 wrong rows); with 2
+    /// ghosts, 0.6 px and 3% dropouts 99.688% -> 99.709%; frames 0..1200, seeds 1/2: 99.821/99.783%
+    /// -> 99.825/99.797%; swaps unchanged (2, 2, 3, 4); the fast take unchanged. Fitting the
+    /// followed toe pulled its foot 140 mm off (99.829%).
+    fn follow_unexplained_tracks(
+        &mut self,
+        frame: usize,
+        leftover: &[Observation],
+        samples: &mut [Option<MarkerSample>],
+        support: &mut [Option<Observation>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        let clearance = self.config.follow_clearance_mm;
+        let reach = self.config.max_search_radius_mm;
+        let n = samples.len();
+        let placed: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        for m in 0..n {
+            if self.detached[m] {
+                self.detached[m] = samples[m].is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
+            }
+        }
+        let unexplained: Vec<Observation> =
+            leftover.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
+        for m in 0..n {
+            if samples[m].is_some() || !self.history[m].observed[0] {
+                continue;
+            }
+            let last = self.history[m].positions[0];
+            let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
+            let (Some(o), None) = (near.next(), near.next()) else { continue };
+            let crowded = (0..n).filter(|&j| j != m).any(|j| {
+                samples[j].is_some_and(|s| (s.position - o.position).length() < clearance)
+                    || (self.carried_position(j, &self.fitted_frames) - o.position).length() < clearance
+            });
+            if crowded {
+                continue;
+            }
+            let off = (self.carried_position(m, &self.fitted_frames) - o.position).length();
+            samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Tracked, views: o.view_count });
+            support[m] = Some(*o);
+            self.detached[m] = true;
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: "followed_off_skeleton".into(),
+                reason: format!("the only unexplained point near where it was last frame, {off:.0} mm from where the skeleton carries it"),
+                doubt: 0.6,
             });
         }
     }
@@ -1848,7 +1923,7 @@ impl<'a> Capture<'a> {
             let observed = s.ident != Ident::Predicted;
             let seen_at_its_point = observed && s.source != Source::Bound;
             self.history[m].push(s.position, seen_at_its_point, self.frames_seen, gap_frames);
-            if seen_at_its_point {
+            if seen_at_its_point && !self.detached[m] {
                 let local = self.fitted_frames.offset_in_segment(subject.markers[m].segment_joint, s.position);
                 self.history[m].live_offset = Some((local, self.frames_seen));
             }
