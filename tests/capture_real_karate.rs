@@ -9,14 +9,16 @@
 //! marker pairs, tracked points taking every view they reproject onto, a 100° visibility limit,
 //! and lost markers following their own track off the skeleton onto points nothing explains):
 //! - frames 0..1200: 99.83% of marker-frames correct, 3 swaps, the calm first 600 frames 100.00%;
-//! - frames 1200..5202 (the issue's karate line, 99.9% / 0 swaps): **99.90%, 2 swaps**, the last
-//!   1,002 frames 99.93% (99.64% / 5 swaps before the last three changes; 2026-12-14, before the
+//! - frames 1200..5202 (the issue's karate line, 99.9% / 0 swaps): **99.91%, 2 swaps**, the last
+//!   1,002 frames 99.94% (99.64% / 5 swaps before the last three changes; 2026-12-14, before the
 //!   marker pairs, 95.69% / 40). The left toe marker leaves the shoe in frames 3284-3290 and lies
 //!   on the floor, 180 mm from the fifth metatarsal, for 160 frames: its own track now follows it
-//!   there. Most errors left are rows of the wrist markers (the left wrist's WRB within 20-30 mm
-//!   of its finger marker, their images merged in fists); both swaps are there;
+//!   there. Other noise seeds of the same take: 99.88% / 6 swaps, 99.84% / 8. Most errors left
+//!   are rows of the wrist markers (the left wrist's WRB within 20-30 mm of its finger marker,
+//!   where the data break their calibrated 62 mm, their images merged in fists); both swaps are
+//!   there;
 //! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
-//!   0 swaps): 99.71%, 2 swaps (99.57% / 5 before);
+//!   0 swaps): 99.72%, 2 swaps (99.57% / 5 before);
 //! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
 //!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
 //!   of the gaps: 99.97%, 5 swaps; 93.28% / 145 before the pairs).

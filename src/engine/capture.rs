@@ -1433,6 +1433,8 @@ impl<'a> Capture<'a> {
         let subject = self.subject;
         let n = subject.markers.len();
         let mut support: Vec<Option<Observation>> = found.iter().map(|f| f.map(|(o, _)| o)).collect();
+        // Points whose identity steps 4 and 5 withdraw: unexplained again, for the tracks after the fit.
+        let mut withdrawn: Vec<Observation> = Vec::new();
         let mut samples: Vec<Option<MarkerSample>> = found
             .iter()
             .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
@@ -1482,7 +1484,7 @@ impl<'a> Capture<'a> {
                         doubt: 0.7,
                     });
                     *sample = None;
-                    support[m] = None;
+                    withdrawn.extend(support[m].take());
                 }
             }
         }
@@ -1573,7 +1575,7 @@ impl<'a> Capture<'a> {
                 let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
                 if e > limit && !vouched {
                     samples[m] = None;
-                    support[m] = None;
+                    withdrawn.extend(support[m].take());
                     changed = true;
                     decisions.push(Decision {
                         frame,
@@ -1606,7 +1608,8 @@ impl<'a> Capture<'a> {
         }
         forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
         self.identify_leftover_points(frame, leftover, &mut samples, &mut support, decisions);
-        self.follow_unexplained_tracks(frame, leftover, &mut samples, &mut support, decisions);
+        withdrawn.extend_from_slice(leftover);
+        self.follow_unexplained_tracks(frame, &withdrawn, &mut samples, &mut support, decisions);
         // Step 5: the rest are predicted.
         for m in 0..n {
             if samples[m].is_some() {
@@ -1721,7 +1724,10 @@ impl<'a> Capture<'a> {
     /// kick. Karate 1200..5202: 99.781% -> 99.903% correct (the toes 194 -> 1 wrong rows); with 2
     /// ghosts, 0.6 px and 3% dropouts 99.688% -> 99.709%; frames 0..1200, seeds 1/2: 99.821/99.783%
     /// -> 99.825/99.797%; swaps unchanged (2, 2, 3, 4); the fast take unchanged. Fitting the
-    /// followed toe pulled its foot 140 mm off (99.829%).
+    /// followed toe pulled its foot 140 mm off (99.829%). The points looked at are those left
+    /// over and those steps 4 and 5 took back (the toe's first point off the shoe is often
+    /// bound, then rejected by its sphere): karate 1200..5202, seeds 1/2/3, 99.903/99.875/99.733%
+    /// -> 99.906/99.881/99.842%; with ghosts 99.725%; frames 0..1200, seed 2, 99.803%.
     fn follow_unexplained_tracks(
         &mut self,
         frame: usize,
