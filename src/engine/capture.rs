@@ -111,6 +111,13 @@ pub struct CaptureConfig {
     /// How far from where the fitted skeleton puts a predicted marker a lone view of it is looked
     /// for, mm (step 5: the marker is moved onto that view's line of sight).
     pub single_view_reach_mm: f64,
+    /// How far from there a lone view is looked for when the marker's placed rigid partners (two
+    /// at least) are to confirm the depth on its line of sight, mm.
+    pub partner_view_reach_mm: f64,
+    /// In that wider search, a centroid is another marker's when an identified marker projects
+    /// within this of it, px (the nearer search asks for its projection to be clearly farther
+    /// than the predicted marker's).
+    pub partner_view_clear_px: f64,
     /// How far the fitted skeleton's depth of a marker placed on a lone view is trusted, mm: its
     /// rigid partners' distances weigh against it, searched within three of these. Since the
     /// fit takes the lines of sight, 15 rather than 30 (karate 1200..5202: 99.625% -> 99.631%;
@@ -250,6 +257,8 @@ impl Default for CaptureConfig {
             leftover_clearance_mm: 20.0,
             follow_clearance_mm: 40.0,
             single_view_reach_mm: 40.0,
+            partner_view_reach_mm: 90.0,
+            partner_view_clear_px: 4.0,
             single_view_depth_sigma_mm: 15.0,
             image_track_gate_px: 4.0,
             lone_view_weight: 1.0,
@@ -1498,7 +1507,7 @@ impl<'a> Capture<'a> {
         // (at the calibrated offset instead: 99.584 and 99.362%, against 99.581 and 99.356%).
         let ray_weight = self.config.lone_view_weight;
         let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
-            self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)), &[])
+            self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)), &[], self.config.single_view_reach_mm, None)
         } else {
             Vec::new()
         };
@@ -1801,7 +1810,7 @@ impl<'a> Capture<'a> {
         let predicted = |m: usize| samples[m].is_some_and(|s| s.ident == Ident::Predicted);
         let mut chosen: Vec<Option<(f64, u16, u32)>> = (0..samples.len()).map(|m| before_fit.get(m).copied().flatten().filter(|_| predicted(m))).collect();
         let taken: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
-        let found = self.find_lone_views(samples, |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(), &taken);
+        let found = self.find_lone_views(samples, |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(), &taken, self.config.single_view_reach_mm, None);
         for (m, choice) in found.into_iter().enumerate() {
             if chosen[m].is_none() {
                 chosen[m] = choice;
@@ -1818,18 +1827,49 @@ impl<'a> Capture<'a> {
             s.position = origin + direction * t.unwrap_or(t_skeleton);
             self.lone_views[m] = Some((c, i));
         }
+        // Then, wider, the lone views of markers the skeleton carries too far off for them (a
+        // wrist marker the hand's fit swings 60 mm about its other two markers), where the
+        // marker's placed partners find a depth on the line of sight that keeps all of their
+        // distances (karate 1200..5202, seeds 1/2/3: 99.906/99.881/99.842% -> 99.910/99.882/
+        // 99.855%; with 2 ghosts, 0.6 px and 3% dropouts 99.725% -> 99.740%; swaps, frames
+        // 0..1200 and the fast take unchanged; 120 mm instead of 90: the same; 8 px instead of
+        // 4: 99.910/99.881/99.854%, 99.737%).
+        let wide = self.config.partner_view_reach_mm;
+        let margin = self.config.partner_margin_mm;
+        let anchored = |m: usize| self.subject.partners.of(m).iter().filter(|p| placed[p.marker].is_some()).count() >= 2;
+        let taken: Vec<u32> = self.lone_views.iter().flatten().map(|&(_, i)| i).collect();
+        let wanted: Vec<Option<DVec3>> = samples
+            .iter()
+            .enumerate()
+            .map(|(m, s)| s.filter(|s| s.ident == Ident::Predicted && self.lone_views[m].is_none() && anchored(m)).map(|s| s.position))
+            .collect();
+        let found = self.find_lone_views(samples, |m| wanted[m], &taken, wide, Some(self.config.partner_view_clear_px));
+        for (m, choice) in found.into_iter().enumerate() {
+            let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
+            let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
+            let t_skeleton = (s.position - origin).dot(direction);
+            let Some(t) = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, wide, 2.0 * wide, |k| placed[k]) else { continue };
+            let p = origin + direction * t;
+            let verdict = self.subject.partners.verdict(m, p, |k| placed[k], margin);
+            if verdict.anchors >= 2 && verdict.misfits == 0 {
+                s.position = p;
+                self.lone_views[m] = Some((c, i));
+            }
+        }
     }
 
     /// The lone views (distance / gate, camera, centroid) of the markers `around` gives a position
     /// for: free centroids not in `taken`, where the marker's image track leads in a camera, else
-    /// near that position's image, unless an identified marker of `samples` (one not predicted)
-    /// has its image nearly as near (that marker's, seen in a view its point left out).
-    fn find_lone_views(&self, samples: &[Option<MarkerSample>], around: impl Fn(usize) -> Option<DVec3>, taken: &[u32]) -> Vec<Option<(f64, u16, u32)>> {
+    /// within `reach` mm of that position, unless an identified marker of `samples` (one not
+    /// predicted) has its image nearly as near (that marker's, seen in a view its point left
+    /// out), or with `others_px`, within that many pixels of the centroid.
+    fn find_lone_views(&self, samples: &[Option<MarkerSample>], around: impl Fn(usize) -> Option<DVec3>, taken: &[u32], reach: f64, others_px: Option<f64>) -> Vec<Option<(f64, u16, u32)>> {
         let n_cam = self.cameras.len();
         let ratio = self.config.ambiguity_ratio;
         let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
+            let near = others_px.unwrap_or(d * ratio);
             samples.iter().enumerate().any(|(k, t)| {
-                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= d * ratio))
+                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= near))
             })
         };
         let free = |i: usize| !self.index.is_claimed(i) && !taken.contains(&(i as u32));
@@ -1851,7 +1891,6 @@ impl<'a> Capture<'a> {
         }
         let mut chosen = self.lone_view_choices(&track_claims, samples.len());
         // Then near the given positions of the markers still without one.
-        let reach = self.config.single_view_reach_mm;
         let tracked: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
         let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
         for &(m, position) in wanted.iter().filter(|(m, _)| chosen[*m].is_none()) {
