@@ -18,7 +18,7 @@
 //!   where the data break their calibrated 62 mm, their images merged in fists); both swaps are
 //!   there;
 //! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
-//!   0 swaps): 99.74%, 2 swaps (99.57% / 5 before);
+//!   0 swaps): 99.84%, 2 swaps (99.57% / 5 before; the toe on the floor is followed there too);
 //! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
 //!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
 //!   of the gaps: 99.97%, 5 swaps; 93.28% / 145 before the pairs).
@@ -27,7 +27,7 @@ mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
-const HARD_MIN_CORRECT: f64 = 99.6;
+const HARD_MIN_CORRECT: f64 = 99.75;
 const HARD_MAX_SWAPS: u64 = 4;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;

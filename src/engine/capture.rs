@@ -48,9 +48,9 @@
 //!    and kept if it explains them better; a marker the fit cannot explain loses its identity
 //!    unless its partners vouch for it. In 2-D input a marker still missing then takes a leftover
 //!    point (binocular ones too) near where the fitted skeleton carries it, when nothing else
-//!    claims it; one observed in f−1 takes the one point nothing explained near where it was, when
-//!    no other marker is near that point, even off its segment (a marker knocked off onto the
-//!    floor): its track then goes on, unfitted, while its partners disown it.
+//!    claims it; one observed in f−1 or f−2 takes the one point nothing explained near where it
+//!    was, when no other marker is near that point, even off its segment (a marker knocked off
+//!    onto the floor): its track then goes on, unfitted, while its partners disown it.
 //!    *Prediction (step 5)*: markers still missing are placed where the fitted skeleton carries
 //!    them (at the offset where the marker last sat in its segment, when recent), or, for markers
 //!    without a rigid model observed in each of f−3..f−1, extrapolated from those and bound to
@@ -108,6 +108,11 @@ pub struct CaptureConfig {
     /// 99.903% correct; with 2 ghosts, 0.6 px and 3% dropouts 99.721 / 99.723 / 99.711%;
     /// frames 0..1200, seed 2: 99.766 / 99.766 / 99.799% (a wrist marker's track into its fist).
     pub follow_clearance_mm: f64,
+    /// Frames a lost marker may have gone unobserved for its track to follow a point off the
+    /// skeleton, the search radius growing with each (a toe marker bound onto its sphere for a
+    /// frame, with 2 ghosts, 0.6 px and 3% dropouts: 99.740% -> 99.838% correct at 1 frame; at 3,
+    /// frames 0..1200 seed 2 went from 4 to 7 swaps).
+    pub follow_gap_frames: usize,
     /// How far from where the fitted skeleton puts a predicted marker a lone view of it is looked
     /// for, mm (step 5: the marker is moved onto that view's line of sight).
     pub single_view_reach_mm: f64,
@@ -256,6 +261,7 @@ impl Default for CaptureConfig {
             leftover_reach_mm: 60.0,
             leftover_clearance_mm: 20.0,
             follow_clearance_mm: 40.0,
+            follow_gap_frames: 1,
             single_view_reach_mm: 40.0,
             partner_view_reach_mm: 90.0,
             partner_view_clear_px: 4.0,
@@ -1721,8 +1727,9 @@ impl<'a> Capture<'a> {
         }
     }
 
-    /// A marker still missing that was observed in f−1 takes the one point nothing explained
-    /// within `max_search_radius_mm` of where it was then, when no other marker (its point or
+    /// A marker still missing that was observed in f−1 (or up to `follow_gap_frames` before,
+    /// the radius growing as many times) takes the one point nothing explained within
+    /// `max_search_radius_mm` of where it was then, when no other marker (its point or
     /// where the fitted skeleton carries it) lies within `follow_clearance_mm` of that point; it
     /// is then *detached*: its track goes on in the next frames while its rigid partners disown
     /// it, but it is neither fitted nor learnt as its segment's offset. The paper's step 2 keeps a
@@ -1756,11 +1763,21 @@ impl<'a> Capture<'a> {
         }
         let unexplained: Vec<Observation> =
             leftover.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
+        let gap = self.config.follow_gap_frames;
         for m in 0..n {
-            if samples[m].is_some() || !self.history[m].observed[0] {
+            if samples[m].is_some() {
                 continue;
             }
-            let last = self.history[m].positions[0];
+            let (last, reach) = if self.history[m].observed[0] {
+                (self.history[m].positions[0], reach)
+            } else {
+                let Some(track) = self.history[m].last_track else { continue };
+                let frames = self.frames_seen.saturating_sub(track.frame_index);
+                if frames == 0 || frames > 1 + gap {
+                    continue;
+                }
+                (track.position, reach * frames as f64)
+            };
             let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
             let (Some(o), None) = (near.next(), near.next()) else { continue };
             let crowded = (0..n).filter(|&j| j != m).any(|j| {
