@@ -13,12 +13,12 @@
 //!   1,002 frames 99.94% (99.64% / 5 swaps before the last three changes; 2026-12-14, before the
 //!   marker pairs, 95.69% / 40). The left toe marker leaves the shoe in frames 3284-3290 and lies
 //!   on the floor, 180 mm from the fifth metatarsal, for 160 frames: its own track now follows it
-//!   there. Other noise seeds of the same take: 99.88% / 6 swaps, 99.86% / 8. Most errors left
+//!   there. Other noise seeds of the same take: 99.89% / 2 swaps, 99.91% / 4. Most errors left
 //!   are rows of the wrist markers (the left wrist's WRB within 20-30 mm of its finger marker,
 //!   where the data break their calibrated 62 mm, their images merged in fists); both swaps are
 //!   there;
 //! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
-//!   0 swaps): 99.84%, 2 swaps (99.57% / 5 before; the toe on the floor is followed there too);
+//!   0 swaps): 99.85%, 1 swap (99.57% / 5 before; the toe on the floor is followed there too);
 //! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
 //!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
 //!   of the gaps: 99.97%, 5 swaps; 93.28% / 145 before the pairs).
@@ -28,7 +28,7 @@ mod cli;
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
 const HARD_MIN_CORRECT: f64 = 99.75;
-const HARD_MAX_SWAPS: u64 = 4;
+const HARD_MAX_SWAPS: u64 = 3;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};

@@ -104,10 +104,19 @@ pub struct CaptureConfig {
     pub leftover_clearance_mm: f64,
     /// How far from every other marker (its point, and where the fitted skeleton carries it) a
     /// point must lie for a lost marker's own track to take it off the skeleton, mm
-    /// ([`Capture`]'s step 5). Karate 1200..5202: 25 / 32 / 40 mm give 99.912 / 99.903 /
-    /// 99.903% correct; with 2 ghosts, 0.6 px and 3% dropouts 99.721 / 99.723 / 99.711%;
-    /// frames 0..1200, seed 2: 99.766 / 99.766 / 99.799% (a wrist marker's track into its fist).
+    /// ([`Capture`]'s step 5), at most: `follow_clearance_ratio` times the point's distance from
+    /// where the marker was, but at least `leftover_clearance_mm`. A fixed 25 / 32 / 40 mm gave
+    /// karate 1200..5202 99.912 / 99.903 / 99.903% correct; with 2 ghosts, 0.6 px and 3%
+    /// dropouts 99.721 / 99.723 / 99.711%; frames 0..1200, seed 2: 99.766 / 99.766 / 99.799%
+    /// (a wrist marker's track into its fist).
     pub follow_clearance_mm: f64,
+    /// A point near where the lost marker was may lie nearer other markers: a finger marker
+    /// that moves off its calibrated place 30 mm from its wrist marker. Against 40 mm fixed:
+    /// karate 1200..5202, seeds 1/2/3, 99.909/99.882/99.854% -> 99.910/99.890/99.906% correct,
+    /// 2/6/8 -> 2/2/4 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.838% -> 99.849%, 2 -> 1
+    /// swaps; frames 0..1200 seed 1 unchanged, seed 2 99.801% -> 99.770% (a wrist and a waist
+    /// marker at the hip); the fast take unchanged. A ratio of 3: seed 3 99.854% / 7 swaps.
+    pub follow_clearance_ratio: f64,
     /// Frames a lost marker may have gone unobserved for its track to follow a point off the
     /// skeleton, the search radius growing with each (a toe marker bound onto its sphere for a
     /// frame, with 2 ghosts, 0.6 px and 3% dropouts: 99.740% -> 99.838% correct at 1 frame; at 3,
@@ -261,6 +270,7 @@ impl Default for CaptureConfig {
             leftover_reach_mm: 60.0,
             leftover_clearance_mm: 20.0,
             follow_clearance_mm: 40.0,
+            follow_clearance_ratio: 2.0,
             follow_gap_frames: 1,
             single_view_reach_mm: 40.0,
             partner_view_reach_mm: 90.0,
@@ -1729,9 +1739,10 @@ impl<'a> Capture<'a> {
 
     /// A marker still missing that was observed in f−1 (or up to `follow_gap_frames` before,
     /// the radius growing as many times) takes the one point nothing explained within
-    /// `max_search_radius_mm` of where it was then, when no other marker (its point or
-    /// where the fitted skeleton carries it) lies within `follow_clearance_mm` of that point; it
-    /// is then *detached*: its track goes on in the next frames while its rigid partners disown
+    /// `max_search_radius_mm` of where it was then, when no other marker (its point or where the
+    /// fitted skeleton carries it) lies within the follow clearance of that point (twice its
+    /// distance from where the marker was, within 20-40 mm); it is then *detached*: its track
+    /// goes on in the next frames while its rigid partners disown
     /// it, but it is neither fitted nor learnt as its segment's offset. The paper's step 2 keeps a
     /// marker on its own trajectory; the skeleton's checks throw such a point away when the
     /// marker has left its place in the segment, and nothing else can be it. On the real karate
@@ -1780,6 +1791,7 @@ impl<'a> Capture<'a> {
             };
             let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
             let (Some(o), None) = (near.next(), near.next()) else { continue };
+            let clearance = (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
             let crowded = (0..n).filter(|&j| j != m).any(|j| {
                 samples[j].is_some_and(|s| (s.position - o.position).length() < clearance)
                     || (self.carried_position(j, &self.fitted_frames) - o.position).length() < clearance
