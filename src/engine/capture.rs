@@ -938,7 +938,8 @@ impl<'a> Capture<'a> {
             point_markers.push(m);
         }
         // A centroid where a tracked point reprojects is that marker's image whether or not the
-        // check chose the camera: the point takes it, as a free reconstruction would. Left
+        // check chose the camera: the point takes it, as a free reconstruction would (after every
+        // tracked point has claimed its chosen views, so that none takes another's). Left
         // unclaimed, these views made a second, anonymous point at the marker's place that step 3
         // could hand to another marker (karate 1200..5202: 99.642% -> 99.734% correct, 5 -> 4
         // swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.570% -> 99.657%, 5 -> 1 swaps; frames
@@ -1711,7 +1712,7 @@ impl<'a> Capture<'a> {
                 }
             }
         }
-        let placed: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        let placed = positions_at_their_points(samples);
         for (_, m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
             let o = *points[k];
             let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
@@ -1742,8 +1743,8 @@ impl<'a> Capture<'a> {
     /// `max_search_radius_mm` of where it was then, when no other marker (its point or where the
     /// fitted skeleton carries it) lies within the follow clearance of that point (twice its
     /// distance from where the marker was, within 20-40 mm); it is then *detached*: its track
-    /// goes on in the next frames while its rigid partners disown
-    /// it, but it is neither fitted nor learnt as its segment's offset. The paper's step 2 keeps a
+    /// goes on in the next frames while its rigid partners disown it, but it is neither fitted
+    /// nor learnt as its segment's offset. The paper's step 2 keeps a
     /// marker on its own trajectory; the skeleton's checks throw such a point away when the
     /// marker has left its place in the segment, and nothing else can be it. On the real karate
     /// take the left toe marker comes off the shoe for 160 frames and lies on the floor, 100 mm
@@ -1758,7 +1759,7 @@ impl<'a> Capture<'a> {
     fn follow_unexplained_tracks(
         &mut self,
         frame: usize,
-        leftover: &[Observation],
+        points: &[Observation],
         samples: &mut [Option<MarkerSample>],
         support: &mut [Option<Observation>],
         decisions: &mut Vec<Decision>,
@@ -1766,14 +1767,14 @@ impl<'a> Capture<'a> {
         let clearance = self.config.follow_clearance_mm;
         let reach = self.config.max_search_radius_mm;
         let n = samples.len();
-        let placed: Vec<Option<DVec3>> = samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect();
+        let placed = positions_at_their_points(samples);
         for m in 0..n {
             if self.detached[m] {
                 self.detached[m] = samples[m].is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
             }
         }
         let unexplained: Vec<Observation> =
-            leftover.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
+            points.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
         let gap = self.config.follow_gap_frames;
         for m in 0..n {
             if samples[m].is_some() {
@@ -1789,6 +1790,8 @@ impl<'a> Capture<'a> {
                 }
                 (track.position, reach * frames as f64)
             };
+            // A point an earlier marker took here stays in `unexplained`, but that marker's sample
+            // now sits on it, inside every clearance: no second marker takes it.
             let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
             let (Some(o), None) = (near.next(), near.next()) else { continue };
             let clearance = (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
@@ -1807,7 +1810,7 @@ impl<'a> Capture<'a> {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
                 kind: "followed_off_skeleton".into(),
-                reason: format!("the only unexplained point near where it was last frame, {off:.0} mm from where the skeleton carries it"),
+                reason: format!("the only unexplained point near where it was last seen, {off:.0} mm from where the skeleton carries it"),
                 doubt: 0.6,
             });
         }
@@ -2208,6 +2211,12 @@ pub fn skeleton_opinion(
 fn carrying_mask(subject: &Subject) -> Vec<bool> {
     let carriers: Vec<usize> = subject.markers.iter().flat_map(|m| [m.joint, m.segment_joint]).collect();
     subject.skeleton.carrying_mask(&carriers)
+}
+
+/// Per marker, its sample's position unless step 4 bound it onto its sphere (a bound position is
+/// the model's, not the marker's): what rigid partners are checked against.
+fn positions_at_their_points(samples: &[Option<MarkerSample>]) -> Vec<Option<DVec3>> {
+    samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect()
 }
 
 /// Where the subject's rigid marker model puts each marker, for [`initial_pose`].

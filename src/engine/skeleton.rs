@@ -252,12 +252,13 @@ impl Dofs {
         }
         let c = self.coordinates(q);
         let mut clamped = c;
-        let mut changed = matches!(self, Dofs::Hinge { .. } | Dofs::Universal { .. });
+        // Rebuilt from its coordinates when clamped, and always for fewer than three axes.
+        let mut rebuild = matches!(self, Dofs::Hinge { .. } | Dofs::Universal { .. });
         for (k, [lo, hi]) in limits.iter().enumerate() {
             clamped[k] = c[k].clamp(lo - margin_rad, hi + margin_rad);
-            changed |= clamped[k] != c[k];
+            rebuild |= clamped[k] != c[k];
         }
-        if changed {
+        if rebuild {
             (self.from_coordinates(clamped), clamped)
         } else {
             (q, c)
