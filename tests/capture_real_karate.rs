@@ -7,18 +7,22 @@
 //! A regression guard a little under today's figures. Measured 2026-12-21 (seed 1; the subject
 //! calibrated with the trunk, both sides and the feet's placement; identification by rigid
 //! marker pairs, tracked points taking every view they reproject onto, a 100° visibility limit,
-//! and lost markers following their own track off the skeleton onto points nothing explains):
+//! lost markers following their own track off the skeleton onto points nothing explains, and
+//! tracked points their partners contradict offered to the other markers or moved to a free
+//! point that keeps the partners' distances):
 //! - frames 0..1200: 99.83% of marker-frames correct, 3 swaps, the calm first 600 frames 100.00%;
-//! - frames 1200..5202 (the issue's karate line, 99.9% / 0 swaps): **99.91%, 2 swaps**, the last
-//!   1,002 frames 99.94% (99.64% / 5 swaps before the last three changes; 2026-12-14, before the
-//!   marker pairs, 95.69% / 40). The left toe marker leaves the shoe in frames 3284-3290 and lies
-//!   on the floor, 180 mm from the fifth metatarsal, for 160 frames: its own track now follows it
-//!   there. Other noise seeds of the same take: 99.89% / 2 swaps, 99.91% / 4. Most errors left
-//!   are rows of the wrist markers (the left wrist's WRB within 20-30 mm of its finger marker,
-//!   where the data break their calibrated 62 mm, their images merged in fists); both swaps are
-//!   there;
+//! - frames 1200..5202 (the issue's karate line, 99.9% / 0 swaps): **99.91%, 0 swaps**, the last
+//!   1,002 frames 99.93% (99.91% / 2 swaps before the partners' check of tracked points; 99.64%
+//!   / 5 before the follow; 2026-12-14, before the marker pairs, 95.69% / 40). The left toe
+//!   marker leaves the shoe in frames 3284-3290 and lies on the floor, 180 mm from the fifth
+//!   metatarsal, for 160 frames: its own track follows it there. Other noise seeds of the same
+//!   take: 99.90% / 1 swap, 99.91% / 3. Most errors left are rows of the wrist markers (the
+//!   left wrist's WRB within 20-30 mm of its finger marker, where the data break their
+//!   calibrated 62 mm, their images merged in fists, and the same hand brushing the waist);
+//!   the other seeds' swaps are there;
 //! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
-//!   0 swaps): 99.85%, 1 swap (99.57% / 5 before; the toe on the floor is followed there too);
+//!   0 swaps): 99.86%, **0 swaps** (99.85% / 1 before the partners' check of tracked points;
+//!   99.57% / 5 before the follow);
 //! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
 //!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
 //!   of the gaps: 99.97%, 5 swaps; 93.28% / 145 before the pairs).
@@ -27,8 +31,8 @@ mod cli;
 
 // Regression limits of the harder lines, a little under today's measurements (see the module
 // doc); the 3-D line's is the issue's own.
-const HARD_MIN_CORRECT: f64 = 99.75;
-const HARD_MAX_SWAPS: u64 = 3;
+const HARD_MIN_CORRECT: f64 = 99.8;
+const HARD_MAX_SWAPS: u64 = 1;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
 use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
@@ -69,8 +73,8 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("rest"), &p("subject.json"), &p("rest_truth"), &p("out_rest"));
     let last_thousand = per_frame[3000..].iter().sum::<f64>() / (per_frame.len() - 3000) as f64;
     eprintln!("real karate 1200..5202: {correct:.2}% correct, {swaps} swaps, last 1,002 frames {last_thousand:.2}%; track baseline {baseline:.1}% identified");
-    assert!(correct >= 99.85, "frames 1200..5202: {correct:.2}% of marker-frames correct");
-    assert!(swaps <= 4, "frames 1200..5202: {swaps} swaps");
+    assert!(correct >= 99.88, "frames 1200..5202: {correct:.2}% of marker-frames correct");
+    assert!(swaps <= 1, "frames 1200..5202: {swaps} swaps");
     // The subject is not lost for good: the last thousand frames are still mostly right.
     assert!(last_thousand >= 99.8, "frames 4200..5202: {last_thousand:.2}% correct");
 

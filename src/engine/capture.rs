@@ -225,6 +225,12 @@ pub struct CaptureConfig {
     pub swap_min_excess_mm: f64,
     /// … and exchanged by this many times less.
     pub swap_gain: f64,
+    /// A tracked point that breaks most distances to at least `contest_min_anchors` placed
+    /// partners by more than this (beyond 3 standard deviations), mm, is offered to the other
+    /// markers first (`Capture::contest_tracks_by_partners`), …
+    pub contest_excess_mm: f64,
+    /// … counting this many partners at least.
+    pub contest_min_anchors: usize,
     /// A marker's track spans gaps of up to this many frames (see
     /// `MarkerHistory::tracked_prediction`): in 3-D input in step 2; in 2-D input only for
     /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202
@@ -309,6 +315,8 @@ impl Default for CaptureConfig {
             swap_radius_mm: 120.0,
             swap_min_excess_mm: 10.0,
             swap_gain: 4.0,
+            contest_excess_mm: 20.0,
+            contest_min_anchors: 3,
         }
     }
 }
@@ -718,11 +726,14 @@ impl<'a> Capture<'a> {
         // Step 2 first: tracked markers, through the cameras that can see them.
         let tracked = self.track_in_views(&mut found);
         self.swap_tracked_by_partners(frame, &mut found, &mut decisions);
+        let contested_tracks = self.contest_tracks_by_partners(&mut found);
         self.repredict(&mut predicted, &found);
         // Steps 1 and 3 on what is left.
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
         let mut anonymous: Vec<Observation> =
             rest.iter().map(Observation::of).collect();
+        anonymous.extend(contested_tracks.iter().map(|&(_, o)| o));
+        self.move_tracks_to_free_points(frame, &mut anonymous, &mut found, &mut decisions);
         // Rigid partners first, the joint's model after, then partners again for what that
         // placed: a limb whose markers all lost their tracks at once (a foot landing) is found
         // by its markers' distances to each other before the loose model hands one of them a
@@ -733,6 +744,7 @@ impl<'a> Capture<'a> {
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, &mut contested, true);
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         self.continue_tracks(frame, &mut anonymous, &mut found, &mut decisions);
+        self.return_uncontested_tracks(frame, contested_tracks, &mut anonymous, &mut found, &mut decisions);
         let trials = self.recovery_trials(&anonymous, &found, &contested);
         let mut points = tracked;
         points.extend(rest);
@@ -1315,6 +1327,124 @@ impl<'a> Capture<'a> {
                     });
                 }
             }
+        }
+    }
+
+    /// Step 2's third check (beyond the paper), once the untracked points are reconstructed: a
+    /// tracked marker whose point breaks its placed partners' distances by over
+    /// `swap_min_excess_mm` in all takes instead the free point within `max_search_radius_mm`
+    /// of it that breaks them least, when that is under a `swap_gain`-th as much; its old point
+    /// becomes free for step 3. A hand brushing the waist merges their images; as it leaves, the
+    /// waist marker's track follows the hand for a few frames onto the wrist marker's point,
+    /// 25 mm off its pelvis partners' distance, while its own point is free (often binocular
+    /// in those frames). Karate 1200..5202, seeds 1/2/3: 99.911/99.894/99.907% ->
+    /// 99.913/99.898/99.907% correct, 1/1/3 -> 0/1/3 swaps; with 2 ghosts, 0.6 px and 3%
+    /// dropouts 99.850% -> 99.857%, 0 swaps both; frames 0..1200 and the fast take unchanged
+    /// (each of the 18 moves on these karate takes lands on the marker's true point).
+    fn move_tracks_to_free_points(&self, frame: usize, anonymous: &mut [Observation], found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+        let reach = self.config.max_search_radius_mm;
+        for a in 0..found.len() {
+            let Some((oa, Ident::Tracked)) = found[a] else { continue };
+            if self.detached[a] {
+                continue;
+            }
+            let (na, ea) = self.partner_excess(a, oa.position, found, [a, a]);
+            if na < 2 || ea <= self.config.swap_min_excess_mm {
+                continue;
+            }
+            let mut best: Option<(f64, usize)> = None;
+            for (k, q) in anonymous.iter().enumerate() {
+                if (q.position - oa.position).length() > reach {
+                    continue;
+                }
+                let (_, eq) = self.partner_excess(a, q.position, found, [a, a]);
+                if eq * self.config.swap_gain < ea && best.is_none_or(|(b, _)| eq < b) {
+                    best = Some((eq, k));
+                }
+            }
+            let Some((eq, k)) = best else { continue };
+            found[a] = Some((anonymous[k], Ident::Tracked));
+            anonymous[k] = oa;
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[a].name.clone(),
+                kind: "moved_by_partners".into(),
+                reason: format!("partner distances off by {ea:.0} mm at the tracked point, {eq:.0} mm at a free one"),
+                doubt: 0.5,
+            });
+        }
+    }
+
+    /// Step 2's second check (beyond the paper): a tracked point that breaks most of its
+    /// marker's distances to at least `contest_min_anchors` partners placed this frame, each by
+    /// more than `contest_excess_mm`, is withdrawn and offered to step 3 with the untracked
+    /// points. Returns the withdrawn (marker, point) pairs for
+    /// [`Self::return_uncontested_tracks`]. Where a fast hand's track overshoots, its
+    /// extrapolation lands on the neighbouring marker's point, which the tracking then takes:
+    /// on the real karate take a wrist marker moving 35 mm a frame took its finger marker's
+    /// point, 50 mm off its forearm partner's distance, while the finger marker lost its track
+    /// and the wrist's own point went to nobody. There the data themselves break the wrist's
+    /// distances by 21 mm a frame before (the CMU marker moves 20 mm towards the finger), so
+    /// the wrist's track is withdrawn then and restarts instead of overshooting. Karate
+    /// 1200..5202, seeds 1/2/3: 99.910/99.890/99.906% -> 99.911/99.894/99.907% correct,
+    /// 2/2/4 -> 1/1/3 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.849% -> 99.850%, 1 -> 0
+    /// swaps; frames 0..1200 and the fast take unchanged. At 15 mm instead of 20: 99.80% on
+    /// seeds 1 and 2 (real wrist and foot markers that far off their partners lose good
+    /// points); at 25 mm the wrist keeps its track and the swap.
+    fn contest_tracks_by_partners(&self, found: &mut [Option<(Observation, Ident)>]) -> Vec<(usize, Observation)> {
+        let mut contested = Vec::new();
+        for m in 0..found.len() {
+            let Some((o, Ident::Tracked)) = found[m] else { continue };
+            if self.detached[m] {
+                continue;
+            }
+            let placed = |k: usize| found[k].filter(|_| k != m).map(|(o, _)| o.position);
+            let verdict = self.subject.partners.verdict(m, o.position, placed, self.config.contest_excess_mm);
+            if verdict.anchors >= self.config.contest_min_anchors && 2 * verdict.misfits > verdict.anchors {
+                contested.push((m, o));
+            }
+        }
+        for &(m, _) in &contested {
+            found[m] = None;
+        }
+        contested
+    }
+
+    /// After step 3: a point [`Self::contest_tracks_by_partners`] withdrew that no other marker
+    /// took goes back to its track's marker when that marker is still missing: a real marker
+    /// that slid off its partners' distances is still the only one there (a fifth metatarsal
+    /// marker 20 mm off its foot in a kick; withdrawn for good, it was predicted 47 mm off, the
+    /// foot's fit was lost the next frame and its heel took the ankle's point: with 2 ghosts,
+    /// 0.6 px and 3% dropouts, 1 swap without the return, 0 with it). A marker left without a
+    /// point while its old one went elsewhere is recorded as a decision.
+    fn return_uncontested_tracks(
+        &self,
+        frame: usize,
+        contested: Vec<(usize, Observation)>,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        for (m, o) in contested {
+            if found[m].is_some() {
+                continue;
+            }
+            if let Some(k) = anonymous.iter().position(|a| a.position == o.position) {
+                anonymous.remove(k);
+                found[m] = Some((o, Ident::Tracked));
+                continue;
+            }
+            let taken_by = found.iter().position(|f| f.is_some_and(|(f, _)| f.position == o.position));
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: "track_contested_by_partners".into(),
+                reason: match taken_by {
+                    Some(k) => format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name),
+                    None => "its tracked point breaks its rigid partners' distances".into(),
+                },
+                doubt: 0.5,
+            });
         }
     }
 
