@@ -2593,6 +2593,67 @@ mod tests {
     }
 
     #[test]
+    fn tracked_points_their_partners_contradict_are_contested_moved_and_returned() {
+        let subject = demo_subject();
+        let frames = crate::engine::kinematics::forward_kinematics(&subject.skeleton, &posture(&subject)).unwrap();
+        let carried = |m: usize| frames.point(subject.markers[m].segment_joint, subject.markers[m].offset_in_segment);
+        let capture = Capture::new(&subject, &[], CaptureConfig::default()).unwrap();
+        let tracked_at = |p: DVec3| Some((point_observation(p), Ident::Tracked));
+        let everyone: Vec<Option<(Observation, Ident)>> = (0..subject.markers.len()).map(|m| tracked_at(carried(m))).collect();
+        let [wrist, finger, waist] = ["LWRB", "LFIN", "LFWT"].map(|name| subject.marker_index(name).unwrap());
+        let mut decisions = Vec::new();
+
+        // Every marker where the posture carries it: nothing to contest, nothing to move.
+        let mut found = everyone.clone();
+        assert!(capture.contest_tracks_by_partners(&mut found).is_empty());
+        let mut free = vec![point_observation(carried(wrist) + DVec3::new(30.0, 0.0, 0.0))];
+        capture.move_tracks_to_free_points(0, &mut free, &mut found, &mut decisions);
+        let positions = |found: &[Option<(Observation, Ident)>]| found.iter().map(|f| f.map(|(o, _)| o.position)).collect::<Vec<_>>();
+        assert_eq!(positions(&found), positions(&everyone));
+        assert!(decisions.is_empty());
+
+        // The wrist's track on the waist marker's point (the hand brushed it), the waist marker
+        // untracked: the point breaks every distance to the wrist's arm partners and is withdrawn.
+        let on_waist = carried(waist) + DVec3::new(2.0, 0.0, 0.0);
+        found[wrist] = tracked_at(on_waist);
+        found[waist] = None;
+        let contested = capture.contest_tracks_by_partners(&mut found);
+        assert_eq!(contested.iter().map(|&(m, _)| m).collect::<Vec<_>>(), vec![wrist]);
+        assert!(found[wrist].is_none());
+        // Step 3 gave it to the waist marker: the wrist is left missing, and that is recorded.
+        found[waist] = Some((contested[0].1, Ident::Joint));
+        let mut anonymous = Vec::new();
+        capture.return_uncontested_tracks(7, contested.clone(), &mut anonymous, &mut found, &mut decisions);
+        assert!(found[wrist].is_none());
+        assert_eq!((decisions.len(), decisions[0].kind.as_str(), decisions[0].frame), (1, "track_contested_by_partners", 7));
+        assert!(decisions[0].reason.contains("LFWT explains it"), "{}", decisions[0].reason);
+        // Nobody took it: it goes back to the wrist.
+        found[waist] = None;
+        let mut anonymous = vec![point_observation(carried(finger) + DVec3::new(0.0, 0.0, 50.0)), contested[0].1];
+        capture.return_uncontested_tracks(7, contested, &mut anonymous, &mut found, &mut decisions);
+        assert_eq!(found[wrist].map(|(o, ident)| (o.position, ident)), Some((on_waist, Ident::Tracked)));
+        assert_eq!(anonymous.len(), 1);
+        // A track one partner alone contradicts stands (a real finger marker slides).
+        let mut found = everyone.clone();
+        found[finger] = tracked_at(carried(finger) + DVec3::new(0.0, 0.0, 30.0));
+        assert!(capture.contest_tracks_by_partners(&mut found).is_empty());
+
+        // The waist marker's track 30 mm off, away from the other front waist marker (a hand
+        // passing took it along), its own point free beside a point that fits nothing: it
+        // moves to its own, and the old point is free.
+        let mut found = everyone.clone();
+        let away = (carried(waist) - carried(subject.marker_index("RFWT").unwrap())).normalize();
+        let off = carried(waist) + 30.0 * away;
+        found[waist] = tracked_at(off);
+        let mut free = vec![point_observation(carried(waist) - 35.0 * away), point_observation(carried(waist))];
+        decisions.clear();
+        capture.move_tracks_to_free_points(3, &mut free, &mut found, &mut decisions);
+        assert_eq!(found[waist].map(|(o, ident)| (o.position, ident)), Some((carried(waist), Ident::Tracked)));
+        assert_eq!(free[1].position, off);
+        assert_eq!((decisions.len(), decisions[0].kind.as_str()), (1, "moved_by_partners"));
+    }
+
+    #[test]
     fn the_skeleton_judges_a_candidate_from_the_other_markers_alone() {
         let subject = demo_subject();
         let config = CaptureConfig::default();
