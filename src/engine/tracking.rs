@@ -940,7 +940,7 @@ mod tests {
                 base.push(p);
             }
         }
-        let phases: Vec<(f64, f64)> = base.iter().map(|_| (rng.random_range(0.0..6.28), rng.random_range(0.5..1.5))).collect();
+        let phases: Vec<(f64, f64)> = base.iter().map(|_| (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.5..1.5))).collect();
         (0..frames)
             .map(|f| {
                 let t = f as f64 / 120.0;
@@ -948,7 +948,7 @@ mod tests {
                     .zip(&phases)
                     .map(|(b, (phase, freq))| {
                         *b + DVec3::new(200.0 * (t * 1.3).sin(), 150.0 * (t * 0.7).cos(), 0.0)
-                            + DVec3::new(0.0, 0.0, 20.0) * (t * freq * 6.28 + phase).sin()
+                            + DVec3::new(0.0, 0.0, 20.0) * (t * freq * std::f64::consts::TAU + phase).sin()
                     })
                     .collect()
             })
