@@ -141,7 +141,7 @@ pub struct FrameResult {
 
 #[derive(Debug, Clone, Copy)]
 struct MarkerState {
-    /// history[0] = f-1, [1] = f-2, [2] = f-3.
+    /// `history[0]` = f-1, `[1]` = f-2, `[2]` = f-3.
     history: [DVec3; 3],
     known: u8,
     alive: bool,

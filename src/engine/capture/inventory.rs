@@ -1,0 +1,386 @@
+//! Steps 4 and 5 of the marker inventory (§3.2.2) and the frame's skeleton fit (§3.1.3): binding
+//! doubtful points to their joint sphere, the fit with outlier withdrawal, the leftover points and
+//! lost tracks after it, and the prediction of the markers still missing.
+//!
+//! In: the markers identified by steps 1-3, the predicted posture, recovery trials, the points
+//! left over. Out: a sample for every marker, each identified sample's supporting observation,
+//! the fitted posture (in `poses`), and the decisions.
+
+use super::*;
+
+impl<'a> Capture<'a> {
+    pub(super) fn target(&self, m: usize, position: DVec3, source: Source) -> Target {
+        marker_target(&self.subject.markers[m], self.rigid[m], &self.config, position, source)
+    }
+
+    /// Step 4 (binding), the fit, the skeleton's veto, and step 5 (prediction). Returns every
+    /// marker's sample and, for the observed ones, the observation it rests on.
+    pub(super) fn inventory_and_fit(
+        &mut self,
+        frame: usize,
+        predicted: &Pose,
+        found: Vec<Option<(Observation, Ident)>>,
+        mut trials: Vec<(usize, Observation)>,
+        leftover: &[Observation],
+        decisions: &mut Vec<Decision>,
+    ) -> (Vec<Option<MarkerSample>>, Vec<Option<Observation>>) {
+        let subject = self.subject;
+        let n = subject.markers.len();
+        let mut support: Vec<Option<Observation>> = found.iter().map(|f| f.map(|(o, _)| o)).collect();
+        // Points whose identity steps 4 and 5 withdraw: unexplained again, for the tracks after the fit.
+        let mut withdrawn: Vec<Observation> = Vec::new();
+        let mut samples: Vec<Option<MarkerSample>> = found
+            .iter()
+            .map(|f| f.map(|(o, ident)| MarkerSample { position: o.position, source: o.source(), ident, views: o.view_count }))
+            .collect();
+        // Step 4: bind doubtful points lying off their joint sphere (by at most `bind_max_mm`;
+        // farther off, a point is not the marker's), unless the marker's rigid
+        // partners vouch for them: the sphere is the looser model (karate 1200..5202: 774 of
+        // 1,053 bound rows were wrong, and 97.25% -> 97.91% correct, 28 -> 12 swaps, without
+        // binding vouched points; the gym subject on the fast take 98.56% -> 99.23%).
+        let observed: Vec<Option<DVec3>> = samples.iter().map(|s| s.map(|s| s.position)).collect();
+        for (m, sample) in samples.iter_mut().enumerate() {
+            let Some(s) = sample else { continue };
+            if self.partners_vouch(m, s.position, |k| observed[k].filter(|_| k != m)) {
+                continue;
+            }
+            // A tracked trinocular point is reliably reconstructed; so is every point of 3-D
+            // input (no cameras), whose positions are the data: binding them there would only
+            // move a right identity off its point (karate as 3-D points: 3,556 bound rows of
+            // present points more than 20 mm from them, 95.1% relabeled against 93.0%).
+            if s.source == Source::Trinocular && (s.ident == Ident::Tracked || self.cameras.is_empty()) {
+                continue;
+            }
+            let marker = &subject.markers[m];
+            // Nor is a point where the marker last sat in its segment: a toe marker that slid on
+            // the shoe keeps its new place, and its sphere is the one that is wrong (karate
+            // 1200..5202: 99.51% -> 99.59% correct, its right toe 159 -> 61 wrong rows; with 2
+            // ghosts, 0.6 px and 3% dropouts 99.27% -> 99.34%; the gym subject on the fast take
+            // 99.96% / 0 swaps -> 99.94% / 1 on seed 2, seeds 3 and 4 unchanged; within 15 mm
+            // instead of 8: 99.61%, but 99.18% / 21 swaps with ghosts).
+            if self.live_offset(m).is_some_and(|offset| (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm) {
+                continue;
+            }
+            let joint = self.predicted_frames.positions[marker.joint];
+            let to = s.position - joint;
+            let d = to.length();
+            if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm + 2.0 * marker.sphere_spread_mm {
+                let off_by = (d - marker.sphere_radius_mm).abs();
+                if off_by <= self.config.bind_max_mm {
+                    s.position = joint + to * (marker.sphere_radius_mm / d);
+                    s.source = Source::Bound;
+                } else {
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "rejected_by_sphere".into(),
+                        reason: format!("{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn", self.config.bind_max_mm),
+                        doubt: 0.7,
+                    });
+                    *sample = None;
+                    withdrawn.extend(support[m].take());
+                }
+            }
+        }
+        // Lone views of the markers still missing, near where the predicted skeleton carries them
+        // (or where their image tracks lead): each adds its line of sight to the fit, which turns
+        // the segment so that the marker's place lies on it (karate 1200..5202: 99.620% ->
+        // 99.625% correct, 8 -> 7 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.386% ->
+        // 99.403%, 14 -> 12 swaps; frames 0..1200, seeds 1/2/3: 99.76/99.68/99.69% ->
+        // 99.77/99.69/99.71%; weighted 0.3 or 0.5 instead of 1: 16 and 15 swaps with ghosts).
+        // "Carries" is at the carried offset, as for the rays and the placement after the fit
+        // (at the calibrated offset instead: 99.584 and 99.362%, against 99.581 and 99.356%).
+        let ray_weight = self.config.lone_view_weight;
+        let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
+            self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)), &[], self.config.single_view_reach_mm, None)
+        } else {
+            Vec::new()
+        };
+        // The fit, warm-started at the prediction, with the recovery trials weighted lightly;
+        // markers it cannot explain lose their identity, trials it carries close are kept.
+        let mut pose = predicted.clone();
+        for pass in 0..2 {
+            self.targets.clear();
+            for (m, s) in samples.iter().enumerate() {
+                if let (Some(s), false) = (s, self.detached[m]) {
+                    let t = self.target(m, s.position, s.source);
+                    self.targets.push(t);
+                }
+            }
+            let observed = self.targets.len();
+            for (m, view) in before_fit.iter().enumerate() {
+                let (Some((_, c, i)), None) = (view, samples[m]) else { continue };
+                let (origin, direction) = self.cameras[*c as usize].ray_undistorted(self.undistorted.point(*i as usize));
+                let ray = Target::ray(subject.markers[m].segment_joint, self.carried_offset(m), origin, direction);
+                self.targets.push(Target { weight: ray_weight, ..ray });
+            }
+            for &(m, o) in &trials {
+                let mut t = self.target(m, o.position, o.source());
+                t.weight = self.config.recovery_weight;
+                self.targets.push(t);
+            }
+            if observed < self.config.min_fit_markers {
+                // Too little to fit: hold the last posture rather than extrapolate into nowhere.
+                pose = self.poses[0].clone();
+                break;
+            }
+            // The refit (pass 1) starts where pass 0 ended, not at the prediction again: the same
+            // cost, found in fewer solves (real karate 1200..5202: 1,405-1,519 -> 1,767-1,940
+            // frames/s, 95.69 -> 95.72% correct, 40 swaps both; with 2 ghosts, 0.6 px and 3%
+            // dropouts 95.24 -> 95.22% but 33 -> 50 swaps; the fast take unchanged).
+            let Ok(warm) = self.fitter.fit(&self.targets, &mut pose, &self.config.fit) else {
+                pose = self.poses[0].clone();
+                break;
+            };
+            let warm_rms_mm = warm.weighted_rms_mm(&self.targets);
+            if pass == 0 {
+                self.velocity_trusted = warm_rms_mm <= self.config.velocity_trust_rms_mm;
+            }
+            if pass == 0 && warm_rms_mm > self.config.restart_rms_mm {
+                if let Some(fresh) = self.restart(&samples, &warm) {
+                    pose = fresh;
+                }
+            }
+            if pass == 1 {
+                break;
+            }
+            forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+            let miss = |m: usize, p: DVec3, frames: &JointFrames| {
+                let marker = &subject.markers[m];
+                if self.rigid[m] {
+                    (p - frames.point(marker.segment_joint, marker.offset_in_segment)).length()
+                } else {
+                    ((p - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs()
+                }
+            };
+            let mut changed = false;
+            let before = samples.clone();
+            for m in 0..n {
+                let Some(s) = samples[m].filter(|_| !self.detached[m]) else { continue };
+                let marker = &subject.markers[m];
+                let e = miss(m, s.position, &self.fitted_frames);
+                // Partners that keep their distances to it vouch for it against the fit (a
+                // segment the fit turned wrong, or a joint the skeleton lacks, would take them all).
+                let placed = |k: usize| before[k].filter(|t| k != m && t.source != Source::Bound).map(|t| t.position);
+                let vouched = s.source != Source::Bound && self.partners_vouch(m, s.position, placed);
+                // A marker tracked from the previous frame has its own trajectory's word for it;
+                // where a limb has few markers left the fit is the doubtful party.
+                let trust = if s.ident == Ident::Tracked { self.config.tracked_outlier_factor } else { 1.0 };
+                let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
+                if e > limit && !vouched {
+                    samples[m] = None;
+                    withdrawn.extend(support[m].take());
+                    changed = true;
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "rejected_by_skeleton".into(),
+                        reason: format!("{e:.0} mm from the fitted skeleton's position (limit {limit:.0} mm): identity withdrawn"),
+                        doubt: 0.7,
+                    });
+                }
+            }
+            for (m, o) in std::mem::take(&mut trials) {
+                let marker = &subject.markers[m];
+                let e = miss(m, o.position, &self.fitted_frames);
+                if e <= self.config.recovery_accept_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0) {
+                    samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
+                    support[m] = Some(o);
+                    changed = true;
+                    decisions.push(Decision {
+                        frame,
+                        marker: marker.name.clone(),
+                        kind: "recovered".into(),
+                        reason: format!("an unexplained point the refitted skeleton carries the marker to within {e:.1} mm"),
+                        doubt: 0.4,
+                    });
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+        self.identify_leftover_points(frame, leftover, &mut samples, &mut support, decisions);
+        withdrawn.extend_from_slice(leftover);
+        self.follow_unexplained_tracks(frame, &withdrawn, &mut samples, &mut support, decisions);
+        // Step 5: the rest are predicted.
+        for m in 0..n {
+            if samples[m].is_some() {
+                continue;
+            }
+            let marker = &subject.markers[m];
+            // Extrapolating a marker's own track (the paper's step 5: its acceleration over the
+            // three frames before) is only sound one frame into a gap; beyond, the recurrence
+            // feeds on its own guesses and swings (hundreds of mm on the real karate take), so
+            // the skeleton carries it at its offset however loosely that fits. A rigid marker
+            // takes the extrapolation where it stays within `extrapolate_reach_mm` of the
+            // carried place; a sphere marker's is bound to its sphere.
+            let track_observed = self.history[m].observed == [true; 3];
+            let carried = self.carried_position(m, &self.fitted_frames);
+            let [x1, x2, x3] = self.history[m].positions;
+            let extrapolated = 3.0 * x1 - 3.0 * x2 + x3;
+            let position = if !track_observed {
+                carried
+            } else if self.rigid[m] {
+                if (extrapolated - carried).length() <= self.config.extrapolate_reach_mm { extrapolated } else { carried }
+            } else {
+                let joint = self.fitted_frames.positions[marker.joint];
+                let to = extrapolated - joint;
+                let d = to.length();
+                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm { joint + to * (marker.sphere_radius_mm / d) } else { extrapolated }
+            };
+            samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
+        }
+        self.place_on_single_views(&mut samples, &before_fit);
+        self.poses = [pose, self.poses[0].clone()];
+        (samples, support)
+    }
+
+    /// After the fit, 2-D input: a marker still missing takes a point (binocular ones too, recorded
+    /// as binocular matches) that nothing explained within `leftover_reach_mm` of where the
+    /// fitted skeleton carries it, when
+    /// each is the other's only candidate, no other marker's fitted place is nearer the point, at
+    /// most one of its placed partners breaks its distance to it, and no identified marker lies
+    /// within `leftover_clearance_mm` of it. The fitted skeleton is surer than the predicted one
+    /// the identification steps asked: a wrist marker the gates turned away is found here.
+    /// Karate 1200..5202: 99.28% -> 99.51% correct, 10 -> 8 swaps (99.36% / 9 with points of
+    /// three or more views only); with 2 ghosts, 0.6 px and 3% dropouts 99.03% -> 99.27%, 12 ->
+    /// 14 swaps (a wrist marker within 20 mm of its finger marker and the waist); frames 0..1200,
+    /// seeds 1/2/3: 99.69/99.50/99.52% -> 99.74/99.68/99.67%; the gym subject on the fast take,
+    /// seeds 2/3/4: 99.76/99.80/99.75% -> 99.96/99.97/99.92%, 0/0/0 -> 0/1/1 swaps. With no
+    /// partner in disagreement allowed instead of one (points of 3+ views): 99.29%, 99.06% / 12
+    /// swaps, 99.82%.
+    pub(super) fn identify_leftover_points(
+        &self,
+        frame: usize,
+        leftover: &[Observation],
+        samples: &mut [Option<MarkerSample>],
+        support: &mut [Option<Observation>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        if self.cameras.is_empty() {
+            return;
+        }
+        // Clear of every identified marker (which also leaves out the recovery trials the fit kept).
+        let clear = |o: &Observation| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm));
+        let points: Vec<&Observation> = leftover.iter().filter(|o| clear(o)).collect();
+        if points.is_empty() {
+            return;
+        }
+        let reach = self.config.leftover_reach_mm;
+        let fitted = |j: usize| self.carried_position(j, &self.fitted_frames);
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        for m in (0..samples.len()).filter(|&m| samples[m].is_none()) {
+            let at = fitted(m);
+            for (k, o) in points.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= reach * self.config.ambiguity_ratio {
+                    candidates.push((d / reach, m, k));
+                }
+            }
+        }
+        let placed = positions_at_their_points(samples);
+        for (_, m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
+            let o = *points[k];
+            let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
+            let own = (fitted(m) - o.position).length();
+            if verdict.misfits > 1 || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
+                continue;
+            }
+            samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
+            support[m] = Some(o);
+            let binocular = o.view_count < 3;
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: if binocular { "binocular_match" } else { "identified_by_elimination" }.into(),
+                reason: format!(
+                    "the only {}point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
+                    if binocular { "binocular " } else { "" },
+                    verdict.anchors - verdict.misfits,
+                    verdict.anchors
+                ),
+                doubt: if binocular { 0.5 } else { 0.3 },
+            });
+        }
+    }
+
+    /// A marker still missing that was observed in f−1 (or up to `follow_gap_frames` before,
+    /// the radius growing as many times) takes the one point nothing explained within
+    /// `max_search_radius_mm` of where it was then, when no other marker (its point or where the
+    /// fitted skeleton carries it) lies within the follow clearance of that point (twice its
+    /// distance from where the marker was, within 20-40 mm); it is then *detached*: its track
+    /// goes on in the next frames while its rigid partners disown it, but it is neither fitted
+    /// nor learnt as its segment's offset. The paper's step 2 keeps a
+    /// marker on its own trajectory; the skeleton's checks throw such a point away when the
+    /// marker has left its place in the segment, and nothing else can be it. On the real karate
+    /// take the left toe marker comes off the shoe for 160 frames and lies on the floor, 100 mm
+    /// from where the foot carries it, in 3-5 views; the right toe marker slides 30-90 mm in a
+    /// kick. Karate 1200..5202: 99.781% -> 99.903% correct (the toes 194 -> 1 wrong rows); with 2
+    /// ghosts, 0.6 px and 3% dropouts 99.688% -> 99.709%; frames 0..1200, seeds 1/2: 99.821/99.783%
+    /// -> 99.825/99.797%; swaps unchanged (2, 2, 3, 4); the fast take unchanged. Fitting the
+    /// followed toe pulled its foot 140 mm off (99.829%). The points looked at are those left
+    /// over and those steps 4 and 5 took back (the toe's first point off the shoe is often
+    /// bound, then rejected by its sphere): karate 1200..5202, seeds 1/2/3, 99.903/99.875/99.733%
+    /// -> 99.906/99.881/99.842%; with ghosts 99.725%; frames 0..1200, seed 2, 99.803%.
+    pub(super) fn follow_unexplained_tracks(
+        &mut self,
+        frame: usize,
+        points: &[Observation],
+        samples: &mut [Option<MarkerSample>],
+        support: &mut [Option<Observation>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        let clearance = self.config.follow_clearance_mm;
+        let reach = self.config.max_search_radius_mm;
+        let n = samples.len();
+        let placed = positions_at_their_points(samples);
+        for m in 0..n {
+            if self.detached[m] {
+                self.detached[m] = samples[m].is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
+            }
+        }
+        let unexplained: Vec<Observation> =
+            points.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
+        let gap = self.config.follow_gap_frames;
+        for m in 0..n {
+            if samples[m].is_some() {
+                continue;
+            }
+            let (last, reach) = if self.history[m].observed[0] {
+                (self.history[m].positions[0], reach)
+            } else {
+                let Some(track) = self.history[m].last_track else { continue };
+                let frames = self.frames_seen.saturating_sub(track.frame_index);
+                if frames == 0 || frames > 1 + gap {
+                    continue;
+                }
+                (track.position, reach * frames as f64)
+            };
+            // A point an earlier marker took here stays in `unexplained`, but that marker's sample
+            // now sits on it, inside every clearance: no second marker takes it.
+            let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
+            let (Some(o), None) = (near.next(), near.next()) else { continue };
+            let clearance = (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
+            let crowded = (0..n).filter(|&j| j != m).any(|j| {
+                samples[j].is_some_and(|s| (s.position - o.position).length() < clearance)
+                    || (self.carried_position(j, &self.fitted_frames) - o.position).length() < clearance
+            });
+            if crowded {
+                continue;
+            }
+            let off = (self.carried_position(m, &self.fitted_frames) - o.position).length();
+            samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Tracked, views: o.view_count });
+            support[m] = Some(*o);
+            self.detached[m] = true;
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: "followed_off_skeleton".into(),
+                reason: format!("the only unexplained point near where it was last seen, {off:.0} mm from where the skeleton carries it"),
+                doubt: 0.6,
+            });
+        }
+    }
+}

@@ -1,0 +1,346 @@
+//! Step 2 of the marker inventory (§3.2.1, §3.2.2): tracking from f−1, and the rigid partners'
+//! checks of what it tracked.
+//!
+//! In: each marker's history (its last positions and track), the predicted posture's body
+//! solids (visibility and occlusion), this frame's undistorted centroids. Out: the markers each
+//! tracked point is given to in `found` (claiming its centroids), the free points the checks
+//! withdraw for step 3, and the decisions. Also the track continuation across short gaps in 2-D
+//! input, after step 3 ([`Capture::continue_tracks`]).
+
+use super::*;
+
+impl<'a> Capture<'a> {
+    /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
+    /// the visibility and occlusion checks, and triangulated. Claims its centroids. Returns the points.
+    pub(super) fn track_in_views(&mut self, found: &mut [Option<(Observation, Ident)>]) -> Vec<Point3> {
+        let n = self.subject.markers.len();
+        // (pixel distance / gate, marker, camera, centroid) of every centroid near a projection.
+        let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
+        let mut radii = vec![0.0; n];
+        let mut centres = vec![DVec3::ZERO; n];
+        for m in 0..n {
+            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames()) else { continue };
+            radii[m] = radius;
+            centres[m] = at;
+            let segment = self.subject.markers[m].segment_joint;
+            for (c, camera) in self.cameras.iter().enumerate() {
+                let eye = camera.centre();
+                if !self.shape.sees(m, at, segment, &self.predicted_frames, &self.body, eye) {
+                    continue;
+                }
+                let depth = camera.camera_from_world(at).z;
+                let Some(px) = camera.project_undistorted(at) else { continue };
+                if depth <= 0.0 {
+                    continue;
+                }
+                let gate = (radius * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
+                self.index.for_each_near(c, px, gate * self.config.ambiguity_ratio, |i, d| {
+                    claims.push((d / gate, m as u32, c as u16, i as u32));
+                });
+            }
+        }
+        // Per (marker, camera) the nearest centroid, and per centroid the nearest marker, each
+        // only when clearly nearer than the runner-up.
+        let n_cam = self.cameras.len();
+        let candidates: Vec<(f64, usize, usize)> =
+            claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
+        let mut views: Vec<ViewList> = vec![ViewList::default(); n];
+        for (_, row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
+            views[row / n_cam].push(row % n_cam, i);
+        }
+        let (mut points, mut point_markers) = (Vec::new(), Vec::new());
+        for m in 0..n {
+            if views[m].len() < 2 {
+                continue;
+            }
+            views[m].sort_by_camera();
+            let mut v = views[m];
+            let Some(point) = solve_robust(self.cameras, &self.undistorted, &mut v, &self.config.triangulation) else { continue };
+            if (point.position - centres[m]).length() > radii[m] {
+                continue;
+            }
+            if point.views.as_slice().iter().any(|&(_, i)| self.index.is_claimed(i as usize)) {
+                continue;
+            }
+            self.index.claim_views(&point.views);
+            found[m] = Some((Observation::of(&point), Ident::Tracked));
+            points.push(point);
+            point_markers.push(m);
+        }
+        // A centroid where a tracked point reprojects is that marker's image whether or not the
+        // check chose the camera: the point takes it, as a free reconstruction would (after every
+        // tracked point has claimed its chosen views, so that none takes another's). Left
+        // unclaimed, these views made a second, anonymous point at the marker's place that step 3
+        // could hand to another marker (karate 1200..5202: 99.642% -> 99.734% correct, 5 -> 4
+        // swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.570% -> 99.657%, 5 -> 1 swaps; frames
+        // 0..1200, seeds 1/2: 99.791/99.705% -> 99.807/99.774%, 2/2 -> 3/3 swaps).
+        for (point, &m) in points.iter_mut().zip(&point_markers) {
+            let mut views = point.views;
+            collect_support(self.cameras, &self.index, point.position, &mut views, &self.config.triangulation);
+            if views.len() == point.views.len() {
+                continue;
+            }
+            let Some(extended) = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation) else { continue };
+            if extended.views.len() <= point.views.len() || (extended.position - centres[m]).length() > radii[m] {
+                continue;
+            }
+            self.index.claim_views(&extended.views);
+            found[m] = Some((Observation::of(&extended), Ident::Tracked));
+            *point = extended;
+        }
+        points
+    }
+
+    /// In 2-D input, after steps 1-3: a marker in a gap of up to `track_gap_frames` frames
+    /// takes the point nothing else explained near where its track's constant velocity carries
+    /// it (mutual choice as in tracking), unless another missing marker's model places that
+    /// point better; a binocular one is recorded as a binocular match. Tracking itself does not
+    /// span gaps in 2-D (the extrapolation takes a hidden marker's neighbour's centroids:
+    /// karate 0..1200 99.35% -> 98.06% correct), but a point left over after identification is
+    /// the marker whose track it continues: a toe marker that slid 60 mm on the foot is found by
+    /// nothing else. Karate 1200..5202: 98.47% -> 99.04% correct, 11 -> 10 swaps (its right toe
+    /// 745 -> 192 wrong rows); with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.73%, 13 -> 11
+    /// swaps; frames 0..1200 99.35% -> 99.46% on seed 1, 99.10/99.16% -> 99.21/99.25% on seeds
+    /// 2/3 (trinocular points only: 98.95%, 98.66%, 99.43%).
+    pub(super) fn continue_tracks(&self, frame: usize, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+        let in_gap = |m: usize| found[m].is_none() && !self.history[m].observed[0];
+        let choices = self.track_choices(anonymous, false, self.config.track_gap_frames, in_gap);
+        let mut used = vec![false; anonymous.len()];
+        for TrackChoice { marker: m, point: k, distance_mm, radius_mm } in choices {
+            let o = anonymous[k];
+            let own = self.model_cost(m, o.position);
+            if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, o.position) < own) {
+                continue;
+            }
+            if o.view_count < 3 {
+                decisions.push(Decision {
+                    frame,
+                    marker: self.subject.markers[m].name.clone(),
+                    kind: "binocular_match".into(),
+                    reason: format!("binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"),
+                    doubt: (distance_mm / radius_mm * 0.8).clamp(0.0, 0.8),
+                });
+            }
+            found[m] = Some((o, Ident::Tracked));
+            used[k] = true;
+        }
+        remove_used(anonymous, &used);
+    }
+
+    /// The points of `anonymous` that markers with a track (those `include` admits, see
+    /// [`MarkerHistory::tracked_prediction`] for `just_started` and `gap_frames`) take: each
+    /// marker the nearest point in its neighbourhood and each point the nearest marker, when
+    /// clearly so ([`Self::mutual_choices`]).
+    pub(super) fn track_choices(&self, anonymous: &[Observation], just_started: bool, gap_frames: usize, include: impl Fn(usize) -> bool) -> Vec<TrackChoice> {
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        let mut radii = vec![0.0; self.history.len()];
+        for (m, h) in self.history.iter().enumerate() {
+            if !include(m) {
+                continue;
+            }
+            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, just_started, gap_frames) else { continue };
+            radii[m] = radius;
+            for (k, o) in anonymous.iter().enumerate() {
+                let d = (o.position - at).length();
+                if d <= radius * self.config.ambiguity_ratio {
+                    candidates.push((d / radius, m, k));
+                }
+            }
+        }
+        self.mutual_choices(&candidates, self.history.len(), anonymous.len())
+            .into_iter()
+            .map(|(scaled, m, k)| TrackChoice { marker: m, point: k, distance_mm: scaled * radii[m], radius_mm: radii[m] })
+            .collect()
+    }
+
+    /// From (cost, row, column) candidates, those whose row and column are each other's clear
+    /// best (cost ≤ 1).
+    pub(super) fn mutual_choices(&self, candidates: &[(f64, usize, usize)], rows: usize, cols: usize) -> Vec<(f64, usize, usize)> {
+        let mut best_row: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; rows];
+        let mut best_col: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; cols];
+        for &(d, r, c) in candidates {
+            keep_two(&mut best_row[r], d);
+            keep_two(&mut best_col[c], d);
+        }
+        let ratio = self.config.ambiguity_ratio;
+        candidates
+            .iter()
+            .filter(|&&(d, r, c)| {
+                d <= 1.0 && best_row[r][0] == d && best_col[c][0] == d && best_row[r][1] > d * ratio && best_col[c][1] > d * ratio
+            })
+            .copied()
+            .collect()
+    }
+
+    /// Sum of the excesses of point p over marker m's partner distances, against the partners
+    /// placed in `found` other than `skip`, and how many partners that was.
+    pub(super) fn partner_excess(&self, m: usize, p: DVec3, found: &[Option<(Observation, Ident)>], skip: [usize; 2]) -> (usize, f64) {
+        let (mut anchors, mut total) = (0, 0.0);
+        for partner in self.subject.partners.of(m) {
+            if skip.contains(&partner.marker) {
+                continue;
+            }
+            let Some((o, _)) = found[partner.marker] else { continue };
+            anchors += 1;
+            total += partner.excess(o.position, p, self.config.partner_margin_mm);
+        }
+        (anchors, total)
+    }
+
+    /// Step 2's check (beyond the paper): two tracked markers whose points lie within
+    /// `swap_radius_mm` of each other exchange them when their partners placed this frame say
+    /// so, the excesses over the partner distances summing over `swap_min_excess_mm` as tracked
+    /// and under a `swap_gain`-th of that exchanged. Tracks of neighbouring markers that crossed
+    /// while one was in a gap (a wrist and a finger marker within 20 mm of each other) otherwise
+    /// keep the crossed identities for hundreds of frames (karate 1200..5202 as 3-D points:
+    /// 98.96% -> 99.75% of present points relabeled, 92 -> 22 swaps; 2-D input unchanged).
+    pub(super) fn swap_tracked_by_partners(&self, frame: usize, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+        let n = found.len();
+        for a in 0..n {
+            for b in a + 1..n {
+                let (Some((oa, Ident::Tracked)), Some((ob, Ident::Tracked))) = (found[a], found[b]) else { continue };
+                if (oa.position - ob.position).length() > self.config.swap_radius_mm {
+                    continue;
+                }
+                let skip = [a, b];
+                let (na, ea) = self.partner_excess(a, oa.position, found, skip);
+                let (nb, eb) = self.partner_excess(b, ob.position, found, skip);
+                if na == 0 || nb == 0 {
+                    continue;
+                }
+                let (_, sa) = self.partner_excess(a, ob.position, found, skip);
+                let (_, sb) = self.partner_excess(b, oa.position, found, skip);
+                let (current, swapped) = (ea + eb, sa + sb);
+                if current > self.config.swap_min_excess_mm && swapped * self.config.swap_gain < current {
+                    found[a] = Some((ob, Ident::Tracked));
+                    found[b] = Some((oa, Ident::Tracked));
+                    decisions.push(Decision {
+                        frame,
+                        marker: self.subject.markers[a].name.clone(),
+                        kind: "swapped_by_partners".into(),
+                        reason: format!("tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged", self.subject.markers[a].name, self.subject.markers[b].name),
+                        doubt: 0.5,
+                    });
+                }
+            }
+        }
+    }
+
+    /// Step 2's second check (beyond the paper): a tracked point that breaks most of its
+    /// marker's distances to at least `contest_min_anchors` partners placed this frame, each by
+    /// more than `contest_excess_mm`, is withdrawn and offered to step 3 with the untracked
+    /// points. Returns the withdrawn (marker, point) pairs for
+    /// [`Self::return_uncontested_tracks`]. Where a fast hand's track overshoots, its
+    /// extrapolation lands on the neighbouring marker's point, which the tracking then takes:
+    /// on the real karate take a wrist marker moving 35 mm a frame took its finger marker's
+    /// point, 50 mm off its forearm partner's distance, while the finger marker lost its track
+    /// and the wrist's own point went to nobody. There the data themselves break the wrist's
+    /// distances by 21 mm a frame before (the CMU marker moves 20 mm towards the finger), so
+    /// the wrist's track is withdrawn then and restarts instead of overshooting. Karate
+    /// 1200..5202, seeds 1/2/3: 99.910/99.890/99.906% -> 99.911/99.894/99.907% correct,
+    /// 2/2/4 -> 1/1/3 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.849% -> 99.850%, 1 -> 0
+    /// swaps; frames 0..1200 and the fast take unchanged. At 15 mm instead of 20: 99.80% on
+    /// seeds 1 and 2 (real wrist and foot markers that far off their partners lose good
+    /// points); at 25 mm the wrist keeps its track and the swap.
+    pub(super) fn contest_tracks_by_partners(&self, found: &mut [Option<(Observation, Ident)>]) -> Vec<(usize, Observation)> {
+        let mut contested = Vec::new();
+        for m in 0..found.len() {
+            let Some((o, Ident::Tracked)) = found[m] else { continue };
+            if self.detached[m] {
+                continue;
+            }
+            let placed = |k: usize| found[k].filter(|_| k != m).map(|(o, _)| o.position);
+            let verdict = self.subject.partners.verdict(m, o.position, placed, self.config.contest_excess_mm);
+            if verdict.anchors >= self.config.contest_min_anchors && 2 * verdict.misfits > verdict.anchors {
+                contested.push((m, o));
+            }
+        }
+        for &(m, _) in &contested {
+            found[m] = None;
+        }
+        contested
+    }
+
+    /// Step 2's third check (beyond the paper), once the untracked points are reconstructed: a
+    /// tracked marker whose point breaks its placed partners' distances by over
+    /// `swap_min_excess_mm` in all takes instead the free point within `max_search_radius_mm`
+    /// of it that breaks them least, when that is under a `swap_gain`-th as much; its old point
+    /// becomes free for step 3. A hand brushing the waist merges their images; as it leaves, the
+    /// waist marker's track follows the hand for a few frames onto the wrist marker's point,
+    /// 25 mm off its pelvis partners' distance, while its own point is free (often binocular
+    /// in those frames). Karate 1200..5202, seeds 1/2/3: 99.911/99.894/99.907% ->
+    /// 99.913/99.898/99.907% correct, 1/1/3 -> 0/1/3 swaps; with 2 ghosts, 0.6 px and 3%
+    /// dropouts 99.850% -> 99.857%, 0 swaps both; frames 0..1200 and the fast take unchanged
+    /// (each of the 18 moves on these karate takes lands on the marker's true point).
+    pub(super) fn move_tracks_to_free_points(&self, frame: usize, anonymous: &mut [Observation], found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+        let reach = self.config.max_search_radius_mm;
+        for a in 0..found.len() {
+            let Some((oa, Ident::Tracked)) = found[a] else { continue };
+            if self.detached[a] {
+                continue;
+            }
+            let (na, ea) = self.partner_excess(a, oa.position, found, [a, a]);
+            if na < 2 || ea <= self.config.swap_min_excess_mm {
+                continue;
+            }
+            let mut best: Option<(f64, usize)> = None;
+            for (k, q) in anonymous.iter().enumerate() {
+                if (q.position - oa.position).length() > reach {
+                    continue;
+                }
+                let (_, eq) = self.partner_excess(a, q.position, found, [a, a]);
+                if eq * self.config.swap_gain < ea && best.is_none_or(|(b, _)| eq < b) {
+                    best = Some((eq, k));
+                }
+            }
+            let Some((eq, k)) = best else { continue };
+            found[a] = Some((anonymous[k], Ident::Tracked));
+            anonymous[k] = oa;
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[a].name.clone(),
+                kind: "moved_by_partners".into(),
+                reason: format!("partner distances off by {ea:.0} mm at the tracked point, {eq:.0} mm at a free one"),
+                doubt: 0.5,
+            });
+        }
+    }
+
+    /// After step 3: a point [`Self::contest_tracks_by_partners`] withdrew that no other marker
+    /// took goes back to its track's marker when that marker is still missing: a real marker
+    /// that slid off its partners' distances is still the only one there (a fifth metatarsal
+    /// marker 20 mm off its foot in a kick; withdrawn for good, it was predicted 47 mm off, the
+    /// foot's fit was lost the next frame and its heel took the ankle's point: with 2 ghosts,
+    /// 0.6 px and 3% dropouts, 1 swap without the return, 0 with it). A marker left without a
+    /// point while its old one went elsewhere is recorded as a decision.
+    pub(super) fn return_uncontested_tracks(
+        &self,
+        frame: usize,
+        contested: Vec<(usize, Observation)>,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+    ) {
+        for (m, o) in contested {
+            if found[m].is_some() {
+                continue;
+            }
+            if let Some(k) = anonymous.iter().position(|a| a.position == o.position) {
+                anonymous.remove(k);
+                found[m] = Some((o, Ident::Tracked));
+                continue;
+            }
+            let taken_by = found.iter().position(|f| f.is_some_and(|(f, _)| f.position == o.position));
+            decisions.push(Decision {
+                frame,
+                marker: self.subject.markers[m].name.clone(),
+                kind: "track_contested_by_partners".into(),
+                reason: match taken_by {
+                    Some(k) => format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name),
+                    None => "its tracked point breaks its rigid partners' distances".into(),
+                },
+                doubt: 0.5,
+            });
+        }
+    }
+}
