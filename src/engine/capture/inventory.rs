@@ -241,7 +241,8 @@ impl<'a> Capture<'a> {
     /// as binocular matches) that nothing explained within `leftover_reach_mm` of where the
     /// fitted skeleton carries it, when
     /// each is the other's only candidate, no other marker's fitted place is nearer the point, at
-    /// most one of its placed partners breaks its distance to it, and no identified marker lies
+    /// most one of its placed partners breaks its distance to it (and not the only one placed),
+    /// and no identified marker lies
     /// within `leftover_clearance_mm` of it. The fitted skeleton is surer than the predicted one
     /// the identification steps asked: a wrist marker the gates turned away is found here.
     /// Karate 1200..5202: 99.28% -> 99.51% correct, 10 -> 8 swaps (99.36% / 9 with points of
@@ -250,7 +251,11 @@ impl<'a> Capture<'a> {
     /// seeds 1/2/3: 99.69/99.50/99.52% -> 99.74/99.68/99.67%; the gym subject on the fast take,
     /// seeds 2/3/4: 99.76/99.80/99.75% -> 99.96/99.97/99.92%, 0/0/0 -> 0/1/1 swaps. With no
     /// partner in disagreement allowed instead of one (points of 3+ views): 99.29%, 99.06% / 12
-    /// swaps, 99.82%.
+    /// swaps, 99.82%. A lone placed partner that breaks its distance refuses the point: a finger
+    /// marker whose wrist marker is missing took the wrist's point, 16 mm from where the fit
+    /// carried the finger, while the real finger marker was 50 mm off its calibrated place (with
+    /// 2 ghosts, 0.6 px and 3% dropouts, noise seed 2: 99.843% / 4 swaps -> 99.849% / 2; the other
+    /// karate takes, frames 0..1200 and the fast take unchanged).
     pub(super) fn identify_leftover_points(
         &self,
         frame: usize,
@@ -285,7 +290,7 @@ impl<'a> Capture<'a> {
             let o = *points[k];
             let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
             let own = (fitted(m) - o.position).length();
-            if verdict.misfits > 1 || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
+            if verdict.misfits > 1 || (verdict.misfits > 0 && verdict.misfits == verdict.anchors) || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
                 continue;
             }
             samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
