@@ -21,7 +21,8 @@
 //!   calibrated 62 mm, their images merged in fists, and the same hand brushing the waist);
 //!   the other seeds' swaps are there;
 //! - the same frames with 2 ghosts per view, 0.6 px noise and 3% dropouts (the issue asks 99.5% /
-//!   0 swaps): 99.86%, **0 swaps** (99.85% / 1 before the partners' check of tracked points;
+//!   0 swaps): 99.86%, **0 swaps** (noise seeds 2 and 3: 99.85% / 2 swaps, 99.85% / 4; seed 1
+//!   99.85% / 1 before the partners' check of tracked points;
 //!   99.57% / 5 before the follow);
 //! - as unlabeled 3-D points with 10% gaps (the issue asks 99.9%): 99.98% of present points
 //!   relabeled correctly, 8 swaps, the 16,478 filled rows 4.5 mm RMS from the truth (another draw
