@@ -279,8 +279,10 @@ impl<'a> Capture<'a> {
             if self.detached[a] {
                 continue;
             }
-            let (na, ea) = self.partner_excess(a, oa.position, found, [a, a]);
-            if na < 2 || ea <= self.config.swap_min_excess_mm {
+            // Every placed partner counts (a marker is not its own partner).
+            let no_skip = [a, a];
+            let (na, ea) = self.partner_excess(a, oa.position, found, no_skip);
+            if na < self.config.partner_min_anchors || ea <= self.config.swap_min_excess_mm {
                 continue;
             }
             let mut best: Option<(f64, usize)> = None;
@@ -288,7 +290,7 @@ impl<'a> Capture<'a> {
                 if (q.position - oa.position).length() > reach {
                     continue;
                 }
-                let (_, eq) = self.partner_excess(a, q.position, found, [a, a]);
+                let (_, eq) = self.partner_excess(a, q.position, found, no_skip);
                 if eq * self.config.swap_gain < ea && best.is_none_or(|(b, _)| eq < b) {
                     best = Some((eq, k));
                 }
