@@ -290,7 +290,9 @@ impl<'a> Capture<'a> {
             let o = *points[k];
             let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
             let own = (fitted(m) - o.position).length();
-            if verdict.misfits > 1 || (verdict.misfits > 0 && verdict.misfits == verdict.anchors) || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
+            // At most one placed partner may break its distance, and not the only one placed.
+            let partners_refuse = verdict.misfits > 1 || (verdict.misfits == 1 && verdict.anchors == 1);
+            if partners_refuse || (0..samples.len()).any(|j| j != m && (fitted(j) - o.position).length() < own) {
                 continue;
             }
             samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
