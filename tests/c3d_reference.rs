@@ -10,7 +10,7 @@
 #[path = "common/c3d_support.rs"]
 mod c3d_support;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use c3d_support::{read_with, PythonReader};
 use glam::DVec3;
@@ -18,14 +18,11 @@ use skelcap::engine::c3d::{C3dPoints, GapCounts};
 use skelcap::engine::take::Units;
 use skelcap::engine::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
+#[path = "common/shared_data.rs"]
+mod shared_data;
+
 fn data_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-    if dir.join("EXPECTED_VALUES.md").is_file() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: {} not found", dir.join("EXPECTED_VALUES.md").display());
-        None
-    }
+    shared_data::shared_data("EXPECTED_VALUES.md").map(|p| p.parent().unwrap().to_path_buf())
 }
 
 /// MIPS (SGI) files, which ezc3d cannot read, and their Intel twins holding the same data.

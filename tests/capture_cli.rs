@@ -9,7 +9,7 @@
 //! 2.41 mm and 7 swaps on 2026-12-13, before identification by rigid marker pairs).
 
 mod cli;
-use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
+use cli::{check_output_digest, read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 use std::path::Path;
 use std::process::Command;
@@ -31,6 +31,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     assert_eq!(report["inventory"].as_array().unwrap().len(), frames, "per-frame inventory counts");
     assert_eq!(report["baseline"]["identified_percent"].as_array().unwrap().len(), frames, "baseline curve beside ours");
     let baseline = report["baseline"]["identified_percent_overall"].as_f64().unwrap();
+    check_output_digest("fast_take", &dir.path().join("out"));
 
     skelcap(&["evaluate", &p("out"), "--truth", &p("truth")]);
     let e = read_json(&dir.path().join("out/evaluation.json"));
@@ -54,6 +55,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
         "capture", &p("unlabeled.c3d"), "--subject", &p("truth/subject.json"), "--labels", &p("take/labels.csv"), "--out-dir", &p("out3d"),
     ]);
     eprintln!("{summary}");
+    check_output_digest("fast_take_3d_input", &dir.path().join("out3d"));
     skelcap(&["evaluate", &p("out3d"), "--truth", &p("truth")]);
     let e = read_json(&dir.path().join("out3d/evaluation.json"));
     let by_source = |s: &str, key: &str| {

@@ -36,11 +36,12 @@ const HARD_MIN_CORRECT: f64 = 99.8;
 const HARD_MAX_SWAPS: u64 = 1;
 const THREE_D_MIN_RELABELED: f64 = 99.9;
 const THREE_D_MAX_SWAPS: u64 = 12;
-use cli::{read_json, shared_c3d, skelcap, write_unlabeled_c3d};
+use cli::{check_output_digest, read_json, shared_c3d, skelcap, write_unlabeled_c3d};
 
 /// (% of marker-frames correct, swaps, per-frame % correct, the `track` baseline's % identified).
 fn capture_and_score(take: &str, subject: &str, truth: &str, out: &str) -> (f64, u64, Vec<f64>, f64) {
     eprintln!("{}", skelcap(&["capture", take, "--subject", subject, "--out-dir", out]));
+    check_output_digest(&format!("karate_{}", std::path::Path::new(out).file_name().unwrap().to_string_lossy()), std::path::Path::new(out));
     skelcap(&["evaluate", out, "--truth", truth]);
     let e = read_json(&std::path::Path::new(out).join("evaluation.json"));
     let report = read_json(&std::path::Path::new(out).join("report.json"));
@@ -63,6 +64,8 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     skelcap(&["simulate", "--c3d", c3d, "--frames", "0..1200", "--out", &p("calm"), "--truth", &p("calm_truth")]);
     skelcap(&["simulate", "--c3d", c3d, "--frames", "1200..5202", "--out", &p("rest"), "--truth", &p("rest_truth")]);
     eprintln!("{}", skelcap(&["calibrate", &p("calm"), "-o", &p("subject.json"), "--out-dir", &p("cal")]));
+    std::fs::copy(p("subject.json"), dir.path().join("cal/subject.json")).unwrap();
+    check_output_digest("karate_calibration", &dir.path().join("cal"));
 
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("calm"), &p("subject.json"), &p("calm_truth"), &p("out_calm"));
     let calm = per_frame[..600].iter().sum::<f64>() / 600.0;
@@ -92,6 +95,7 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     // issue's 3-D input line on 135_02), from the labels of their first frame.
     let (gaps, present) = write_unlabeled_c3d(&dir.path().join("rest_truth/markers.csv"), &dir.path().join("unlabeled.c3d"), 0.10, 7);
     skelcap(&["capture", &p("unlabeled.c3d"), "--subject", &p("subject.json"), "--labels", &p("rest/labels.csv"), "--out-dir", &p("out3d")]);
+    check_output_digest("karate_out3d", &dir.path().join("out3d"));
     skelcap(&["evaluate", &p("out3d"), "--truth", &p("rest_truth")]);
     let e = read_json(&dir.path().join("out3d/evaluation.json"));
     let relabeled_rows: f64 = e["by_source"].as_array().unwrap().iter().filter(|b| b["source"] == "trinocular").map(|b| b["correct"].as_f64().unwrap()).sum();

@@ -7,6 +7,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "common/shared_data.rs"]
+mod shared_data;
+
 use glam::{DVec2, DVec3};
 use skelcap::engine::c3d::C3dPoints;
 use skelcap::engine::calibration_file;
@@ -31,11 +34,7 @@ fn the_bundled_clip_is_the_first_600_frames_of_cmu_135_02() {
     assert_eq!(clip.labels.first().map(String::as_str), Some("LFHD"), "the reader strips the `male:` prefix");
     // EXPECTED_VALUES.md: point[0] frame[0] of 135_02.c3d is (-1195.177, -285.319, 1745.941).
     assert!(clip.positions[0].distance(DVec3::new(-1195.177, -285.319, 1745.941)) < 1e-3);
-    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
-    if !source.exists() {
-        eprintln!("skipping the comparison with the source: {} not found", source.display());
-        return;
-    }
+    let Some(source) = shared_data::shared_data("c3d/cmu/135_02.c3d") else { return };
     let full = C3dPoints::read(&source).unwrap();
     assert_eq!(full.labels, clip.labels);
     assert_eq!(&full.positions[..600 * 41], &clip.positions[..]);

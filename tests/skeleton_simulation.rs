@@ -2,7 +2,7 @@
 //! fast routine with rigidly attached markers; the truth folder holds the joints' true positions
 //! and bone lengths, and `skelcap evaluate` scores joints against them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
@@ -15,9 +15,8 @@ use skelcap::engine::simulate::{
 use skelcap::engine::skeleton::Skeleton;
 use skelcap::engine::take::{FrameRange, Take, Units};
 
-fn shared_asf() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135.asf")
-}
+#[path = "common/shared_data.rs"]
+mod shared_data;
 
 /// A CMU-style ASF with the bones the mapping needs (lengths in inches, `length 1.0`), for tests
 /// that must run without the shared data: a subject with 400 mm thighs and 300 mm upper arms.
@@ -86,11 +85,7 @@ fn distance(s: &Skeleton, a: &str, b: &str) -> f64 {
 
 #[test]
 fn cmu_135_asf_gives_a_plausible_subject() {
-    let path = shared_asf();
-    if !path.exists() {
-        eprintln!("skipping: {} not found", path.display());
-        return;
-    }
+    let Some(path) = shared_data::shared_data("c3d/cmu/135.asf") else { return };
     let asf = AsfSkeleton::read(&path).unwrap();
     assert_eq!(asf.bones.len(), 30);
     let mm = 25.4 / 0.45;

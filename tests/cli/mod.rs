@@ -8,6 +8,9 @@ use std::process::Command;
 
 #[path = "../common/bvh_reader.rs"]
 mod bvh_reader;
+#[path = "../common/shared_data.rs"]
+mod shared_data;
+pub use shared_data::shared_data;
 
 /// Run `skelcap` with `args`; panics with its stderr unless it succeeds. Returns its stdout.
 pub fn skelcap(args: &[&str]) -> String {
@@ -22,13 +25,7 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 
 /// `../shared/data/c3d/NAME` when present; else prints why the test skips and returns None.
 pub fn shared_c3d(name: &str) -> Option<PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d").join(name);
-    if path.exists() {
-        Some(path)
-    } else {
-        eprintln!("skipping: {} not found (../shared/data is absent)", path.display());
-        None
-    }
+    shared_data(&format!("c3d/{name}"))
 }
 
 /// The largest frame-to-frame turn of any joint in `ours` beyond the truth's turn of the same
@@ -112,4 +109,71 @@ pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u
     };
     unlabeled.write(out).unwrap();
     (gaps, present)
+}
+
+/// A digest of a command's outputs in `out_dir`: FNV-1a (64-bit) over `markers.csv`, `joints.csv`,
+/// `motion.bvh`, `markers.c3d`, `subject.json` (those present) and `report.json` with its timings removed. Two runs
+/// of the same code on the same inputs give the same digest; a refactor that claims to leave the
+/// outputs unchanged is checked by it.
+pub fn output_digest(out_dir: &Path) -> String {
+    fn fnv1a(hash: &mut u64, bytes: &[u8]) {
+        for b in bytes {
+            *hash ^= u64::from(*b);
+            *hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    fn strip_timings(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(map) => {
+                map.retain(|k, _| !(k.contains("seconds") || k.contains("per_second") || k.contains("latency") || k == "skelcap_version"));
+                map.values_mut().for_each(strip_timings);
+            }
+            serde_json::Value::Array(items) => items.iter_mut().for_each(strip_timings),
+            _ => {}
+        }
+    }
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for name in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d"] {
+        if let Ok(bytes) = std::fs::read(out_dir.join(name)) {
+            fnv1a(&mut hash, name.as_bytes());
+            fnv1a(&mut hash, &bytes);
+        }
+    }
+    // JSON without what varies from run to run: timings, the version, the (temporary) gym path.
+    for name in ["report.json", "subject.json"] {
+        if out_dir.join(name).exists() {
+            let mut value = read_json(&out_dir.join(name));
+            strip_timings(&mut value);
+            if let Some(map) = value.as_object_mut() {
+                map.remove("source_take");
+            }
+            fnv1a(&mut hash, name.as_bytes());
+            fnv1a(&mut hash, value.to_string().as_bytes());
+        }
+    }
+    format!("{hash:016x}")
+}
+
+/// Checks the digest of `out_dir` ([`output_digest`]) against the one recorded under `key` in
+/// `tests/output_digests.txt`. The file records the outputs of the code as it was when the digests
+/// were last taken: change it (with `SKELCAP_UPDATE_DIGESTS=1`, which rewrites the line) only in a
+/// commit that changes the outputs on purpose and says so; a pure refactor must leave it alone.
+pub fn check_output_digest(key: &str, out_dir: &Path) {
+    let digest = output_digest(out_dir);
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/output_digests.txt");
+    let text = std::fs::read_to_string(&file).unwrap_or_default();
+    let recorded = text.lines().find_map(|l| l.strip_prefix(key).and_then(|rest| rest.strip_prefix(' ')).map(str::to_string));
+    if std::env::var_os("SKELCAP_UPDATE_DIGESTS").is_some() {
+        let mut lines: Vec<String> = text.lines().filter(|l| l.split(' ').next() != Some(key)).map(str::to_string).collect();
+        lines.push(format!("{key} {digest}"));
+        lines.sort();
+        std::fs::write(&file, lines.join("\n") + "\n").unwrap();
+        eprintln!("recorded output digest {key} {digest}");
+        return;
+    }
+    assert_eq!(
+        recorded.as_deref(),
+        Some(digest.as_str()),
+        "the outputs of `{key}` changed (tests/output_digests.txt); if on purpose, rerun with SKELCAP_UPDATE_DIGESTS=1 and say why in the commit"
+    );
 }
