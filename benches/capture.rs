@@ -16,13 +16,14 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use skelcap::engine::c3d::C3dPoints;
-use skelcap::engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
-use skelcap::engine::capture::{capture_frames, CaptureConfig};
-use skelcap::engine::simulate::{self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
-use skelcap::engine::skeleton::Skeleton;
-use skelcap::engine::subject::{Subject, SubjectFile};
-use skelcap::engine::take::{FrameRange, Take, Units};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
+use skelcap_engine::capture::{capture_frames, CaptureConfig};
+use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::skeleton::Skeleton;
+use skelcap_engine::calibration::subject::{Subject, SubjectFile};
+use skelcap_engine::io::take::{FrameRange, Take, Units};
 
 fn fast_take(dir: &Path) -> (Take, Subject) {
     let template = Skeleton::default_template().unwrap();

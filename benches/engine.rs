@@ -7,11 +7,12 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use skelcap::engine::c3d::C3dPoints;
-use skelcap::engine::centroids::Centroids;
-use skelcap::engine::simulate::{self, MarkerSet, Rig, SimulationConfig, SimulationSetup, TakeInfo};
-use skelcap::engine::take::{FrameRange, Take, Units};
-use skelcap::engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::centroids::Centroids;
+use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 /// Simulate the bundled clip through a ring of 8 into a temporary take folder.
 fn demo_take(dir: &Path) -> Take {

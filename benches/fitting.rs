@@ -12,9 +12,9 @@ use glam::{DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use skelcap::engine::fitting::{FitConfig, Fitter, Target};
-use skelcap::engine::kinematics::forward_kinematics;
-use skelcap::engine::skeleton::{Pose, Skeleton};
+use skelcap_engine::skeleton::fitting::{FitConfig, Fitter, Target};
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_engine::skeleton::{Pose, Skeleton};
 
 const FRAMES: usize = 600;
 const RATE_HZ: f64 = 120.0;

@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glam::{DMat3, DQuat, DVec3};
-use skelcap::engine::camera::Camera;
-use skelcap::engine::trajectories::{Ident, MarkerSample, Source, Trajectories};
+use skelcap_engine::geometry::camera::Camera;
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 use skelcap::gui::body::{BodyModel, BodyPose, SegmentSpec};
 use skelcap::gui::viewport::scene::{build_scene, camera_glyphs, MarkerDraw, SceneInput, SceneInstances, SceneStyle};
 

@@ -8,10 +8,11 @@
 
 use std::path::Path;
 
-use skelcap::engine::c3d::C3dPoints;
-use skelcap::engine::simulate::{self, MarkerSet, Rig, SimulationConfig, SimulationSetup, TakeInfo};
-use skelcap::engine::take::{FrameRange, Take, Units};
-use skelcap::engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

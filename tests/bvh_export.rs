@@ -10,11 +10,11 @@ use std::process::Command;
 mod bvh_reader;
 
 use glam::{DQuat, DVec3};
-use skelcap::engine::bvh::{self, from_euler_zxy_deg, BvhConfig};
-use skelcap::engine::kinematics::forward_kinematics;
-use skelcap::engine::simulate::routines::{self, Routine, RoutineConfig};
-use skelcap::engine::skeleton::{Anthropometry, Pose, Skeleton};
-use skelcap::engine::take::Units;
+use skelcap_engine::export::bvh::{self, from_euler_zxy_deg, BvhConfig};
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_sim::simulate::routines::{self, Routine, RoutineConfig};
+use skelcap_engine::skeleton::{Anthropometry, Pose, Skeleton};
+use skelcap_engine::io::take::Units;
 
 /// Reads a BVH with bvhio and prints, as JSON, the joints in hierarchy order, the frame count,
 /// the frame time and every joint's world position in every frame after bvhio's own forward

@@ -14,9 +14,9 @@ use std::path::PathBuf;
 
 use c3d_support::{read_with, PythonReader};
 use glam::DVec3;
-use skelcap::engine::c3d::{C3dPoints, GapCounts};
-use skelcap::engine::take::Units;
-use skelcap::engine::trajectories::{Ident, MarkerSample, Source, Trajectories};
+use skelcap_engine::io::c3d::{C3dPoints, GapCounts};
+use skelcap_engine::io::take::Units;
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
 #[path = "common/shared_data.rs"]
 mod shared_data;

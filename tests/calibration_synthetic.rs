@@ -7,12 +7,12 @@
 use glam::{DQuat, DVec3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
-use skelcap::engine::calibration::{calibrate, CalibrationConfig};
-use skelcap::engine::joint_localisation::KEY_JOINTS;
-use skelcap::engine::kinematics::forward_kinematics;
-use skelcap::engine::simulate::MarkerSet;
-use skelcap::engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton};
-use skelcap::engine::trajectories::{Ident, MarkerSample, Source, Trajectories};
+use skelcap_engine::calibration::{calibrate, CalibrationConfig};
+use skelcap_engine::calibration::joint_localisation::KEY_JOINTS;
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton};
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
 fn subject(template: &Skeleton) -> Skeleton {
     let table = Anthropometry::default_table(template).unwrap();

@@ -121,7 +121,7 @@ fn label_track_confirm_undo_scrub_and_export() {
     let bvh = std::fs::read_to_string(exports.path().join("motion.bvh")).unwrap();
     assert!(bvh.contains(&format!("Frames: {}\n", common::FRAMES)));
     assert_eq!(bvh.matches("JOINT").count(), 13, "one BVH joint per body joint");
-    let c3d = skelcap::engine::c3d::C3dPoints::read(&exports.path().join("markers.c3d")).unwrap();
+    let c3d = skelcap_engine::io::c3d::C3dPoints::read(&exports.path().join("markers.c3d")).unwrap();
     assert_eq!((c3d.labels.len(), c3d.frame_count, c3d.frame_rate), (13, common::FRAMES, 120.0));
     let truth = common::truth(60);
     let wrist = c3d.labels.iter().position(|l| l == common::BINOCULAR_MARKER).unwrap();

@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use egui_kittest::kittest::{NodeT, Queryable};
 use egui_kittest::Harness;
-use skelcap::engine::trajectories::{Ident, Source};
+use skelcap_engine::io::trajectories::{Ident, Source};
 use skelcap::gui::app::Item;
 use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
@@ -263,9 +263,9 @@ fn after_a_capture_the_plot_shows_the_inventory_rays_follow_the_views_and_the_sk
     let candidate = run.trajectories.get(frame, m).unwrap();
     assert_eq!(candidate.source, Source::Binocular, "the candidate rests on two views");
     let observed: Vec<_> = run.trajectories.frame(frame).iter().enumerate().filter_map(|(k, s)| Some((k, (*s)?))).collect();
-    let opinion = skelcap::engine::capture::skeleton_opinion(
+    let opinion = skelcap_engine::capture::skeleton_opinion(
         subject,
-        &skelcap::engine::capture::CaptureConfig::default(),
+        &skelcap_engine::capture::CaptureConfig::default(),
         &observed,
         fitted.poses.get(frame),
         m,
@@ -330,7 +330,7 @@ fn the_demo_calibrates_in_the_gui_and_captures_with_the_result() {
     h.run();
     h.get_by_label("Save subject…").click();
     h.run();
-    let saved = skelcap::engine::subject::Subject::load(&exports.path().join("subject.json")).unwrap();
+    let saved = skelcap_engine::calibration::subject::Subject::load(&exports.path().join("subject.json")).unwrap();
     assert_eq!(saved.markers, subject.markers);
     assert_eq!(saved.skeleton.rest_positions(), subject.skeleton.rest_positions());
 

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap::engine::c3d::C3dPoints;
+use skelcap_engine::io::c3d::C3dPoints;
 use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 

@@ -4,9 +4,9 @@
 
 use std::sync::Arc;
 
-use skelcap::engine::take::Take;
-use skelcap::engine::tracking::{track_frames, TrackingConfig};
-use skelcap::engine::triangulation::undistort_all;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::stereo::triangulation::undistort_all;
 use skelcap::gui::jobs::{CalibrateJob, CaptureJob, Job, JobOutcome, Progress, RunningJob, TrackJob};
 
 fn demo_job() -> (TrackJob, Take, tempfile::TempDir) {
@@ -85,9 +85,9 @@ fn demo_capture_job() -> (CaptureJob, Take, tempfile::TempDir) {
     let take = Take::load(&dir).unwrap();
     let job = CaptureJob {
         take: Arc::new(take.clone()),
-        subject: Arc::new(skelcap::engine::subject::Subject::load(&subject).unwrap()),
+        subject: Arc::new(skelcap_engine::calibration::subject::Subject::load(&subject).unwrap()),
         labels: take.labels.clone(),
-        config: skelcap::engine::capture::CaptureConfig::default(),
+        config: skelcap_engine::capture::CaptureConfig::default(),
     };
     (job, take, root)
 }
@@ -115,7 +115,7 @@ fn capture_job_matches_the_batch_capture_and_poses_every_frame() {
     let progress = Arc::clone(&running.progress);
     let JobOutcome::Done(run) = running.wait() else { panic!("the capture job did not finish") };
     assert_eq!(progress.fraction(), 1.0);
-    let batch = skelcap::engine::capture::capture_frames(
+    let batch = skelcap_engine::capture::capture_frames(
         &subject,
         &take.cameras,
         &take.centroids,
@@ -123,14 +123,14 @@ fn capture_job_matches_the_batch_capture_and_poses_every_frame() {
         0,
         take.frame_count(),
         take.manifest.frame_rate,
-        skelcap::engine::capture::CaptureConfig::default(),
+        skelcap_engine::capture::CaptureConfig::default(),
         &mut |_, _| true,
     )
     .unwrap();
     assert_eq!(run.trajectories, batch.trajectories, "the GUI's job must be the capture command's computation");
     let skeleton = run.skeleton.as_ref().unwrap();
     assert_eq!(skeleton.frames.len(), take.frame_count());
-    let fk = skelcap::engine::kinematics::forward_kinematics(&subject.skeleton, &batch.poses[100]).unwrap();
+    let fk = skelcap_engine::skeleton::kinematics::forward_kinematics(&subject.skeleton, &batch.poses[100]).unwrap();
     assert_eq!(skeleton.frames[100].joints[5], Some(fk.positions[5].as_vec3()));
     assert_eq!(skeleton.poses, batch.poses, "the BVH export writes the capture's own poses");
     assert_eq!(run.report.inventory.as_ref(), Some(&batch.inventory), "the report's inventory is the command's");
@@ -143,12 +143,12 @@ fn capture_job_matches_the_batch_capture_and_poses_every_frame() {
         for (m, sample) in batch.trajectories.frame(f).iter().enumerate() {
             let s = sample.unwrap();
             let views = batch.views.views(f, m);
-            if s.ident == skelcap::engine::trajectories::Ident::Predicted {
+            if s.ident == skelcap_engine::io::trajectories::Ident::Predicted {
                 assert!(views.is_empty(), "frame {f} marker {m}: a predicted marker has views");
                 continue;
             }
             assert_eq!(views.len(), s.views as usize, "frame {f} marker {m}");
-            if s.source == skelcap::engine::trajectories::Source::Bound {
+            if s.source == skelcap_engine::io::trajectories::Source::Bound {
                 continue; // moved onto its joint sphere, off its rays
             }
             for &(c, i) in views {
@@ -176,15 +176,15 @@ fn demo_calibrate_job(frames: Option<usize>) -> (CalibrateJob, Take, tempfile::T
         take: Arc::new(take.clone()),
         labels: take.labels.clone(),
         frames,
-        config: skelcap::engine::calibration::TakeCalibrationConfig::default(),
+        config: skelcap_engine::calibration::TakeCalibrationConfig::default(),
     };
     (job, take, root)
 }
 
 #[test]
 fn calibrate_job_is_the_command_and_its_subject_captures() {
-    use skelcap::engine::calibration::{calibrate_take, TakeCalibrationConfig};
-    use skelcap::engine::take::FrameRange;
+    use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
+    use skelcap_engine::io::take::FrameRange;
     let (job, take, _root) = demo_calibrate_job(Some(120));
     let running = RunningJob::start(Box::new(job));
     let progress = Arc::clone(&running.progress);
@@ -211,7 +211,7 @@ fn calibrate_job_is_the_command_and_its_subject_captures() {
         take: Arc::new(take.clone()),
         subject: Arc::clone(subject),
         labels: take.labels.clone(),
-        config: skelcap::engine::capture::CaptureConfig::default(),
+        config: skelcap_engine::capture::CaptureConfig::default(),
     };
     let JobOutcome::Done(captured) = RunningJob::start(Box::new(capture)).wait() else { panic!("capture with the calibrated subject failed") };
     assert_eq!(captured.trajectories.frame_count(), take.frame_count());

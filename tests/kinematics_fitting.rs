@@ -5,9 +5,9 @@
 use glam::{DQuat, DVec3, EulerRot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skelcap::engine::fitting::{target_error_mm, FitConfig, Fitter, Target};
-use skelcap::engine::kinematics::{forward_kinematics, JointFrames};
-use skelcap::engine::skeleton::{rotation_between, Dofs, Pose, RigidMarker, Skeleton};
+use skelcap_engine::skeleton::fitting::{target_error_mm, FitConfig, Fitter, Target};
+use skelcap_engine::skeleton::kinematics::{forward_kinematics, JointFrames};
+use skelcap_engine::skeleton::{rotation_between, Dofs, Pose, RigidMarker, Skeleton};
 
 const KEY_JOINTS: [&str; 13] = [
     "sacroiliac",

@@ -6,14 +6,13 @@ use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
-use skelcap::engine::asf::{subject_from_asf, AsfSkeleton};
-use skelcap::engine::evaluate::{self, EvaluateConfig, JointTrack, JointTruth, Truth, KEY_JOINTS};
-use skelcap::engine::kinematics::forward_kinematics;
-use skelcap::engine::simulate::{
-    self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
-};
-use skelcap::engine::skeleton::Skeleton;
-use skelcap::engine::take::{FrameRange, Take, Units};
+use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
+use skelcap_sim::evaluate::{self, EvaluateConfig, JointTrack, JointTruth, Truth, KEY_JOINTS};
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::skeleton::Skeleton;
+use skelcap_engine::io::take::{FrameRange, Take, Units};
 
 #[path = "common/shared_data.rs"]
 mod shared_data;
@@ -429,7 +428,7 @@ fn the_first_frame_is_easy_to_label_and_the_simulator_films_the_skeleton_markers
 #[test]
 fn joints_without_a_skeleton_truth_are_a_warning_and_a_bad_joints_csv_names_its_line() {
     let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips/135_02_clip.c3d");
-    let points = skelcap::engine::c3d::C3dPoints::read(&clip).unwrap();
+    let points = skelcap_engine::io::c3d::C3dPoints::read(&clip).unwrap();
     let setup = SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start: 0, end: 10 }, seed: 1, projection_form: false };
     let sim = simulate::simulate(&points, &MarkerSet::cmu41().unwrap(), &setup, &SimulationConfig::default()).unwrap();
     assert!(sim.skeleton.is_none());

@@ -7,7 +7,7 @@ mod common;
 
 use egui_kittest::Harness;
 use glam::Vec2;
-use skelcap::engine::trajectories::{Ident, MarkerSample, Source, Trajectories};
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 use skelcap::gui::body::{BodyModel, BodyPose};
 use skelcap::gui::viewport::eye::Eye;
 use skelcap::gui::viewport::renderer::ViewportRenderer;

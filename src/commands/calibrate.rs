@@ -8,12 +8,12 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::engine::bvh::{to_bvh, BvhConfig};
-use crate::engine::c3d::C3dPoints;
-use crate::engine::calibration::{calibrate_take, TakeCalibrationConfig};
-use crate::engine::output_dir::{write_atomically, StagedOutput};
-use crate::engine::report::Report;
-use crate::engine::take::{FrameRange, Take};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
+use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::take::{FrameRange, Take};
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
@@ -30,7 +30,7 @@ pub struct CalibrateArgs {
     pub frames: Option<(usize, Option<usize>)>,
 }
 
-pub use crate::engine::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
+pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let take = Take::load(&args.take)?;
@@ -78,7 +78,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
 
     if let Some(out_dir) = &args.out_dir {
         let mut out = StagedOutput::new(out_dir)?;
-        out.write("joints.csv", crate::engine::joints_csv::to_csv(&result.skeleton, result.poses.iter().map(|p| p.as_ref()), range.start, mm).as_bytes())?;
+        out.write("joints.csv", skelcap_engine::export::joints_csv::to_csv(&result.skeleton, result.poses.iter().map(|p| p.as_ref()), range.start, mm).as_bytes())?;
         let poses = result.filled_poses();
         if !poses.is_empty() {
             let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;

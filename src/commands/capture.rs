@@ -12,15 +12,15 @@ use std::path::PathBuf;
 use anyhow::Context;
 use glam::DVec3;
 
-use crate::engine::bvh::{to_bvh, BvhConfig};
-use crate::engine::c3d::C3dPoints;
-use crate::engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
-use crate::engine::labels::{self, Label};
-use crate::engine::output_dir::StagedOutput;
-use crate::engine::report::Report;
-use crate::engine::subject::Subject;
-use crate::engine::take::{FrameRange, Take, Units};
-use crate::engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
+use skelcap_engine::io::labels::{self, Label};
+use skelcap_engine::io::output_dir::StagedOutput;
+use skelcap_engine::export::report::Report;
+use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct CaptureArgs {
@@ -101,7 +101,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
     out.write(
         "joints.csv",
-        crate::engine::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm).as_bytes(),
+        skelcap_engine::export::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm).as_bytes(),
     )?;
     out.write("motion.bvh", bvh.as_bytes())?;
     out.write("markers.c3d", &c3d)?;

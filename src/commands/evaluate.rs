@@ -1,13 +1,13 @@
 //! `skelcap evaluate OUT_DIR --truth TRUTH_DIR`: score a command's `markers.csv` against the
-//! ground truth `skelcap simulate` wrote (see [`crate::engine::evaluate`]); for a skeleton's take
+//! ground truth `skelcap simulate` wrote (see [`skelcap_sim::evaluate`]); for a skeleton's take
 //! also OUT_DIR's `joints.csv` (RMS per joint, key joints) and bone lengths (`subject.json`, else
 //! joints.csv medians) against the true skeleton; prints a summary and writes
 //! `OUT_DIR/evaluation.json`.
 
 use std::path::PathBuf;
 
-use crate::engine::evaluate::{self, EvaluateConfig};
-use crate::engine::take::FrameRange;
+use skelcap_sim::evaluate::{self, EvaluateConfig};
+use skelcap_engine::io::take::FrameRange;
 
 #[derive(Debug, clap::Args)]
 pub struct EvaluateArgs {

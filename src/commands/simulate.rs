@@ -1,19 +1,18 @@
 //! `skelcap simulate`: film real labeled motion (a C3D file) or a subject skeleton performing a
 //! routine (`--skeleton FILE.asf --routine gym|fast`) with a virtual camera rig and write a take
-//! folder plus, separately, its ground truth (see [`crate::engine::simulate`]; a skeleton's truth
+//! folder plus, separately, its ground truth (see [`skelcap_sim::simulate`]; a skeleton's truth
 //! adds joints.csv, skeleton.json and motion.bvh).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::engine::asf::{subject_from_asf, AsfSkeleton};
-use crate::engine::c3d::C3dPoints;
-use crate::engine::simulate::{
-    self, routines, subject_markers, MarkerSet, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
-};
-use crate::engine::skeleton::Skeleton;
-use crate::engine::take::{FrameRange, Units};
+use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::skeleton::Skeleton;
+use skelcap_engine::io::take::{FrameRange, Units};
 
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::engine::c3d::C3dPoints;
-use crate::engine::output_dir::StagedOutput;
-use crate::engine::report::Report;
-use crate::engine::take::{FrameRange, Take};
-use crate::engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::output_dir::StagedOutput;
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::take::{FrameRange, Take};
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct TrackArgs {

@@ -11,16 +11,16 @@ use std::path::{Path, PathBuf};
 use egui::Color32;
 use glam::{DVec2, DVec3};
 
-use crate::engine::output_dir::write_atomically;
-use crate::engine::take::Take;
-use crate::engine::trajectories::{Ident, Source};
+use skelcap_engine::io::output_dir::write_atomically;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::io::trajectories::{Ident, Source};
 use crate::gui::body::{BodyPose, SegmentSpec};
 use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::FileDialogs;
 use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
-use crate::engine::subject::Subject;
+use skelcap_engine::calibration::subject::Subject;
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
 use crate::gui::session::{FrameStatus, Session};
@@ -246,7 +246,7 @@ impl SkelcapApp {
 
     /// Open a C3D file on its own: its labeled points, no cameras (view, scrub and export only).
     pub fn open_c3d(&mut self, path: &Path) {
-        let points = match crate::engine::c3d::C3dPoints::read(path) {
+        let points = match skelcap_engine::io::c3d::C3dPoints::read(path) {
             Ok(points) => points,
             Err(e) => return self.error(format!("cannot open the C3D: {e}")),
         };
@@ -321,7 +321,7 @@ impl SkelcapApp {
             take: session.take.clone(),
             labels: self.decisions.labels(),
             frames: self.calibration_frames,
-            config: crate::engine::calibration::TakeCalibrationConfig::default(),
+            config: skelcap_engine::calibration::TakeCalibrationConfig::default(),
         };
         self.job = Some(RunningJob::start(Box::new(job)));
     }
@@ -370,7 +370,7 @@ impl SkelcapApp {
             take: session.take.clone(),
             subject: subject.clone(),
             labels: self.decisions.labels(),
-            config: crate::engine::capture::CaptureConfig::default(),
+            config: skelcap_engine::capture::CaptureConfig::default(),
         };
         self.job = Some(RunningJob::start(Box::new(job)));
     }
@@ -808,7 +808,7 @@ impl SkelcapApp {
         let mm = take.manifest.units.mm_per_unit();
         let name = take.manifest.labels.clone().unwrap_or_else(|| "labels.csv".into());
         let path = take.dir.join(&name);
-        let text = crate::engine::labels::to_csv(&self.decisions.labels(), mm);
+        let text = skelcap_engine::io::labels::to_csv(&self.decisions.labels(), mm);
         let mut result = write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string());
         if result.is_ok() && take.manifest.labels.is_none() {
             let manifest_path = take.dir.join("take.toml");
@@ -929,7 +929,7 @@ impl SkelcapApp {
     /// fitted one, else the loaded or calibrated one) fitted to the frame's other observed
     /// markers, the nearest model marker to the candidate, its distance, and whether the
     /// candidate passes the claimed marker's search radius.
-    fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &crate::engine::tracking::Decision) -> String {
+    fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &skelcap_engine::tracking::Decision) -> String {
         let fitted = run.skeleton.as_deref();
         let Some(subject) = fitted.map(|k| &k.subject).or(self.subject.as_ref().map(|(_, s)| s)) else {
             return "no subject: load or calibrate one (Subject…, Calibrate subject) for the skeleton's opinion".into();
@@ -958,8 +958,8 @@ impl SkelcapApp {
                 .map(|s| s.views.iter().filter(|&&(_, i)| (i as usize) < session.undistorted.len()).map(|&(c, i)| (c as usize, session.undistorted.point(i as usize))).collect())
                 .unwrap_or_default();
             let cameras = &session.take.cameras;
-            match crate::engine::triangulation::triangulate_linear(cameras, &observations)
-                .and_then(|x| crate::engine::triangulation::refine(cameras, &observations, x, 10))
+            match skelcap_engine::stereo::triangulation::triangulate_linear(cameras, &observations)
+                .and_then(|x| skelcap_engine::stereo::triangulation::refine(cameras, &observations, x, 10))
             {
                 Some(x) if observations.len() >= 2 => {
                     candidate = x;
@@ -969,7 +969,7 @@ impl SkelcapApp {
             }
         }
         let frame = run.trajectories.frame(f);
-        let observed: Vec<(usize, crate::engine::trajectories::MarkerSample)> = run
+        let observed: Vec<(usize, skelcap_engine::io::trajectories::MarkerSample)> = run
             .trajectories
             .marker_names
             .iter()
@@ -978,8 +978,8 @@ impl SkelcapApp {
             .collect();
         // A capture's own fitted posture of the frame is the best start; another subject's is none.
         let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
-        let config = crate::engine::capture::CaptureConfig::default();
-        match crate::engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
+        let config = skelcap_engine::capture::CaptureConfig::default();
+        match skelcap_engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
             Ok(o) => format!("{note}{}", describe_opinion(&o, subject, claimed)),
             Err(e) => format!("no opinion: {e}"),
         }
@@ -1046,19 +1046,19 @@ impl SkelcapApp {
             // The fitted skeleton's motion when the run has one (capture, calibrate), written by
             // the engine as the commands write motion.bvh; else the joints of the marker groups.
             Command::ExportBvh => match (&run.skeleton, &session.body) {
-                (Some(fitted), _) => crate::engine::bvh::to_bvh(
+                (Some(fitted), _) => skelcap_engine::export::bvh::to_bvh(
                     &fitted.subject.skeleton,
                     &fitted.poses,
                     run.trajectories.frame_rate,
                     session.take.manifest.units,
-                    &crate::engine::bvh::BvhConfig::default(),
+                    &skelcap_engine::export::bvh::BvhConfig::default(),
                 )
                 .map(String::into_bytes)
                 .map_err(|e| format!("BVH export: {e}")),
                 (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
                 (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
             },
-            _ => crate::engine::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
+            _ => skelcap_engine::io::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
                 .map_err(|e| format!("C3D export: {e}")),
         };
@@ -1330,7 +1330,7 @@ impl eframe::App for SkelcapApp {
 }
 
 /// The skeleton's opinion as the binocular dialog shows it.
-pub fn describe_opinion(o: &crate::engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
+pub fn describe_opinion(o: &skelcap_engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
     let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
     let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
     let gate = format!("search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)", o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm);

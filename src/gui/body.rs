@@ -9,8 +9,8 @@
 
 use glam::Vec3;
 
-use crate::engine::labels::Label;
-use crate::engine::trajectories::MarkerSample;
+use skelcap_engine::io::labels::Label;
+use skelcap_engine::io::trajectories::MarkerSample;
 
 /// The H-Anim bones between the label joints (parent, child) and the drawn radius of the body
 /// around each, mm (adult anthropometry, as the simulator's body radii).
@@ -186,7 +186,7 @@ mod tests {
         assert_eq!(segments[0].from, ["LBWT", "RBWT"]);
         assert_eq!(segments.last().unwrap().from, ["LFHD", "RFHD"]);
     }
-    use crate::engine::trajectories::{Ident, Source};
+    use skelcap_engine::io::trajectories::{Ident, Source};
     use glam::DVec3;
 
     #[test]

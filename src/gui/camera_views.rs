@@ -9,7 +9,7 @@
 use egui::{Color32, Pos2, Rect, Stroke};
 use glam::{DVec2, DVec3};
 
-use crate::engine::camera::Camera;
+use skelcap_engine::geometry::camera::Camera;
 
 /// Depths along a viewing ray sampled to draw its epipolar curve, mm.
 const EPIPOLAR_DEPTHS_MM: (f64, f64, usize) = (300.0, 12_000.0, 48);
@@ -123,12 +123,12 @@ pub fn empty_views_ui(ui: &mut egui::Ui) -> Rect {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::camera::tests::look_at_camera;
+    use skelcap_engine::geometry::camera::Camera;
 
     #[test]
     fn epipolar_curve_passes_through_the_point_seen_in_the_other_camera() {
-        let a = look_at_camera("a", DVec3::new(3000.0, 0.0, 2000.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [-0.1, 0.02, 0.0, 0.0, 0.0]);
-        let b = look_at_camera("b", DVec3::new(0.0, 3000.0, 2000.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [-0.1, 0.02, 0.0, 0.0, 0.0]);
+        let a = Camera::look_at("a", DVec3::new(3000.0, 0.0, 2000.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [-0.1, 0.02, 0.0, 0.0, 0.0]);
+        let b = Camera::look_at("b", DVec3::new(0.0, 3000.0, 2000.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [-0.1, 0.02, 0.0, 0.0, 0.0]);
         let x = DVec3::new(150.0, -80.0, 1200.0);
         let curve = epipolar_curve(&a, a.project(x).unwrap(), &b);
         let seen = b.project(x).unwrap();

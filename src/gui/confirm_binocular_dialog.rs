@@ -3,11 +3,11 @@
 //! with its reprojection residual and the skeleton's opinion (when a subject is loaded,
 //! calibrated or fitted by the run: the nearest marker where the skeleton, fitted to the frame's
 //! other markers, carries it, its distance, and whether the point passes the claimed marker's
-//! search radius; [`crate::engine::capture::skeleton_opinion`]); the user accepts or rejects it.
+//! search radius; [`skelcap_engine::capture::skeleton_opinion`]); the user accepts or rejects it.
 //! The verdict is a decision of the project, so it is kept across re-runs and can be undone.
 
-use crate::engine::camera::Camera;
-use crate::engine::tracking::Decision;
+use skelcap_engine::geometry::camera::Camera;
+use skelcap_engine::tracking::Decision;
 use crate::gui::camera_views::{camera_view_ui, ViewOverlay};
 
 /// A candidate as the dialog shows it.

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use crate::engine::c3d::C3dPoints;
-use crate::engine::simulate::{simulate, BodyRadii, MarkerSet, Rig, SimulationConfig, SimulationSetup, TakeInfo};
-use crate::engine::take::{FrameRange, Units};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_sim::simulate::{simulate, BodyRadii, Rig, SimulationConfig, SimulationSetup, TakeInfo};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_engine::io::take::{FrameRange, Units};
 use crate::gui::body::SegmentSpec;
 
 /// The clip, compiled in so the demo works wherever the binary is.
@@ -49,7 +50,7 @@ pub fn demo_subject(root: &Path) -> anyhow::Result<PathBuf> {
     let path = root.join("demo_subject.json");
     if std::fs::read_to_string(&path).ok().as_deref() != Some(SUBJECT) {
         std::fs::create_dir_all(root).with_context(|| root.display().to_string())?;
-        crate::engine::output_dir::write_atomically(&path, SUBJECT.as_bytes()).with_context(|| path.display().to_string())?;
+        skelcap_engine::io::output_dir::write_atomically(&path, SUBJECT.as_bytes()).with_context(|| path.display().to_string())?;
     }
     Ok(path)
 }

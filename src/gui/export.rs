@@ -1,6 +1,6 @@
 //! The fallback BVH export of a run without a fitted skeleton (tracking, an imported C3D); a
 //! capture or calibration run exports its fitted skeleton with the engine's writer
-//! ([`crate::engine::bvh`]) instead.
+//! ([`skelcap_engine::export::bvh`]) instead.
 //!
 //! This BVH carries the drawn body (joint = mean of its markers, see [`crate::gui::body`]) as one
 //! translating joint per body joint under a fixed root: positions only, no rotations. BVH is Y-up, so world (x, y, z) is written as
@@ -9,7 +9,7 @@
 
 use std::fmt::Write;
 
-use crate::engine::trajectories::Trajectories;
+use skelcap_engine::io::trajectories::Trajectories;
 use crate::gui::body::{BodyModel, BodyPose};
 
 /// BVH text of the body joints over every frame of `trajectories`.
@@ -45,7 +45,7 @@ pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::trajectories::{Ident, MarkerSample, Source};
+    use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source};
     use crate::gui::body::SegmentSpec;
     use glam::DVec3;
 

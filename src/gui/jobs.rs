@@ -10,21 +10,20 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 
-use crate::engine::centroids::Centroids;
-use crate::engine::labels::Label;
-use crate::engine::report::Report;
-use crate::engine::take::Take;
-use crate::engine::tracking::{FrameStats, Tracker, TrackingConfig};
-use crate::engine::trajectories::{Ident, Source, Trajectories};
-use crate::gui::project::Verdict;
+use skelcap_engine::io::centroids::Centroids;
+use skelcap_engine::io::labels::Label;
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::tracking::{FrameStats, Tracker, TrackingConfig};
+use skelcap_engine::io::trajectories::Trajectories;
 use crate::gui::session::{frame_statuses, FittedSkeleton, FramePoints, RunResult};
-use crate::engine::body_solids::{BodyConfig, BodyShape, PosedBody};
-use crate::engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
-use crate::engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
-use crate::engine::kinematics::forward_kinematics;
-use crate::engine::skeleton::Pose;
-use crate::engine::subject::{Subject, SubjectFile};
-use crate::engine::take::FrameRange;
+use skelcap_engine::capture::body_solids::{BodyConfig, BodyShape, PosedBody};
+use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
+use skelcap_engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_engine::skeleton::Pose;
+use skelcap_engine::calibration::subject::{Subject, SubjectFile};
+use skelcap_engine::io::take::FrameRange;
 use crate::gui::body::{BodyPose, Capsule};
 
 /// Shared between the UI and a job's thread.
@@ -133,7 +132,7 @@ impl RunningJob {
 }
 
 /// Skeleton-free tracking (`skelcap track`) of the whole take from the first-frame labels. Its
-/// result is raw: the user's verdicts are applied by the session ([`apply_verdicts`]), so changing
+/// result is raw: the user's verdicts are applied by the session ([`crate::gui::session::apply_verdicts`]), so changing
 /// one never needs a re-run.
 pub struct TrackJob {
     pub take: Arc<Take>,
@@ -165,7 +164,7 @@ impl Job for TrackJob {
         let mut stats = Vec::with_capacity(end - start);
         let mut decisions = Vec::new();
         let mut points = FramePoints::default();
-        let mut record = |offset: usize, result: crate::engine::tracking::FrameResult, t: &mut Trajectories| {
+        let mut record = |offset: usize, result: skelcap_engine::tracking::FrameResult, t: &mut Trajectories| {
             for (m, s) in result.samples.into_iter().enumerate() {
                 t.set(offset, m, s);
             }
@@ -364,7 +363,7 @@ pub struct SkeletonRun {
     /// One fitted pose per frame of `trajectories`.
     pub poses: Vec<Pose>,
     pub stats: Vec<FrameStats>,
-    pub decisions: Vec<crate::engine::tracking::Decision>,
+    pub decisions: Vec<skelcap_engine::tracking::Decision>,
     pub seconds: f64,
     pub config: serde_json::Value,
     pub inventory: Option<Vec<InventoryCounts>>,
@@ -419,7 +418,7 @@ pub fn fitted_skeleton(
     subject: &Arc<Subject>,
     poses: Vec<Pose>,
     trajectories: &Trajectories,
-) -> Result<FittedSkeleton, crate::engine::kinematics::KinematicsError> {
+) -> Result<FittedSkeleton, skelcap_engine::skeleton::kinematics::KinematicsError> {
     let joints = subject.skeleton.joints();
     let bones: Vec<[usize; 2]> = joints.iter().enumerate().filter_map(|(j, joint)| joint.parent.map(|p| [p, j])).collect();
     let shape = BodyShape::new(subject, &BodyConfig::default());
@@ -459,72 +458,3 @@ pub fn fitted_skeleton(
     })
 }
 
-/// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a
-/// rejected one un-identifies its marker from that frame on (the baseline tracker followed the
-/// marker from that match, so everything after it rests on it). Per-frame counts are recounted:
-/// `identified` counts observed markers (a capture's predicted ones are placed, not identified,
-/// as the engine counts them), and a capture's inventory is recounted in the frames a
-/// rejection changed.
-pub fn apply_verdicts(
-    verdicts: &[Verdict],
-    trajectories: &mut Trajectories,
-    stats: &mut [FrameStats],
-    decisions: &mut [crate::engine::tracking::Decision],
-    inventory: Option<&mut Vec<InventoryCounts>>,
-) {
-    let first = trajectories.first_frame;
-    let mut changed_from: Option<usize> = None;
-    for decision in decisions.iter_mut() {
-        let Some(verdict) =
-            verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
-        else {
-            continue;
-        };
-        decision.doubt = 0.0;
-        if verdict.accepted {
-            decision.reason = format!("accepted by the user; {}", decision.reason);
-            continue;
-        }
-        decision.reason = format!("rejected by the user; {}", decision.reason);
-        let (Some(m), Some(offset)) = (trajectories.marker_index(&decision.marker), decision.frame.checked_sub(first)) else {
-            continue;
-        };
-        if offset < trajectories.frame_count() {
-            if trajectories.get(offset, m).is_some() {
-                if let Some(s) = stats.get_mut(offset) {
-                    s.lost += 1;
-                }
-            }
-            for f in offset..trajectories.frame_count() {
-                trajectories.set(f, m, None);
-            }
-            changed_from = Some(changed_from.map_or(offset, |c| c.min(offset)));
-        }
-    }
-    if let (Some(inventory), Some(from)) = (inventory, changed_from) {
-        for (f, counts) in inventory.iter_mut().enumerate().skip(from).take(trajectories.frame_count().saturating_sub(from)) {
-            *counts = InventoryCounts::of(trajectories.frame(f).iter().flatten());
-        }
-    }
-    for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
-        let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
-        let mut by_ident = crate::engine::tracking::IdentCounts::default();
-        for sample in trajectories.frame(f).iter().flatten() {
-            if sample.ident != Ident::Predicted {
-                identified += 1;
-            }
-            match sample.source {
-                Source::Trinocular => trinocular += 1,
-                Source::Binocular => binocular += 1,
-                _ => {}
-            }
-            match sample.ident {
-                Ident::Label => by_ident.label += 1,
-                Ident::Tracked => by_ident.tracked += 1,
-                Ident::Joint => by_ident.joint += 1,
-                Ident::Predicted => by_ident.predicted += 1,
-            }
-        }
-        (s.identified, s.trinocular, s.binocular, s.by_ident) = (identified, trinocular, binocular, by_ident);
-    }
-}

@@ -10,7 +10,7 @@
 
 use egui::{Key, TextEdit};
 
-use crate::engine::labels::LABEL_JOINT_NAMES;
+use skelcap_engine::io::labels::LABEL_JOINT_NAMES;
 
 /// One thing a point can be labelled as.
 #[derive(Debug, Clone, PartialEq)]

@@ -30,7 +30,7 @@ pub use app::{SkelcapApp, StartOptions};
 pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
     // The CMU 41-marker set: its body for any take whose markers it names (else the labels'
     // joints), and its markers as the labelling dialog's model.
-    let set = crate::engine::simulate::MarkerSet::cmu41().ok();
+    let set = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().ok();
     let set_segments = set.as_ref().map(demo::segments_of).unwrap_or_default();
     let model_markers: Vec<label_markers_dialog::LabelChoice> = set
         .iter()

@@ -25,7 +25,7 @@ pub fn step_title(run: &RunResult) -> &'static str {
 pub fn step_series(run: &RunResult) -> Vec<Series> {
     let series = |name: &str, values: Vec<f64>| Series { name: name.to_string(), values };
     if let Some(inventory) = &run.report.inventory {
-        let of = |f: &dyn Fn(&crate::engine::capture::InventoryCounts) -> usize| inventory.iter().map(|c| f(c) as f64).collect();
+        let of = |f: &dyn Fn(&skelcap_engine::capture::InventoryCounts) -> usize| inventory.iter().map(|c| f(c) as f64).collect();
         return vec![
             series("step 1 binocular", of(&|c| c.binocular)),
             series("step 2 tracked", of(&|c| c.tracked)),
@@ -34,7 +34,7 @@ pub fn step_series(run: &RunResult) -> Vec<Series> {
             series("step 5 predicted", of(&|c| c.predicted)),
         ];
     }
-    let of = |f: &dyn Fn(&crate::engine::tracking::FrameStats) -> usize| run.stats.iter().map(|s| f(s) as f64).collect();
+    let of = |f: &dyn Fn(&skelcap_engine::tracking::FrameStats) -> usize| run.stats.iter().map(|s| f(s) as f64).collect();
     vec![
         series("trinocular", of(&|s| s.trinocular)),
         series("binocular", of(&|s| s.binocular)),

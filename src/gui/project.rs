@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
-use crate::engine::labels::Label;
-use crate::engine::output_dir::write_atomically;
+use skelcap_engine::io::labels::Label;
+use skelcap_engine::io::output_dir::write_atomically;
 use crate::gui::viewport::eye::Eye;
 
 /// Version of the project file format; bumped on incompatible changes.

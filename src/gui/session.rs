@@ -10,18 +10,17 @@ use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
 
-use crate::engine::capture::MarkerViews;
-use crate::engine::centroids::Centroids;
-use crate::engine::skeleton::Pose;
-use crate::engine::subject::Subject;
-use crate::engine::labels::Label;
-use crate::engine::report::Report;
-use crate::engine::take::Take;
-use crate::engine::tracking::{Decision, FrameStats, TrackingConfig};
-use crate::engine::trajectories::{Ident, Source, Trajectories};
-use crate::engine::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
+use skelcap_engine::capture::{InventoryCounts, MarkerViews};
+use skelcap_engine::io::centroids::Centroids;
+use skelcap_engine::skeleton::Pose;
+use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::io::labels::Label;
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::tracking::{Decision, FrameStats, TrackingConfig};
+use skelcap_engine::io::trajectories::{Ident, Source, Trajectories};
+use skelcap_engine::stereo::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
 use crate::gui::body::{BodyModel, BodyPose, SegmentSpec};
-use crate::gui::jobs::apply_verdicts;
 use crate::gui::project::Verdict;
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
 
@@ -312,9 +311,9 @@ impl Session {
 }
 
 /// A C3D file as a session: no cameras or centroids, its points as an imported run.
-pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3dPoints, body_segments: Vec<SegmentSpec>) -> Session {
-    use crate::engine::take::{TakeManifest, Units};
-    use crate::engine::trajectories::MarkerSample;
+pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d::C3dPoints, body_segments: Vec<SegmentSpec>) -> Session {
+    use skelcap_engine::io::take::{TakeManifest, Units};
+    use skelcap_engine::io::trajectories::MarkerSample;
     let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "c3d".into());
     let manifest = TakeManifest {
         name: name.clone(),
@@ -370,4 +369,74 @@ pub fn session_from_c3d(path: &std::path::Path, points: &crate::engine::c3d::C3d
     let mut session = Session::new(take, body_segments);
     session.set_run(run, &[], &[]);
     session
+}
+
+/// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a
+/// rejected one un-identifies its marker from that frame on (the baseline tracker followed the
+/// marker from that match, so everything after it rests on it). Per-frame counts are recounted:
+/// `identified` counts observed markers (a capture's predicted ones are placed, not identified,
+/// as the engine counts them), and a capture's inventory is recounted in the frames a
+/// rejection changed.
+pub fn apply_verdicts(
+    verdicts: &[Verdict],
+    trajectories: &mut Trajectories,
+    stats: &mut [FrameStats],
+    decisions: &mut [skelcap_engine::tracking::Decision],
+    inventory: Option<&mut Vec<InventoryCounts>>,
+) {
+    let first = trajectories.first_frame;
+    let mut changed_from: Option<usize> = None;
+    for decision in decisions.iter_mut() {
+        let Some(verdict) =
+            verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
+        else {
+            continue;
+        };
+        decision.doubt = 0.0;
+        if verdict.accepted {
+            decision.reason = format!("accepted by the user; {}", decision.reason);
+            continue;
+        }
+        decision.reason = format!("rejected by the user; {}", decision.reason);
+        let (Some(m), Some(offset)) = (trajectories.marker_index(&decision.marker), decision.frame.checked_sub(first)) else {
+            continue;
+        };
+        if offset < trajectories.frame_count() {
+            if trajectories.get(offset, m).is_some() {
+                if let Some(s) = stats.get_mut(offset) {
+                    s.lost += 1;
+                }
+            }
+            for f in offset..trajectories.frame_count() {
+                trajectories.set(f, m, None);
+            }
+            changed_from = Some(changed_from.map_or(offset, |c| c.min(offset)));
+        }
+    }
+    if let (Some(inventory), Some(from)) = (inventory, changed_from) {
+        for (f, counts) in inventory.iter_mut().enumerate().skip(from).take(trajectories.frame_count().saturating_sub(from)) {
+            *counts = InventoryCounts::of(trajectories.frame(f).iter().flatten());
+        }
+    }
+    for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
+        let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
+        let mut by_ident = skelcap_engine::tracking::IdentCounts::default();
+        for sample in trajectories.frame(f).iter().flatten() {
+            if sample.ident != Ident::Predicted {
+                identified += 1;
+            }
+            match sample.source {
+                Source::Trinocular => trinocular += 1,
+                Source::Binocular => binocular += 1,
+                _ => {}
+            }
+            match sample.ident {
+                Ident::Label => by_ident.label += 1,
+                Ident::Tracked => by_ident.tracked += 1,
+                Ident::Joint => by_ident.joint += 1,
+                Ident::Predicted => by_ident.predicted += 1,
+            }
+        }
+        (s.identified, s.trinocular, s.binocular, s.by_ident) = (identified, trinocular, binocular, by_ident);
+    }
 }

@@ -7,7 +7,7 @@
 
 use egui::{Color32, Sense};
 
-use crate::engine::tracking::Decision;
+use skelcap_engine::tracking::Decision;
 use crate::gui::commands::Command;
 use crate::gui::session::FrameStatus;
 

@@ -99,7 +99,7 @@ pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u
         row.shuffle(&mut rng);
         positions.extend(row);
     }
-    let unlabeled = skelcap::engine::c3d::C3dPoints {
+    let unlabeled = skelcap_engine::io::c3d::C3dPoints {
         labels: (0..markers).map(|k| format!("U{k}")).collect(),
         frame_rate: 120.0,
         first_frame: 0,

@@ -9,9 +9,9 @@ use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use rand::{Rng, SeedableRng};
-use skelcap::engine::calibration_file;
-use skelcap::engine::camera::Camera;
-use skelcap::engine::centroids::Centroids;
+use skelcap_engine::io::calibration_file;
+use skelcap_engine::geometry::camera::Camera;
+use skelcap_engine::io::centroids::Centroids;
 use skelcap::gui::body::SegmentSpec;
 
 pub const FRAMES: usize = 120;

@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use egui::Color32;
 use glam::{DVec2, Vec3};
 
-use crate::engine::camera::Camera;
+use skelcap_engine::geometry::camera::Camera;
 use crate::gui::body::BodyPose;
 
 /// A sphere: centre and radius in mm, linear RGBA.

@@ -1,0 +1,240 @@
+//! BVH (Biovision Hierarchy) export of a skeleton animation: `motion.bvh` of take-format.md's
+//! outputs (Herda et al. 2000, Figure 1(b): the skeleton's motion is the method's end product).
+//!
+//! In: a [`Skeleton`], one [`Pose`] per frame, the frame rate and the take's unit. Out: the text
+//! of a BVH file.
+//!
+//! What is written:
+//! - `HIERARCHY`: the joints depth first from the root, each `JOINT` named by its H-Anim name with
+//!   `OFFSET` = its rest offset from its parent in the take's unit (mm or m). The root
+//!   (`humanoid_root`) has `OFFSET 0 0 0` and 6 channels `Xposition Yposition Zposition Zrotation
+//!   Xrotation Yrotation`, its position channels being its world position (absolute, not added to
+//!   the offset); every other joint has the 3 channels `Zrotation Xrotation Yrotation`, whatever
+//!   its number of degrees of freedom (the unused ones stay 0 up to rounding). A joint without
+//!   children ends in an `End Site` along its own bone, [`BvhConfig::end_site_fraction_of_stature`]
+//!   of the stature long (a nominal head top, hand or toe tip, for display only).
+//! - `MOTION`: `Frames`, `Frame Time` (1 / frame rate, s) and one line per frame with the channels
+//!   in hierarchy order; angles in degrees.
+//!
+//! Rotation convention (the usual BVH reading): channels `Zrotation Xrotation Yrotation` with
+//! values (a, b, c) mean the local rotation `Rz(a) Rx(b) Ry(c)` (intrinsic, applied in the listed
+//! order), mapping the joint's frame into its parent's, the same `parent_from_joint` rotation a
+//! [`Pose`] stores; a joint's world position is its parent's plus the parent's world rotation
+//! applied to its `OFFSET`. Our rest pose has every frame aligned with the world, so these are
+//! exactly [`crate::skeleton::kinematics::forward_kinematics`]'s positions. Quaternions are
+//! converted exactly ([`euler_zxy_deg`]); at the order's singularity (`Xrotation` = ±90°) the
+//! split between the two other angles is arbitrary and `Yrotation` is set to 0.
+//!
+//! Axes: **Z up**, as the take format (right-handed, +Y forward, +X to the subject's right). BVH
+//! files are conventionally Y up; we keep positions identical to our world instead of rotating
+//! them, so tools that assume Y up show the subject lying on its back (most let the user pick Z up).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use glam::{DMat3, DQuat, DVec3};
+
+use crate::io::output_dir::{write_atomically, OutputError};
+use crate::skeleton::{Pose, Skeleton};
+use crate::io::take::Units;
+
+/// Settings of the BVH writer.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BvhConfig {
+    /// Length of the `End Site` of a joint without children, as a fraction of the stature.
+    /// Default 0.05 (88 mm for 1.75 m: about half a hand, the top of the head above the chin is
+    /// 0.13 in Winter's table); display only.
+    pub end_site_fraction_of_stature: f64,
+    /// Decimals of angles, degrees. Default 6 (1e-6° moves a point 2 m away by 0.03 µm).
+    pub angle_decimals: usize,
+}
+
+impl Default for BvhConfig {
+    fn default() -> Self {
+        Self { end_site_fraction_of_stature: 0.05, angle_decimals: 6 }
+    }
+}
+
+/// Errors of the BVH writer.
+#[derive(Debug, thiserror::Error)]
+pub enum BvhError {
+    #[error("BVH: frame {frame}: the pose has {found} joint rotations, the skeleton has {expected} joints")]
+    PoseMismatch { frame: usize, expected: usize, found: usize },
+    #[error("BVH: frame rate {0} is not a positive number of Hz")]
+    FrameRate(f64),
+    #[error("BVH: frame {frame}: joint `{joint}` has a non-finite rotation or position")]
+    NonFinite { frame: usize, joint: String },
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// Euler angles (degrees) `[z, x, y]` with `q = Rz(z) Rx(x) Ry(y)`: the values of the channels
+/// `Zrotation Xrotation Yrotation`.
+pub fn euler_zxy_deg(q: DQuat) -> [f64; 3] {
+    let m = DMat3::from_quat(q.normalize());
+    // Element (row r, column c) is m.col(c)[r]. With R = Rz(a) Rx(b) Ry(c):
+    // R21 = sin b, R01 = -sin a cos b, R11 = cos a cos b, R20 = -cos b sin c, R22 = cos b cos c.
+    let (r01, r11, r21) = (m.y_axis.x, m.y_axis.y, m.y_axis.z);
+    let cos_b = (r01 * r01 + r11 * r11).sqrt();
+    let b = r21.atan2(cos_b);
+    let (a, c) = if cos_b > 1e-10 {
+        ((-r01).atan2(r11), (-m.x_axis.z).atan2(m.z_axis.z))
+    } else {
+        // Gimbal lock: only a ± c is defined; R10 = sin(a ± c), R00 = cos(a ± c) with c = 0.
+        (m.x_axis.y.atan2(m.x_axis.x), 0.0)
+    };
+    // `+ 0.0` turns -0 into 0, so a rest pose prints as zeros.
+    [a.to_degrees() + 0.0, b.to_degrees() + 0.0, c.to_degrees() + 0.0]
+}
+
+/// The rotation `Rz(z) Rx(x) Ry(y)` of channel values `[z, x, y]` in degrees.
+pub fn from_euler_zxy_deg(angles: [f64; 3]) -> DQuat {
+    let [z, x, y] = angles.map(f64::to_radians);
+    DQuat::from_rotation_z(z) * DQuat::from_rotation_x(x) * DQuat::from_rotation_y(y)
+}
+
+/// Joints depth first from the root, and each joint's children.
+fn depth_first(skeleton: &Skeleton) -> (Vec<usize>, Vec<Vec<usize>>) {
+    let n = skeleton.len();
+    let mut children = vec![Vec::new(); n];
+    for (j, joint) in skeleton.joints().iter().enumerate() {
+        if let Some(p) = joint.parent {
+            children[p].push(j);
+        }
+    }
+    let mut order = Vec::with_capacity(n);
+    let mut stack: Vec<usize> = (0..n).filter(|&j| skeleton.joints()[j].parent.is_none()).rev().collect();
+    while let Some(j) = stack.pop() {
+        order.push(j);
+        stack.extend(children[j].iter().rev());
+    }
+    (order, children)
+}
+
+/// The BVH text of `poses` on `skeleton` (see the module doc).
+pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units, config: &BvhConfig) -> Result<String, BvhError> {
+    if !(frame_rate.is_finite() && frame_rate > 0.0) {
+        return Err(BvhError::FrameRate(frame_rate));
+    }
+    let n = skeleton.len();
+    for (frame, pose) in poses.iter().enumerate() {
+        if pose.rotations.len() != n {
+            return Err(BvhError::PoseMismatch { frame, expected: n, found: pose.rotations.len() });
+        }
+        if !pose.root_translation.is_finite() {
+            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[0].name.clone() });
+        }
+        if let Some(j) = pose.rotations.iter().position(|q| !q.is_finite()) {
+            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[j].name.clone() });
+        }
+    }
+    let mm = units.mm_per_unit();
+    // Lengths to 1 µm in either unit.
+    let decimals = if units == Units::Metres { 6 } else { 3 };
+    let (order, children) = depth_first(skeleton);
+    let joints = skeleton.joints();
+    let mut s = String::with_capacity(4096 + poses.len() * n * 3 * 12);
+    s.push_str("HIERARCHY\n");
+    // Depth of each joint, for the indentation and the closing braces.
+    let mut depth = vec![0usize; n];
+    for &j in &order {
+        depth[j] = joints[j].parent.map_or(0, |p| depth[p] + 1);
+    }
+    let vector = |v: DVec3| format!("{:.*} {:.*} {:.*}", decimals, v.x / mm, decimals, v.y / mm, decimals, v.z / mm);
+    for (i, &j) in order.iter().enumerate() {
+        let joint = &joints[j];
+        let indent = "  ".repeat(depth[j]);
+        if joint.parent.is_none() {
+            let _ = writeln!(s, "{indent}ROOT {}\n{indent}{{", joint.name);
+            let _ = writeln!(s, "{indent}  OFFSET {}", vector(DVec3::ZERO));
+            let _ = writeln!(s, "{indent}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation");
+        } else {
+            let _ = writeln!(s, "{indent}JOINT {}\n{indent}{{", joint.name);
+            let _ = writeln!(s, "{indent}  OFFSET {}", vector(joint.offset));
+            let _ = writeln!(s, "{indent}  CHANNELS 3 Zrotation Xrotation Yrotation");
+        }
+        if children[j].is_empty() {
+            let along = if joint.parent.is_some() && joint.offset.length() > 1e-9 { joint.offset.normalize() } else { DVec3::Z };
+            let end = along * config.end_site_fraction_of_stature * skeleton.stature_mm();
+            let _ = writeln!(s, "{indent}  End Site\n{indent}  {{\n{indent}    OFFSET {}\n{indent}  }}", vector(end));
+        }
+        // Close this joint and every ancestor whose subtree ends here.
+        let next_depth = order.get(i + 1).map_or(0, |&k| depth[k]);
+        for d in (next_depth..=depth[j]).rev() {
+            let _ = writeln!(s, "{}}}", "  ".repeat(d));
+        }
+    }
+    let _ = writeln!(s, "MOTION\nFrames: {}\nFrame Time: {:.8}", poses.len(), 1.0 / frame_rate);
+    let ad = config.angle_decimals;
+    for pose in poses {
+        let mut first = true;
+        for &j in &order {
+            if joints[j].parent.is_none() {
+                let p = pose.root_translation / mm;
+                let _ = write!(s, "{:.*} {:.*} {:.*}", decimals, p.x, decimals, p.y, decimals, p.z);
+                first = false;
+            }
+            let [z, x, y] = euler_zxy_deg(pose.rotations[j]);
+            if !first {
+                s.push(' ');
+            }
+            let _ = write!(s, "{z:.ad$} {x:.ad$} {y:.ad$}");
+            first = false;
+        }
+        s.push('\n');
+    }
+    Ok(s)
+}
+
+/// Write `poses` as a BVH file at `path` (atomically: a reader never sees half a file).
+pub fn write_bvh(path: &Path, skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units, config: &BvhConfig) -> Result<(), BvhError> {
+    let text = to_bvh(skeleton, poses, frame_rate, units, config)?;
+    write_atomically(path, text.as_bytes())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn euler_angles_rebuild_every_rotation_including_the_singular_ones() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut worst: f64 = 0.0;
+        let mut cases: Vec<DQuat> = (0..2000)
+            .map(|_| {
+                let v = DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                DQuat::from_scaled_axis(v * rng.random_range(0.0..std::f64::consts::PI))
+            })
+            .collect();
+        // Xrotation at +-90 and just off it.
+        for x in [90.0, -90.0, 90.0 - 1e-7, -90.0 + 1e-9] {
+            cases.push(from_euler_zxy_deg([30.0, x, -50.0]));
+        }
+        for q in cases {
+            let back = from_euler_zxy_deg(euler_zxy_deg(q));
+            worst = worst.max(back.angle_between(q));
+        }
+        assert!(worst < 1e-7, "worst {worst:e} rad");
+        let [z, x, y] = euler_zxy_deg(from_euler_zxy_deg([20.0, -35.0, 70.0]));
+        assert!((z - 20.0).abs() < 1e-10 && (x + 35.0).abs() < 1e-10 && (y - 70.0).abs() < 1e-10);
+    }
+
+    #[test]
+    fn the_hierarchy_is_balanced_and_lists_every_joint_once() {
+        let s = Skeleton::default_template().unwrap();
+        let text = to_bvh(&s, &[Pose::rest(&s)], 120.0, Units::Millimetres, &BvhConfig::default()).unwrap();
+        assert_eq!(text.matches('{').count(), text.matches('}').count());
+        assert_eq!(text.matches("JOINT ").count() + text.matches("ROOT ").count(), s.len());
+        assert_eq!(text.matches("End Site").count(), 5, "skullbase, two wrists, two toes");
+        let motion = text.lines().last().unwrap();
+        assert_eq!(motion.split_whitespace().count(), 6 + 3 * (s.len() - 1));
+        assert!(motion.starts_with("0.000 0.000 980.000 "), "{motion}");
+        assert!(text.contains("Frame Time: 0.00833333\n"));
+        let bad = Pose { root_translation: DVec3::ZERO, rotations: vec![DQuat::IDENTITY] };
+        let e = to_bvh(&s, &[Pose::rest(&s), bad], 120.0, Units::Millimetres, &BvhConfig::default()).unwrap_err();
+        assert_eq!(e.to_string(), "BVH: frame 1: the pose has 1 joint rotations, the skeleton has 34 joints");
+    }
+}

@@ -1,0 +1,7 @@
+//! Outputs a reconstruction is written as (take-format.md "Outputs"): the skeleton's motion as BVH,
+//! the joints' positions as `joints.csv`, and `report.json` with the per-frame statistics and the
+//! decisions taken.
+
+pub mod bvh;
+pub mod joints_csv;
+pub mod report;

@@ -1,0 +1,90 @@
+//! `report.json`: what a run did, frame by frame, and every decision a user could have been asked
+//! about (take-format.md, "Outputs"; the review queue the GUI shows).
+//!
+//! In: a run's per-frame statistics and decisions. Out: JSON with at least `frames`, `markers`,
+//! `seconds` and per frame the markers each identification step identified, plus the survival
+//! curve (the percentage of markers still identified, the paper's Figures 4-5) and the decisions
+//! ranked by doubt.
+
+use crate::tracking::{Decision, FrameStats};
+
+/// The report of one command run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Report {
+    pub skelcap_version: String,
+    /// `track`, `calibrate`, `capture`.
+    pub command: String,
+    pub take: String,
+    /// Frames processed.
+    pub frames: usize,
+    /// Take frame number of the first processed frame.
+    pub first_frame: usize,
+    pub frame_rate: f64,
+    /// Number of labeled markers.
+    pub markers: usize,
+    pub marker_names: Vec<String>,
+    /// Processing wall time, seconds, excluding reading and writing files.
+    pub seconds: f64,
+    pub frames_per_second: f64,
+    /// Per frame: identified markers, by source and by identification step.
+    pub per_frame: Vec<FrameStats>,
+    /// Per frame: percentage of the labeled markers identified.
+    pub identified_percent: Vec<f64>,
+    /// Marker-frames identified over all frames, percent.
+    pub identified_percent_overall: f64,
+    /// Decisions, most doubtful first.
+    pub decisions: Vec<Decision>,
+    pub warnings: Vec<String>,
+    /// The configuration the run used.
+    pub config: serde_json::Value,
+    /// Per frame, the markers each step of the marker inventory produced (§3.2.2, the paper's
+    /// Figure 6): skeleton-based capture only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inventory: Option<Vec<crate::capture::InventoryCounts>>,
+}
+
+impl Report {
+    /// Assemble a report; decisions are ranked by doubt (then frame).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        command: &str,
+        take: &str,
+        first_frame: usize,
+        frame_rate: f64,
+        marker_names: Vec<String>,
+        seconds: f64,
+        per_frame: Vec<FrameStats>,
+        mut decisions: Vec<Decision>,
+        warnings: Vec<String>,
+        config: serde_json::Value,
+    ) -> Self {
+        let markers = marker_names.len().max(1);
+        let identified_percent: Vec<f64> = per_frame.iter().map(|s| 100.0 * s.identified as f64 / markers as f64).collect();
+        let frames = per_frame.len();
+        let overall = if frames == 0 { 0.0 } else { identified_percent.iter().sum::<f64>() / frames as f64 };
+        decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
+        Self {
+            skelcap_version: env!("CARGO_PKG_VERSION").to_string(),
+            command: command.to_string(),
+            take: take.to_string(),
+            frames,
+            first_frame,
+            frame_rate,
+            markers: marker_names.len(),
+            marker_names,
+            seconds,
+            frames_per_second: if seconds > 0.0 { frames as f64 / seconds } else { 0.0 },
+            per_frame,
+            identified_percent,
+            identified_percent_overall: overall,
+            decisions,
+            warnings,
+            config,
+            inventory: None,
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}

@@ -1,0 +1,254 @@
+//! Take folders (`../shared/spec/take-format.md`): the manifest `take.toml` and loading a whole take.
+//!
+//! In: a take folder (`take.toml`, `calibration.toml`, `centroids.csv`, optional `labels.csv`).
+//! Out: a [`Take`] whose lengths are all in millimetres (a take in metres is scaled on load and
+//! scaled back on output, so every tolerance in the engine has one unit), plus warnings for unknown
+//! manifest keys. Every malformed input is a [`TakeError`] naming the file, the line or field, and
+//! the problem.
+
+use std::path::{Path, PathBuf};
+
+use crate::io::calibration_file;
+use crate::io::error::{read_text, toml_line, TakeError};
+use crate::geometry::camera::Camera;
+use crate::io::centroids::Centroids;
+use crate::io::labels::Label;
+
+/// The unit of a take's lengths (calibration translations, labels and outputs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Units {
+    #[serde(rename = "mm")]
+    Millimetres,
+    #[serde(rename = "m")]
+    Metres,
+}
+
+impl Units {
+    /// Millimetres per unit.
+    pub fn mm_per_unit(self) -> f64 {
+        match self {
+            Units::Millimetres => 1.0,
+            Units::Metres => 1000.0,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Units::Millimetres => "mm",
+            Units::Metres => "m",
+        }
+    }
+}
+
+/// The contents of `take.toml`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TakeManifest {
+    pub name: String,
+    /// Frames per second.
+    pub frame_rate: f64,
+    pub units: Units,
+    /// Markers worn by the performer (the marker inventory needs it).
+    pub marker_count: usize,
+    pub calibration: String,
+    pub centroids: String,
+    pub labels: Option<String>,
+}
+
+const MANIFEST_KEYS: [&str; 7] = ["name", "frame_rate", "units", "marker_count", "calibration", "centroids", "labels"];
+
+impl TakeManifest {
+    /// Parse `take.toml`. Returns the manifest and one warning per unknown key.
+    pub fn parse(path: &Path, text: &str) -> Result<(Self, Vec<String>), TakeError> {
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| TakeError::syntax(path, toml_line(text, &e), e.message().to_string()))?;
+        let mut warnings = Vec::new();
+        for key in table.keys() {
+            if !MANIFEST_KEYS.contains(&key.as_str()) {
+                warnings.push(format!("{}: unknown key `{key}` ignored", path.display()));
+            }
+        }
+        let get_str = |key: &str, default: Option<&str>| -> Result<String, TakeError> {
+            match table.get(key) {
+                Some(toml::Value::String(s)) if !s.is_empty() => Ok(s.clone()),
+                Some(_) => Err(TakeError::field(path, None, key, "must be a non-empty string")),
+                None => default.map(str::to_string).ok_or_else(|| TakeError::field(path, None, key, "missing")),
+            }
+        };
+        let name = get_str("name", None)?;
+        let frame_rate = match table.get("frame_rate") {
+            Some(toml::Value::Float(v)) => *v,
+            Some(toml::Value::Integer(v)) => *v as f64,
+            Some(_) => return Err(TakeError::field(path, None, "frame_rate", "must be a number")),
+            None => return Err(TakeError::field(path, None, "frame_rate", "missing")),
+        };
+        if !(frame_rate.is_finite() && frame_rate > 0.0) {
+            return Err(TakeError::field(path, None, "frame_rate", format!("must be a positive number of Hz, got {frame_rate}")));
+        }
+        let units = match get_str("units", Some("mm"))?.as_str() {
+            "mm" => Units::Millimetres,
+            "m" => Units::Metres,
+            other => return Err(TakeError::field(path, None, "units", format!("must be \"mm\" or \"m\", got \"{other}\""))),
+        };
+        let marker_count = match table.get("marker_count") {
+            Some(toml::Value::Integer(v)) if *v > 0 => *v as usize,
+            Some(_) => return Err(TakeError::field(path, None, "marker_count", "must be a positive integer")),
+            None => return Err(TakeError::field(path, None, "marker_count", "missing")),
+        };
+        let labels = match table.get("labels") {
+            None => None,
+            Some(_) => Some(get_str("labels", None)?),
+        };
+        Ok((
+            Self {
+                name,
+                frame_rate,
+                units,
+                marker_count,
+                calibration: get_str("calibration", Some("calibration.toml"))?,
+                centroids: get_str("centroids", Some("centroids.csv"))?,
+                labels,
+            },
+            warnings,
+        ))
+    }
+
+    /// The manifest as TOML text.
+    pub fn to_toml(&self) -> String {
+        let mut s = String::new();
+        s += &format!("name = {}\n", toml::Value::String(self.name.clone()));
+        s += &format!("frame_rate = {:?}\n", self.frame_rate);
+        s += &format!("units = \"{}\"\n", self.units.as_str());
+        s += &format!("marker_count = {}\n", self.marker_count);
+        s += &format!("calibration = {}\n", toml::Value::String(self.calibration.clone()));
+        s += &format!("centroids = {}\n", toml::Value::String(self.centroids.clone()));
+        if let Some(labels) = &self.labels {
+            s += &format!("labels = {}\n", toml::Value::String(labels.clone()));
+        }
+        s
+    }
+}
+
+/// A loaded take. All lengths in millimetres.
+#[derive(Debug, Clone)]
+pub struct Take {
+    pub dir: PathBuf,
+    pub manifest: TakeManifest,
+    pub cameras: Vec<Camera>,
+    pub centroids: Centroids,
+    /// First-frame labels (positions in mm), empty when the take has none.
+    pub labels: Vec<Label>,
+    /// Non-fatal remarks (unknown keys and the like), to be shown to the user.
+    pub warnings: Vec<String>,
+}
+
+impl Take {
+    /// Load and validate a take folder.
+    pub fn load(dir: &Path) -> Result<Self, TakeError> {
+        let manifest_path = dir.join("take.toml");
+        let text = read_text(&manifest_path)?;
+        let (manifest, mut warnings) = TakeManifest::parse(&manifest_path, &text)?;
+        let mm = manifest.units.mm_per_unit();
+        let calibration_path = dir.join(&manifest.calibration);
+        let (cameras, calibration_warnings) = calibration_file::read(&calibration_path, mm)?;
+        warnings.extend(calibration_warnings);
+        let centroids_path = dir.join(&manifest.centroids);
+        let centroids = Centroids::read_csv(&centroids_path, cameras.len())?;
+        let labels = match &manifest.labels {
+            Some(name) => {
+                let path = dir.join(name);
+                if path.exists() {
+                    crate::io::labels::read_csv(&path, mm)?
+                } else {
+                    warnings.push(format!("{}: labels file named in take.toml does not exist; take is unlabeled", path.display()));
+                    Vec::new()
+                }
+            }
+            None => Vec::new(),
+        };
+        Ok(Self { dir: dir.to_path_buf(), manifest, cameras, centroids, labels, warnings })
+    }
+
+    /// Frame count of the take (from the centroids).
+    pub fn frame_count(&self) -> usize {
+        self.centroids.frame_count()
+    }
+}
+
+/// A frame range `A..B` (A inclusive, B exclusive) from the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameRange {
+    pub start: usize,
+    pub end: usize,
+}
+
+impl FrameRange {
+    /// Parse `A..B`; `B` may be omitted (to the end), checked later against the take.
+    pub fn parse(text: &str) -> Result<(usize, Option<usize>), String> {
+        let (a, b) = text.split_once("..").ok_or_else(|| format!("--frames: expected A..B, got `{text}`"))?;
+        let start = a.trim().parse::<usize>().map_err(|_| format!("--frames: `{a}` is not a frame number"))?;
+        let end = if b.trim().is_empty() {
+            None
+        } else {
+            Some(b.trim().parse::<usize>().map_err(|_| format!("--frames: `{b}` is not a frame number"))?)
+        };
+        if let Some(end) = end {
+            if end <= start {
+                return Err(format!("--frames: empty range {start}..{end}"));
+            }
+        }
+        Ok((start, end))
+    }
+
+    /// Resolve a parsed range against a take's frame count.
+    pub fn resolve(parsed: Option<(usize, Option<usize>)>, frame_count: usize) -> Result<Self, String> {
+        let (start, end) = parsed.unwrap_or((0, None));
+        let end = end.unwrap_or(frame_count);
+        if start >= frame_count || end > frame_count {
+            return Err(format!("--frames: {start}..{end} is outside the take's {frame_count} frames"));
+        }
+        Ok(Self { start, end })
+    }
+
+    pub fn len(&self) -> usize {
+        self.end - self.start
+    }
+    pub fn is_empty(&self) -> bool {
+        self.end == self.start
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn manifest_round_trip_and_unknown_keys_warn() {
+        let text = "name = \"k\"\nframe_rate = 120.0\nunits = \"m\"\nmarker_count = 41\nlabels = \"labels.csv\"\ncolour = 3\n";
+        let (m, warnings) = TakeManifest::parse(Path::new("take.toml"), text).unwrap();
+        assert_eq!(m.units, Units::Metres);
+        assert_eq!(m.calibration, "calibration.toml");
+        assert_eq!(warnings.len(), 1);
+        let (again, _) = TakeManifest::parse(Path::new("take.toml"), &m.to_toml()).unwrap();
+        assert_eq!(again, m);
+    }
+
+    #[test]
+    fn manifest_errors_name_the_field() {
+        let e = TakeManifest::parse(Path::new("t/take.toml"), "name = \"k\"\nframe_rate = -1\nmarker_count = 4\n").unwrap_err();
+        assert_eq!(e.to_string(), "t/take.toml: field `frame_rate`: must be a positive number of Hz, got -1");
+        let e = TakeManifest::parse(Path::new("take.toml"), "name = \"k\"\nframe_rate = 1\n").unwrap_err();
+        assert!(e.to_string().contains("marker_count"), "{e}");
+        let e = TakeManifest::parse(Path::new("take.toml"), "name = \"k\"\nframe_rate = [1\n").unwrap_err();
+        assert!(e.to_string().starts_with("take.toml:2:"), "{e}");
+    }
+
+    #[test]
+    fn frame_ranges() {
+        assert_eq!(FrameRange::parse("10..20"), Ok((10, Some(20))));
+        assert_eq!(FrameRange::parse("10.."), Ok((10, None)));
+        assert!(FrameRange::parse("20..10").is_err());
+        assert!(FrameRange::parse("x..10").is_err());
+        assert_eq!(FrameRange::resolve(Some((10, None)), 50), Ok(FrameRange { start: 10, end: 50 }));
+        assert!(FrameRange::resolve(Some((10, Some(60))), 50).is_err());
+    }
+}

@@ -1,0 +1,239 @@
+//! Marker sets (`assets/markersets/*.toml`): which joint each marker is attached to, which body
+//! segment carries it, and the solids each segment is approximated by.
+//!
+//! In: the TOML text of a marker set (`[markers]` with `segment` and `joint` per marker,
+//! `[segments.NAME]` with `kind`, `from`, `to`). Out: a validated [`MarkerSet`]. The joint column
+//! is the first-frame labels' (§3.1.1: "the user is asked to associate each marker to a joint"),
+//! restricted to the 20 H-Anim names of take-format.md; the segments feed the simulator's occlusion
+//! solids (§3.2.1 "Occlusion check": cylinders for limbs, a sphere for the head).
+//! The CMU / Vicon 41-marker set is built in ([`MarkerSet::cmu41`]).
+
+use std::path::{Path, PathBuf};
+
+use crate::io::labels::LABEL_JOINT_NAMES;
+
+/// The CMU / Vicon 41-marker set, compiled into the binary so a fresh install can simulate.
+const CMU41_TOML: &str = include_str!("../../../../assets/markersets/cmu41.toml");
+
+/// Errors in a marker-set file.
+#[derive(Debug, thiserror::Error)]
+pub enum MarkerSetError {
+    #[error("{}: cannot read: {cause}", path.display())]
+    Io { path: PathBuf, cause: std::io::Error },
+    #[error("{}{}: {message}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Syntax { path: PathBuf, line: Option<usize>, message: String },
+    #[error("{}: field `{field}`: {problem}", path.display())]
+    Field { path: PathBuf, field: String, problem: String },
+}
+
+/// The shape class of a segment's solid; it selects the radius in
+/// [`skelcap_sim::simulate::occlusion::BodyRadii`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolidKind {
+    /// A sphere at the mean of the `from` markers.
+    Head,
+    Torso,
+    Pelvis,
+    Shoulder,
+    UpperArm,
+    Forearm,
+    Hand,
+    Thigh,
+    Shank,
+    Foot,
+}
+
+impl SolidKind {
+    const NAMES: [(&'static str, SolidKind); 10] = [
+        ("head", SolidKind::Head),
+        ("torso", SolidKind::Torso),
+        ("pelvis", SolidKind::Pelvis),
+        ("shoulder", SolidKind::Shoulder),
+        ("upper_arm", SolidKind::UpperArm),
+        ("forearm", SolidKind::Forearm),
+        ("hand", SolidKind::Hand),
+        ("thigh", SolidKind::Thigh),
+        ("shank", SolidKind::Shank),
+        ("foot", SolidKind::Foot),
+    ];
+
+    fn parse(name: &str) -> Option<Self> {
+        Self::NAMES.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
+    }
+}
+
+/// One marker of the set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerAttachment {
+    pub marker: String,
+    /// The body segment carrying the marker (H-Anim segment name).
+    pub segment: String,
+    /// The H-Anim joint the marker is attached to (one of [`LABEL_JOINT_NAMES`]).
+    pub joint: String,
+}
+
+/// The solid approximating one segment: a capsule between the means of two marker groups, or a
+/// sphere at the mean of one group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentSolid {
+    pub segment: String,
+    pub kind: SolidKind,
+    /// Markers whose mean is the capsule's first end (or the sphere's centre).
+    pub from: Vec<String>,
+    /// Markers whose mean is the capsule's second end; empty for a sphere.
+    pub to: Vec<String>,
+}
+
+/// A marker set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerSet {
+    pub markers: Vec<MarkerAttachment>,
+    pub solids: Vec<SegmentSolid>,
+}
+
+impl MarkerSet {
+    /// The built-in CMU / Vicon 41-marker set (`assets/markersets/cmu41.toml`).
+    pub fn cmu41() -> Result<Self, MarkerSetError> {
+        Self::parse(Path::new("assets/markersets/cmu41.toml"), CMU41_TOML)
+    }
+
+    /// Read a marker-set file.
+    pub fn read(path: &Path) -> Result<Self, MarkerSetError> {
+        let text = std::fs::read_to_string(path).map_err(|cause| MarkerSetError::Io { path: path.to_path_buf(), cause })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parse and validate the text of a marker-set file.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, MarkerSetError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| MarkerSetError::Syntax {
+            path: path.to_path_buf(),
+            line: e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+            message: e.message().to_string(),
+        })?;
+        let field = |field: String, problem: String| MarkerSetError::Field { path: path.to_path_buf(), field, problem };
+        let Some(toml::Value::Table(marker_table)) = table.get("markers") else {
+            return Err(field("markers".into(), "missing (expected a [markers] table)".into()));
+        };
+        let mut markers = Vec::with_capacity(marker_table.len());
+        for (name, value) in marker_table {
+            let toml::Value::Table(entry) = value else {
+                return Err(field(format!("markers.{name}"), "must be a table { segment = ..., joint = ... }".into()));
+            };
+            let text_of = |key: &str| match entry.get(key) {
+                Some(toml::Value::String(s)) if !s.is_empty() => Ok(s.clone()),
+                _ => Err(field(format!("markers.{name}.{key}"), "missing or not a non-empty string".into())),
+            };
+            let (segment, joint) = (text_of("segment")?, text_of("joint")?);
+            if !LABEL_JOINT_NAMES.contains(&joint.as_str()) {
+                return Err(field(
+                    format!("markers.{name}.joint"),
+                    format!("`{joint}` is not one of the 20 H-Anim joint names of take-format.md"),
+                ));
+            }
+            markers.push(MarkerAttachment { marker: name.clone(), segment, joint });
+        }
+        let mut solids = Vec::new();
+        if let Some(value) = table.get("segments") {
+            let toml::Value::Table(segments) = value else {
+                return Err(field("segments".into(), "must be a table of [segments.NAME] tables".into()));
+            };
+            for (name, value) in segments {
+                let toml::Value::Table(entry) = value else {
+                    return Err(field(format!("segments.{name}"), "must be a table".into()));
+                };
+                let kind = match entry.get("kind") {
+                    Some(toml::Value::String(s)) => SolidKind::parse(s).ok_or_else(|| {
+                        let names: Vec<&str> = SolidKind::NAMES.iter().map(|(n, _)| *n).collect();
+                        field(format!("segments.{name}.kind"), format!("unknown kind `{s}` (expected one of {})", names.join(", ")))
+                    })?,
+                    _ => return Err(field(format!("segments.{name}.kind"), "missing or not a string".into())),
+                };
+                let group = |key: &str| -> Result<Vec<String>, MarkerSetError> {
+                    let at = format!("segments.{name}.{key}");
+                    let Some(value) = entry.get(key) else { return Ok(Vec::new()) };
+                    let toml::Value::Array(items) = value else {
+                        return Err(field(at, "must be an array of marker names".into()));
+                    };
+                    items
+                        .iter()
+                        .map(|item| match item {
+                            toml::Value::String(s) if markers.iter().any(|m| &m.marker == s) => Ok(s.clone()),
+                            toml::Value::String(s) => Err(field(at.clone(), format!("`{s}` is not a marker of [markers]"))),
+                            _ => Err(field(at.clone(), "must contain only marker names".into())),
+                        })
+                        .collect()
+                };
+                let (from, to) = (group("from")?, group("to")?);
+                if from.is_empty() {
+                    return Err(field(format!("segments.{name}.from"), "missing or empty".into()));
+                }
+                if (kind == SolidKind::Head) != to.is_empty() {
+                    let problem =
+                        if kind == SolidKind::Head { "a head sphere has no `to`" } else { "missing or empty (a capsule needs two ends)" };
+                    return Err(field(format!("segments.{name}.to"), problem.into()));
+                }
+                solids.push(SegmentSolid { segment: name.clone(), kind, from, to });
+            }
+        }
+        Ok(Self { markers, solids })
+    }
+
+    /// The attachment of marker `name`, if the set has it.
+    pub fn marker(&self, name: &str) -> Option<&MarkerAttachment> {
+        self.markers.iter().find(|m| m.marker == name)
+    }
+
+    /// Index into [`Self::solids`] of the solid of `segment`.
+    pub fn solid_index(&self, segment: &str) -> Option<usize> {
+        self.solids.iter().position(|s| s.segment == segment)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cmu_set_has_41_markers_on_13_key_joints_and_a_solid_for_every_segment() {
+        let set = MarkerSet::cmu41().unwrap();
+        assert_eq!(set.markers.len(), 41);
+        assert_eq!(set.solids.len(), 17);
+        let joint = |m: &str| set.marker(m).unwrap().joint.as_str();
+        assert_eq!(joint("LFHD"), "skullbase");
+        assert_eq!(joint("C7"), "vc7");
+        assert_eq!(joint("LFRM"), "l_elbow");
+        assert_eq!(joint("RFIN"), "r_radiocarpal");
+        assert_eq!(joint("RSHN"), "r_knee");
+        assert_eq!(joint("LMT5"), "l_talocrural");
+        // Every one of the 13 key joints of the calibration has at least one marker.
+        for key in ["sacroiliac", "l_shoulder", "l_elbow", "l_radiocarpal", "l_hip", "l_knee", "l_talocrural"] {
+            for side in [key.to_string(), key.replacen("l_", "r_", 1)] {
+                assert!(set.markers.iter().any(|m| m.joint == side), "no marker on {side}");
+            }
+        }
+        for m in &set.markers {
+            assert!(set.solid_index(&m.segment).is_some(), "{} sits on {} which has no solid", m.marker, m.segment);
+        }
+        // Left and right mirror each other.
+        for m in set.markers.iter().filter(|m| m.marker.starts_with('L')) {
+            let right = set.marker(&m.marker.replacen('L', "R", 1)).unwrap();
+            assert_eq!(right.joint, m.joint.replacen("l_", "r_", 1));
+            assert_eq!(right.segment, m.segment.replacen("l_", "r_", 1));
+        }
+    }
+
+    #[test]
+    fn bad_marker_sets_name_the_field() {
+        let e = MarkerSet::parse(Path::new("m.toml"), "[markers]\nA = { segment = \"s\", joint = \"elbow\" }\n").unwrap_err();
+        assert_eq!(e.to_string(), "m.toml: field `markers.A.joint`: `elbow` is not one of the 20 H-Anim joint names of take-format.md");
+        let text =
+            "[markers]\nA = { segment = \"s\", joint = \"l_elbow\" }\n[segments.s]\nkind = \"forearm\"\nfrom = [\"A\"]\nto = [\"B\"]\n";
+        let e = MarkerSet::parse(Path::new("m.toml"), text).unwrap_err();
+        assert_eq!(e.to_string(), "m.toml: field `segments.s.to`: `B` is not a marker of [markers]");
+        let e = MarkerSet::parse(Path::new("m.toml"), "[markers\n").unwrap_err();
+        assert!(e.to_string().starts_with("m.toml:1:"), "{e}");
+        let e = MarkerSet::parse(Path::new("m.toml"), &text.replace("forearm", "tail")).unwrap_err();
+        assert!(e.to_string().contains("unknown kind `tail`"), "{e}");
+    }
+}
