@@ -16,21 +16,24 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::calibration::subject::{Subject, SubjectFile};
 use skelcap_engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
 use skelcap_engine::capture::{capture_frames, CaptureConfig};
-use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::Skeleton;
-use skelcap_engine::calibration::subject::{Subject, SubjectFile};
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_sim::simulate::{
+    self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
+};
 
 fn fast_take(dir: &Path) -> (Take, Subject) {
     let template = Skeleton::default_template().unwrap();
     let markers = subject_markers(&template, &template, &template.default_rigid_markers().unwrap());
     let motion = routines::generate(&template, Routine::Fast, None, &RoutineConfig::default()).unwrap();
     let take = SkeletonTake::new(template, markers, motion, "template".into()).unwrap();
-    let setup = SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start: 0, end: take.frame_count() }, seed: 2, projection_form: false };
+    let setup =
+        SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start: 0, end: take.frame_count() }, seed: 2, projection_form: false };
     let sim = simulate::simulate_skeleton(&take, &MarkerSet::cmu41().unwrap(), &setup, &SimulationConfig::default()).unwrap();
     let info = TakeInfo { name: "bench_fast".into(), units: Units::Millimetres, source: "template".into() };
     sim.write(&dir.join("take"), &dir.join("truth"), &info).unwrap();
@@ -56,7 +59,8 @@ fn karate_takes(dir: &Path) -> Option<(Take, Take, Subject)> {
     let calm = Take::load(&dir.join("calm")).unwrap();
     let calibrated = calibrate(&calm);
     let range = [0, calm.frame_count()];
-    let file = SubjectFile::from_calibration("135_02_ring8", &dir.join("calm"), range, &calibrated.calibration, calibrated.marker_residual_rms_mm);
+    let file =
+        SubjectFile::from_calibration("135_02_ring8", &dir.join("calm"), range, &calibrated.calibration, calibrated.marker_residual_rms_mm);
     let subject = Subject::from_file(&dir.join("subject.json"), file).unwrap();
     Some((calm, Take::load(&dir.join("rest")).unwrap(), subject))
 }
@@ -71,7 +75,8 @@ fn calibrate(take: &Take) -> TakeCalibration {
 fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
     let frames = take.frame_count();
     let run = || {
-        capture_frames(subject, &take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, CaptureConfig::default(), &mut |_, _| true).unwrap()
+        capture_frames(subject, &take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, CaptureConfig::default(), &mut |_, _| true)
+            .unwrap()
     };
     let once = run();
     eprintln!(

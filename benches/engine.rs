@@ -9,10 +9,10 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::centroids::Centroids;
-use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
-use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
+use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
 
 /// Simulate the bundled clip through a ring of 8 into a temporary take folder.
 fn demo_take(dir: &Path) -> Take {
@@ -43,9 +43,14 @@ fn benches(c: &mut Criterion) {
     // The first 120 frames, where all 41 markers are still tracked (the baseline loses markers
     // later, which would flatter the figure); then the whole clip.
     let all_tracked = 120.min(take.frame_count());
-    let check = track_frames(&take.cameras, &take.centroids, &take.labels, 0, all_tracked, 120.0, TrackingConfig::default(), &mut |_, _| true);
+    let check =
+        track_frames(&take.cameras, &take.centroids, &take.labels, 0, all_tracked, 120.0, TrackingConfig::default(), &mut |_, _| true);
     let identified: usize = check.stats.iter().map(|s| s.identified).sum();
-    eprintln!("bench take: {} centroids; {:.1}% of marker-frames tracked in frames 0..{all_tracked}", take.centroids.len(), 100.0 * identified as f64 / (41 * all_tracked) as f64);
+    eprintln!(
+        "bench take: {} centroids; {:.1}% of marker-frames tracked in frames 0..{all_tracked}",
+        take.centroids.len(),
+        100.0 * identified as f64 / (41 * all_tracked) as f64
+    );
     let mut group = c.benchmark_group("track");
     group.sample_size(30);
     for frames in [all_tracked, take.frame_count()] {

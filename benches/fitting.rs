@@ -23,9 +23,8 @@ const RATE_HZ: f64 = 120.0;
 /// neutral) while the root walks at 1 m/s and turns 180°/s.
 fn motion(s: &Skeleton) -> Vec<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let waves: Vec<[(f64, f64); 3]> = (0..s.len())
-        .map(|_| [0; 3].map(|_| (rng.random_range(0.3..1.2), rng.random_range(0.0..std::f64::consts::TAU))))
-        .collect();
+    let waves: Vec<[(f64, f64); 3]> =
+        (0..s.len()).map(|_| [0; 3].map(|_| (rng.random_range(0.3..1.2), rng.random_range(0.0..std::f64::consts::TAU)))).collect();
     let chain_of = |j: usize| s.spine().chains.iter().find(|c| c.contains(&j));
     (0..FRAMES)
         .map(|f| {

@@ -4,10 +4,10 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glam::{DMat3, DQuat, DVec3};
-use skelcap_engine::geometry::camera::Camera;
-use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 use skelcap::gui::body::{BodyModel, BodyPose, SegmentSpec};
 use skelcap::gui::viewport::scene::{build_scene, camera_glyphs, MarkerDraw, SceneInput, SceneInstances, SceneStyle};
+use skelcap_engine::geometry::camera::Camera;
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
 fn look_at(i: usize) -> Camera {
     let a = i as f64 / 8.0 * std::f64::consts::TAU;
@@ -56,7 +56,14 @@ fn bench(c: &mut Criterion) {
                 draws.push(MarkerDraw { position: s.position.as_vec3(), colour: egui::Color32::GREEN, radius_mm: 12.0 });
             }
             body.pose(t.frame(f), &mut pose);
-            let input = SceneInput { cameras: &glyphs, markers: &draws, selected: Some(3), ray_cameras: &all_cameras, body: Some(&pose), style: SceneStyle::default() };
+            let input = SceneInput {
+                cameras: &glyphs,
+                markers: &draws,
+                selected: Some(3),
+                ray_cameras: &all_cameras,
+                body: Some(&pose),
+                style: SceneStyle::default(),
+            };
             build_scene(&input, &mut instances);
             std::hint::black_box(instances.spheres.len() + instances.lines.len())
         })

@@ -30,13 +30,7 @@ fn write_take(dir: &Path, edit: &dyn Fn(&str, String) -> String) {
 }
 
 fn run_track(take: &Path, out: &Path) -> (i32, String) {
-    let output = Command::new(env!("CARGO_BIN_EXE_skelcap"))
-        .arg("track")
-        .arg(take)
-        .arg("--out-dir")
-        .arg(out)
-        .output()
-        .unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_skelcap")).arg("track").arg(take).arg("--out-dir").arg(out).output().unwrap();
     (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
 }
 
@@ -54,15 +48,25 @@ fn a_valid_tiny_take_runs() {
 #[test]
 fn malformed_takes_exit_2_with_one_line_and_no_outputs() {
     type Edit = Box<dyn Fn(&str, String) -> String>;
-    let on = |file: &'static str, f: fn(String) -> String| -> Edit { Box::new(move |name: &str, t: String| if name == file { f(t) } else { t }) };
+    let on = |file: &'static str, f: fn(String) -> String| -> Edit {
+        Box::new(move |name: &str, t: String| if name == file { f(t) } else { t })
+    };
     let cases: Vec<(&str, Edit, &str)> = vec![
         ("missing column", on("centroids.csv", |t| t.replace("frame,camera,x,y", "frame,camera,x")), "centroids.csv:1: field `y`"),
         ("NaN", on("centroids.csv", |t| t.replace("1010.5", "NaN")), "centroids.csv:3: field `x`"),
         ("negative frame", on("centroids.csv", |t| t.replace("1,0,1001.0", "-1,0,1001.0")), "centroids.csv:4: field `frame`"),
         ("unknown camera", on("centroids.csv", |t| t.replace("1,0,1001.0", "1,7,1001.0")), "centroids.csv:4: field `camera`"),
         ("empty centroids", on("centroids.csv", |_| String::new()), "centroids.csv: empty file"),
-        ("degenerate camera", on("calibration.toml", |t| t.replace("[0.0, 0.0, 1.0, 4000.0]", "[0.0, 0.0, 0.0, 4000.0]")), "field `cam_1.projection`"),
-        ("non-finite camera", on("calibration.toml", |t| t.replace("translation = [0.0, 0.0, 4000.0]", "translation = [0.0, inf, 4000.0]")), "field `cam_0.translation`"),
+        (
+            "degenerate camera",
+            on("calibration.toml", |t| t.replace("[0.0, 0.0, 1.0, 4000.0]", "[0.0, 0.0, 0.0, 4000.0]")),
+            "field `cam_1.projection`",
+        ),
+        (
+            "non-finite camera",
+            on("calibration.toml", |t| t.replace("translation = [0.0, 0.0, 4000.0]", "translation = [0.0, inf, 4000.0]")),
+            "field `cam_0.translation`",
+        ),
         ("empty calibration", on("calibration.toml", |_| String::new()), "calibration.toml: no [cam_N] tables"),
         ("unknown joint", on("labels.csv", |t| t.replace("l_elbow", "left_elbow")), "labels.csv:2: field `joint`"),
         ("empty labels", on("labels.csv", |_| String::new()), "labels.csv: empty file"),

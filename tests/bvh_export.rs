@@ -11,10 +11,10 @@ mod bvh_reader;
 
 use glam::{DQuat, DVec3};
 use skelcap_engine::export::bvh::{self, from_euler_zxy_deg, BvhConfig};
-use skelcap_engine::skeleton::kinematics::forward_kinematics;
-use skelcap_sim::simulate::routines::{self, Routine, RoutineConfig};
-use skelcap_engine::skeleton::{Anthropometry, Pose, Skeleton};
 use skelcap_engine::io::take::Units;
+use skelcap_engine::skeleton::kinematics::forward_kinematics;
+use skelcap_engine::skeleton::{Anthropometry, Pose, Skeleton};
+use skelcap_sim::simulate::routines::{self, Routine, RoutineConfig};
 
 /// Reads a BVH with bvhio and prints, as JSON, the joints in hierarchy order, the frame count,
 /// the frame time and every joint's world position in every frame after bvhio's own forward
@@ -121,6 +121,8 @@ fn the_bvh_read_back_by_hand_matches_forward_kinematics_to_a_micrometre() {
     }
     // The channel convention on one joint: Zrotation Xrotation Yrotation = Rz Rx Ry.
     let q = from_euler_zxy_deg([10.0, 20.0, 30.0]);
-    let expected = DQuat::from_rotation_z(10f64.to_radians()) * DQuat::from_rotation_x(20f64.to_radians()) * DQuat::from_rotation_y(30f64.to_radians());
+    let expected = DQuat::from_rotation_z(10f64.to_radians())
+        * DQuat::from_rotation_x(20f64.to_radians())
+        * DQuat::from_rotation_y(30f64.to_radians());
     assert!((q - expected).length() < 1e-14);
 }

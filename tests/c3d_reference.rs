@@ -195,7 +195,11 @@ impl Table {
 }
 
 fn mm_per_unit(units: &str) -> f64 {
-    if units == "m" { 1000.0 } else { 1.0 }
+    if units == "m" {
+        1000.0
+    } else {
+        1.0
+    }
 }
 
 /// Compare what we read with `expected`; returns the mismatches.
@@ -301,7 +305,11 @@ fn worst_difference(a: &C3dPoints, b: &C3dPoints) -> f64 {
         .zip(&b.positions)
         .map(|(p, q)| {
             assert_eq!(p.is_finite(), q.is_finite(), "gap pattern differs");
-            if p.is_finite() { (*p - *q).abs().max_element() } else { 0.0 }
+            if p.is_finite() {
+                (*p - *q).abs().max_element()
+            } else {
+                0.0
+            }
         })
         .fold(0.0, f64::max)
 }
@@ -326,7 +334,10 @@ fn round_trip_keeps_points_within_float_precision() {
         original.write(&path).unwrap();
         let (back, gaps) = C3dPoints::read_with_gap_counts(&path).unwrap();
         assert_eq!(back.labels, original.labels, "{file}");
-        assert_eq!((back.frame_count, back.first_frame, back.frame_rate), (original.frame_count, original.first_frame, original.frame_rate));
+        assert_eq!(
+            (back.frame_count, back.first_frame, back.frame_rate),
+            (original.frame_count, original.first_frame, original.frame_rate)
+        );
         assert_eq!(back.units, original.units);
         let worst = worst_difference(&original, &back);
         assert!(worst <= tolerance, "{file}: round trip moved a point by {worst} mm");

@@ -7,7 +7,7 @@
 //! routine.
 
 mod cli;
-use cli::{skelcap, shared_c3d, worst_extra_rotation_jump};
+use cli::{shared_c3d, skelcap, worst_extra_rotation_jump};
 
 #[test]
 fn calibrate_a_skeleton_driven_gym() {
@@ -100,14 +100,30 @@ fn calibrate_a_skeleton_driven_gym() {
     for pair in pairs {
         assert!(pair["spread_mm"].as_f64().unwrap() <= 8.0 && pair["distance_mm"].as_f64().unwrap() <= 350.0, "{pair}");
     }
-    skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &p("fast"), "--truth", &p("fast_truth")]);
+    skelcap(&[
+        "simulate",
+        "--skeleton",
+        asf.to_str().unwrap(),
+        "--routine",
+        "fast",
+        "--seed",
+        "2",
+        "--out",
+        &p("fast"),
+        "--truth",
+        &p("fast_truth"),
+    ]);
     skelcap(&["capture", &p("fast"), "--subject", &p("subject.json"), "--out-dir", &p("fast_out")]);
     skelcap(&["evaluate", &p("fast_out"), "--truth", &p("fast_truth")]);
-    let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("fast_out/evaluation.json")).unwrap()).unwrap();
+    let e: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("fast_out/evaluation.json")).unwrap()).unwrap();
     let correct = e["percent_correct"].as_f64().unwrap();
     let key_rms = e["joint_positions"]["key_joint_rms_mm"].as_f64().unwrap();
     let all_rms = e["joint_positions"]["rms_mm"].as_f64().unwrap();
-    eprintln!("fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS, all {all_rms:.1}", e["swaps"]);
+    eprintln!(
+        "fast take with the gym's subject: {correct:.3}% correct, {} swaps, key joints {key_rms:.1} mm RMS, all {all_rms:.1}",
+        e["swaps"]
+    );
     assert_eq!(e["missing"], 0);
     assert!(correct >= 99.9, "fast take with the gym's subject: {correct:.3}% correct");
     assert!(e["swaps"].as_u64().unwrap() <= 1, "fast take with the gym's subject: {} swaps", e["swaps"]);
@@ -184,7 +200,10 @@ fn calibrate_a_real_gym_take() {
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);
     let e: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("cal/evaluation.json")).unwrap()).unwrap();
     assert_eq!(e["wrong_rows"], 0, "wrong labels in the gym tracking");
-    eprintln!("HDM05 gym: marker residual {residual:.2} mm RMS, tracking {:.2}% correct, {} wrong rows", e["percent_correct"], e["wrong_rows"]);
+    eprintln!(
+        "HDM05 gym: marker residual {residual:.2} mm RMS, tracking {:.2}% correct, {} wrong rows",
+        e["percent_correct"], e["wrong_rows"]
+    );
     // Its feet and head markers sit 19-37 mm RMS from the template's placement (a real subject's
     // own places), so the table sizes the feet and the neck.
     assert!(report["placed_segments"].is_array(), "report.json lists the segments sized by their markers");

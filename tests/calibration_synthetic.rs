@@ -7,12 +7,12 @@
 use glam::{DQuat, DVec3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
-use skelcap_engine::calibration::{calibrate, CalibrationConfig};
 use skelcap_engine::calibration::joint_localisation::KEY_JOINTS;
+use skelcap_engine::calibration::{calibrate, CalibrationConfig};
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 use skelcap_engine::skeleton::kinematics::forward_kinematics;
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::{Anthropometry, Pose, SegmentLength, Skeleton};
-use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
 fn subject(template: &Skeleton) -> Skeleton {
     let table = Anthropometry::default_table(template).unwrap();
@@ -85,13 +85,20 @@ fn calibration_recovers_limbs_key_joints_and_marker_distances() {
     }
     let table = Anthropometry::default_table(&template).unwrap();
     let result = calibrate(&trajectories, &label_joints, &template, &table, &CalibrationConfig::default(), &mut |_, _, _| true).unwrap();
-    eprintln!("groups: {:?}", result.localisation.groups.iter().map(|g| g.iter().map(|&m| names[m].as_str()).collect::<Vec<_>>()).collect::<Vec<_>>());
+    eprintln!(
+        "groups: {:?}",
+        result.localisation.groups.iter().map(|g| g.iter().map(|&m| names[m].as_str()).collect::<Vec<_>>()).collect::<Vec<_>>()
+    );
     for fit in &result.joint_fits {
-        eprintln!("{:14} {:11} frames {:5} residual {:6.2} mm  rom {:6.1}°  {:?}", fit.joint, fit.method, fit.frames_used, fit.residual_rms_mm, fit.range_of_motion_deg, fit.problem);
+        eprintln!(
+            "{:14} {:11} frames {:5} residual {:6.2} mm  rom {:6.1}°  {:?}",
+            fit.joint, fit.method, fit.frames_used, fit.residual_rms_mm, fit.range_of_motion_deg, fit.problem
+        );
     }
     for (k, key) in KEY_JOINTS.iter().enumerate() {
         let j = truth.joint_index(key).unwrap();
-        let errors: Vec<f64> = (0..frames).filter_map(|f| result.localisation.centres[f][k].map(|c| (c - truth_joints[f].positions[j]).length())).collect();
+        let errors: Vec<f64> =
+            (0..frames).filter_map(|f| result.localisation.centres[f][k].map(|c| (c - truth_joints[f].positions[j]).length())).collect();
         let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
         eprintln!("located {key:14} RMS {rms:6.2} mm over {} frames", errors.len());
     }
@@ -105,7 +112,10 @@ fn calibration_recovers_limbs_key_joints_and_marker_distances() {
             (r[result.skeleton.joint_index(&limb.from).unwrap()] - r[result.skeleton.joint_index(&limb.to).unwrap()]).length()
         };
         let error = (fitted - true_length).abs() / true_length * 100.0;
-        eprintln!("{}-{}: measured {:.1}, fitted {:.1}, truth {:.1} mm ({error:.2}%)", limb.from, limb.to, limb.length_mm, fitted, true_length);
+        eprintln!(
+            "{}-{}: measured {:.1}, fitted {:.1}, truth {:.1} mm ({error:.2}%)",
+            limb.from, limb.to, limb.length_mm, fitted, true_length
+        );
         assert!(error < 1.0, "{}-{} off by {error:.2}%", limb.from, limb.to);
     }
     // The 13 key joints of the fitted skeleton within 10 mm RMS over the take.
@@ -127,9 +137,16 @@ fn calibration_recovers_limbs_key_joints_and_marker_distances() {
     // Marker-to-joint distances within 3 mm.
     for (m, model) in result.markers.iter().enumerate() {
         let j = truth.joint_index(&label_joints[m]).unwrap();
-        let mut d: Vec<f64> = (0..frames).map(|f| (trajectories.get(f, m).unwrap().position - truth_joints[f].positions[j]).length()).collect();
+        let mut d: Vec<f64> =
+            (0..frames).map(|f| (trajectories.get(f, m).unwrap().position - truth_joints[f].positions[j]).length()).collect();
         d.sort_by(|a, b| a.total_cmp(b));
         let truth_radius = d[d.len() / 2];
-        assert!((model.sphere_radius_mm - truth_radius).abs() < 3.0, "{}: radius {:.1} vs truth {:.1}", model.name, model.sphere_radius_mm, truth_radius);
+        assert!(
+            (model.sphere_radius_mm - truth_radius).abs() < 3.0,
+            "{}: radius {:.1} vs truth {:.1}",
+            model.name,
+            model.sphere_radius_mm,
+            truth_radius
+        );
     }
 }

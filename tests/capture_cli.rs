@@ -14,13 +14,24 @@ use cli::{check_output_digest, read_json, shared_c3d, skelcap, write_unlabeled_c
 use std::path::Path;
 use std::process::Command;
 
-
 #[test]
 fn capture_identifies_every_marker_of_a_fast_take() {
     let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &p("take"), "--truth", &p("truth")]);
+    skelcap(&[
+        "simulate",
+        "--skeleton",
+        asf.to_str().unwrap(),
+        "--routine",
+        "fast",
+        "--seed",
+        "2",
+        "--out",
+        &p("take"),
+        "--truth",
+        &p("truth"),
+    ]);
     let summary = skelcap(&["capture", &p("take"), "--subject", &p("truth/subject.json"), "--out-dir", &p("out")]);
     eprintln!("{summary}");
     for file in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d", "report.json"] {
@@ -39,10 +50,14 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     assert_eq!(e["missing"], 0, "every truth marker-frame has a row");
     assert_eq!(e["swaps"], 0, "swaps");
     assert!(e["percent_correct"].as_f64().unwrap() >= 99.9, "{:.3}% correct", e["percent_correct"]);
-    let source_rms = |s: &str| {
-        e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == s).and_then(|b| b["rms_mm"].as_f64()).unwrap_or(0.0)
-    };
-    assert!(source_rms("trinocular") <= 1.0 && source_rms("binocular") <= 1.5, "observed RMS {} / {}", source_rms("trinocular"), source_rms("binocular"));
+    let source_rms =
+        |s: &str| e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == s).and_then(|b| b["rms_mm"].as_f64()).unwrap_or(0.0);
+    assert!(
+        source_rms("trinocular") <= 1.0 && source_rms("binocular") <= 1.5,
+        "observed RMS {} / {}",
+        source_rms("trinocular"),
+        source_rms("binocular")
+    );
     assert!(source_rms("predicted") <= 15.0, "predicted RMS {}", source_rms("predicted"));
     let joints_rms = e["joint_positions"]["rms_mm"].as_f64().unwrap();
     assert!(joints_rms <= 5.0, "joints {joints_rms:.2} mm RMS");
@@ -52,7 +67,14 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     // the truth markers with labels stripped, shuffled in every frame, 10% punched out as gaps.
     let (gaps, _present) = write_unlabeled_c3d(&dir.path().join("truth/markers.csv"), &dir.path().join("unlabeled.c3d"), 0.10, 7);
     let summary = skelcap(&[
-        "capture", &p("unlabeled.c3d"), "--subject", &p("truth/subject.json"), "--labels", &p("take/labels.csv"), "--out-dir", &p("out3d"),
+        "capture",
+        &p("unlabeled.c3d"),
+        "--subject",
+        &p("truth/subject.json"),
+        "--labels",
+        &p("take/labels.csv"),
+        "--out-dir",
+        &p("out3d"),
     ]);
     eprintln!("{summary}");
     check_output_digest("fast_take_3d_input", &dir.path().join("out3d"));

@@ -69,7 +69,9 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
 
     let (correct, swaps, per_frame, baseline) = capture_and_score(&p("calm"), &p("subject.json"), &p("calm_truth"), &p("out_calm"));
     let calm = per_frame[..600].iter().sum::<f64>() / 600.0;
-    eprintln!("real karate 0..1200: {correct:.2}% correct, {swaps} swaps, first 600 frames {calm:.2}%; track baseline {baseline:.1}% identified");
+    eprintln!(
+        "real karate 0..1200: {correct:.2}% correct, {swaps} swaps, first 600 frames {calm:.2}%; track baseline {baseline:.1}% identified"
+    );
     assert!(correct >= 99.75, "frames 0..1200: {correct:.2}% of marker-frames correct");
     assert!(swaps <= 5, "frames 0..1200: {swaps} swaps");
     assert!(calm >= 99.9, "the calm first 600 frames: {calm:.2}% correct");
@@ -94,11 +96,21 @@ fn capture_real_karate_with_a_subject_calibrated_on_its_first_1200_frames() {
     // The same frames as already reconstructed 3-D points with labels stripped and 10% gaps (the
     // issue's 3-D input line on 135_02), from the labels of their first frame.
     let (gaps, present) = write_unlabeled_c3d(&dir.path().join("rest_truth/markers.csv"), &dir.path().join("unlabeled.c3d"), 0.10, 7);
-    skelcap(&["capture", &p("unlabeled.c3d"), "--subject", &p("subject.json"), "--labels", &p("rest/labels.csv"), "--out-dir", &p("out3d")]);
+    skelcap(&[
+        "capture",
+        &p("unlabeled.c3d"),
+        "--subject",
+        &p("subject.json"),
+        "--labels",
+        &p("rest/labels.csv"),
+        "--out-dir",
+        &p("out3d"),
+    ]);
     check_output_digest("karate_out3d", &dir.path().join("out3d"));
     skelcap(&["evaluate", &p("out3d"), "--truth", &p("rest_truth")]);
     let e = read_json(&dir.path().join("out3d/evaluation.json"));
-    let relabeled_rows: f64 = e["by_source"].as_array().unwrap().iter().filter(|b| b["source"] == "trinocular").map(|b| b["correct"].as_f64().unwrap()).sum();
+    let relabeled_rows: f64 =
+        e["by_source"].as_array().unwrap().iter().filter(|b| b["source"] == "trinocular").map(|b| b["correct"].as_f64().unwrap()).sum();
     let relabeled = 100.0 * relabeled_rows / present as f64;
     let swaps = e["swaps"].as_u64().unwrap();
     let filled = e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == "predicted").unwrap();

@@ -46,12 +46,7 @@ fn harness(take: &Path, exports: &Path) -> Harness<'static, SkelcapApp> {
 }
 
 fn nearest_joint(p: glam::Vec3) -> (&'static str, f32) {
-    common::JOINTS
-        .iter()
-        .zip(common::truth(0))
-        .map(|(j, q)| (*j, (q.as_vec3() - p).length()))
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .unwrap()
+    common::JOINTS.iter().zip(common::truth(0)).map(|(j, q)| (*j, (q.as_vec3() - p).length())).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap()
 }
 
 #[test]

@@ -10,10 +10,10 @@ use std::sync::Arc;
 
 use egui_kittest::kittest::{NodeT, Queryable};
 use egui_kittest::Harness;
-use skelcap_engine::io::trajectories::{Ident, Source};
 use skelcap::gui::app::Item;
 use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
+use skelcap_engine::io::trajectories::{Ident, Source};
 
 /// Answers every open-file dialog with one file (None: cancel) and every save dialog with the
 /// suggested name in a folder.
@@ -142,7 +142,12 @@ fn the_demo_captures_with_its_subject_and_shows_the_fitted_skeleton() {
     let pose = &skeleton.frames[300];
     assert_eq!(pose.joints.len(), skeleton.joint_names.len());
     assert!(pose.bones.len() + 1 == pose.joints.len(), "one bone per non-root joint");
-    assert!(pose.segments.len() == 9 && pose.head.is_some(), "{} body cylinders (trunk and eight limbs), head {:?}", pose.segments.len(), pose.head);
+    assert!(
+        pose.segments.len() == 9 && pose.head.is_some(),
+        "{} body cylinders (trunk and eight limbs), head {:?}",
+        pose.segments.len(),
+        pose.head
+    );
     let (_, head_radius) = pose.head.unwrap();
     assert!((50.0..200.0).contains(&head_radius), "head radius {head_radius} mm");
     // The fitted skeleton lies among its markers: the root within half a metre of the markers' mean.
@@ -227,7 +232,17 @@ fn after_a_capture_the_plot_shows_the_inventory_rays_follow_the_views_and_the_sk
         assert!(e < 3.0, "camera {c}: the marker projects {e:.2} px from the ray's centroid");
     }
     // A predicted marker rests on no view: no rays.
-    let predicted = h.state().session().unwrap().run.as_ref().unwrap().trajectories.frame(300).iter().position(|s| s.is_some_and(|s| s.ident == Ident::Predicted));
+    let predicted = h
+        .state()
+        .session()
+        .unwrap()
+        .run
+        .as_ref()
+        .unwrap()
+        .trajectories
+        .frame(300)
+        .iter()
+        .position(|s| s.is_some_and(|s| s.ident == Ident::Predicted));
     if let Some(m) = predicted {
         h.state_mut().select(Some(Item::Marker(m)));
         assert!(h.state().selection_views().is_empty());

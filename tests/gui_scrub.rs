@@ -4,15 +4,15 @@
 //! (no reconstruction is redone). Skips when ../shared/data is absent.
 
 mod cli;
-use cli::{shared_c3d};
+use cli::shared_c3d;
 
 use std::path::PathBuf;
 
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap_engine::io::c3d::C3dPoints;
 use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
+use skelcap_engine::io::c3d::C3dPoints;
 
 struct NoDialogs;
 
@@ -49,7 +49,11 @@ fn scrubbing_a_5000_frame_take_reads_stored_frames_and_recomputes_nothing() {
     h.run();
     let stored = |h: &Harness<'static, SkelcapApp>| {
         let run = h.state().session().unwrap().run.as_ref().expect("the file's points are the run");
-        (run.trajectories.frame_count(), std::ptr::from_ref(&run.trajectories) as usize, run.trajectories.get(0, 0).map(|s| std::ptr::from_ref(s) as usize))
+        (
+            run.trajectories.frame_count(),
+            std::ptr::from_ref(&run.trajectories) as usize,
+            run.trajectories.get(0, 0).map(|s| std::ptr::from_ref(s) as usize),
+        )
     };
     let before = stored(&h);
     assert_eq!(before.0, file.frame_count);
@@ -76,5 +80,8 @@ fn scrubbing_a_5000_frame_take_reads_stored_frames_and_recomputes_nothing() {
     }
     let per_frame_ms = clock.elapsed().as_secs_f64() * 1e3 / scrubbed as f64;
     assert_eq!(stored(&h), before, "the stored run was replaced while scrubbing");
-    eprintln!("scrubbed {scrubbed} frames of {}: {per_frame_ms:.1} ms per frame (dev profile, headless egui, checks included)", file.frame_count);
+    eprintln!(
+        "scrubbed {scrubbed} frames of {}: {per_frame_ms:.1} ms per frame (dev profile, headless egui, checks included)",
+        file.frame_count
+    );
 }

@@ -4,10 +4,10 @@
 
 use std::sync::Arc;
 
-use skelcap_engine::io::take::Take;
-use skelcap_engine::tracking::{track_frames, TrackingConfig};
-use skelcap_engine::stereo::triangulation::undistort_all;
 use skelcap::gui::jobs::{CalibrateJob, CaptureJob, Job, JobOutcome, Progress, RunningJob, TrackJob};
+use skelcap_engine::io::take::Take;
+use skelcap_engine::stereo::triangulation::undistort_all;
+use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 fn demo_job() -> (TrackJob, Take, tempfile::TempDir) {
     let root = tempfile::tempdir().unwrap();
@@ -198,7 +198,9 @@ fn calibrate_job_is_the_command_and_its_subject_captures() {
     let subject = &fitted.subject;
     assert_eq!(subject.file.frames, [0, 120]);
     // The command's computation, and its subject file, exactly.
-    let batch = calibrate_take(&take, &take.labels, FrameRange { start: 0, end: 120 }, &TakeCalibrationConfig::default(), &mut |_, _, _| true).unwrap();
+    let batch =
+        calibrate_take(&take, &take.labels, FrameRange { start: 0, end: 120 }, &TakeCalibrationConfig::default(), &mut |_, _, _| true)
+            .unwrap();
     assert_eq!(subject.file.markers, batch.calibration.markers);
     assert_eq!(subject.file.marker_residual_rms_mm, batch.marker_residual_rms_mm);
     assert_eq!(run.trajectories, batch.run.trajectories);
@@ -213,7 +215,9 @@ fn calibrate_job_is_the_command_and_its_subject_captures() {
         labels: take.labels.clone(),
         config: skelcap_engine::capture::CaptureConfig::default(),
     };
-    let JobOutcome::Done(captured) = RunningJob::start(Box::new(capture)).wait() else { panic!("capture with the calibrated subject failed") };
+    let JobOutcome::Done(captured) = RunningJob::start(Box::new(capture)).wait() else {
+        panic!("capture with the calibrated subject failed")
+    };
     assert_eq!(captured.trajectories.frame_count(), take.frame_count());
     assert!(Arc::ptr_eq(&captured.skeleton.as_ref().unwrap().subject, subject));
 }
@@ -240,7 +244,10 @@ fn calibrate_job_can_be_cancelled_and_errors_are_messages() {
     let (mut job, _, _root4) = demo_calibrate_job(Some(60));
     job.labels[0].joint = "no_such_joint".into();
     match RunningJob::start(Box::new(job)).wait() {
-        JobOutcome::Failed(m) => assert!(m.contains("calibration: marker `LFHD` is labeled with joint `no_such_joint`, which the skeleton template lacks"), "{m}"),
+        JobOutcome::Failed(m) => assert!(
+            m.contains("calibration: marker `LFHD` is labeled with joint `no_such_joint`, which the skeleton template lacks"),
+            "{m}"
+        ),
         other => panic!("{other:?}"),
     }
 }

@@ -34,10 +34,7 @@ fn index(s: &Skeleton, name: &str) -> usize {
 }
 
 fn rigid_targets(markers: &[RigidMarker], frames: &JointFrames) -> Vec<Target> {
-    markers
-        .iter()
-        .map(|m| Target::rigid(m.joint, m.offset_in_segment, frames.point(m.joint, m.offset_in_segment)))
-        .collect()
+    markers.iter().map(|m| Target::rigid(m.joint, m.offset_in_segment, frames.point(m.joint, m.offset_in_segment))).collect()
 }
 
 /// Which spine chain a joint belongs to (position in `spine().chains`), if any.
@@ -78,8 +75,7 @@ fn random_pose(s: &Skeleton, rng: &mut ChaCha8Rng, moving: &[bool], fraction: f6
     }
     let root_rotation = DQuat::from_rotation_z(rng.random_range(-1.5..1.5))
         * DQuat::from_scaled_axis(DVec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), 0.0));
-    let root =
-        DVec3::new(rng.random_range(-800.0..800.0), rng.random_range(-800.0..800.0), rng.random_range(850.0..1050.0));
+    let root = DVec3::new(rng.random_range(-800.0..800.0), rng.random_range(-800.0..800.0), rng.random_range(850.0..1050.0));
     Pose::from_coordinates(s, root, root_rotation, &coordinates)
 }
 
@@ -156,9 +152,7 @@ fn initial_fit_recovers_random_postures_from_the_13_key_joints() {
     let s = template();
     let key: Vec<usize> = KEY_JOINTS.iter().map(|n| index(&s, n)).collect();
     let (recovered, worst_target, worst_joint, iterations) =
-        cold_fits(&s, &s.initial_fit_mask(), 2000, 50, 0.4, |frames| {
-            key.iter().map(|&j| Target::joint(j, frames.positions[j])).collect()
-        });
+        cold_fits(&s, &s.initial_fit_mask(), 2000, 50, 0.4, |frames| key.iter().map(|&j| Target::joint(j, frames.positions[j])).collect());
     eprintln!(
         "13 key joints: {recovered}/50 recovered; worst key-joint error {worst_target:.2e} mm, any joint {worst_joint:.2e} mm, \
          at most {iterations} iterations"
@@ -192,9 +186,8 @@ fn global_fit_recovers_random_postures_from_41_rigid_markers() {
 fn gimbal_motion(s: &Skeleton, frames: usize) -> Vec<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(90);
     let l_shoulder = index(s, "l_shoulder");
-    let waves: Vec<[(f64, f64); 3]> = (0..s.len())
-        .map(|_| [0; 3].map(|_| (rng.random_range(0.3..1.0), rng.random_range(0.0..std::f64::consts::TAU))))
-        .collect();
+    let waves: Vec<[(f64, f64); 3]> =
+        (0..s.len()).map(|_| [0; 3].map(|_| (rng.random_range(0.3..1.0), rng.random_range(0.0..std::f64::consts::TAU)))).collect();
     (0..frames)
         .map(|f| {
             let t = f as f64 / 120.0;
@@ -228,8 +221,7 @@ fn gimbal_motion(s: &Skeleton, frames: usize) -> Vec<Pose> {
                 (-90.0 + 90.0 * smooth).to_radians(),
                 60f64.to_radians() * (std::f64::consts::TAU * 0.9 * after).sin(),
             ];
-            let root_rotation =
-                DQuat::from_rotation_z(std::f64::consts::PI * t) * DQuat::from_rotation_x(0.1 * (3.0 * t).sin());
+            let root_rotation = DQuat::from_rotation_z(std::f64::consts::PI * t) * DQuat::from_rotation_x(0.1 * (3.0 * t).sin());
             let root = DVec3::new(1000.0 * t, 200.0 * (2.0 * t).sin(), 980.0 + 20.0 * (6.0 * t).sin());
             Pose::from_coordinates(s, root, root_rotation, &coordinates)
         })
@@ -252,9 +244,7 @@ fn warm_started_tracking_through_euler_gimbal_lock_has_no_jumps() {
         .map(|w| (w[1].0 - w[0].0).abs().max((w[1].2 - w[0].2).abs()).to_degrees())
         .map(|d| d.min(360.0 - d))
         .fold(0.0, f64::max);
-    eprintln!(
-        "truth: {closest_to_lock:.3} deg from Euler lock; Euler angles jump by {euler_jump:.1} deg between frames"
-    );
+    eprintln!("truth: {closest_to_lock:.3} deg from Euler lock; Euler angles jump by {euler_jump:.1} deg between frames");
     assert!(closest_to_lock < 1.0);
     assert!(euler_jump > 10.0, "Euler angles would have jumped by {euler_jump} deg");
 
@@ -267,11 +257,7 @@ fn warm_started_tracking_through_euler_gimbal_lock_has_no_jumps() {
         let frames = forward_kinematics(&s, frame).unwrap();
         let targets = rigid_targets(&markers, &frames);
         // The first frame from the neutral pose, every other one warm-started from the previous.
-        let report = if f == 0 {
-            fitter.fit_cold(&targets, &mut pose, &config)
-        } else {
-            fitter.fit(&targets, &mut pose, &config)
-        };
+        let report = if f == 0 { fitter.fit_cold(&targets, &mut pose, &config) } else { fitter.fit(&targets, &mut pose, &config) };
         let report = report.unwrap();
         iterations.push(report.iterations);
         fitted.push(pose.clone());
@@ -332,8 +318,7 @@ fn joint_limits_are_respected_when_the_markers_ask_for_more() {
     // The obvious feasible answer, the truth clamped into the limits, fits worse than the fit.
     let mut clamped = truth.clone();
     clamped.clamp_to_limits(&s);
-    let (fit_error, clamped_error) =
-        (squared_error(&frames), squared_error(&forward_kinematics(&s, &clamped).unwrap()));
+    let (fit_error, clamped_error) = (squared_error(&frames), squared_error(&forward_kinematics(&s, &clamped).unwrap()));
     eprintln!(
         "limits: violation {violation:.2e} deg, knee {:.3}, elbow {:.3}, hip abduction {:.3}, ankle {:.3} deg; \
          squared marker error {fit_error:.0} mm² (clamped truth {clamped_error:.0} mm²), {} iterations",
@@ -419,9 +404,7 @@ fn sphere_marker_model_is_fitted_from_a_warm_start() {
     let truth_frames = forward_kinematics(&s, &truth).unwrap();
     let targets: Vec<Target> = markers
         .iter()
-        .map(|m| {
-            Target::sphere(m.joint, m.offset_in_segment.length(), truth_frames.point(m.joint, m.offset_in_segment))
-        })
+        .map(|m| Target::sphere(m.joint, m.offset_in_segment.length(), truth_frames.point(m.joint, m.offset_in_segment)))
         .collect();
     let mut coordinates = truth.coordinates(&s);
     for (joint, c) in s.joints().iter().zip(coordinates.iter_mut()) {
@@ -429,21 +412,13 @@ fn sphere_marker_model_is_fitted_from_a_warm_start() {
             c[k] = (c[k] + rng.random_range(-2f64..2.0).to_radians()).clamp(*lo, *hi);
         }
     }
-    let mut pose = Pose::from_coordinates(
-        &s,
-        truth.root_translation + DVec3::new(10.0, -5.0, 3.0),
-        truth.root_rotation(),
-        &coordinates,
-    );
+    let mut pose = Pose::from_coordinates(&s, truth.root_translation + DVec3::new(10.0, -5.0, 3.0), truth.root_rotation(), &coordinates);
     let before = forward_kinematics(&s, &pose).unwrap();
     let start_error = targets.iter().map(|t| target_error_mm(&before, t)).fold(0.0, f64::max);
     let report = Fitter::new(&s, &s.full_mask()).unwrap().fit(&targets, &mut pose, &FitConfig::default()).unwrap();
     let frames = forward_kinematics(&s, &pose).unwrap();
     let worst = targets.iter().map(|t| target_error_mm(&frames, t)).fold(0.0, f64::max);
-    eprintln!(
-        "spheres: worst |distance - radius| {start_error:.1} mm at the start, {worst:.2e} mm after {} iterations",
-        report.iterations
-    );
+    eprintln!("spheres: worst |distance - radius| {start_error:.1} mm at the start, {worst:.2e} mm after {} iterations", report.iterations);
     assert!(start_error > 10.0);
     assert!(worst < 0.01, "{worst} mm");
 }

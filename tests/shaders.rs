@@ -11,8 +11,8 @@ fn every_wgsl_shader_validates() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "wgsl") {
             let source = std::fs::read_to_string(&path).unwrap();
-            let module = naga::front::wgsl::parse_str(&source)
-                .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
+            let module =
+                naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
             naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
                 .validate(&module)
                 .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
@@ -26,10 +26,7 @@ fn every_wgsl_shader_validates() {
         checked,
         vec![
             ("composite.wgsl".to_string(), vec!["vs_fullscreen".to_string(), "fs_composite".to_string()]),
-            (
-                "scene.wgsl".to_string(),
-                ["vs_sphere", "vs_cylinder", "fs_shaded", "vs_line", "fs_line"].map(String::from).to_vec()
-            ),
+            ("scene.wgsl".to_string(), ["vs_sphere", "vs_cylinder", "fs_shaded", "vs_line", "fs_line"].map(String::from).to_vec()),
         ]
     );
 }

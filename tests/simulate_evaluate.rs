@@ -11,14 +11,14 @@ use std::process::Command;
 mod shared_data;
 
 use glam::{DVec2, DVec3};
+use skelcap_engine::geometry::camera::CameraForm;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::calibration_file;
-use skelcap_engine::geometry::camera::CameraForm;
-use skelcap_sim::evaluate::{self, EvaluateConfig, Truth};
-use skelcap_sim::simulate::{self, Rig, Simulation, SimulationConfig, SimulationSetup, TakeInfo};
-use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_sim::evaluate::{self, EvaluateConfig, Truth};
+use skelcap_sim::simulate::{self, Rig, Simulation, SimulationConfig, SimulationSetup, TakeInfo};
 
 fn clip_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips/135_02_clip.c3d")

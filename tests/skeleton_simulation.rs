@@ -6,13 +6,15 @@ use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
-use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
-use skelcap_sim::evaluate::{self, EvaluateConfig, JointTrack, JointTruth, Truth, KEY_JOINTS};
+use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::skeleton::kinematics::forward_kinematics;
-use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::Skeleton;
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
+use skelcap_sim::evaluate::{self, EvaluateConfig, JointTrack, JointTruth, Truth, KEY_JOINTS};
+use skelcap_sim::simulate::{
+    self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
+};
 
 #[path = "common/shared_data.rs"]
 mod shared_data;
@@ -302,15 +304,22 @@ fn simulate_with_a_skeleton_writes_true_joints_and_evaluate_scores_them() {
     assert!(json["skeleton"]["files"]["joints.csv"].as_str().unwrap().starts_with("frame,joint,x,y,z"));
     let bvh = std::fs::read_to_string(truth_dir.join("motion.bvh")).unwrap();
     assert!(bvh.contains("Frames: 240\n"));
-    let skeleton_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(truth_dir.join("skeleton.json")).unwrap()).unwrap();
+    let skeleton_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(truth_dir.join("skeleton.json")).unwrap()).unwrap();
     assert_eq!(skeleton_json["markers"].as_array().unwrap().len(), 41);
 
     // An output 3 mm off in x and 4 mm in y at every joint: RMS exactly 5 mm, bones exact.
     let out = dir.path().join("out");
     std::fs::create_dir_all(&out).unwrap();
     std::fs::copy(truth_dir.join("markers.csv"), out.join("markers.csv")).unwrap();
-    let mut markers = std::fs::read_to_string(out.join("markers.csv")).unwrap().replace("frame,marker,x,y,z\n", "frame,marker,x,y,z,source,ident,views\n");
-    markers = markers.lines().map(|l| if l.starts_with("frame") { l.to_string() } else { format!("{l},trinocular,tracked,3") }).collect::<Vec<_>>().join("\n");
+    let mut markers = std::fs::read_to_string(out.join("markers.csv"))
+        .unwrap()
+        .replace("frame,marker,x,y,z\n", "frame,marker,x,y,z,source,ident,views\n");
+    markers = markers
+        .lines()
+        .map(|l| if l.starts_with("frame") { l.to_string() } else { format!("{l},trinocular,tracked,3") })
+        .collect::<Vec<_>>()
+        .join("\n");
     std::fs::write(out.join("markers.csv"), markers + "\n").unwrap();
     std::fs::write(out.join("joints.csv"), joints_csv_m(track, DVec3::new(3.0, 4.0, 0.0))).unwrap();
     let (code, stdout, stderr) = skelcap(&[os("evaluate"), out.as_os_str(), os("--truth"), truth_dir.as_os_str()]);
@@ -339,7 +348,8 @@ fn simulate_with_a_skeleton_writes_true_joints_and_evaluate_scores_them() {
     assert!(bones.per_bone.iter().filter(|b| b.true_mm > 0.0).all(|b| (b.error_percent - 2.0).abs() < 1e-9));
     let positions = e.joint_positions.unwrap();
     // The truth's own skeleton.json given as the subject: every bone exact.
-    let exact = evaluate::evaluate_with_subject(&out, &truth_dir, Some(&truth_dir.join("skeleton.json")), None, &EvaluateConfig::default()).unwrap();
+    let exact = evaluate::evaluate_with_subject(&out, &truth_dir, Some(&truth_dir.join("skeleton.json")), None, &EvaluateConfig::default())
+        .unwrap();
     assert!(exact.bone_lengths.unwrap().max_abs_error_percent < 1e-12);
     for key in KEY_JOINTS {
         let score = positions.key_joints.iter().find(|s| s.joint == key).unwrap();
@@ -376,7 +386,8 @@ fn bad_skeleton_arguments_exit_2_with_one_line_and_no_output() {
         assert!(!take.exists() && !truth.exists());
     }
     // --routine needs --skeleton; --skeleton and --c3d exclude each other (clap's usage errors).
-    let (code, _, _) = skelcap(&[os("simulate"), os("--routine"), os("gym"), os("--out"), take.as_os_str(), os("--truth"), truth.as_os_str()]);
+    let (code, _, _) =
+        skelcap(&[os("simulate"), os("--routine"), os("gym"), os("--out"), take.as_os_str(), os("--truth"), truth.as_os_str()]);
     assert_eq!(code, 2);
     let (code, _, _) = run(&asf, &["--routine", "gym", "--c3d", "x.c3d"]);
     assert_eq!(code, 2);
@@ -401,7 +412,8 @@ fn the_first_frame_is_easy_to_label_and_the_simulator_films_the_skeleton_markers
     assert!(closest.0 > 45.0, "{closest:?}");
 
     let setup = SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start: 0, end: 240 }, seed: 2, projection_form: false };
-    let config = SimulationConfig { ghosts_per_view: 0.0, reflections_per_camera: 0, dropout_probability: 0.0, ..SimulationConfig::default() };
+    let config =
+        SimulationConfig { ghosts_per_view: 0.0, reflections_per_camera: 0, dropout_probability: 0.0, ..SimulationConfig::default() };
     let sim = simulate::simulate_skeleton(&take, &MarkerSet::cmu41().unwrap(), &setup, &config).unwrap();
     assert!(sim.warnings.is_empty(), "{:?}", sim.warnings);
     assert_eq!(sim.marker_names.len(), 41);

@@ -7,12 +7,12 @@ mod common;
 
 use egui_kittest::Harness;
 use glam::Vec2;
-use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 use skelcap::gui::body::{BodyModel, BodyPose};
 use skelcap::gui::viewport::eye::Eye;
 use skelcap::gui::viewport::renderer::ViewportRenderer;
 use skelcap::gui::viewport::scene::{bounds, camera_glyphs, CameraGlyph, MarkerDraw, SceneInput, SceneStyle};
 use skelcap::gui::viewport::{viewport_ui, BACKGROUND};
+use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
 /// Rays from every camera to the selection, as before rays followed the supporting views.
 const ALL_CAMERAS: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];

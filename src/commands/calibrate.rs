@@ -8,11 +8,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
-use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
-use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
 use skelcap_engine::export::report::Report;
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
 
 #[derive(Debug, clap::Args)]
@@ -46,8 +46,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         );
     }
     let config = TakeCalibrationConfig::default();
-    let calibrated = calibrate_take(&take, &take.labels, range, &config, &mut |_, _, _| true).with_context(|| args.take.display().to_string())?;
-    let (run, result, marker_residual_rms_mm, seconds) = (calibrated.run, calibrated.calibration, calibrated.marker_residual_rms_mm, calibrated.seconds);
+    let calibrated =
+        calibrate_take(&take, &take.labels, range, &config, &mut |_, _, _| true).with_context(|| args.take.display().to_string())?;
+    let (run, result, marker_residual_rms_mm, seconds) =
+        (calibrated.run, calibrated.calibration, calibrated.marker_residual_rms_mm, calibrated.seconds);
     let tracking = config.tracking;
 
     let mm = take.manifest.units.mm_per_unit();
@@ -78,7 +80,11 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
 
     if let Some(out_dir) = &args.out_dir {
         let mut out = StagedOutput::new(out_dir)?;
-        out.write("joints.csv", skelcap_engine::export::joints_csv::to_csv(&result.skeleton, result.poses.iter().map(|p| p.as_ref()), range.start, mm).as_bytes())?;
+        out.write(
+            "joints.csv",
+            skelcap_engine::export::joints_csv::to_csv(&result.skeleton, result.poses.iter().map(|p| p.as_ref()), range.start, mm)
+                .as_bytes(),
+        )?;
         let poses = result.filled_poses();
         if !poses.is_empty() {
             let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;

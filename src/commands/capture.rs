@@ -12,13 +12,13 @@ use std::path::PathBuf;
 use anyhow::Context;
 use glam::DVec3;
 
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
-use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::StagedOutput;
-use skelcap_engine::export::report::Report;
-use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
@@ -101,7 +101,8 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
     out.write(
         "joints.csv",
-        skelcap_engine::export::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm).as_bytes(),
+        skelcap_engine::export::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm)
+            .as_bytes(),
     )?;
     out.write("motion.bvh", bvh.as_bytes())?;
     out.write("markers.c3d", &c3d)?;
@@ -131,13 +132,47 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
     let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
     let labels_path = args.take.join("labels.csv");
     if take.labels.is_empty() {
-        anyhow::bail!("{}: the take has no first-frame labels; label frame {} in the GUI or write labels.csv", labels_path.display(), range.start);
+        anyhow::bail!(
+            "{}: the take has no first-frame labels; label frame {} in the GUI or write labels.csv",
+            labels_path.display(),
+            range.start
+        );
     }
-    let run = capture_frames(subject, &take.cameras, &take.centroids, &take.labels, range.start, range.end, take.manifest.frame_rate, config.clone(), &mut |_, _| true)
-        .with_context(|| labels_path.display().to_string())?;
+    let run = capture_frames(
+        subject,
+        &take.cameras,
+        &take.centroids,
+        &take.labels,
+        range.start,
+        range.end,
+        take.manifest.frame_rate,
+        config.clone(),
+        &mut |_, _| true,
+    )
+    .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(&take.cameras, &take.centroids, &take.labels, range.start, range.end, take.manifest.frame_rate, TrackingConfig::default(), &mut |_, _| true);
-        Report::new("track", &take.manifest.name, range.start, take.manifest.frame_rate, t.trajectories.marker_names.clone(), t.seconds, t.stats, Vec::new(), Vec::new(), serde_json::Value::Null)
+        let t = track_frames(
+            &take.cameras,
+            &take.centroids,
+            &take.labels,
+            range.start,
+            range.end,
+            take.manifest.frame_rate,
+            TrackingConfig::default(),
+            &mut |_, _| true,
+        );
+        Report::new(
+            "track",
+            &take.manifest.name,
+            range.start,
+            take.manifest.frame_rate,
+            t.trajectories.marker_names.clone(),
+            t.seconds,
+            t.stats,
+            Vec::new(),
+            Vec::new(),
+            serde_json::Value::Null,
+        )
     });
     Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
 }

@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use skelcap_sim::evaluate::{self, EvaluateConfig};
 use skelcap_engine::io::take::FrameRange;
+use skelcap_sim::evaluate::{self, EvaluateConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct EvaluateArgs {

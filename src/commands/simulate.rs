@@ -7,12 +7,14 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
 use skelcap_engine::io::c3d::C3dPoints;
-use skelcap_sim::simulate::{self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo};
+use skelcap_engine::io::take::{FrameRange, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::Skeleton;
-use skelcap_engine::io::take::{FrameRange, Units};
+use skelcap_sim::asf::{subject_from_asf, AsfSkeleton};
+use skelcap_sim::simulate::{
+    self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
+};
 
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {

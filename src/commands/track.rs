@@ -6,9 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use skelcap_engine::export::report::Report;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::StagedOutput;
-use skelcap_engine::export::report::Report;
 use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 

@@ -11,24 +11,26 @@ use std::path::{Path, PathBuf};
 use egui::Color32;
 use glam::{DVec2, DVec3};
 
-use skelcap_engine::io::output_dir::write_atomically;
-use skelcap_engine::io::take::Take;
-use skelcap_engine::io::trajectories::{Ident, Source};
 use crate::gui::body::{BodyPose, SegmentSpec};
 use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::FileDialogs;
 use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
-use skelcap_engine::calibration::subject::Subject;
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
-use crate::gui::project::{default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION};
+use crate::gui::project::{
+    default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
+};
 use crate::gui::session::{FrameStatus, Session};
 use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
+use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::io::output_dir::write_atomically;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::io::trajectories::{Ident, Source};
 
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
@@ -251,7 +253,13 @@ impl SkelcapApp {
             Err(e) => return self.error(format!("cannot open the C3D: {e}")),
         };
         let session = crate::gui::session::session_from_c3d(path, &points, self.body_segments.clone());
-        self.info(format!("Opened {}: {} markers, {} frames at {} Hz", path.display(), points.labels.len(), points.frame_count, points.frame_rate));
+        self.info(format!(
+            "Opened {}: {} markers, {} frames at {} Hz",
+            path.display(),
+            points.labels.len(),
+            points.frame_count,
+            points.frame_rate
+        ));
         self.session = Some(session);
         // A C3D is not a take: no project file beside it, no decisions.
         self.project_path = None;
@@ -285,7 +293,13 @@ impl SkelcapApp {
     pub fn load_subject(&mut self, path: &Path) {
         match Subject::load(path) {
             Ok(subject) => {
-                self.info(format!("Subject {} loaded from {}: {} markers, {} joints", subject.name, path.display(), subject.markers.len(), subject.skeleton.len()));
+                self.info(format!(
+                    "Subject {} loaded from {}: {} markers, {} joints",
+                    subject.name,
+                    path.display(),
+                    subject.markers.len(),
+                    subject.skeleton.len()
+                ));
                 self.subject = Some((Some(path.to_path_buf()), std::sync::Arc::new(subject)));
                 self.opinion = None;
             }
@@ -352,7 +366,10 @@ impl SkelcapApp {
 
     /// A take with first-frame labels and a subject are open, and no job is running.
     fn can_capture(&self) -> bool {
-        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty()) && !self.decisions.labels.is_empty() && self.subject.is_some() && self.job.is_none()
+        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty())
+            && !self.decisions.labels.is_empty()
+            && self.subject.is_some()
+            && self.job.is_none()
     }
 
     fn start_capture(&mut self) {
@@ -361,7 +378,9 @@ impl SkelcapApp {
             return self.error("a job is already running");
         }
         let Some((_, subject)) = &self.subject else {
-            return self.error("load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)");
+            return self.error(
+                "load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)",
+            );
         };
         if session.take.cameras.is_empty() {
             return self.error("capture needs a take with cameras and centroids, not a C3D file");
@@ -655,9 +674,11 @@ impl SkelcapApp {
             Command::FirstFrame => self.playback.set_frame(0, count),
             Command::LastFrame => self.playback.set_frame(count.saturating_sub(1), count),
             Command::NextReview => {
-                let target = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|run| {
-                    next_review_frame(&run.decisions, self.playback.frame, run.trajectories.first_frame)
-                });
+                let target = self
+                    .session
+                    .as_ref()
+                    .and_then(|s| s.run.as_ref())
+                    .and_then(|run| next_review_frame(&run.decisions, self.playback.frame, run.trajectories.first_frame));
                 match target {
                     Some(f) => self.playback.set_frame(f, count),
                     None => self.info("Nothing left to review"),
@@ -727,10 +748,7 @@ impl SkelcapApp {
         if !self.model_applies() {
             return label_choices(&[]);
         }
-        label_choices(&self.model_markers)
-            .into_iter()
-            .filter(|c| !self.decisions.labels.iter().any(|l| l.marker == c.marker))
-            .collect()
+        label_choices(&self.model_markers).into_iter().filter(|c| !self.decisions.labels.iter().any(|l| l.marker == c.marker)).collect()
     }
 
     /// The model's suggestion for a first-frame point: the model marker whose earlier label lies
@@ -755,7 +773,13 @@ impl SkelcapApp {
                 }
                 self.selection = Some(Item::Point(point));
                 match session.first_frame_points.frame(0).get(point) {
-                    Some(p) => format!("at ({:.0}, {:.0}, {:.0}) mm, {} views", p.position.x, p.position.y, p.position.z, session.first_frame_points.views(p).len()),
+                    Some(p) => format!(
+                        "at ({:.0}, {:.0}, {:.0}) mm, {} views",
+                        p.position.x,
+                        p.position.y,
+                        p.position.z,
+                        session.first_frame_points.views(p).len()
+                    ),
                     None => String::new(),
                 }
             }
@@ -764,10 +788,8 @@ impl SkelcapApp {
         let action = label_markers_dialog(ctx, &mut dialog, &choices, &describe);
         match action {
             Some(LabelAction::Accept { point, choice }) => {
-                let position = self
-                    .session
-                    .as_ref()
-                    .and_then(|s| s.first_frame_points.frame(0).get(point).map(|p| p.position.as_dvec3().to_array()));
+                let position =
+                    self.session.as_ref().and_then(|s| s.first_frame_points.frame(0).get(point).map(|p| p.position.as_dvec3().to_array()));
                 if let Some(position) = position {
                     let marker = unique_marker_name(&choice, &self.decisions.labels);
                     let before = self.decisions.clone();
@@ -812,19 +834,17 @@ impl SkelcapApp {
         let mut result = write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string());
         if result.is_ok() && take.manifest.labels.is_none() {
             let manifest_path = take.dir.join("take.toml");
-            result = std::fs::read_to_string(&manifest_path)
-                .map_err(|e| format!("{}: {e}", manifest_path.display()))
-                .and_then(|text| {
-                    // A flat manifest takes one more line; one with tables is rewritten whole.
-                    let updated = if text.lines().any(|l| l.trim_start().starts_with('[')) {
-                        let mut manifest = take.manifest.clone();
-                        manifest.labels = Some(name.clone());
-                        manifest.to_toml()
-                    } else {
-                        format!("{}\nlabels = \"{name}\"\n", text.trim_end())
-                    };
-                    write_atomically(&manifest_path, updated.as_bytes()).map_err(|e| e.to_string())
-                });
+            result = std::fs::read_to_string(&manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display())).and_then(|text| {
+                // A flat manifest takes one more line; one with tables is rewritten whole.
+                let updated = if text.lines().any(|l| l.trim_start().starts_with('[')) {
+                    let mut manifest = take.manifest.clone();
+                    manifest.labels = Some(name.clone());
+                    manifest.to_toml()
+                } else {
+                    format!("{}\nlabels = \"{name}\"\n", text.trim_end())
+                };
+                write_atomically(&manifest_path, updated.as_bytes()).map_err(|e| e.to_string())
+            });
         }
         match result {
             Ok(()) => self.info(format!("Wrote {} ({} labels)", path.display(), self.decisions.labels.len())),
@@ -955,7 +975,13 @@ impl SkelcapApp {
             let m = run.trajectories.marker_index(&decision.marker);
             let observations: Vec<(usize, DVec2)> = m
                 .and_then(|m| run.support(f, m))
-                .map(|s| s.views.iter().filter(|&&(_, i)| (i as usize) < session.undistorted.len()).map(|&(c, i)| (c as usize, session.undistorted.point(i as usize))).collect())
+                .map(|s| {
+                    s.views
+                        .iter()
+                        .filter(|&&(_, i)| (i as usize) < session.undistorted.len())
+                        .map(|&(c, i)| (c as usize, session.undistorted.point(i as usize)))
+                        .collect()
+                })
                 .unwrap_or_default();
             let cameras = &session.take.cameras;
             match skelcap_engine::stereo::triangulation::triangulate_linear(cameras, &observations)
@@ -969,13 +995,8 @@ impl SkelcapApp {
             }
         }
         let frame = run.trajectories.frame(f);
-        let observed: Vec<(usize, skelcap_engine::io::trajectories::MarkerSample)> = run
-            .trajectories
-            .marker_names
-            .iter()
-            .zip(frame)
-            .filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?)))
-            .collect();
+        let observed: Vec<(usize, skelcap_engine::io::trajectories::MarkerSample)> =
+            run.trajectories.marker_names.iter().zip(frame).filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?))).collect();
         // A capture's own fitted posture of the frame is the best start; another subject's is none.
         let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
         let config = skelcap_engine::capture::CaptureConfig::default();
@@ -1033,7 +1054,8 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return self.error("open a take first") };
         let Some(run) = &session.run else { return self.error("nothing to export: run tracking first") };
         if let (Command::ExportCsv, true) = (command, run.imported) {
-            return self.error("markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH");
+            return self
+                .error("markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH");
         }
         let mm = session.take.manifest.units.mm_per_unit();
         let (title, default_name, extension) = match command {
@@ -1259,15 +1281,13 @@ impl SkelcapApp {
             timeline_ui(ui, &mut self.playback, count, status, &mut self.pending);
         });
         egui::Panel::right("side").default_size(360.0).size_range(260.0..=560.0).resizable(true).show(ui, |ui| self.side_ui(ui));
-        egui::Panel::bottom("camera views").default_size(230.0).resizable(true).show(ui, |ui| {
-            match &self.session {
-                Some(s) if !s.take.cameras.is_empty() => camera_views_ui(ui, &s.take.cameras, &self.overlays(&frame_view)),
-                Some(_) => {
-                    empty_views_ui(ui);
-                }
-                None => {
-                    ui.label("Open a take (File > Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
-                }
+        egui::Panel::bottom("camera views").default_size(230.0).resizable(true).show(ui, |ui| match &self.session {
+            Some(s) if !s.take.cameras.is_empty() => camera_views_ui(ui, &s.take.cameras, &self.overlays(&frame_view)),
+            Some(_) => {
+                empty_views_ui(ui);
+            }
+            None => {
+                ui.label("Open a take (File > Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
             }
         });
 
@@ -1333,7 +1353,10 @@ impl eframe::App for SkelcapApp {
 pub fn describe_opinion(o: &skelcap_engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
     let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
     let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
-    let gate = format!("search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)", o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm);
+    let gate = format!(
+        "search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)",
+        o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm
+    );
     if o.nearest_marker == claimed {
         format!(
             "nearest model marker {} at {:.1} mm, {} its gates ({gate}); fitted to {} other markers: {verdict}",

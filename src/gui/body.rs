@@ -41,9 +41,7 @@ const LABEL_BONES: [(&str, &str, f32); 19] = [
 /// hang from the sacrum and a missing intermediate vertebra is bridged); `skullbase` markers give
 /// the head sphere. Every labelled take can draw a body this way, before any skeleton is fitted.
 pub fn segments_from_labels(labels: &[Label]) -> Vec<SegmentSpec> {
-    let markers_of = |joint: &str| -> Vec<String> {
-        labels.iter().filter(|l| l.joint == joint).map(|l| l.marker.clone()).collect()
-    };
+    let markers_of = |joint: &str| -> Vec<String> { labels.iter().filter(|l| l.joint == joint).map(|l| l.marker.clone()).collect() };
     let has = |joint: &str| labels.iter().any(|l| l.joint == joint);
     let mut segments = Vec::new();
     for (parent, child, radius_mm) in LABEL_BONES {
@@ -58,7 +56,12 @@ pub fn segments_from_labels(labels: &[Label]) -> Vec<SegmentSpec> {
     for side in ["l", "r"] {
         let hip = format!("{side}_hip");
         if has("sacroiliac") && has(&hip) {
-            segments.push(SegmentSpec { name: format!("pelvis-{hip}"), from: markers_of("sacroiliac"), to: markers_of(&hip), radius_mm: 90.0 });
+            segments.push(SegmentSpec {
+                name: format!("pelvis-{hip}"),
+                from: markers_of("sacroiliac"),
+                to: markers_of(&hip),
+                radius_mm: 90.0,
+            });
         }
     }
     if has("skullbase") {
@@ -186,8 +189,8 @@ mod tests {
         assert_eq!(segments[0].from, ["LBWT", "RBWT"]);
         assert_eq!(segments.last().unwrap().from, ["LFHD", "RFHD"]);
     }
-    use skelcap_engine::io::trajectories::{Ident, Source};
     use glam::DVec3;
+    use skelcap_engine::io::trajectories::{Ident, Source};
 
     #[test]
     fn joints_are_group_means_and_missing_markers_drop_only_their_segments() {
@@ -206,7 +209,9 @@ mod tests {
         let model = BodyModel::new(&segments, &names);
         assert_eq!(model.joints.len(), 3, "{:?}", model.joints);
         assert_eq!(model.bones.len(), 1);
-        let at = |x: f64, z: f64| Some(MarkerSample { position: DVec3::new(x, 0.0, z), source: Source::Trinocular, ident: Ident::Tracked, views: 3 });
+        let at = |x: f64, z: f64| {
+            Some(MarkerSample { position: DVec3::new(x, 0.0, z), source: Source::Trinocular, ident: Ident::Tracked, views: 3 })
+        };
         let frame = [at(0.0, 500.0), at(10.0, 80.0), at(-10.0, 60.0), at(-80.0, 1700.0), None];
         let mut pose = BodyPose::default();
         model.pose(&frame, &mut pose);

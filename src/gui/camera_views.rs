@@ -30,8 +30,12 @@ pub struct ViewOverlay {
 }
 
 /// Colours of the epipolar curves, by the camera they come from (cycled).
-const EPIPOLAR_COLOURS: [Color32; 4] =
-    [Color32::from_rgb(255, 140, 200), Color32::from_rgb(140, 255, 200), Color32::from_rgb(255, 210, 120), Color32::from_rgb(160, 170, 255)];
+const EPIPOLAR_COLOURS: [Color32; 4] = [
+    Color32::from_rgb(255, 140, 200),
+    Color32::from_rgb(140, 255, 200),
+    Color32::from_rgb(255, 210, 120),
+    Color32::from_rgb(160, 170, 255),
+];
 
 /// The image curve in `camera` of the ray from `source` through its raw pixel `pixel`.
 pub fn epipolar_curve(source: &Camera, pixel: DVec2, camera: &Camera) -> Vec<DVec2> {
@@ -97,7 +101,13 @@ pub fn camera_view_ui(ui: &mut egui::Ui, camera: &Camera, overlay: &ViewOverlay,
         painter.line_segment([c - egui::vec2(9.0, 0.0), c + egui::vec2(9.0, 0.0)], s);
         painter.line_segment([c - egui::vec2(0.0, 9.0), c + egui::vec2(0.0, 9.0)], s);
     }
-    painter.text(rect.left_top() + egui::vec2(4.0, 2.0), egui::Align2::LEFT_TOP, &camera.name, egui::FontId::proportional(12.0), Color32::LIGHT_BLUE);
+    painter.text(
+        rect.left_top() + egui::vec2(4.0, 2.0),
+        egui::Align2::LEFT_TOP,
+        &camera.name,
+        egui::FontId::proportional(12.0),
+        Color32::LIGHT_BLUE,
+    );
     painter.rect_stroke(rect, 2.0, Stroke::new(1.0, Color32::from_gray(60)), egui::StrokeKind::Inside);
     response
 }

@@ -110,7 +110,13 @@ impl Command {
             Command::CancelJob => plain(Key::Escape),
             Command::RunCapture => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::R)),
             Command::RunCalibration => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::ALT, Key::R)),
-            Command::LoadSubject | Command::SaveSubject | Command::OpenC3d | Command::OpenProject | Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => None,
+            Command::LoadSubject
+            | Command::SaveSubject
+            | Command::OpenC3d
+            | Command::OpenProject
+            | Command::ExportC3d
+            | Command::ExportBvh
+            | Command::ExportCsv => None,
         }
     }
 

@@ -6,9 +6,9 @@
 //! search radius; [`skelcap_engine::capture::skeleton_opinion`]); the user accepts or rejects it.
 //! The verdict is a decision of the project, so it is kept across re-runs and can be undone.
 
+use crate::gui::camera_views::{camera_view_ui, ViewOverlay};
 use skelcap_engine::geometry::camera::Camera;
 use skelcap_engine::tracking::Decision;
-use crate::gui::camera_views::{camera_view_ui, ViewOverlay};
 
 /// A candidate as the dialog shows it.
 pub struct BinocularCandidate<'a> {

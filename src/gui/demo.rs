@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use skelcap_engine::io::c3d::C3dPoints;
-use skelcap_sim::simulate::{simulate, BodyRadii, Rig, SimulationConfig, SimulationSetup, TakeInfo};
-use skelcap_engine::skeleton::markerset::MarkerSet;
-use skelcap_engine::io::take::{FrameRange, Units};
 use crate::gui::body::SegmentSpec;
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::take::{FrameRange, Units};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+use skelcap_sim::simulate::{simulate, BodyRadii, Rig, SimulationConfig, SimulationSetup, TakeInfo};
 
 /// The clip, compiled in so the demo works wherever the binary is.
 const CLIP: &[u8] = include_bytes!("../../assets/clips/135_02_clip.c3d");

@@ -9,8 +9,8 @@
 
 use std::fmt::Write;
 
-use skelcap_engine::io::trajectories::Trajectories;
 use crate::gui::body::{BodyModel, BodyPose};
+use skelcap_engine::io::trajectories::Trajectories;
 
 /// BVH text of the body joints over every frame of `trajectories`.
 pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
@@ -45,9 +45,9 @@ pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source};
     use crate::gui::body::SegmentSpec;
     use glam::DVec3;
+    use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source};
 
     #[test]
     fn bvh_has_one_joint_per_body_joint_and_y_up_positions() {
@@ -57,7 +57,8 @@ mod tests {
         t.set(0, 0, s(1.0, 2.0, 3.0));
         t.set(0, 1, s(4.0, 5.0, 6.0));
         t.set(1, 1, s(7.0, 8.0, 9.0));
-        let body = BodyModel::new(&[SegmentSpec { name: "x".into(), from: vec!["A".into()], to: vec!["B".into()], radius_mm: 10.0 }], &names);
+        let body =
+            BodyModel::new(&[SegmentSpec { name: "x".into(), from: vec!["A".into()], to: vec!["B".into()], radius_mm: 10.0 }], &names);
         let text = bvh(&body, &t);
         assert_eq!(text.matches("JOINT").count(), 2);
         assert!(text.contains("Frames: 2\nFrame Time: 0.01000000\n"), "{text}");

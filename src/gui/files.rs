@@ -26,10 +26,6 @@ impl FileDialogs for RfdDialogs {
     }
 
     fn save_file(&mut self, title: &str, default_name: &str, extensions: &[&str]) -> Option<PathBuf> {
-        rfd::FileDialog::new()
-            .set_title(title)
-            .set_file_name(default_name)
-            .add_filter(extensions.join(", "), extensions)
-            .save_file()
+        rfd::FileDialog::new().set_title(title).set_file_name(default_name).add_filter(extensions.join(", "), extensions).save_file()
     }
 }

@@ -10,21 +10,21 @@
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 
+use crate::gui::body::{BodyPose, Capsule};
+use crate::gui::session::{frame_statuses, FittedSkeleton, FramePoints, RunResult};
+use skelcap_engine::calibration::subject::{Subject, SubjectFile};
+use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
+use skelcap_engine::capture::body_solids::{BodyConfig, BodyShape, PosedBody};
+use skelcap_engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
+use skelcap_engine::export::report::Report;
 use skelcap_engine::io::centroids::Centroids;
 use skelcap_engine::io::labels::Label;
-use skelcap_engine::export::report::Report;
+use skelcap_engine::io::take::FrameRange;
 use skelcap_engine::io::take::Take;
-use skelcap_engine::tracking::{FrameStats, Tracker, TrackingConfig};
 use skelcap_engine::io::trajectories::Trajectories;
-use crate::gui::session::{frame_statuses, FittedSkeleton, FramePoints, RunResult};
-use skelcap_engine::capture::body_solids::{BodyConfig, BodyShape, PosedBody};
-use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
-use skelcap_engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
 use skelcap_engine::skeleton::kinematics::forward_kinematics;
 use skelcap_engine::skeleton::Pose;
-use skelcap_engine::calibration::subject::{Subject, SubjectFile};
-use skelcap_engine::io::take::FrameRange;
-use crate::gui::body::{BodyPose, Capsule};
+use skelcap_engine::tracking::{FrameStats, Tracker, TrackingConfig};
 
 /// Shared between the UI and a job's thread.
 #[derive(Debug, Default)]
@@ -427,7 +427,8 @@ pub fn fitted_skeleton(
     let head_markers: Vec<usize> = (0..subject.markers.len()).filter(|&m| Some(subject.markers[m].joint) == skullbase).collect();
     let marker_head = |f: usize| -> Option<(glam::Vec3, f32)> {
         let frame = (f < trajectories.frame_count()).then(|| trajectories.frame(f))?;
-        let points: Vec<glam::Vec3> = head_markers.iter().filter_map(|&m| frame.get(m).copied().flatten()).map(|s| s.position.as_vec3()).collect();
+        let points: Vec<glam::Vec3> =
+            head_markers.iter().filter_map(|&m| frame.get(m).copied().flatten()).map(|s| s.position.as_vec3()).collect();
         if points.len() < 2 {
             return None;
         }
@@ -450,11 +451,5 @@ pub fn fitted_skeleton(
             head: posed.head.map(|(c, r)| (c.as_vec3(), r as f32)).or_else(|| marker_head(f)),
         });
     }
-    Ok(FittedSkeleton {
-        subject: Arc::clone(subject),
-        joint_names: joints.iter().map(|j| j.name.clone()).collect(),
-        poses,
-        frames,
-    })
+    Ok(FittedSkeleton { subject: Arc::clone(subject), joint_names: joints.iter().map(|j| j.name.clone()).collect(), poses, frames })
 }
-

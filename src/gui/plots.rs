@@ -18,7 +18,11 @@ pub struct Series {
 
 /// The title of the per-step plot of `run`.
 pub fn step_title(run: &RunResult) -> &'static str {
-    if run.report.inventory.is_some() { "Marker inventory per step (§3.2.2, Figure 6)" } else { "Markers identified per step" }
+    if run.report.inventory.is_some() {
+        "Marker inventory per step (§3.2.2, Figure 6)"
+    } else {
+        "Markers identified per step"
+    }
 }
 
 /// The per-step series of `run`.

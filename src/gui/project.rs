@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
+use crate::gui::viewport::eye::Eye;
 use skelcap_engine::io::labels::Label;
 use skelcap_engine::io::output_dir::write_atomically;
-use crate::gui::viewport::eye::Eye;
 
 /// Version of the project file format; bumped on incompatible changes.
 pub const PROJECT_FORMAT_VERSION: u32 = 1;
@@ -187,7 +187,9 @@ mod tests {
         assert_eq!(h.redo(&mut d).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 2);
         h.undo(&mut d);
-        h.edit(&mut d, "reject", |d| d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: "binocular_label".into(), accepted: false }));
+        h.edit(&mut d, "reject", |d| {
+            d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: "binocular_label".into(), accepted: false })
+        });
         assert!(!h.can_redo());
         assert_eq!(d.verdict(0, "A", "binocular_label"), Some(false));
         h.undo(&mut d);

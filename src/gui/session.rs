@@ -10,19 +10,19 @@ use std::sync::Arc;
 
 use glam::{DVec3, Vec3};
 
-use skelcap_engine::capture::{InventoryCounts, MarkerViews};
-use skelcap_engine::io::centroids::Centroids;
-use skelcap_engine::skeleton::Pose;
-use skelcap_engine::calibration::subject::Subject;
-use skelcap_engine::io::labels::Label;
-use skelcap_engine::export::report::Report;
-use skelcap_engine::io::take::Take;
-use skelcap_engine::tracking::{Decision, FrameStats, TrackingConfig};
-use skelcap_engine::io::trajectories::{Ident, Source, Trajectories};
-use skelcap_engine::stereo::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
 use crate::gui::body::{BodyModel, BodyPose, SegmentSpec};
 use crate::gui::project::Verdict;
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
+use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::capture::{InventoryCounts, MarkerViews};
+use skelcap_engine::export::report::Report;
+use skelcap_engine::io::centroids::Centroids;
+use skelcap_engine::io::labels::Label;
+use skelcap_engine::io::take::Take;
+use skelcap_engine::io::trajectories::{Ident, Source, Trajectories};
+use skelcap_engine::skeleton::Pose;
+use skelcap_engine::stereo::triangulation::{reconstruct_free, undistort_all, FrameIndex, Point3, StereoRig};
+use skelcap_engine::tracking::{Decision, FrameStats, TrackingConfig};
 
 /// Depth of the drawn camera frusta, mm.
 const FRUSTUM_DEPTH_MM: f64 = 350.0;
@@ -270,11 +270,8 @@ impl Session {
         apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
         run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
         run.status = frame_statuses(&run.trajectories);
-        run.report.identified_percent = run
-            .stats
-            .iter()
-            .map(|s| 100.0 * s.identified as f64 / run.trajectories.marker_count().max(1) as f64)
-            .collect();
+        run.report.identified_percent =
+            run.stats.iter().map(|s| 100.0 * s.identified as f64 / run.trajectories.marker_count().max(1) as f64).collect();
         let command = run.report.command.clone();
         let curve = run.report.identified_percent.clone();
         match self.curves.iter_mut().find(|(c, _)| *c == command) {
@@ -346,7 +343,18 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
         }
         stats.push(s);
     }
-    let report = Report::new("import", &name, 0, points.frame_rate, points.labels.clone(), 0.0, stats.clone(), Vec::new(), Vec::new(), serde_json::Value::Null);
+    let report = Report::new(
+        "import",
+        &name,
+        0,
+        points.frame_rate,
+        points.labels.clone(),
+        0.0,
+        stats.clone(),
+        Vec::new(),
+        Vec::new(),
+        serde_json::Value::Null,
+    );
     let mut points_store = FramePoints::default();
     for _ in 0..points.frame_count {
         points_store.push_frame(&[]);
@@ -387,8 +395,7 @@ pub fn apply_verdicts(
     let first = trajectories.first_frame;
     let mut changed_from: Option<usize> = None;
     for decision in decisions.iter_mut() {
-        let Some(verdict) =
-            verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
+        let Some(verdict) = verdicts.iter().find(|v| v.frame == decision.frame && v.marker == decision.marker && v.kind == decision.kind)
         else {
             continue;
         };

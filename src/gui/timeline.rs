@@ -7,9 +7,9 @@
 
 use egui::{Color32, Sense};
 
-use skelcap_engine::tracking::Decision;
 use crate::gui::commands::Command;
 use crate::gui::session::FrameStatus;
+use skelcap_engine::tracking::Decision;
 
 /// Where playback is.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -53,13 +53,7 @@ pub fn status_colour(status: FrameStatus) -> Color32 {
 }
 
 /// The transport row, frame slider and status strip. Emits commands; scrubbing sets the frame.
-pub fn timeline_ui(
-    ui: &mut egui::Ui,
-    playback: &mut Playback,
-    frame_count: usize,
-    status: &[FrameStatus],
-    commands: &mut Vec<Command>,
-) {
+pub fn timeline_ui(ui: &mut egui::Ui, playback: &mut Playback, frame_count: usize, status: &[FrameStatus], commands: &mut Vec<Command>) {
     ui.horizontal(|ui| {
         for command in [Command::FirstFrame, Command::StepBackward, Command::PlayPause, Command::StepForward, Command::LastFrame] {
             let text = match command {
@@ -112,8 +106,7 @@ pub fn needs_review(decision: &Decision) -> bool {
 
 /// The first frame after `frame` (wrapping) with a decision that needs review.
 pub fn next_review_frame(decisions: &[Decision], frame: usize, first_frame: usize) -> Option<usize> {
-    let mut frames: Vec<usize> =
-        decisions.iter().filter(|d| needs_review(d)).filter_map(|d| d.frame.checked_sub(first_frame)).collect();
+    let mut frames: Vec<usize> = decisions.iter().filter(|d| needs_review(d)).filter_map(|d| d.frame.checked_sub(first_frame)).collect();
     frames.sort_unstable();
     frames.dedup();
     frames.iter().copied().find(|&f| f > frame).or_else(|| frames.first().copied())

@@ -115,18 +115,8 @@ pub fn read_with(reader: PythonReader, path: &Path) -> Option<ReaderReport> {
     if !reader.available() {
         return None;
     }
-    let out = Command::new("python3")
-        .args(["-c", reader.script()])
-        .arg(path)
-        .output()
-        .expect("python3 ran a moment ago");
-    assert!(
-        out.status.success(),
-        "{} rejects {}: {}",
-        reader.module(),
-        path.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = Command::new("python3").args(["-c", reader.script()]).arg(path).output().expect("python3 ran a moment ago");
+    assert!(out.status.success(), "{} rejects {}: {}", reader.module(), path.display(), String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("reader script prints JSON");
     let count = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} missing in {v}")) as usize;
     let number = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} missing in {v}"));

@@ -9,10 +9,10 @@ use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use rand::{Rng, SeedableRng};
-use skelcap_engine::io::calibration_file;
-use skelcap_engine::geometry::camera::Camera;
-use skelcap_engine::io::centroids::Centroids;
 use skelcap::gui::body::SegmentSpec;
+use skelcap_engine::geometry::camera::Camera;
+use skelcap_engine::io::calibration_file;
+use skelcap_engine::io::centroids::Centroids;
 
 pub const FRAMES: usize = 120;
 /// Marker names are their joints (a gym take labelled by joint).

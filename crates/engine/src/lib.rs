@@ -19,11 +19,11 @@
 
 #![forbid(unsafe_code)]
 
-pub mod geometry;
-pub mod io;
-pub mod stereo;
-pub mod tracking;
-pub mod skeleton;
 pub mod calibration;
 pub mod capture;
 pub mod export;
+pub mod geometry;
+pub mod io;
+pub mod skeleton;
+pub mod stereo;
+pub mod tracking;

@@ -305,9 +305,7 @@ impl<'a> Parser<'a> {
         for (l, t) in &hierarchy {
             let parent = match t[0] {
                 "root" => None,
-                name => Some(
-                    bones.iter().position(|b| b.name == name).ok_or_else(|| self.error(*l, format!("unknown bone `{name}`")))?,
-                ),
+                name => Some(bones.iter().position(|b| b.name == name).ok_or_else(|| self.error(*l, format!("unknown bone `{name}`")))?),
             };
             for child in &t[1..] {
                 let c = bones.iter().position(|b| b.name == *child).ok_or_else(|| self.error(*l, format!("unknown bone `{child}`")))?;
@@ -505,11 +503,8 @@ pub fn subject_from_asf(template: &Skeleton, asf: &AsfSkeleton) -> Result<Skelet
         trunk_height += asf.vector_mm(bone(name, "trunk height")?).y;
     }
     trunk_height += hip_drops.iter().sum::<f64>() / 2.0;
-    let subject_hip_drop = hips
-        .iter()
-        .map(|&h| -(joints[sacroiliac].offset.z * pelvis + joints[h].offset.z * factor[h].unwrap_or(1.0)))
-        .sum::<f64>()
-        / 2.0;
+    let subject_hip_drop =
+        hips.iter().map(|&h| -(joints[sacroiliac].offset.z * pelvis + joints[h].offset.z * factor[h].unwrap_or(1.0))).sum::<f64>() / 2.0;
     let f = ratio(trunk_height - subject_hip_drop, sum_offsets(&trunk).z, "thorax", "trunk height")?;
     trunk.iter().for_each(|&j| factor[j] = Some(f));
 

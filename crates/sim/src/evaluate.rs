@@ -35,9 +35,9 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
+use skelcap_engine::io::error::{read_text, TakeError};
 use skelcap_engine::io::output_dir::{write_atomically, OutputError};
 use skelcap_engine::io::take::{FrameRange, Units};
-use skelcap_engine::io::error::{read_text, TakeError};
 use skelcap_engine::io::trajectories::{Source, Trajectories};
 
 /// The 13 key joints located during calibration (take-format.md, "Joint names").
@@ -308,7 +308,9 @@ pub fn evaluate_with_subject(
             }
             evaluation.bone_lengths = match (subject_bones, &output_joints) {
                 (Some(bones), _) => Some(score_bone_lengths(&subject_name, &bones, &joint_truth)),
-                (None, Some(output)) => Some(score_bone_lengths("joints.csv", &median_bone_lengths(output, &joint_truth, frames), &joint_truth)),
+                (None, Some(output)) => {
+                    Some(score_bone_lengths("joints.csv", &median_bone_lengths(output, &joint_truth, frames), &joint_truth))
+                }
                 (None, None) => None,
             };
         }

@@ -244,8 +244,7 @@ impl ViewportRenderer {
         let spheres = pipeline("spheres", "vs_sphere", "fs_shaded", &sphere_buffers, triangles, false);
         let translucent_spheres = pipeline("translucent spheres", "vs_sphere", "fs_shaded", &sphere_buffers, triangles, true);
         let cylinders = pipeline("cylinders", "vs_cylinder", "fs_shaded", &cylinder_buffers, triangles, false);
-        let translucent_cylinders =
-            pipeline("translucent cylinders", "vs_cylinder", "fs_shaded", &cylinder_buffers, triangles, true);
+        let translucent_cylinders = pipeline("translucent cylinders", "vs_cylinder", "fs_shaded", &cylinder_buffers, triangles, true);
         let lines = pipeline("lines", "vs_line", "fs_line", &[Some(line_layout)], wgpu::PrimitiveTopology::LineList, false);
 
         let composite_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -270,7 +269,11 @@ impl ViewportRenderer {
                 wgpu::BindGroupLayoutEntry {
                     binding: 2,
                     visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
                     count: None,
                 },
             ],
@@ -296,11 +299,7 @@ impl ViewportRenderer {
             fragment: Some(wgpu::FragmentState {
                 module: &composite_module,
                 entry_point: Some("fs_composite"),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: target_format,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
+                targets: &[Some(wgpu::ColorTargetState { format: target_format, blend: None, write_mask: wgpu::ColorWrites::ALL })],
                 compilation_options: Default::default(),
             }),
             multiview_mask: None,

@@ -10,8 +10,8 @@ use bytemuck::{Pod, Zeroable};
 use egui::Color32;
 use glam::{DVec2, Vec3};
 
-use skelcap_engine::geometry::camera::Camera;
 use crate::gui::body::BodyPose;
+use skelcap_engine::geometry::camera::Camera;
 
 /// A sphere: centre and radius in mm, linear RGBA.
 #[repr(C)]
@@ -278,7 +278,14 @@ mod tests {
             head: Some((Vec3::Z * 1700.0, 100.0)),
         };
         let all: Vec<usize> = (0..cameras.len()).collect();
-        let input = SceneInput { cameras: &cameras, markers: &markers, selected: Some(3), ray_cameras: &all, body: Some(&body), style: SceneStyle::default() };
+        let input = SceneInput {
+            cameras: &cameras,
+            markers: &markers,
+            selected: Some(3),
+            ray_cameras: &all,
+            body: Some(&body),
+            style: SceneStyle::default(),
+        };
         let mut out = SceneInstances::default();
         build_scene(&input, &mut out);
         // 8 camera centres + 41 markers + 2 known joints.

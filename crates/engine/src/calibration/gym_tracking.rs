@@ -19,12 +19,12 @@
 
 use glam::DVec3;
 
+use crate::calibration::joint_localisation::register;
 use crate::geometry::camera::Camera;
 use crate::io::centroids::Centroids;
-use crate::calibration::joint_localisation::register;
 use crate::io::labels::Label;
-use crate::tracking::{sample_of, track_frames_with, FrameResult, TrackRun, Tracker, TrackingConfig};
 use crate::io::trajectories::{Ident, MarkerSample, Trajectories};
+use crate::tracking::{sample_of, track_frames_with, FrameResult, TrackRun, Tracker, TrackingConfig};
 
 /// Reattaching in a gym take.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -178,7 +178,14 @@ pub fn track_gym(
 
 /// How many of marker `m`'s rigid neighbours tracked in `samples` there are, and how many of
 /// them `p` is not at the distance of (beyond 3 standard deviations plus `shell_margin_mm`).
-fn neighbour_misfits(p: DVec3, m: usize, samples: &[Option<MarkerSample>], pair: &PairStats, config: &GymTrackingConfig, margin_mm: f64) -> (usize, usize) {
+fn neighbour_misfits(
+    p: DVec3,
+    m: usize,
+    samples: &[Option<MarkerSample>],
+    pair: &PairStats,
+    config: &GymTrackingConfig,
+    margin_mm: f64,
+) -> (usize, usize) {
     let (mut anchors, mut misfits) = (0, 0);
     for (k, sample) in samples.iter().enumerate() {
         let Some(sample) = sample else { continue };
@@ -197,7 +204,13 @@ fn neighbour_misfits(p: DVec3, m: usize, samples: &[Option<MarkerSample>], pair:
 /// position has no velocity yet, and may step onto a lost neighbour's point). Markers tracked
 /// all along are left alone: a limb that starts to move after a long rest breaks distances
 /// that only looked rigid.
-fn drop_nonrigid(tracker: &mut Tracker, result: &mut FrameResult, pair: &PairStats, revived_at: &[Option<usize>], config: &GymTrackingConfig) {
+fn drop_nonrigid(
+    tracker: &mut Tracker,
+    result: &mut FrameResult,
+    pair: &PairStats,
+    revived_at: &[Option<usize>],
+    config: &GymTrackingConfig,
+) {
     let frame = result.stats.frame;
     let dropped: Vec<usize> = (0..result.samples.len())
         .filter(|&m| {
@@ -315,7 +328,8 @@ fn reacquire(
         // Fewest candidates first: the search settles the sure ones before the doubtful ones.
         group.markers.sort_by_key(|(_, _, candidates)| candidates.len());
         let compatible = |m1: usize, k1: usize, m2: usize, k2: usize| {
-            k1 != k2 && rigid(m1, m2).is_none_or(|stats| fits(&stats, (result.points[k1].position - result.points[k2].position).length(), slack))
+            k1 != k2
+                && rigid(m1, m2).is_none_or(|stats| fits(&stats, (result.points[k1].position - result.points[k2].position).length(), slack))
         };
         group.run(&compatible);
         group
@@ -328,9 +342,7 @@ fn reacquire(
     }
     for (i, &(m, anchors, _)) in tight.markers.iter().enumerate() {
         let Some(k) = best[i] else { continue };
-        let partners = (0..tight.markers.len())
-            .filter(|&j| j != i && best[j].is_some() && rigid(m, tight.markers[j].0).is_some())
-            .count();
+        let partners = (0..tight.markers.len()).filter(|&j| j != i && best[j].is_some() && rigid(m, tight.markers[j].0).is_some()).count();
         if anchors + partners < 2 {
             continue;
         }
@@ -430,7 +442,6 @@ fn carry(
     Some(q * was + x)
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -446,15 +457,36 @@ mod tests {
         let cameras: Vec<Camera> = (0..8)
             .map(|i| {
                 let a = i as f64 / 8.0 * std::f64::consts::TAU;
-                Camera::look_at(&format!("c{i}"), DVec3::new(4000.0 * a.cos(), 4000.0 * a.sin(), 2500.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [0.0; 5])
+                Camera::look_at(
+                    &format!("c{i}"),
+                    DVec3::new(4000.0 * a.cos(), 4000.0 * a.sin(), 2500.0),
+                    DVec3::new(0.0, 0.0, 1000.0),
+                    1600.0,
+                    [0.0; 5],
+                )
             })
             .collect();
-        let torso = [(-150.0, 0.0, 1400.0), (150.0, 0.0, 1400.0), (0.0, 80.0, 1250.0), (-120.0, -60.0, 1000.0), (120.0, -60.0, 1000.0), (0.0, 90.0, 900.0)];
+        let torso = [
+            (-150.0, 0.0, 1400.0),
+            (150.0, 0.0, 1400.0),
+            (0.0, 80.0, 1250.0),
+            (-120.0, -60.0, 1000.0),
+            (120.0, -60.0, 1000.0),
+            (0.0, 90.0, 900.0),
+        ];
         // Each limb: pivot (a torso point), swing axis, marker offsets from the pivot (distinct
         // distances, so that no two are alike to the pivot).
         let limbs = [
-            (DVec3::new(-230.0, 0.0, 1350.0), DVec3::X, [(-20.0, 40.0, -110.0), (30.0, -30.0, -190.0), (-40.0, -20.0, -260.0), (35.0, 45.0, -320.0)]),
-            (DVec3::new(230.0, 0.0, 1350.0), DVec3::Y, [(25.0, 35.0, -120.0), (-35.0, 25.0, -200.0), (40.0, -30.0, -270.0), (-30.0, -45.0, -330.0)]),
+            (
+                DVec3::new(-230.0, 0.0, 1350.0),
+                DVec3::X,
+                [(-20.0, 40.0, -110.0), (30.0, -30.0, -190.0), (-40.0, -20.0, -260.0), (35.0, 45.0, -320.0)],
+            ),
+            (
+                DVec3::new(230.0, 0.0, 1350.0),
+                DVec3::Y,
+                [(25.0, 35.0, -120.0), (-35.0, 25.0, -200.0), (40.0, -30.0, -270.0), (-30.0, -45.0, -330.0)],
+            ),
         ];
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let noise = Normal::new(0.0, 0.2).unwrap();
@@ -511,9 +543,11 @@ mod tests {
         let hidden = |f: usize, m: usize| ((200..230).contains(&f) && (6..10).contains(&m)) || ((300..330).contains(&f) && m == 11);
         let (cameras, centroids, truth) = take(frames, hidden);
         let labels = labels(&truth[0]);
-        let plain = crate::tracking::track_frames(&cameras, &centroids, &labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true);
+        let plain =
+            crate::tracking::track_frames(&cameras, &centroids, &labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true);
         let gym = track_gym(&cameras, &centroids, &labels, 0, frames, 120.0, &GymTrackingConfig::default(), &mut |_, _| true);
-        let visible = |markers: std::ops::Range<usize>| (0..frames).map(|f| markers.clone().filter(|&m| !hidden(f, m)).count()).sum::<usize>();
+        let visible =
+            |markers: std::ops::Range<usize>| (0..frames).map(|f| markers.clone().filter(|&m| !hidden(f, m)).count()).sum::<usize>();
         let (plain_limb, _) = score(&plain, &truth, 6..10);
         let (gym_limb, gym_limb_wrong) = score(&gym, &truth, 6..10);
         let (plain_carried, _) = score(&plain, &truth, 11..12);

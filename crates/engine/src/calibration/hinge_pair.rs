@@ -184,8 +184,12 @@ pub fn fit_hinge_pair(frames: &[Vec<DVec3>], point: DVec3, direction: DVec3, min
     let sq = residual(&g, &angles);
     let (u1, a1, _, _) = unpack(&g);
     let residual_rms_mm = (sq / (kept.len() * markers) as f64).sqrt();
-    (residual_rms_mm.is_finite() && a1.is_finite() && u1.is_finite())
-        .then_some(HingePairFit { point: a1, direction: u1.normalize(), residual_rms_mm, frames: kept.len() })
+    (residual_rms_mm.is_finite() && a1.is_finite() && u1.is_finite()).then_some(HingePairFit {
+        point: a1,
+        direction: u1.normalize(),
+        residual_rms_mm,
+        frames: kept.len(),
+    })
 }
 
 #[cfg(test)]
@@ -201,7 +205,8 @@ mod tests {
         let ankle_axis = DVec3::new(0.99, 0.05, -0.08).normalize();
         let subtalar = ankle + DVec3::new(0.0, -8.75, -26.25);
         let subtalar_axis = DVec3::new(0.1, 0.95, 0.3).normalize();
-        let markers = [DVec3::new(0.0, -60.0, -30.0), DVec3::new(-45.0, 100.0, -45.0), DVec3::new(5.0, 150.0, -30.0), DVec3::new(20.0, 40.0, -10.0)];
+        let markers =
+            [DVec3::new(0.0, -60.0, -30.0), DVec3::new(-45.0, 100.0, -45.0), DVec3::new(5.0, 150.0, -30.0), DVec3::new(20.0, 40.0, -10.0)];
         let mut state = 7u64;
         let mut noise = || {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

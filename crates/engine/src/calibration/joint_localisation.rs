@@ -80,18 +80,78 @@ pub(crate) const PELVIS: &[&str] = &["humanoid_root", "sacroiliac"];
 /// Which label groups meet at each key joint (domain knowledge of the H-Anim body, §3.1.2).
 const SIDES: [JointSides; 13] = [
     JointSides { joint: "sacroiliac", side_a: PELVIS, side_b: TRUNK, neighbour: None, anatomical_hinge: false },
-    JointSides { joint: "l_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "l_sternoclavicular"], side_b: &["l_shoulder", "l_elbow"], neighbour: Some("l_elbow"), anatomical_hinge: false },
-    JointSides { joint: "l_elbow", side_a: &["l_shoulder", "l_elbow"], side_b: &["l_elbow", "l_radiocarpal"], neighbour: Some("l_shoulder"), anatomical_hinge: false },
-    JointSides { joint: "l_radiocarpal", side_a: &["l_elbow", "l_radiocarpal"], side_b: &["l_radiocarpal"], neighbour: Some("l_elbow"), anatomical_hinge: false },
-    JointSides { joint: "r_shoulder", side_a: &["vt10", "vt6", "vt1", "vc7", "r_sternoclavicular"], side_b: &["r_shoulder", "r_elbow"], neighbour: Some("r_elbow"), anatomical_hinge: false },
-    JointSides { joint: "r_elbow", side_a: &["r_shoulder", "r_elbow"], side_b: &["r_elbow", "r_radiocarpal"], neighbour: Some("r_shoulder"), anatomical_hinge: false },
-    JointSides { joint: "r_radiocarpal", side_a: &["r_elbow", "r_radiocarpal"], side_b: &["r_radiocarpal"], neighbour: Some("r_elbow"), anatomical_hinge: false },
+    JointSides {
+        joint: "l_shoulder",
+        side_a: &["vt10", "vt6", "vt1", "vc7", "l_sternoclavicular"],
+        side_b: &["l_shoulder", "l_elbow"],
+        neighbour: Some("l_elbow"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "l_elbow",
+        side_a: &["l_shoulder", "l_elbow"],
+        side_b: &["l_elbow", "l_radiocarpal"],
+        neighbour: Some("l_shoulder"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "l_radiocarpal",
+        side_a: &["l_elbow", "l_radiocarpal"],
+        side_b: &["l_radiocarpal"],
+        neighbour: Some("l_elbow"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "r_shoulder",
+        side_a: &["vt10", "vt6", "vt1", "vc7", "r_sternoclavicular"],
+        side_b: &["r_shoulder", "r_elbow"],
+        neighbour: Some("r_elbow"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "r_elbow",
+        side_a: &["r_shoulder", "r_elbow"],
+        side_b: &["r_elbow", "r_radiocarpal"],
+        neighbour: Some("r_shoulder"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "r_radiocarpal",
+        side_a: &["r_elbow", "r_radiocarpal"],
+        side_b: &["r_radiocarpal"],
+        neighbour: Some("r_elbow"),
+        anatomical_hinge: false,
+    },
     JointSides { joint: "l_hip", side_a: PELVIS, side_b: &["l_hip", "l_knee"], neighbour: Some("l_knee"), anatomical_hinge: false },
-    JointSides { joint: "l_knee", side_a: &["l_hip", "l_knee"], side_b: &["l_knee", "l_talocrural"], neighbour: Some("l_hip"), anatomical_hinge: false },
-    JointSides { joint: "l_talocrural", side_a: &["l_knee", "l_talocrural"], side_b: &["l_talocrural"], neighbour: Some("l_knee"), anatomical_hinge: true },
+    JointSides {
+        joint: "l_knee",
+        side_a: &["l_hip", "l_knee"],
+        side_b: &["l_knee", "l_talocrural"],
+        neighbour: Some("l_hip"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "l_talocrural",
+        side_a: &["l_knee", "l_talocrural"],
+        side_b: &["l_talocrural"],
+        neighbour: Some("l_knee"),
+        anatomical_hinge: true,
+    },
     JointSides { joint: "r_hip", side_a: PELVIS, side_b: &["r_hip", "r_knee"], neighbour: Some("r_knee"), anatomical_hinge: false },
-    JointSides { joint: "r_knee", side_a: &["r_hip", "r_knee"], side_b: &["r_knee", "r_talocrural"], neighbour: Some("r_hip"), anatomical_hinge: false },
-    JointSides { joint: "r_talocrural", side_a: &["r_knee", "r_talocrural"], side_b: &["r_talocrural"], neighbour: Some("r_knee"), anatomical_hinge: true },
+    JointSides {
+        joint: "r_knee",
+        side_a: &["r_hip", "r_knee"],
+        side_b: &["r_knee", "r_talocrural"],
+        neighbour: Some("r_hip"),
+        anatomical_hinge: false,
+    },
+    JointSides {
+        joint: "r_talocrural",
+        side_a: &["r_knee", "r_talocrural"],
+        side_b: &["r_talocrural"],
+        neighbour: Some("r_knee"),
+        anatomical_hinge: true,
+    },
 ];
 
 /// Tolerances of the localisation.
@@ -193,8 +253,7 @@ pub fn locate_joints_in_body_parts(
 ) -> Localisation {
     let frames = trajectories.frame_count();
     let markers = trajectories.marker_count();
-    let tracks: Vec<Track> =
-        (0..markers).map(|m| (0..frames).map(|f| trajectories.get(f, m).map(|s| s.position)).collect()).collect();
+    let tracks: Vec<Track> = (0..markers).map(|m| (0..frames).map(|f| trajectories.get(f, m).map(|s| s.position)).collect()).collect();
     let groups = match body_parts {
         Some(parts) => body_part_groups(parts, markers),
         None => rigid_groups(&tracks, config),
@@ -244,7 +303,11 @@ pub fn locate_joints_in_body_parts(
                 let moving = moving_for(frame_group, other_group);
                 // The neighbour (the knee for the ankle) is fixed in side a's frame only.
                 let rule = if sides.anatomical_hinge && frame_group == a {
-                    HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm, hinge_pair: true }
+                    HingeRule {
+                        eigen_ratio: config.anatomical_hinge_eigen_ratio,
+                        max_shift_mm: config.anatomical_hinge_max_shift_mm,
+                        hinge_pair: true,
+                    }
                 } else {
                     HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY, hinge_pair: false }
                 };
@@ -366,7 +429,8 @@ enum Member {
 /// labeled with the joint, then larger ones.
 fn side_groups(groups: &[Vec<usize>], marker_joints: &[String], sides: &JointSides) -> Option<(usize, usize)> {
     let within = |g: &[usize], set: &[&str]| g.iter().all(|&m| set.contains(&marker_joints[m].as_str()));
-    let touches = |g: &[usize], set: &[&str]| g.iter().any(|&m| set.contains(&marker_joints[m].as_str()) && marker_joints[m] != sides.joint);
+    let touches =
+        |g: &[usize], set: &[&str]| g.iter().any(|&m| set.contains(&marker_joints[m].as_str()) && marker_joints[m] != sides.joint);
     let pick = |own: &[&str], theirs: &[&str], exclude: Option<usize>| -> Option<usize> {
         // The group next to the joint: one holding a marker labeled with the joint itself (the
         // shank for the knee, not the foot), then the largest.
@@ -505,9 +569,8 @@ fn fit_centre(
 ) -> Result<CentreFit, String> {
     let frames = frame.first().map_or(0, |t| t.len());
     // Reference shape: the first frame where every frame point is present.
-    let shape_frame = (0..frames)
-        .find(|&f| frame.iter().all(|t| t[f].is_some()))
-        .ok_or("the frame markers are never all present together")?;
+    let shape_frame =
+        (0..frames).find(|&f| frame.iter().all(|t| t[f].is_some())).ok_or("the frame markers are never all present together")?;
     let shape: Vec<DVec3> = frame.iter().map(|t| t[shape_frame].unwrap_or_default()).collect();
     let mut poses: Vec<Option<(DQuat, DVec3)>> = vec![None; frames];
     let mut reference = Vec::with_capacity(shape.len());
@@ -571,10 +634,11 @@ fn fit_centre(
     let kept = |f: usize| frame_error[f].1 > 0 && (frame_error[f].0 / frame_error[f].1 as f64).sqrt() <= limit;
     let trimmed: Vec<Vec<DVec3>> = tagged.iter().map(|s| s.iter().filter(|(f, _)| kept(*f)).map(|(_, y)| *y).collect()).collect();
     let frames_used = trimmed.iter().map(Vec::len).max().unwrap_or(0);
-    let (centre, hinge, axis, local) = match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, rule, config)) {
-        Some(Ok((c, h, a))) => (c, h, a, trimmed),
-        _ => (centre, hinge, axis, local),
-    };
+    let (centre, hinge, axis, local) =
+        match (frames_used >= config.min_fit_frames).then(|| solve_centre(&trimmed, hinge_target, rule, config)) {
+            Some(Ok((c, h, a))) => (c, h, a, trimmed),
+            _ => (centre, hinge, axis, local),
+        };
     // An ankle over a subtalar joint: its axis as the proximal one of two hinges in series.
     let axis_line = (rule.hinge_pair && hinge)
         .then(|| {
@@ -639,7 +703,12 @@ struct HingeRule {
 /// mean_m |y|², per marker m. A hinge (one scatter eigenvalue far below the largest, `rule`)
 /// leaves the centre free along its axis: there it is put at the point nearest `hinge_target`.
 /// Returns the centre and whether the fit was a hinge.
-fn solve_centre(local: &[Vec<DVec3>], hinge_target: DVec3, rule: HingeRule, config: &LocalisationConfig) -> Result<(DVec3, bool, DVec3), String> {
+fn solve_centre(
+    local: &[Vec<DVec3>],
+    hinge_target: DVec3,
+    rule: HingeRule,
+    config: &LocalisationConfig,
+) -> Result<(DVec3, bool, DVec3), String> {
     let mut scatter = DMat3::ZERO;
     let mut rhs = DVec3::ZERO;
     for samples in local.iter().filter(|s| s.len() >= 2) {
@@ -726,8 +795,13 @@ mod tests {
             let sq: f64 = fit.world.iter().zip(&truth).map(|(c, t)| (c.unwrap() - *t).length_squared()).sum();
             ((sq / frames as f64).sqrt(), fit.hinge)
         };
-        let (sphere_error, sphere_hinge) = error(HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY, hinge_pair: false });
-        let (rule_error, rule_hinge) = error(HingeRule { eigen_ratio: config.anatomical_hinge_eigen_ratio, max_shift_mm: config.anatomical_hinge_max_shift_mm, hinge_pair: false });
+        let (sphere_error, sphere_hinge) =
+            error(HingeRule { eigen_ratio: config.hinge_eigen_ratio, max_shift_mm: f64::INFINITY, hinge_pair: false });
+        let (rule_error, rule_hinge) = error(HingeRule {
+            eigen_ratio: config.anatomical_hinge_eigen_ratio,
+            max_shift_mm: config.anatomical_hinge_max_shift_mm,
+            hinge_pair: false,
+        });
         eprintln!("sphere fit {sphere_error:.2} mm (hinge {sphere_hinge}), ankle rule {rule_error:.2} mm (hinge {rule_hinge})");
         assert!(!sphere_hinge && rule_hinge);
         // Measured: 10.55 mm by the sphere fit, 3.81 mm by the rule (what is left is the subtalar
@@ -746,9 +820,13 @@ mod tests {
         let frames = 400;
         let shoulder_local = DVec3::new(-180.0, 0.0, 1400.0);
         let elbow_in_upper = DVec3::new(0.0, 0.0, -300.0);
-        let names: Vec<String> = ["T10", "STRN", "C7", "LUPA", "LELB", "LSHX", "LFRM", "LWRA", "LWRB"].iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> =
+            ["T10", "STRN", "C7", "LUPA", "LELB", "LSHX", "LFRM", "LWRA", "LWRB"].iter().map(|s| s.to_string()).collect();
         let joints: Vec<String> =
-            ["vt10", "vt10", "vc7", "l_shoulder", "l_elbow", "l_shoulder", "l_elbow", "l_radiocarpal", "l_radiocarpal"].iter().map(|s| s.to_string()).collect();
+            ["vt10", "vt10", "vc7", "l_shoulder", "l_elbow", "l_shoulder", "l_elbow", "l_radiocarpal", "l_radiocarpal"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
         let thorax_pts = [DVec3::new(0.0, -100.0, 1300.0), DVec3::new(0.0, 120.0, 1250.0), DVec3::new(0.0, -80.0, 1500.0)];
         let upper_pts = [DVec3::new(-50.0, 0.0, -150.0), DVec3::new(-40.0, 0.0, -300.0), DVec3::new(0.0, 45.0, -120.0)];
         let fore_pts = [DVec3::new(0.0, 40.0, -120.0), DVec3::new(-25.0, 0.0, -250.0), DVec3::new(25.0, 0.0, -255.0)];
@@ -759,7 +837,9 @@ mod tests {
             let s = f as f64 / frames as f64 * std::f64::consts::TAU;
             let thorax = DQuat::from_rotation_z(0.3 * s.sin()) * DQuat::from_rotation_x(0.1 * (2.0 * s).sin());
             let thorax_x = DVec3::new(10.0 * s.cos(), 0.0, 0.0);
-            let arm = DQuat::from_rotation_y(1.2 * s.sin()) * DQuat::from_rotation_x(0.8 * (1.7 * s).sin()) * DQuat::from_rotation_z(0.5 * (0.7 * s).cos());
+            let arm = DQuat::from_rotation_y(1.2 * s.sin())
+                * DQuat::from_rotation_x(0.8 * (1.7 * s).sin())
+                * DQuat::from_rotation_z(0.5 * (0.7 * s).cos());
             let elbow = DQuat::from_rotation_x(1.0 + 0.9 * (2.3 * s).sin());
             let shoulder_w = thorax * shoulder_local + thorax_x;
             let upper = thorax * arm;

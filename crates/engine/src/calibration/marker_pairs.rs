@@ -205,7 +205,13 @@ mod tests {
         let names: Vec<String> = ["M", "A", "B", "C"].iter().map(|s| s.to_string()).collect();
         let marker = DVec3::new(0.0, 0.0, 1000.0);
         let (a, b, c) = (marker + DVec3::new(60.0, 0.0, -80.0), marker + DVec3::new(0.0, 60.0, 80.0), marker + DVec3::new(100.0, 0.0, 0.0));
-        let pair = |other: &str, at: DVec3| MarkerPair { a: "M".into(), b: other.into(), distance_mm: (at - marker).length(), spread_mm: 2.0, frames: 100 };
+        let pair = |other: &str, at: DVec3| MarkerPair {
+            a: "M".into(),
+            b: other.into(),
+            distance_mm: (at - marker).length(),
+            spread_mm: 2.0,
+            frames: 100,
+        };
         let partners = Partners::resolve(&names, &[pair("A", a), pair("B", b), pair("C", c)]).unwrap();
         let only = |keep: &'static [usize]| move |k: usize| keep.contains(&k).then(|| [marker, a, b, c][k]);
         let depth = |prior: f64, placed: &'static [usize]| partners.depth_on_ray(0, DVec3::ZERO, DVec3::Z, prior, 30.0, 90.0, only(placed));

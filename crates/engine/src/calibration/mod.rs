@@ -25,26 +25,26 @@
 //! application's calibrate job run it: segmented gym tracking, these steps, and the refinement of
 //! the rigid offsets ([`crate::calibration::rigid_offsets`]).
 
-pub mod statistics;
-pub mod marker_model;
 pub mod gym_tracking;
 pub mod hinge_pair;
 pub mod joint_localisation;
+pub mod marker_model;
 pub mod marker_pairs;
 pub mod rigid_offsets;
+pub mod statistics;
 pub mod subject;
 
 use glam::DVec3;
 
-use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::calibration::joint_localisation::{locate_joints_in_body_parts, JointFit, Localisation, LocalisationConfig, KEY_JOINTS, PELVIS};
-use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
-use crate::calibration::marker_pairs::{rigid_marker_pairs, MarkerPair, MarkerPairConfig};
 use crate::calibration::marker_model::MarkerModel;
+use crate::calibration::marker_pairs::{rigid_marker_pairs, MarkerPair, MarkerPairConfig};
 use crate::calibration::rigid_offsets::median_offset;
 use crate::calibration::statistics::{median, quantile};
-use crate::skeleton::{subject_markers, Anthropometry, Pose, RigidMarker, SegmentLength, Skeleton, SkeletonError};
 use crate::io::trajectories::Trajectories;
+use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
+use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
+use crate::skeleton::{subject_markers, Anthropometry, Pose, RigidMarker, SegmentLength, Skeleton, SkeletonError};
 
 /// Errors of a calibration.
 #[derive(Debug, thiserror::Error)]
@@ -252,7 +252,9 @@ fn side_widths(trajectories: &Trajectories, marker_joints: &[String], localisati
     let pelvis = |m: usize| PELVIS.contains(&marker_joints[m].as_str());
     let mirror_pairs: Vec<(usize, usize)> = (0..names.len())
         .filter(|&l| pelvis(l) && side_of(&names[l]) == Some(0))
-        .filter_map(|l| (0..names.len()).find(|&r| pelvis(r) && side_of(&names[r]) == Some(1) && names[r][1..] == names[l][1..]).map(|r| (l, r)))
+        .filter_map(|l| {
+            (0..names.len()).find(|&r| pelvis(r) && side_of(&names[r]) == Some(1) && names[r][1..] == names[l][1..]).map(|r| (l, r))
+        })
         .collect();
     let midline: Vec<usize> =
         (0..names.len()).filter(|&m| THORAX_JOINTS.contains(&marker_joints[m].as_str()) && side_of(&names[m]).is_none()).collect();
@@ -434,7 +436,13 @@ pub fn placement_measurements(
 /// turn: the placement is on a joint below the marker's label joint (a heel, fifth-metatarsal or
 /// toe marker labeled with the ankle rides the foot's joints) and no located key joint lies below
 /// that joint. Elsewhere `None`: the located joints and the spheres orient the segment.
-fn generic_placements(template: &Skeleton, skeleton: &Skeleton, names: &[String], label_joints: &[usize], located: &[usize]) -> Vec<Option<RigidMarker>> {
+fn generic_placements(
+    template: &Skeleton,
+    skeleton: &Skeleton,
+    names: &[String],
+    label_joints: &[usize],
+    located: &[usize],
+) -> Vec<Option<RigidMarker>> {
     let generic = subject_markers(template, skeleton, &template.default_rigid_markers().unwrap_or_default());
     let below = |ancestor: usize, j: usize| j != ancestor && skeleton.is_ancestor_or_self(ancestor, j);
     names
@@ -489,7 +497,9 @@ pub fn calibrate_with_body_parts(
         .iter()
         .enumerate()
         .map(|(m, j)| {
-            template.joint_index(j).ok_or_else(|| CalibrationError::UnknownJoint { marker: trajectories.marker_names[m].clone(), joint: j.clone() })
+            template
+                .joint_index(j)
+                .ok_or_else(|| CalibrationError::UnknownJoint { marker: trajectories.marker_names[m].clone(), joint: j.clone() })
         })
         .collect::<Result<_, _>>()?;
 
@@ -519,12 +529,8 @@ pub fn calibrate_with_body_parts(
     }
     let located = localisation.fits.iter().filter(|f| f.method != "not_located").count();
     if limbs.is_empty() {
-        let detail = localisation
-            .fits
-            .iter()
-            .filter_map(|f| f.problem.as_ref().map(|p| format!("{}: {p}", f.joint)))
-            .collect::<Vec<_>>()
-            .join("; ");
+        let detail =
+            localisation.fits.iter().filter_map(|f| f.problem.as_ref().map(|p| format!("{}: {p}", f.joint))).collect::<Vec<_>>().join("; ");
         return Err(CalibrationError::TooFewJoints { located, detail });
     }
     let sides = side_widths(trajectories, marker_joints, &localisation, config.localisation.min_fit_frames);
@@ -826,10 +832,19 @@ pub fn calibrate_take(
     let table = Anthropometry::default_table(&template)?;
     let mut cancelled = false;
     let clock = std::time::Instant::now();
-    let run = track_gym(&take.cameras, &take.centroids, labels, range.start, range.end, take.manifest.frame_rate, &config.tracking, &mut |done, _| {
-        cancelled = !progress("tracking the gym", done, total);
-        !cancelled
-    });
+    let run = track_gym(
+        &take.cameras,
+        &take.centroids,
+        labels,
+        range.start,
+        range.end,
+        take.manifest.frame_rate,
+        &config.tracking,
+        &mut |done, _| {
+            cancelled = !progress("tracking the gym", done, total);
+            !cancelled
+        },
+    );
     if cancelled {
         return Err(TakeCalibrationError::Cancelled);
     }
@@ -882,7 +897,13 @@ pub fn calibrate_take(
     progress("done", total, total);
     let residuals: Vec<f64> = calibration.marker_rms_mm.iter().flatten().copied().collect();
     let marker_residual_rms_mm = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len().max(1) as f64).sqrt();
-    Ok(TakeCalibration { run, calibration, marker_residual_rms_mm, body_parts_known: body_parts.is_some(), seconds: clock.elapsed().as_secs_f64() })
+    Ok(TakeCalibration {
+        run,
+        calibration,
+        marker_residual_rms_mm,
+        body_parts_known: body_parts.is_some(),
+        seconds: clock.elapsed().as_secs_f64(),
+    })
 }
 
 impl Calibration {

@@ -16,13 +16,13 @@
 
 use glam::DVec3;
 
+use crate::calibration::joint_localisation::register;
 use crate::calibration::marker_model::MarkerModel;
 use crate::calibration::statistics::median;
-use crate::calibration::joint_localisation::register;
+use crate::io::trajectories::Trajectories;
 use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
 use crate::skeleton::{Pose, Skeleton};
-use crate::io::trajectories::Trajectories;
 
 /// Refine `markers`' rigid offsets (and `poses`) in `rounds` rounds. `markers[m]` belongs to
 /// trajectory marker m. `progress(done, total)` may return false to stop early.
@@ -164,7 +164,12 @@ const SHAPE_ROUNDS: usize = 3;
 /// the first frame where all are, in that frame's posture), and each marker's offset is then the
 /// median of its local positions; three rounds. `None` for markers whose segment is turned in
 /// fewer than a tenth of the frames (under three points).
-fn shape_offsets(skeleton: &Skeleton, trajectories: &Trajectories, segment: &[Option<usize>], poses: &[Option<Pose>]) -> Vec<Option<DVec3>> {
+fn shape_offsets(
+    skeleton: &Skeleton,
+    trajectories: &Trajectories,
+    segment: &[Option<usize>],
+    poses: &[Option<Pose>],
+) -> Vec<Option<DVec3>> {
     let joints = skeleton.joints();
     let markers = segment.len();
     let frames: Vec<Option<JointFrames>> = poses
@@ -189,15 +194,16 @@ fn shape_offsets(skeleton: &Skeleton, trajectories: &Trajectories, segment: &[Op
     segments.dedup();
     for s in segments {
         let members: Vec<usize> = (0..markers).filter(|&m| segment[m] == Some(s)).collect();
-        let children: Vec<usize> = (0..joints.len()).filter(|&c| joints[c].parent == Some(s) && carries[c] && joints[c].offset.length() > 1.0).collect();
+        let children: Vec<usize> =
+            (0..joints.len()).filter(|&c| joints[c].parent == Some(s) && carries[c] && joints[c].offset.length() > 1.0).collect();
         // The members' local shape, first as seen where all (else most) are.
         let seen = |f: usize| members.iter().filter(|&&m| trajectories.get(f, m).is_some()).count();
-        let Some(first) = (0..frames.len()).filter(|&f| frames[f].is_some()).max_by_key(|&f| (seen(f), std::cmp::Reverse(f))) else { continue };
+        let Some(first) = (0..frames.len()).filter(|&f| frames[f].is_some()).max_by_key(|&f| (seen(f), std::cmp::Reverse(f))) else {
+            continue;
+        };
         let at_first = frames[first].as_ref().expect("posed");
-        let mut local: Vec<Option<DVec3>> = members
-            .iter()
-            .map(|&m| trajectories.get(first, m).map(|x| at_first.offset_in_segment(s, x.position)))
-            .collect();
+        let mut local: Vec<Option<DVec3>> =
+            members.iter().map(|&m| trajectories.get(first, m).map(|x| at_first.offset_in_segment(s, x.position))).collect();
         let mut reference = Vec::new();
         let mut current = Vec::new();
         for _ in 0..SHAPE_ROUNDS {

@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
-use crate::calibration::marker_model::MarkerModel;
-use crate::calibration::{Calibration, LimbLength};
 use crate::calibration::joint_localisation::JointFit;
+use crate::calibration::marker_model::MarkerModel;
 use crate::calibration::marker_pairs::{MarkerPair, Partners};
+use crate::calibration::{Calibration, LimbLength};
 use crate::skeleton::{Skeleton, SkeletonError};
 
 pub const SUBJECT_FORMAT: &str = "skelcap-subject";
@@ -43,7 +43,13 @@ pub struct SubjectFile {
 impl SubjectFile {
     /// The subject file of a calibration of frames `frames` (start, end) of take `name` (read
     /// from `source_take`).
-    pub fn from_calibration(name: &str, source_take: &Path, frames: [usize; 2], calibration: &Calibration, marker_residual_rms_mm: f64) -> Self {
+    pub fn from_calibration(
+        name: &str,
+        source_take: &Path,
+        frames: [usize; 2],
+        calibration: &Calibration,
+        marker_residual_rms_mm: f64,
+    ) -> Self {
         Self {
             format: SUBJECT_FORMAT.into(),
             version: SUBJECT_VERSION,
@@ -155,12 +161,17 @@ impl Subject {
         match head.get("format").and_then(|f| f.as_str()) {
             Some(SUBJECT_FORMAT) => {}
             other => {
-                return Err(field("format".into(), format!("expected \"{SUBJECT_FORMAT}\", found {}", other.map_or("nothing".into(), |f| format!("\"{f}\"")))));
+                return Err(field(
+                    "format".into(),
+                    format!("expected \"{SUBJECT_FORMAT}\", found {}", other.map_or("nothing".into(), |f| format!("\"{f}\""))),
+                ));
             }
         }
         match head.get("version").and_then(|v| v.as_u64()) {
             Some(v) if v == u64::from(SUBJECT_VERSION) => {}
-            Some(v) => return Err(field("version".into(), format!("version {v} is not supported (this skelcap reads version {SUBJECT_VERSION})"))),
+            Some(v) => {
+                return Err(field("version".into(), format!("version {v} is not supported (this skelcap reads version {SUBJECT_VERSION})")))
+            }
             None => return Err(field("version".into(), "missing or not a whole number".into())),
         }
         // From the text, not the parsed value: serde then says on which line and column a field
@@ -183,7 +194,10 @@ impl Subject {
         let mut offsets = Vec::with_capacity(joints.len());
         for (j, (record, joint)) in file.skeleton.joints.iter().zip(joints).enumerate() {
             if record.name != joint.name {
-                return Err(field(format!("skeleton.joints[{j}].name"), format!("`{}`, but the template has `{}` there", record.name, joint.name)));
+                return Err(field(
+                    format!("skeleton.joints[{j}].name"),
+                    format!("`{}`, but the template has `{}` there", record.name, joint.name),
+                ));
             }
             let parent = joint.parent.map(|p| joints[p].name.as_str());
             if record.parent.as_deref() != parent {
@@ -202,7 +216,9 @@ impl Subject {
         let mut markers = Vec::with_capacity(file.markers.len());
         for (m, model) in file.markers.iter().enumerate() {
             let joint_of = |name: &str, what: &str| {
-                skeleton.joint_index(name).ok_or_else(|| field(format!("markers[{m}].{what}"), format!("no joint named `{name}` in the skeleton")))
+                skeleton
+                    .joint_index(name)
+                    .ok_or_else(|| field(format!("markers[{m}].{what}"), format!("no joint named `{name}` in the skeleton")))
             };
             let joint = joint_of(&model.joint, "joint")?;
             let segment_joint = joint_of(&model.segment_joint, "segment_joint")?;
@@ -212,7 +228,10 @@ impl Subject {
             let offset = DVec3::from_array(model.offset_in_segment_mm);
             let finite = [model.sphere_radius_mm, model.sphere_spread_mm].iter().all(|v| v.is_finite()) && offset.is_finite();
             if !finite || model.sphere_radius_mm < 0.0 {
-                return Err(field(format!("markers[{m}]"), format!("marker `{}` has a non-finite or negative sphere or offset", model.name)));
+                return Err(field(
+                    format!("markers[{m}]"),
+                    format!("marker `{}` has a non-finite or negative sphere or offset", model.name),
+                ));
             }
             markers.push(SubjectMarker {
                 name: model.name.clone(),
@@ -231,7 +250,9 @@ impl Subject {
         let names: Vec<String> = markers.iter().map(|m| m.name.clone()).collect();
         let partners = Partners::resolve(&names, &file.marker_pairs)
             .map_err(|(i, name)| field(format!("marker_pairs[{i}]"), format!("no marker named `{name}` in the marker model")))?;
-        if let Some(i) = file.marker_pairs.iter().position(|p| !(p.distance_mm.is_finite() && p.spread_mm.is_finite() && p.spread_mm >= 0.0)) {
+        if let Some(i) =
+            file.marker_pairs.iter().position(|p| !(p.distance_mm.is_finite() && p.spread_mm.is_finite() && p.spread_mm >= 0.0))
+        {
             return Err(field(format!("marker_pairs[{i}]"), "a non-finite distance or a negative spread".into()));
         }
         Ok(Self { name: file.name.clone(), skeleton, markers, partners, file })

@@ -13,9 +13,9 @@
 
 use glam::DVec3;
 
-use crate::skeleton::kinematics::JointFrames;
-use crate::geometry::segment_geometry::{closest_on_segment, distance_to_segment, segment_closest_points};
 use crate::calibration::subject::Subject;
+use crate::geometry::segment_geometry::{closest_on_segment, distance_to_segment, segment_closest_points};
+use crate::skeleton::kinematics::JointFrames;
 
 /// Tolerances of the checks.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -137,7 +137,9 @@ impl BodyShape {
         for m in &subject.markers {
             let j = m.segment_joint;
             let limb = limbs.iter().position(|l| l.proximal == j).or_else(|| {
-                limbs.iter().position(|l| l.name == "trunk" && skeleton.is_ancestor_or_self(l.proximal, j) && skeleton.is_ancestor_or_self(j, l.distal))
+                limbs.iter().position(|l| {
+                    l.name == "trunk" && skeleton.is_ancestor_or_self(l.proximal, j) && skeleton.is_ancestor_or_self(j, l.distal)
+                })
             });
             marker_limb.push(limb);
             // The segment's axis: towards its limb's far end, else its first child.
@@ -152,12 +154,24 @@ impl BodyShape {
                 let near = [m.segment_joint, m.joint];
                 limbs.iter().enumerate().fold(0u64, |mask, (k, l)| {
                     let adjacent = Some(k) == *own || near.contains(&l.proximal) || near.contains(&l.distal);
-                    if adjacent && k < 64 { mask | (1 << k) } else { mask }
+                    if adjacent && k < 64 {
+                        mask | (1 << k)
+                    } else {
+                        mask
+                    }
                 })
             })
             .collect();
         let on_head = subject.markers.iter().map(|m| head.is_some() && Some(m.joint) == head_joint).collect();
-        Self { limbs, head, not_occluders, on_head, axis_end, config: config.clone(), cos_visibility: config.visibility_limit_deg.to_radians().cos() }
+        Self {
+            limbs,
+            head,
+            not_occluders,
+            on_head,
+            axis_end,
+            config: config.clone(),
+            cos_visibility: config.visibility_limit_deg.to_radians().cos(),
+        }
     }
 
     /// The solids at a posture.
@@ -165,12 +179,17 @@ impl BodyShape {
         out.capsules.clear();
         out.radii.clear();
         for limb in &self.limbs {
-            out.capsules.push((frames.positions[limb.proximal], frames.positions[limb.distal], limb.radius_mm * self.config.occluder_radius_scale));
+            out.capsules.push((
+                frames.positions[limb.proximal],
+                frames.positions[limb.distal],
+                limb.radius_mm * self.config.occluder_radius_scale,
+            ));
             out.radii.push(limb.radius_mm);
         }
-        out.head = self.head.as_ref().map(|(markers, r)| {
-            (markers.iter().map(|&(j, offset)| frames.point(j, offset)).sum::<DVec3>() / markers.len() as f64, *r)
-        });
+        out.head = self
+            .head
+            .as_ref()
+            .map(|(markers, r)| (markers.iter().map(|&(j, offset)| frames.point(j, offset)).sum::<DVec3>() / markers.len() as f64, *r));
     }
 
     /// Marker `m` at `position` (posture `frames`), seen from `eye`: visible (facing) and not

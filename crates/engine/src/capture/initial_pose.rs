@@ -77,11 +77,8 @@ pub fn initial_pose(skeleton: &Skeleton, placements: &[MarkerPlacement], observe
             }
             // A ball joint below turns its segment independently (an arm below a clavicle): its
             // markers say nothing of this joint's rotation. The root borrows from any child.
-            generation = generation
-                .iter()
-                .flat_map(|&g| children[g].iter().copied())
-                .filter(|&c| j == 0 || joints[c].dofs.count() < 3)
-                .collect();
+            generation =
+                generation.iter().flat_map(|&g| children[g].iter().copied()).filter(|&c| j == 0 || joints[c].dofs.count() < 3).collect();
         }
         chosen
     };
@@ -104,18 +101,15 @@ pub fn initial_pose(skeleton: &Skeleton, placements: &[MarkerPlacement], observe
             Some(p) => {
                 world_position[j] = world_position[p] + world_rotation[p] * joints[j].offset;
                 let chosen = markers_for(j, MIN_LEVER_MM, 2);
-                let directions: Vec<(DVec3, DVec3)> = chosen
-                    .iter()
-                    .map(|&(local, m)| (world_rotation[p] * local, observed[m].expect("seen") - world_position[j]))
-                    .collect();
+                let directions: Vec<(DVec3, DVec3)> =
+                    chosen.iter().map(|&(local, m)| (world_rotation[p] * local, observed[m].expect("seen") - world_position[j])).collect();
                 // The rotation (in world axes, about the joint) taking the markers' directions with
                 // the joint at neutral onto the observed ones.
                 let turn = match directions.len() {
                     0 => DQuat::IDENTITY,
                     1 => DQuat::from_rotation_arc(directions[0].0.normalize(), directions[0].1.normalize_or_zero()),
-                    _ => best_rotation(&directions).unwrap_or_else(|| {
-                        DQuat::from_rotation_arc(directions[0].0.normalize(), directions[0].1.normalize_or_zero())
-                    }),
+                    _ => best_rotation(&directions)
+                        .unwrap_or_else(|| DQuat::from_rotation_arc(directions[0].0.normalize(), directions[0].1.normalize_or_zero())),
                 };
                 let wanted_local = world_rotation[p].conjugate() * turn * world_rotation[p];
                 let dofs = &joints[j].dofs;
@@ -187,13 +181,10 @@ mod tests {
         let pose = initial_pose(&skeleton, &placements, &observed).expect("enough markers");
         let found = forward_kinematics(&skeleton, &pose).unwrap();
         let worst = (0..skeleton.len()).map(|j| (found.positions[j] - frames.positions[j]).length()).fold(0.0, f64::max);
-        let marker_rms = (placements
-            .iter()
-            .zip(&observed)
-            .map(|(p, o)| (found.point(p.joint, p.offset) - o.unwrap()).length_squared())
-            .sum::<f64>()
-            / placements.len() as f64)
-            .sqrt();
+        let marker_rms =
+            (placements.iter().zip(&observed).map(|(p, o)| (found.point(p.joint, p.offset) - o.unwrap()).length_squared()).sum::<f64>()
+                / placements.len() as f64)
+                .sqrt();
         // Vertebrae and hands without two markers of their own share their chain's rotation, so
         // the start is not exact (measured: worst joint 21.7 mm, a wrist; markers 6.1 mm RMS); a
         // neutral start is more than a metre off here.

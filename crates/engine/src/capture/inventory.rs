@@ -58,7 +58,9 @@ impl<'a> Capture<'a> {
             // ghosts, 0.6 px and 3% dropouts 99.27% -> 99.34%; the gym subject on the fast take
             // 99.96% / 0 swaps -> 99.94% / 1 on seed 2, seeds 3 and 4 unchanged; within 15 mm
             // instead of 8: 99.61%, but 99.18% / 21 swaps with ghosts).
-            if self.live_offset(m).is_some_and(|offset| (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm) {
+            if self.live_offset(m).is_some_and(|offset| {
+                (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm
+            }) {
                 continue;
             }
             let joint = self.predicted_frames.positions[marker.joint];
@@ -74,7 +76,10 @@ impl<'a> Capture<'a> {
                         frame,
                         marker: marker.name.clone(),
                         kind: "rejected_by_sphere".into(),
-                        reason: format!("{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn", self.config.bind_max_mm),
+                        reason: format!(
+                            "{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn",
+                            self.config.bind_max_mm
+                        ),
                         doubt: 0.7,
                     });
                     *sample = None;
@@ -92,7 +97,13 @@ impl<'a> Capture<'a> {
         // (at the calibrated offset instead: 99.584 and 99.362%, against 99.581 and 99.356%).
         let ray_weight = self.config.lone_view_weight;
         let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
-            self.find_lone_views(&samples, |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)), &[], self.config.single_view_reach_mm, None)
+            self.find_lone_views(
+                &samples,
+                |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)),
+                &[],
+                self.config.single_view_reach_mm,
+                None,
+            )
         } else {
             Vec::new()
         };
@@ -223,12 +234,20 @@ impl<'a> Capture<'a> {
             let position = if !track_observed {
                 carried
             } else if self.rigid[m] {
-                if (extrapolated - carried).length() <= self.config.extrapolate_reach_mm { extrapolated } else { carried }
+                if (extrapolated - carried).length() <= self.config.extrapolate_reach_mm {
+                    extrapolated
+                } else {
+                    carried
+                }
             } else {
                 let joint = self.fitted_frames.positions[marker.joint];
                 let to = extrapolated - joint;
                 let d = to.length();
-                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm { joint + to * (marker.sphere_radius_mm / d) } else { extrapolated }
+                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm {
+                    joint + to * (marker.sphere_radius_mm / d)
+                } else {
+                    extrapolated
+                }
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
@@ -268,7 +287,9 @@ impl<'a> Capture<'a> {
             return;
         }
         // Clear of every identified marker (which also leaves out the recovery trials the fit kept).
-        let clear = |o: &Observation| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm));
+        let clear = |o: &Observation| {
+            samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm))
+        };
         let points: Vec<&Observation> = leftover.iter().filter(|o| clear(o)).collect();
         if points.is_empty() {
             return;
@@ -345,11 +366,15 @@ impl<'a> Capture<'a> {
         let placed = positions_at_their_points(samples);
         for m in 0..n {
             if self.detached[m] {
-                self.detached[m] = samples[m].is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
+                self.detached[m] = samples[m]
+                    .is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
             }
         }
-        let unexplained: Vec<Observation> =
-            points.iter().filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6))).copied().collect();
+        let unexplained: Vec<Observation> = points
+            .iter()
+            .filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6)))
+            .copied()
+            .collect();
         let gap = self.config.follow_gap_frames;
         for m in 0..n {
             if samples[m].is_some() {
@@ -369,7 +394,8 @@ impl<'a> Capture<'a> {
             // now sits on it, inside every clearance: no second marker takes it.
             let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
             let (Some(o), None) = (near.next(), near.next()) else { continue };
-            let clearance = (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
+            let clearance =
+                (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
             let crowded = (0..n).filter(|&j| j != m).any(|j| {
                 samples[j].is_some_and(|s| (s.position - o.position).length() < clearance)
                     || (self.carried_position(j, &self.fitted_frames) - o.position).length() < clearance

@@ -33,9 +33,16 @@ impl<'a> Capture<'a> {
             return;
         }
         let predicted = |m: usize| samples[m].is_some_and(|s| s.ident == Ident::Predicted);
-        let mut chosen: Vec<Option<(f64, u16, u32)>> = (0..samples.len()).map(|m| before_fit.get(m).copied().flatten().filter(|_| predicted(m))).collect();
+        let mut chosen: Vec<Option<(f64, u16, u32)>> =
+            (0..samples.len()).map(|m| before_fit.get(m).copied().flatten().filter(|_| predicted(m))).collect();
         let taken: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
-        let found = self.find_lone_views(samples, |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(), &taken, self.config.single_view_reach_mm, None);
+        let found = self.find_lone_views(
+            samples,
+            |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(),
+            &taken,
+            self.config.single_view_reach_mm,
+            None,
+        );
         for (m, choice) in found.into_iter().enumerate() {
             if chosen[m].is_none() {
                 chosen[m] = choice;
@@ -73,7 +80,9 @@ impl<'a> Capture<'a> {
             let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
             let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
             let t_skeleton = (s.position - origin).dot(direction);
-            let Some(t) = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, wide, 2.0 * wide, |k| placed[k]) else { continue };
+            let Some(t) = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, wide, 2.0 * wide, |k| placed[k]) else {
+                continue;
+            };
             let p = origin + direction * t;
             let verdict = self.subject.partners.verdict(m, p, |k| placed[k], margin);
             if verdict.anchors >= 2 && verdict.misfits == 0 {
@@ -88,13 +97,24 @@ impl<'a> Capture<'a> {
     /// within `reach` mm of that position, unless an identified marker of `samples` (one not
     /// predicted) has its image nearly as near (that marker's, seen in a view its point left
     /// out), or with `others_px`, within that many pixels of the centroid.
-    pub(super) fn find_lone_views(&self, samples: &[Option<MarkerSample>], around: impl Fn(usize) -> Option<DVec3>, taken: &[u32], reach: f64, others_px: Option<f64>) -> Vec<Option<(f64, u16, u32)>> {
+    pub(super) fn find_lone_views(
+        &self,
+        samples: &[Option<MarkerSample>],
+        around: impl Fn(usize) -> Option<DVec3>,
+        taken: &[u32],
+        reach: f64,
+        others_px: Option<f64>,
+    ) -> Vec<Option<(f64, u16, u32)>> {
         let n_cam = self.cameras.len();
         let ratio = self.config.ambiguity_ratio;
         let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
             let near = others_px.unwrap_or(d * ratio);
             samples.iter().enumerate().any(|(k, t)| {
-                k != m && t.is_some_and(|t| t.ident != Ident::Predicted && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= near))
+                k != m
+                    && t.is_some_and(|t| {
+                        t.ident != Ident::Predicted
+                            && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= near)
+                    })
             })
         };
         let free = |i: usize| !self.index.is_claimed(i) && !taken.contains(&(i as u32));
@@ -149,7 +169,8 @@ impl<'a> Capture<'a> {
             return chosen;
         }
         let n_cam = self.cameras.len();
-        let candidates: Vec<(f64, usize, usize)> = claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
+        let candidates: Vec<(f64, usize, usize)> =
+            claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
         for (d, view, i) in self.mutual_choices(&candidates, markers * n_cam, self.undistorted.len()) {
             let slot = &mut chosen[view / n_cam];
             if slot.is_none_or(|(best, _, _)| d < best) {

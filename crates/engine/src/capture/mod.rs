@@ -76,20 +76,22 @@ mod step3_identification;
 
 use glam::{DVec2, DVec3};
 
-use crate::tracking::assignment::assign;
+use crate::calibration::marker_pairs::Partner;
+use crate::calibration::subject::{Subject, SubjectMarker};
 use crate::capture::body_solids::{BodyConfig, BodyShape, PosedBody};
+use crate::capture::initial_pose::{initial_pose, MarkerPlacement};
 use crate::geometry::camera::Camera;
 use crate::io::centroids::Centroids;
-use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
-use crate::capture::initial_pose::{initial_pose, MarkerPlacement};
-use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
 use crate::io::labels::Label;
-use crate::calibration::marker_pairs::Partner;
-use crate::skeleton::Pose;
-use crate::calibration::subject::{Subject, SubjectMarker};
-use crate::tracking::{Decision, FrameStats, IdentCounts};
 use crate::io::trajectories::{Ident, MarkerSample, Source};
-use crate::stereo::triangulation::{collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList};
+use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
+use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
+use crate::skeleton::Pose;
+use crate::stereo::triangulation::{
+    collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList,
+};
+use crate::tracking::assignment::assign;
+use crate::tracking::{Decision, FrameStats, IdentCounts};
 
 /// Tolerances of skeleton-based capture. Distances in mm.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -430,7 +432,11 @@ impl Observation {
     }
 
     fn source(&self) -> Source {
-        if self.view_count >= 3 { Source::Trinocular } else { Source::Binocular }
+        if self.view_count >= 3 {
+            Source::Trinocular
+        } else {
+            Source::Binocular
+        }
     }
 }
 
@@ -478,7 +484,13 @@ impl MarkerHistory {
     /// when only f−1 was observed and f−1 is the labelled first frame (`just_started`). A
     /// marker that comes back after one observation and no track waits a frame for its
     /// velocity: a zero-velocity guess there grabs neighbours.
-    fn tracked_prediction(&self, config: &CaptureConfig, frame_index: usize, just_started: bool, gap_frames: usize) -> Option<(DVec3, f64)> {
+    fn tracked_prediction(
+        &self,
+        config: &CaptureConfig,
+        frame_index: usize,
+        just_started: bool,
+        gap_frames: usize,
+    ) -> Option<(DVec3, f64)> {
         if just_started && self.observed[..2] == [true, false] {
             return Some((self.positions[0], config.start_radius_mm));
         }
@@ -581,8 +593,7 @@ impl<'a> Capture<'a> {
         let mut capture = Self::new(subject, cameras, config)?;
         capture.load_frame(raw, frame);
         let points = reconstruct_free(cameras, &capture.rig, &capture.undistorted, &mut capture.index, &capture.config.triangulation);
-        let observations: Vec<Observation> =
-            points.iter().map(Observation::of).collect();
+        let observations: Vec<Observation> = points.iter().map(Observation::of).collect();
         let mut first = capture.start_from(labels, &observations, frame)?;
         first.points = points;
         Ok((capture, first))
@@ -663,7 +674,11 @@ impl<'a> Capture<'a> {
             let m = subject.marker_index(&label.marker).ok_or_else(|| CaptureError::UnknownMarker { marker: label.marker.clone() })?;
             let model_joint = &skeleton.joints()[subject.markers[m].joint].name;
             if &label.joint != model_joint {
-                return Err(CaptureError::JointMismatch { marker: label.marker.clone(), label_joint: label.joint.clone(), model_joint: model_joint.clone() });
+                return Err(CaptureError::JointMismatch {
+                    marker: label.marker.clone(),
+                    label_joint: label.joint.clone(),
+                    model_joint: model_joint.clone(),
+                });
             }
             label_of_marker[m] = Some(label.position);
         }
@@ -676,7 +691,11 @@ impl<'a> Capture<'a> {
                 let at = label_of_marker[m].expect("labelled");
                 observations.iter().map(move |o| {
                     let d = (o.position - at).length();
-                    if d <= gate { d + if o.view_count < 3 { 10.0 } else { 0.0 } } else { f64::INFINITY }
+                    if d <= gate {
+                        d + if o.view_count < 3 { 10.0 } else { 0.0 }
+                    } else {
+                        f64::INFINITY
+                    }
                 })
             })
             .collect();
@@ -745,8 +764,7 @@ impl<'a> Capture<'a> {
         self.repredict(&mut predicted, &found);
         // Steps 1 and 3 on what is left.
         let rest = reconstruct_free(self.cameras, &self.rig, &self.undistorted, &mut self.index, &self.config.triangulation);
-        let mut anonymous: Vec<Observation> =
-            rest.iter().map(Observation::of).collect();
+        let mut anonymous: Vec<Observation> = rest.iter().map(Observation::of).collect();
         anonymous.extend(contested_tracks.iter().map(|&(_, o)| o));
         self.move_tracks_to_free_points(frame, &mut anonymous, &mut found, &mut decisions);
         // Rigid partners first, the joint's model after, then partners again for what that
@@ -837,7 +855,8 @@ impl<'a> Capture<'a> {
         let mut pose = predicted.clone();
         if self.fitter.fit(&self.targets, &mut pose, &self.config.fit).is_ok() {
             *predicted = pose;
-            forward_kinematics_into(&self.subject.skeleton, predicted, &mut self.predicted_frames).expect("a pose of the subject's skeleton");
+            forward_kinematics_into(&self.subject.skeleton, predicted, &mut self.predicted_frames)
+                .expect("a pose of the subject's skeleton");
             self.shape.pose(&self.predicted_frames, &mut self.body);
         }
     }
@@ -848,8 +867,11 @@ impl<'a> Capture<'a> {
     /// cold. Returns it when it explains the same targets better than `warm`.
     fn restart(&mut self, samples: &[Option<MarkerSample>], warm: &crate::skeleton::fitting::FitReport) -> Option<Pose> {
         let skeleton = &self.subject.skeleton;
-        let seen: Vec<Option<DVec3>> =
-            samples.iter().enumerate().map(|(m, s)| s.filter(|s| s.source != Source::Bound && !self.detached[m]).map(|s| s.position)).collect();
+        let seen: Vec<Option<DVec3>> = samples
+            .iter()
+            .enumerate()
+            .map(|(m, s)| s.filter(|s| s.source != Source::Bound && !self.detached[m]).map(|s| s.position))
+            .collect();
         let mut fresh = initial_pose(skeleton, &self.placements, &seen)?;
         self.fitter.set_posture_prior(None).ok()?;
         let cold = self.fitter.fit_cold(&self.targets, &mut fresh, &self.config.fit);
@@ -887,7 +909,11 @@ impl<'a> Capture<'a> {
 
     /// Frames of gap a marker's track spans in step 2: `track_gap_frames` in 3-D input, none in 2-D.
     fn step2_gap_frames(&self) -> usize {
-        if self.cameras.is_empty() { self.config.track_gap_frames } else { 0 }
+        if self.cameras.is_empty() {
+            self.config.track_gap_frames
+        } else {
+            0
+        }
     }
 
     /// Where marker m sat in its segment when last observed, if that is recent.
@@ -929,7 +955,12 @@ impl<'a> Capture<'a> {
             .map(|(m, s)| {
                 s.unwrap_or_else(|| {
                     let marker = &subject.markers[m];
-                    MarkerSample { position: self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment), source: Source::Predicted, ident: Ident::Predicted, views: 0 }
+                    MarkerSample {
+                        position: self.fitted_frames.point(marker.segment_joint, marker.offset_in_segment),
+                        source: Source::Predicted,
+                        ident: Ident::Predicted,
+                        views: 0,
+                    }
                 })
             })
             .collect();
@@ -1033,7 +1064,11 @@ fn model_cost(marker: &SubjectMarker, config: &CaptureConfig, frames: &JointFram
     // sphere alone the marker pairs that share a joint and a radius (C7 and CLAV on the neck,
     // T10 and STRN on the thorax) are the same marker. Their wide gate holds them loosely.
     let d = (position - frames.point(marker.segment_joint, marker.offset_in_segment)).length();
-    if d <= model_gate(marker, config) { d } else { f64::INFINITY }
+    if d <= model_gate(marker, config) {
+        d
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// The fit target of an observed marker, weighted by how it was observed.
@@ -1231,7 +1266,11 @@ impl MarkerViews {
     }
 
     pub fn frame_count(&self) -> usize {
-        if self.markers == 0 { 0 } else { self.rms_px.len() / self.markers }
+        if self.markers == 0 {
+            0
+        } else {
+            self.rms_px.len() / self.markers
+        }
     }
 
     /// The views of `marker` in stored frame `frame` (empty when predicted or out of range).

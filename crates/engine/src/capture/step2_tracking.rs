@@ -19,7 +19,11 @@ impl<'a> Capture<'a> {
         let mut radii = vec![0.0; n];
         let mut centres = vec![DVec3::ZERO; n];
         for m in 0..n {
-            let Some((at, radius)) = self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames()) else { continue };
+            let Some((at, radius)) =
+                self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames())
+            else {
+                continue;
+            };
             radii[m] = radius;
             centres[m] = at;
             let segment = self.subject.markers[m].segment_joint;
@@ -102,7 +106,13 @@ impl<'a> Capture<'a> {
     /// 745 -> 192 wrong rows); with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.73%, 13 -> 11
     /// swaps; frames 0..1200 99.35% -> 99.46% on seed 1, 99.10/99.16% -> 99.21/99.25% on seeds
     /// 2/3 (trinocular points only: 98.95%, 98.66%, 99.43%).
-    pub(super) fn continue_tracks(&self, frame: usize, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+    pub(super) fn continue_tracks(
+        &self,
+        frame: usize,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+    ) {
         let in_gap = |m: usize| found[m].is_none() && !self.history[m].observed[0];
         let choices = self.track_choices(anonymous, false, self.config.track_gap_frames, in_gap);
         let mut used = vec![false; anonymous.len()];
@@ -117,7 +127,9 @@ impl<'a> Capture<'a> {
                     frame,
                     marker: self.subject.markers[m].name.clone(),
                     kind: "binocular_match".into(),
-                    reason: format!("binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"),
+                    reason: format!(
+                        "binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"
+                    ),
                     doubt: (distance_mm / radius_mm * 0.8).clamp(0.0, 0.8),
                 });
             }
@@ -131,7 +143,13 @@ impl<'a> Capture<'a> {
     /// [`MarkerHistory::tracked_prediction`] for `just_started` and `gap_frames`) take: each
     /// marker the nearest point in its neighbourhood and each point the nearest marker, when
     /// clearly so ([`Self::mutual_choices`]).
-    pub(super) fn track_choices(&self, anonymous: &[Observation], just_started: bool, gap_frames: usize, include: impl Fn(usize) -> bool) -> Vec<TrackChoice> {
+    pub(super) fn track_choices(
+        &self,
+        anonymous: &[Observation],
+        just_started: bool,
+        gap_frames: usize,
+        include: impl Fn(usize) -> bool,
+    ) -> Vec<TrackChoice> {
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         let mut radii = vec![0.0; self.history.len()];
         for (m, h) in self.history.iter().enumerate() {
@@ -218,7 +236,10 @@ impl<'a> Capture<'a> {
                         frame,
                         marker: self.subject.markers[a].name.clone(),
                         kind: "swapped_by_partners".into(),
-                        reason: format!("tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged", self.subject.markers[a].name, self.subject.markers[b].name),
+                        reason: format!(
+                            "tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged",
+                            self.subject.markers[a].name, self.subject.markers[b].name
+                        ),
                         doubt: 0.5,
                     });
                 }
@@ -272,7 +293,13 @@ impl<'a> Capture<'a> {
     /// 99.913/99.898/99.907% correct, 1/1/3 -> 0/1/3 swaps; with 2 ghosts, 0.6 px and 3%
     /// dropouts 99.850% -> 99.857%, 0 swaps both; frames 0..1200 and the fast take unchanged
     /// (each of the 18 moves on these karate takes lands on the marker's true point).
-    pub(super) fn move_tracks_to_free_points(&self, frame: usize, anonymous: &mut [Observation], found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+    pub(super) fn move_tracks_to_free_points(
+        &self,
+        frame: usize,
+        anonymous: &mut [Observation],
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+    ) {
         let reach = self.config.max_search_radius_mm;
         for a in 0..found.len() {
             let Some((oa, Ident::Tracked)) = found[a] else { continue };
@@ -338,7 +365,9 @@ impl<'a> Capture<'a> {
                 marker: self.subject.markers[m].name.clone(),
                 kind: "track_contested_by_partners".into(),
                 reason: match taken_by {
-                    Some(k) => format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name),
+                    Some(k) => {
+                        format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name)
+                    }
                     None => "its tracked point breaks its rigid partners' distances".into(),
                 },
                 doubt: 0.5,

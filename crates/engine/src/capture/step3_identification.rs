@@ -44,7 +44,10 @@ impl<'a> Capture<'a> {
                     frame,
                     marker: subject.markers[m].name.clone(),
                     kind: "rejected_by_partners".into(),
-                    reason: format!("the point breaks {} of the {} distances to its rigid partners: identity withdrawn", verdict.misfits, verdict.anchors),
+                    reason: format!(
+                        "the point breaks {} of the {} distances to its rigid partners: identity withdrawn",
+                        verdict.misfits, verdict.anchors
+                    ),
                     doubt: 0.5,
                 });
             }
@@ -178,7 +181,10 @@ impl<'a> Capture<'a> {
                     frame,
                     marker: name.clone(),
                     kind: "binocular_match".into(),
-                    reason: format!("binocular point {:.1} mm from where the skeleton carries the marker: accepted by the skeleton", d - 5.0),
+                    reason: format!(
+                        "binocular point {:.1} mm from where the skeleton carries the marker: accepted by the skeleton",
+                        d - 5.0
+                    ),
                     doubt: ((d - 5.0) / gate).clamp(0.0, 1.0) * 0.8,
                 });
             }
@@ -193,13 +199,21 @@ impl<'a> Capture<'a> {
     /// point off its partners, the partners' word stands: the visibility check judges a normal
     /// the skeleton carries, which a wrist's pronation turns (karate 1200..5202: 97.03% ->
     /// 97.25% correct; frames 0..1200 98.29% -> 98.73%).
-    pub(super) fn partner_checked_views(&self, m: usize, o: Observation, found: &[Option<(Observation, Ident)>], check_views: bool) -> Observation {
+    pub(super) fn partner_checked_views(
+        &self,
+        m: usize,
+        o: Observation,
+        found: &[Option<(Observation, Ident)>],
+        check_views: bool,
+    ) -> Observation {
         if !check_views {
             return o;
         }
         let placed = |k: usize| found[k].map(|(o, _)| o.position);
         match self.checked_views(m, &o) {
-            Some(checked) if self.subject.partners.verdict(m, checked.position, placed, self.config.partner_margin_mm).misfits == 0 => checked,
+            Some(checked) if self.subject.partners.verdict(m, checked.position, placed, self.config.partner_margin_mm).misfits == 0 => {
+                checked
+            }
             _ => o,
         }
     }
@@ -253,7 +267,8 @@ impl<'a> Capture<'a> {
                                     continue;
                                 }
                                 loose += 1;
-                                if pa.excess(p1, p0, margin) == 0.0 && pb.excess(p2, p0, margin) == 0.0 && ab.excess(p2, p1, margin) == 0.0 {
+                                if pa.excess(p1, p0, margin) == 0.0 && pb.excess(p2, p0, margin) == 0.0 && ab.excess(p2, p1, margin) == 0.0
+                                {
                                     tight.push([(m, c0), (pa.marker, c1), (pb.marker, c2)]);
                                 }
                             }
@@ -274,7 +289,12 @@ impl<'a> Capture<'a> {
     /// them almost as well) are not tried: the recovery's wide gate handed them to a third marker
     /// (a wrist's point to the hip marker beside it), karate 1200..5202: 11 -> 5 swaps, 99.636%
     /// -> 99.642% correct; with 2 ghosts, 0.6 px and 3% dropouts 8 -> 5 swaps, 99.555% -> 99.570%.
-    pub(super) fn recovery_trials(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>], contested: &[DVec3]) -> Vec<(usize, Observation)> {
+    pub(super) fn recovery_trials(
+        &self,
+        anonymous: &[Observation],
+        found: &[Option<(Observation, Ident)>],
+        contested: &[DVec3],
+    ) -> Vec<(usize, Observation)> {
         let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none() && self.rigid[m]).collect();
         let candidates: Vec<&Observation> = anonymous.iter().filter(|o| o.view_count >= 3 && !contested.contains(&o.position)).collect();
         if missing.is_empty() || candidates.is_empty() {
@@ -291,11 +311,7 @@ impl<'a> Capture<'a> {
                 }
             }
         }
-        assign(missing.len(), cols, &cost)
-            .into_iter()
-            .enumerate()
-            .filter_map(|(r, c)| c.map(|c| (missing[r], *candidates[c])))
-            .collect()
+        assign(missing.len(), cols, &cost).into_iter().enumerate().filter_map(|(r, c)| c.map(|c| (missing[r], *candidates[c]))).collect()
     }
 
     /// The observation with only the views the body lets see marker m, re-solved; None when
@@ -320,7 +336,13 @@ impl<'a> Capture<'a> {
     /// as 3-D points with 10% gaps, two draws: 99.75% -> 99.98% and 99.84% -> 99.97% of present
     /// points relabeled, 22 -> 5 and 12 -> 5 swaps. Not in 2-D input, where points left over
     /// include ghosts (there: karate 1200..5202 99.03% -> 99.01%, with 2 ghosts 98.73% -> 98.62%).
-    pub(super) fn identify_by_elimination(&self, frame: usize, anonymous: &mut Vec<Observation>, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
+    pub(super) fn identify_by_elimination(
+        &self,
+        frame: usize,
+        anonymous: &mut Vec<Observation>,
+        found: &mut [Option<(Observation, Ident)>],
+        decisions: &mut Vec<Decision>,
+    ) {
         let reach = self.config.elimination_reach_mm;
         let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none()).collect();
         let centres: Vec<DVec3> = missing

@@ -35,8 +35,8 @@ use std::path::Path;
 use glam::{DMat3, DQuat, DVec3};
 
 use crate::io::output_dir::{write_atomically, OutputError};
-use crate::skeleton::{Pose, Skeleton};
 use crate::io::take::Units;
+use crate::skeleton::{Pose, Skeleton};
 
 /// Settings of the BVH writer.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -187,7 +187,14 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units
 }
 
 /// Write `poses` as a BVH file at `path` (atomically: a reader never sees half a file).
-pub fn write_bvh(path: &Path, skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units, config: &BvhConfig) -> Result<(), BvhError> {
+pub fn write_bvh(
+    path: &Path,
+    skeleton: &Skeleton,
+    poses: &[Pose],
+    frame_rate: f64,
+    units: Units,
+    config: &BvhConfig,
+) -> Result<(), BvhError> {
     let text = to_bvh(skeleton, poses, frame_rate, units, config)?;
     write_atomically(path, text.as_bytes())?;
     Ok(())

@@ -75,7 +75,8 @@ impl Camera {
         let rotation = DMat3::from_cols(right, down, forward).transpose();
         let k = DMat3::from_cols(DVec3::new(focal_px, 0.0, 0.0), DVec3::new(0.0, focal_px, 0.0), DVec3::new(1024.0, 1024.0, 1.0));
         let rodrigues = DQuat::from_mat3(&rotation).to_scaled_axis();
-        Camera::from_opencv(name, [2048, 2048], k, distortion, rodrigues, -(rotation * centre)).expect("a look-at rotation is a proper rotation")
+        Camera::from_opencv(name, [2048, 2048], k, distortion, rodrigues, -(rotation * centre))
+            .expect("a look-at rotation is a proper rotation")
     }
 
     /// A camera from OpenCV parameters. `rotation` is a Rodrigues vector (world -> camera).
@@ -107,15 +108,7 @@ impl Camera {
             return Err(CameraError::NonPositiveFocal { fx, fy });
         }
         let rotation_matrix = rotation_from_rodrigues(rotation);
-        Ok(Self::assemble(
-            name.into(),
-            size,
-            intrinsics,
-            distortion,
-            rotation_matrix,
-            translation,
-            CameraForm::OpenCv,
-        ))
+        Ok(Self::assemble(name.into(), size, intrinsics, distortion, rotation_matrix, translation, CameraForm::OpenCv))
     }
 
     /// A camera from a raw 3x4 projection matrix (`pixel ~ P [X Y Z 1]^T`, rows given). The left 3x3
@@ -157,11 +150,7 @@ impl Camera {
         }
         // Rows -> glam's column-major: R = [r1; r2; r3] means R^T has columns r1 r2 r3.
         let rotation = DMat3::from_cols(r1, r2, r3).transpose();
-        let k = DMat3::from_cols(
-            DVec3::new(k11, 0.0, 0.0),
-            DVec3::new(k12, k22, 0.0),
-            DVec3::new(k13, k23, k33),
-        ) * (1.0 / k33);
+        let k = DMat3::from_cols(DVec3::new(k11, 0.0, 0.0), DVec3::new(k12, k22, 0.0), DVec3::new(k13, k23, k33)) * (1.0 / k33);
         // P = k33 * Kn [R | t]  =>  t = Kn^-1 p4 / k33.
         let translation = k.inverse() * p4 / k33;
         Ok(Self::assemble(name.into(), size, k, [0.0; 5], rotation, translation, CameraForm::Projection))
@@ -280,10 +269,7 @@ impl Camera {
         let r2 = n.length_squared();
         let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
         let (x, y) = (n.x, n.y);
-        DVec2::new(
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
+        DVec2::new(x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
     }
 
     /// Pixel from normalised image coordinates (applies K only).
@@ -383,10 +369,7 @@ pub fn fundamental_matrix(a: &Camera, b: &Camera) -> DMat3 {
 /// The fundamental matrices of every ordered pair: `pair_fundamentals[a][b]` maps a pixel in a to its
 /// epipolar line in b.
 pub fn pair_fundamentals(cameras: &[Camera]) -> Vec<Vec<DMat3>> {
-    cameras
-        .iter()
-        .map(|a| cameras.iter().map(|b| fundamental_matrix(a, b)).collect())
-        .collect()
+    cameras.iter().map(|a| cameras.iter().map(|b| fundamental_matrix(a, b)).collect()).collect()
 }
 
 /// Distance in pixels of undistorted pixel `xb` from the epipolar line `F xa`.

@@ -179,7 +179,9 @@ impl C3dPoints {
     /// Write a float C3D file (see [`C3dPoints::to_bytes`]).
     pub fn write(&self, path: &Path) -> Result<(), C3dError> {
         let bytes = self.to_bytes().map_err(|error| match error {
-            C3dError::Unwritable { message } => C3dError::Invalid { path: path.to_path_buf(), message: format!("cannot write C3D: {message}") },
+            C3dError::Unwritable { message } => {
+                C3dError::Invalid { path: path.to_path_buf(), message: format!("cannot write C3D: {message}") }
+            }
             other => other,
         })?;
         std::fs::write(path, bytes).map_err(|cause| C3dError::Io { path: path.to_path_buf(), action: "cannot write", cause })
@@ -191,14 +193,9 @@ impl C3dPoints {
     pub fn to_bytes(&self) -> Result<Vec<u8>, C3dError> {
         let point_count = self.labels.len();
         if self.positions.len() != self.frame_count * point_count {
-            return Err(unwritable(format!(
-                "{} positions for {} frames of {point_count} points",
-                self.positions.len(),
-                self.frame_count
-            )));
+            return Err(unwritable(format!("{} positions for {} frames of {point_count} points", self.positions.len(), self.frame_count)));
         }
-        let points_word = i16::try_from(point_count)
-            .map_err(|_| unwritable(format!("{point_count} points, more than C3D's 32767")))?;
+        let points_word = i16::try_from(point_count).map_err(|_| unwritable(format!("{point_count} points, more than C3D's 32767")))?;
         // Header frame numbers are 16-bit and 1-based.
         let first_word = u16::try_from(self.first_frame + 1).ok();
         let last_word = u16::try_from(self.first_frame + self.frame_count).ok();
@@ -416,9 +413,7 @@ impl<'a> Parameters<'a> {
         match p.kind {
             1 if !p.data.is_empty() => self.bytes.u8(p.data.start).map(usize::from),
             2 if p.data.len() >= 2 => self.bytes.u16(p.data.start).map(usize::from),
-            4 if p.data.len() >= 4 => {
-                self.bytes.f32(p.data.start).filter(|v| v.is_finite() && *v >= 0.0).map(|v| v.round() as usize)
-            }
+            4 if p.data.len() >= 4 => self.bytes.f32(p.data.start).filter(|v| v.is_finite() && *v >= 0.0).map(|v| v.round() as usize),
             _ => None,
         }
     }
@@ -499,7 +494,8 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     let mut frame_count = last + 1 - first;
     if last == u16::MAX as usize {
         // The 16-bit header saturates; longer files say their length elsewhere.
-        let trial_field = |name| parameters.integers("TRIAL", name).filter(|v| v.len() == 2).map(|v| v[0] as usize + ((v[1] as usize) << 16));
+        let trial_field =
+            |name| parameters.integers("TRIAL", name).filter(|v| v.len() == 2).map(|v| v[0] as usize + ((v[1] as usize) << 16));
         let trial = trial_field("ACTUAL_START_FIELD").zip(trial_field("ACTUAL_END_FIELD")).map(|(s, e)| (e + 1).saturating_sub(s));
         let long = parameters.count("POINT", "LONG_FRAMES");
         let frames = parameters.count("POINT", "FRAMES");

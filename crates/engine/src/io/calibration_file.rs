@@ -20,9 +20,8 @@ pub fn read(path: &Path, mm_per_unit: f64) -> Result<(Vec<Camera>, Vec<String>),
 
 /// Parse the text of a `calibration.toml`.
 pub fn parse(path: &Path, text: &str, mm_per_unit: f64) -> Result<(Vec<Camera>, Vec<String>), TakeError> {
-    let table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| TakeError::syntax(path, toml_line(text, &e), e.message().to_string()))?;
+    let table: toml::Table =
+        text.parse().map_err(|e: toml::de::Error| TakeError::syntax(path, toml_line(text, &e), e.message().to_string()))?;
     let mut warnings = Vec::new();
     let mut indexed: Vec<(usize, Camera)> = Vec::new();
     for (key, value) in &table {
@@ -43,7 +42,12 @@ pub fn parse(path: &Path, text: &str, mm_per_unit: f64) -> Result<(Vec<Camera>, 
     indexed.sort_by_key(|(i, _)| *i);
     for (expected, (index, _)) in indexed.iter().enumerate() {
         if *index != expected {
-            return Err(TakeError::field(path, None, format!("cam_{expected}"), "missing (cameras must be numbered 0, 1, 2, ... without gaps)"));
+            return Err(TakeError::field(
+                path,
+                None,
+                format!("cam_{expected}"),
+                "missing (cameras must be numbered 0, 1, 2, ... without gaps)",
+            ));
         }
     }
     Ok((indexed.into_iter().map(|(_, c)| c).collect(), warnings))
@@ -184,7 +188,10 @@ note = "ignored"
         assert_eq!(cams.len(), 2);
         assert_eq!(cams[1].form, CameraForm::Projection);
         let x = DVec3::new(30.0, -20.0, 700.0);
-        let direct = glam::DVec2::new((1600.0 * x.x + 1024.0 * x.z + 100.0) / (x.z + 4000.0), (1600.0 * x.y + 1024.0 * x.z + 200.0) / (x.z + 4000.0));
+        let direct = glam::DVec2::new(
+            (1600.0 * x.x + 1024.0 * x.z + 100.0) / (x.z + 4000.0),
+            (1600.0 * x.y + 1024.0 * x.z + 200.0) / (x.z + 4000.0),
+        );
         assert!((cams[1].project(x).unwrap() - direct).length() < 1e-9);
         let text = to_toml(&cams, 1.0);
         let (back, _) = parse(Path::new("c.toml"), &text, 1.0).unwrap();

@@ -239,9 +239,10 @@ impl Centroids {
             let frame = parse_index(fields[fc]).filter(|&v| v <= u32::MAX as u64).ok_or_else(|| {
                 TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", shown(fields[fc])))
             })? as u32;
-            let camera = parse_index(fields[cc]).filter(|&v| v <= u16::MAX as u64).ok_or_else(|| {
-                TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", shown(fields[cc])))
-            })? as u16;
+            let camera = parse_index(fields[cc])
+                .filter(|&v| v <= u16::MAX as u64)
+                .ok_or_else(|| TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", shown(fields[cc]))))?
+                as u16;
             if camera as usize >= camera_count {
                 return Err(TakeError::field(
                     path,
@@ -250,12 +251,10 @@ impl Centroids {
                     format!("camera {camera} is not in the calibration ({camera_count} cameras: 0..{})", camera_count.saturating_sub(1)),
                 ));
             }
-            let x = parse_coordinate(fields[xc]).ok_or_else(|| {
-                TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", shown(fields[xc])))
-            })?;
-            let y = parse_coordinate(fields[yc]).ok_or_else(|| {
-                TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", shown(fields[yc])))
-            })?;
+            let x = parse_coordinate(fields[xc])
+                .ok_or_else(|| TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", shown(fields[xc]))))?;
+            let y = parse_coordinate(fields[yc])
+                .ok_or_else(|| TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", shown(fields[yc]))))?;
             frames.push(frame);
             cameras.push(camera);
             xs.push(x);
@@ -327,8 +326,7 @@ fn parse_coordinate(field: &[u8]) -> Option<f64> {
     let total_digits = integer_digits + fraction_digits;
     if i == n && total_digits > 0 && total_digits <= 19 && fraction_digits <= 22 && mantissa <= 1 << 53 {
         const POW10: [f64; 23] = [
-            1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20,
-            1e21, 1e22,
+            1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
         ];
         let v = mantissa as f64 / POW10[fraction_digits];
         return Some(if negative { -v } else { v });

@@ -5,11 +5,11 @@
 //! Every reader returns a [`error::TakeError`] (or its own error) naming the file, the line or
 //! field, and what is wrong.
 
-pub mod error;
-pub mod take;
+pub mod c3d;
 pub mod calibration_file;
 pub mod centroids;
+pub mod error;
 pub mod labels;
-pub mod trajectories;
-pub mod c3d;
 pub mod output_dir;
+pub mod take;
+pub mod trajectories;

@@ -8,10 +8,10 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::io::calibration_file;
-use crate::io::error::{read_text, toml_line, TakeError};
 use crate::geometry::camera::Camera;
+use crate::io::calibration_file;
 use crate::io::centroids::Centroids;
+use crate::io::error::{read_text, toml_line, TakeError};
 use crate::io::labels::Label;
 
 /// The unit of a take's lengths (calibration translations, labels and outputs).
@@ -58,9 +58,8 @@ const MANIFEST_KEYS: [&str; 7] = ["name", "frame_rate", "units", "marker_count",
 impl TakeManifest {
     /// Parse `take.toml`. Returns the manifest and one warning per unknown key.
     pub fn parse(path: &Path, text: &str) -> Result<(Self, Vec<String>), TakeError> {
-        let table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| TakeError::syntax(path, toml_line(text, &e), e.message().to_string()))?;
+        let table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| TakeError::syntax(path, toml_line(text, &e), e.message().to_string()))?;
         let mut warnings = Vec::new();
         for key in table.keys() {
             if !MANIFEST_KEYS.contains(&key.as_str()) {

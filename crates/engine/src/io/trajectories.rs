@@ -169,9 +169,7 @@ impl Trajectories {
             return Err(TakeError::syntax(path, None, "empty file (expected a markers.csv header)"));
         };
         let names: Vec<&str> = header.split(',').map(str::trim).collect();
-        let col = |name: &str| {
-            names.iter().position(|n| *n == name).ok_or_else(|| TakeError::field(path, Some(1), name, "column missing"))
-        };
+        let col = |name: &str| names.iter().position(|n| *n == name).ok_or_else(|| TakeError::field(path, Some(1), name, "column missing"));
         let (fc, mc, xc, yc, zc) = (col("frame")?, col("marker")?, col("x")?, col("y")?, col("z")?);
         let (sc, ic, vc) = (col("source")?, col("ident")?, col("views")?);
         let mut rows = Vec::new();
@@ -223,7 +221,11 @@ mod tests {
     fn markers_csv_round_trip() {
         let mut t = Trajectories::new(vec!["A".into(), "B".into()], 10, 3, 120.0);
         t.set(0, 0, Some(MarkerSample { position: DVec3::new(1.0, 2.0, 3.0), source: Source::Trinocular, ident: Ident::Label, views: 4 }));
-        t.set(2, 1, Some(MarkerSample { position: DVec3::new(-1.5, 2.25, 3.0), source: Source::Predicted, ident: Ident::Predicted, views: 0 }));
+        t.set(
+            2,
+            1,
+            Some(MarkerSample { position: DVec3::new(-1.5, 2.25, 3.0), source: Source::Predicted, ident: Ident::Predicted, views: 0 }),
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("markers.csv");
         std::fs::write(&path, t.to_csv(1.0)).unwrap();

@@ -29,9 +29,7 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::skeleton::kinematics::{
-    apply_increment, forward_kinematics_into, JointFrames, KinematicsError, Parametrisation, PoseTwists,
-};
+use crate::skeleton::kinematics::{apply_increment, forward_kinematics_into, JointFrames, KinematicsError, Parametrisation, PoseTwists};
 use crate::skeleton::{log_rotation, Dofs, Pose, Skeleton};
 
 /// Errors of a fit's inputs.
@@ -100,9 +98,7 @@ fn perpendiculars(direction: DVec3) -> (DVec3, DVec3) {
 pub fn target_error_mm(frames: &JointFrames, target: &Target) -> f64 {
     match target.attachment {
         Attachment::Joint => (frames.positions[target.joint] - target.position).length(),
-        Attachment::Rigid { offset_in_segment } => {
-            (frames.point(target.joint, offset_in_segment) - target.position).length()
-        }
+        Attachment::Rigid { offset_in_segment } => (frames.point(target.joint, offset_in_segment) - target.position).length(),
         Attachment::Sphere { radius } => ((frames.positions[target.joint] - target.position).length() - radius).abs(),
         Attachment::Ray { offset_in_segment, direction } => {
             let d = frames.point(target.joint, offset_in_segment) - target.position;
@@ -264,8 +260,7 @@ struct Composite {
 }
 
 impl Composite {
-    const ZERO: Self =
-        Self { aa: DMat3::ZERO, ab: DMat3::ZERO, bb: DMat3::ZERO, f_angular: DVec3::ZERO, f_linear: DVec3::ZERO };
+    const ZERO: Self = Self { aa: DMat3::ZERO, ab: DMat3::ZERO, bb: DMat3::ZERO, f_angular: DVec3::ZERO, f_linear: DVec3::ZERO };
 
     fn add(&mut self, other: &Composite) {
         self.aa += other.aa;
@@ -288,11 +283,7 @@ fn outer(a: DVec3, b: DVec3) -> DMat3 {
 fn inverse_right_jacobian(phi: DVec3) -> DMat3 {
     let theta2 = phi.length_squared();
     let theta = theta2.sqrt();
-    let c = if theta < 1e-4 {
-        1.0 / 12.0 + theta2 / 720.0
-    } else {
-        1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
-    };
+    let c = if theta < 1e-4 { 1.0 / 12.0 + theta2 / 720.0 } else { 1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin()) };
     let k = skew(phi);
     DMat3::IDENTITY + k * 0.5 + k * k * c
 }
@@ -405,7 +396,8 @@ impl<'s> Fitter<'s> {
                 apply_increment(skeleton, &self.params, &mut self.trial, &self.step)?;
                 let mut trial_excess2 = 0.0;
                 if config.enforce_limits {
-                    trial_excess2 = clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad, &mut self.trial_coordinates);
+                    trial_excess2 =
+                        clamp_active(skeleton, &self.params, &mut self.trial, config.limit_margin_rad, &mut self.trial_coordinates);
                 }
                 forward_kinematics_into(skeleton, &self.trial, &mut self.trial_frames)?;
                 let trial_cost = self.cost(targets, &self.trial, &self.trial_frames, trial_excess2, config);
@@ -494,9 +486,10 @@ impl<'s> Fitter<'s> {
     }
 
     fn step_is_small(&self, config: &FitConfig) -> bool {
-        self.step.iter().enumerate().all(|(k, d)| {
-            d.abs() <= if self.is_translation(k) { config.step_tolerance_mm } else { config.step_tolerance_rad }
-        })
+        self.step
+            .iter()
+            .enumerate()
+            .all(|(k, d)| d.abs() <= if self.is_translation(k) { config.step_tolerance_mm } else { config.step_tolerance_rad })
     }
 
     /// Σ weight |residual|² + the spine regulariser + the soft limit zones (`excess2`: Σ of the
@@ -772,7 +765,13 @@ impl<'s> Fitter<'s> {
 fn limit_excess(dofs: &Dofs, c: [f64; 3]) -> [f64; 3] {
     let mut excess = [0.0; 3];
     for (k, [lo, hi]) in dofs.limits_rad().iter().enumerate() {
-        excess[k] = if c[k] > *hi { c[k] - hi } else if c[k] < *lo { c[k] - lo } else { 0.0 };
+        excess[k] = if c[k] > *hi {
+            c[k] - hi
+        } else if c[k] < *lo {
+            c[k] - lo
+        } else {
+            0.0
+        };
     }
     excess
 }
@@ -984,7 +983,11 @@ mod tests {
         fitter.fit(&targets, &mut followed, &soft).unwrap();
         let true_deg = knee_deg(&truth);
         assert!((knee_deg(&held) - upper.to_degrees()).abs() < 0.01, "hard limits hold the knee on its bound: {:.2}°", knee_deg(&held));
-        assert!((knee_deg(&followed) - true_deg).abs() < 1.0, "the soft zone follows the markers: {:.2}° of {true_deg:.2}°", knee_deg(&followed));
+        assert!(
+            (knee_deg(&followed) - true_deg).abs() < 1.0,
+            "the soft zone follows the markers: {:.2}° of {true_deg:.2}°",
+            knee_deg(&followed)
+        );
         assert!(knee_deg(&followed) < true_deg, "but the zone's cost keeps it a little short: {:.3}°", knee_deg(&followed));
     }
 
@@ -1076,20 +1079,14 @@ mod tests {
         // Targets: markers 5 mm off, a sphere and a joint target, with weights.
         let mut targets: Vec<Target> = markers
             .iter()
-            .map(|m| {
-                Target::rigid(
-                    m.joint,
-                    m.offset_in_segment,
-                    frames.point(m.joint, m.offset_in_segment) + DVec3::new(5.0, -3.0, 2.0),
-                )
-            })
+            .map(|m| Target::rigid(m.joint, m.offset_in_segment, frames.point(m.joint, m.offset_in_segment) + DVec3::new(5.0, -3.0, 2.0)))
             .collect();
-        targets.push(Target {
-            weight: 2.0,
-            ..Target::sphere(5, 80.0, frames.positions[5] + DVec3::new(60.0, 10.0, -70.0))
-        });
+        targets.push(Target { weight: 2.0, ..Target::sphere(5, 80.0, frames.positions[5] + DVec3::new(60.0, 10.0, -70.0)) });
         targets.push(Target { weight: 0.5, ..Target::joint(17, frames.positions[17] + DVec3::new(1.0, 2.0, 3.0)) });
-        targets.push(Target { weight: 0.7, ..Target::ray(9, DVec3::new(10.0, -20.0, 30.0), DVec3::new(3000.0, 500.0, 1500.0), DVec3::new(-1.0, -0.1, -0.3)) });
+        targets.push(Target {
+            weight: 0.7,
+            ..Target::ray(9, DVec3::new(10.0, -20.0, 30.0), DVec3::new(3000.0, 500.0, 1500.0), DVec3::new(-1.0, -0.1, -0.3))
+        });
         let config = FitConfig { spine_stiffness_mm_per_rad: 0.0, enforce_limits: false, ..FitConfig::default() };
         let mut fitter = Fitter::new(&s, &s.full_mask()).unwrap();
         fitter.frames = frames.clone();
@@ -1155,12 +1152,7 @@ mod tests {
                 }
             }
             let g_scale = jtr.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            assert!(
-                (fitter.gradient[y] - jtr[y]).abs() < 1e-9 * g_scale,
-                "g[{y}]: {} vs {}",
-                fitter.gradient[y],
-                jtr[y]
-            );
+            assert!((fitter.gradient[y] - jtr[y]).abs() < 1e-9 * g_scale, "g[{y}]: {} vs {}", fitter.gradient[y], jtr[y]);
         }
     }
 
@@ -1187,9 +1179,7 @@ mod tests {
         let config = FitConfig::default();
         let e = fitter.fit(&[Target::joint(99, DVec3::ZERO)], &mut pose, &config).unwrap_err();
         assert_eq!(e.to_string(), "target 0: joint index 99 is outside the skeleton's 34 joints");
-        let e = fitter
-            .fit(&[Target::joint(0, DVec3::ZERO), Target::sphere(3, -1.0, DVec3::ZERO)], &mut pose, &config)
-            .unwrap_err();
+        let e = fitter.fit(&[Target::joint(0, DVec3::ZERO), Target::sphere(3, -1.0, DVec3::ZERO)], &mut pose, &config).unwrap_err();
         assert_eq!(e.to_string(), "target 1: radius must be finite and not negative");
         let e = fitter.fit(&[Target::joint(0, DVec3::new(f64::NAN, 0.0, 0.0))], &mut pose, &config).unwrap_err();
         assert_eq!(e.to_string(), "target 0: position must be finite");

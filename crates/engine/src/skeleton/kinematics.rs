@@ -61,11 +61,7 @@ pub fn forward_kinematics(skeleton: &Skeleton, pose: &Pose) -> Result<JointFrame
 }
 
 /// [`forward_kinematics`] into reused storage.
-pub fn forward_kinematics_into(
-    skeleton: &Skeleton,
-    pose: &Pose,
-    frames: &mut JointFrames,
-) -> Result<(), KinematicsError> {
+pub fn forward_kinematics_into(skeleton: &Skeleton, pose: &Pose, frames: &mut JointFrames) -> Result<(), KinematicsError> {
     let n = skeleton.len();
     if pose.rotations.len() != n {
         return Err(KinematicsError::PoseMismatch { expected: n, found: pose.rotations.len() });
@@ -165,12 +161,7 @@ impl Parametrisation {
 }
 
 /// Apply a parameter increment to a pose (see the module doc for the parameter order).
-pub fn apply_increment(
-    skeleton: &Skeleton,
-    params: &Parametrisation,
-    pose: &mut Pose,
-    delta: &[f64],
-) -> Result<(), KinematicsError> {
+pub fn apply_increment(skeleton: &Skeleton, params: &Parametrisation, pose: &mut Pose, delta: &[f64]) -> Result<(), KinematicsError> {
     if delta.len() != params.len() {
         return Err(KinematicsError::IncrementMismatch { expected: params.len(), found: delta.len() });
     }
@@ -248,13 +239,7 @@ impl PoseTwists {
 
 /// The 3 x n Jacobian (one column per parameter) of world point `p`, carried by joint `joint`'s
 /// segment, with respect to the pose parameters; columns of parameters off its chain are zero.
-pub fn point_jacobian(
-    skeleton: &Skeleton,
-    params: &Parametrisation,
-    twists: &PoseTwists,
-    joint: usize,
-    p: DVec3,
-) -> Vec<DVec3> {
+pub fn point_jacobian(skeleton: &Skeleton, params: &Parametrisation, twists: &PoseTwists, joint: usize, p: DVec3) -> Vec<DVec3> {
     let mut columns = vec![DVec3::ZERO; params.len()];
     let mut j = Some(joint);
     while let Some(i) = j {
@@ -284,8 +269,7 @@ mod tests {
                 c
             })
             .collect();
-        let root_rotation =
-            DQuat::from_scaled_axis(DVec3::new(rng.random_range(-1.0..1.0), 0.3, rng.random_range(-3.0..3.0)));
+        let root_rotation = DQuat::from_scaled_axis(DVec3::new(rng.random_range(-1.0..1.0), 0.3, rng.random_range(-3.0..3.0)));
         Pose::from_coordinates(skeleton, DVec3::new(800.0, -400.0, 950.0), root_rotation, &coordinates)
     }
 

@@ -24,9 +24,9 @@
 //! `limit_reference_deg` puts that direction where the limb cannot go (into the chest for the
 //! shoulders). Limits are enforced by projecting the coordinates into their box ([`Dofs::clamp`]).
 
-pub mod markerset;
-pub mod kinematics;
 pub mod fitting;
+pub mod kinematics;
+pub mod markerset;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -234,9 +234,7 @@ impl Dofs {
             Dofs::Root => DQuat::IDENTITY,
             Dofs::Hinge { axis, .. } => exp_rotation(*axis * c[0]),
             Dofs::Universal { axes: [a1, a2], .. } => exp_rotation(*a1 * c[0]) * exp_rotation(*a2 * c[1]),
-            Dofs::Ball { axes, reference, .. } => {
-                *reference * exp_rotation(axes[0] * c[0] + axes[1] * c[1]) * exp_rotation(axes[2] * c[2])
-            }
+            Dofs::Ball { axes, reference, .. } => *reference * exp_rotation(axes[0] * c[0] + axes[1] * c[1]) * exp_rotation(axes[2] * c[2]),
         }
     }
 
@@ -272,11 +270,7 @@ impl Dofs {
     /// How far (radians) the rotation's coordinates lie outside the limits; 0 when inside.
     pub fn limit_violation_rad(&self, q: DQuat) -> f64 {
         let c = self.coordinates(q);
-        self.limits_rad()
-            .iter()
-            .enumerate()
-            .map(|(k, [lo, hi])| (lo - c[k]).max(c[k] - hi).max(0.0))
-            .fold(0.0, f64::max)
+        self.limits_rad().iter().enumerate().map(|(k, [lo, hi])| (lo - c[k]).max(c[k] - hi).max(0.0)).fold(0.0, f64::max)
     }
 
     /// The local rotation after an increment of the joint's rotation parameters (`delta` has
@@ -394,12 +388,7 @@ impl Pose {
 
     /// A pose from the root's position and rotation and every other joint's limit coordinates
     /// (radians; see [`Dofs::coordinates`]); `coordinates[0]` (the root's) is ignored.
-    pub fn from_coordinates(
-        skeleton: &Skeleton,
-        root_translation: DVec3,
-        root_rotation: DQuat,
-        coordinates: &[[f64; 3]],
-    ) -> Self {
+    pub fn from_coordinates(skeleton: &Skeleton, root_translation: DVec3, root_rotation: DQuat, coordinates: &[[f64; 3]]) -> Self {
         let mut rotations: Vec<DQuat> = skeleton
             .joints
             .iter()
@@ -508,9 +497,7 @@ impl Skeleton {
             let parent = match &rj.parent {
                 None if index == 0 => None,
                 None => return Err(at.error("parent", "missing (only the first joint, the root, has no parent)")),
-                Some(_) if index == 0 => {
-                    return Err(at.error("parent", "the first joint is the root and must not have a parent"))
-                }
+                Some(_) if index == 0 => return Err(at.error("parent", "the first joint is the root and must not have a parent")),
                 Some(p) => match joints.iter().position(|j| &j.name == p) {
                     Some(i) => Some(i),
                     None => {
@@ -526,13 +513,7 @@ impl Skeleton {
             } else {
                 parse_dofs(rj, &at)?
             };
-            joints.push(Joint {
-                name: rj.name.clone(),
-                parent,
-                offset: DVec3::from_array(rj.offset),
-                dofs,
-                initial_fit: rj.initial_fit,
-            });
+            joints.push(Joint { name: rj.name.clone(), parent, offset: DVec3::from_array(rj.offset), dofs, initial_fit: rj.initial_fit });
         }
         if joints.is_empty() {
             return Err(top.error("joint", "the template has no joints"));
@@ -547,11 +528,7 @@ impl Skeleton {
                     if !skeleton.is_ancestor_or_self(previous, j) || previous == j {
                         return Err(spine_at.error(
                             "chains",
-                            format!(
-                                "chain {}: `{name}` does not descend from `{}`",
-                                c + 1,
-                                skeleton.joints[previous].name
-                            ),
+                            format!("chain {}: `{name}` does not descend from `{}`", c + 1, skeleton.joints[previous].name),
                         ));
                     }
                 }
@@ -700,7 +677,9 @@ impl Skeleton {
     /// carrier or one of its ancestors): the joints below every carrier turn nothing a fit sees,
     /// and keep the rotation they start with.
     pub fn carrying_mask(&self, carriers: &[usize]) -> Vec<bool> {
-        (0..self.joints.len()).map(|j| self.joints[j].parent.is_none() || carriers.iter().any(|&c| self.is_ancestor_or_self(j, c))).collect()
+        (0..self.joints.len())
+            .map(|j| self.joints[j].parent.is_none() || carriers.iter().any(|&c| self.is_ancestor_or_self(j, c)))
+            .collect()
     }
 
     /// The skeleton scaled to a subject (§3.1.3): each measured segment gets its measured length;
@@ -711,12 +690,7 @@ impl Skeleton {
     /// A segment scales the bones on its path (uniformly) that no earlier measurement or table
     /// entry has fixed, so that the straight distance (or height) between its joints in the neutral
     /// pose is the wanted length; measurements come first, in the order given.
-    pub fn scaled(
-        &self,
-        table: &Anthropometry,
-        measured: &[SegmentLength],
-        stature_mm: Option<f64>,
-    ) -> Result<Skeleton, SkeletonError> {
+    pub fn scaled(&self, table: &Anthropometry, measured: &[SegmentLength], stature_mm: Option<f64>) -> Result<Skeleton, SkeletonError> {
         let mut resolved = Vec::with_capacity(measured.len());
         for m in measured {
             let bad = |problem: String| SkeletonError::Segment { from: m.from.clone(), to: m.to.clone(), problem };
@@ -848,20 +822,15 @@ impl Skeleton {
         let mut markers: Vec<RigidMarker> = Vec::with_capacity(raw.markers.len());
         for (index, spanned) in raw.markers.iter().enumerate() {
             let rm = spanned.get_ref();
-            let at = Location {
-                path,
-                line: Some(line_of(text, spanned.span().start)),
-                item: format!("marker {} `{}`", index + 1, rm.name),
-            };
+            let at =
+                Location { path, line: Some(line_of(text, spanned.span().start)), item: format!("marker {} `{}`", index + 1, rm.name) };
             if rm.name.trim().is_empty() {
                 return Err(at.error("name", "empty marker name"));
             }
             if markers.iter().any(|m| m.name == rm.name) {
                 return Err(at.error("name", "a marker of this name is defined twice"));
             }
-            let joint = self
-                .joint_index(&rm.joint)
-                .ok_or_else(|| at.error("joint", format!("unknown joint `{}`", rm.joint)))?;
+            let joint = self.joint_index(&rm.joint).ok_or_else(|| at.error("joint", format!("unknown joint `{}`", rm.joint)))?;
             if rm.offset.iter().any(|v| !v.is_finite()) {
                 return Err(at.error("offset", "must be 3 finite numbers (mm)"));
             }
@@ -918,8 +887,7 @@ fn parse_dofs(rj: &RawJoint, at: &Location) -> Result<Dofs, SkeletonError> {
     }
     let mut axes = [DVec3::ZERO; 3];
     for (k, name) in rj.axes.iter().enumerate() {
-        axes[k] =
-            parse_axis(name).ok_or_else(|| at.error("axes", format!("`{name}` is not one of \"x\", \"y\", \"z\"")))?;
+        axes[k] = parse_axis(name).ok_or_else(|| at.error("axes", format!("`{name}` is not one of \"x\", \"y\", \"z\"")))?;
         if axes[..k].contains(&axes[k]) {
             return Err(at.error("axes", format!("axis `{name}` is listed twice")));
         }
@@ -930,9 +898,7 @@ fn parse_dofs(rj: &RawJoint, at: &Location) -> Result<Dofs, SkeletonError> {
     let mut limits = [[0.0; 2]; 3];
     for (k, [lo, hi]) in rj.limits_deg.iter().enumerate() {
         if !(lo.is_finite() && hi.is_finite() && lo <= hi && *lo >= -180.0 && *hi <= 180.0) {
-            return Err(
-                at.error("limits_deg", format!("axis {}: [{lo}, {hi}] is not a range within [-180, 180]", k + 1))
-            );
+            return Err(at.error("limits_deg", format!("axis {}: [{lo}, {hi}] is not a range within [-180, 180]", k + 1)));
         }
         limits[k] = [lo.to_radians(), hi.to_radians()];
     }
@@ -940,12 +906,8 @@ fn parse_dofs(rj: &RawJoint, at: &Location) -> Result<Dofs, SkeletonError> {
         return Err(at.error("limit_reference_deg", "only 3-axis joints have a limit reference"));
     }
     let reference = match rj.limit_reference_deg {
-        Some(v) if v.iter().all(|x| x.is_finite()) => {
-            exp_rotation(DVec3::from_array(v) * (std::f64::consts::PI / 180.0))
-        }
-        Some(_) => {
-            return Err(at.error("limit_reference_deg", "must be 3 finite numbers (a rotation vector in degrees)"))
-        }
+        Some(v) if v.iter().all(|x| x.is_finite()) => exp_rotation(DVec3::from_array(v) * (std::f64::consts::PI / 180.0)),
+        Some(_) => return Err(at.error("limit_reference_deg", "must be 3 finite numbers (a rotation vector in degrees)")),
         None => DQuat::IDENTITY,
     };
     let dofs = match n {
@@ -956,9 +918,7 @@ fn parse_dofs(rj: &RawJoint, at: &Location) -> Result<Dofs, SkeletonError> {
     // The neutral pose must be feasible: the limits are checked where the template starts.
     if dofs.limit_violation_rad(DQuat::IDENTITY) > 1e-9 {
         let c = dofs.coordinates(DQuat::IDENTITY).map(f64::to_degrees);
-        return Err(
-            at.error("limits_deg", format!("the neutral pose (coordinates {:.1?} deg) is outside the limits", &c[..n]))
-        );
+        return Err(at.error("limits_deg", format!("the neutral pose (coordinates {:.1?} deg) is outside the limits", &c[..n])));
     }
     Ok(dofs)
 }
@@ -1028,37 +988,24 @@ impl Anthropometry {
         }
         let raw: RawTable = parse_toml(path, text)?;
         if raw.source.trim().is_empty() {
-            return Err(
-                Location { path, line: None, item: "table".into() }.error("source", "must cite the published source")
-            );
+            return Err(Location { path, line: None, item: "table".into() }.error("source", "must cite the published source"));
         }
         let mut segments = Vec::with_capacity(raw.segment.len());
         for (index, spanned) in raw.segment.iter().enumerate() {
             let rs = spanned.get_ref();
-            let at = Location {
-                path,
-                line: Some(line_of(text, spanned.span().start)),
-                item: format!("segment {} `{}`", index + 1, rs.name),
-            };
+            let at =
+                Location { path, line: Some(line_of(text, spanned.span().start)), item: format!("segment {} `{}`", index + 1, rs.name) };
             let mut joints = [0usize; 2];
             for (slot, name) in joints.iter_mut().zip(&rs.joints) {
-                *slot =
-                    skeleton.joint_index(name).ok_or_else(|| at.error("joints", format!("unknown joint `{name}`")))?;
+                *slot = skeleton.joint_index(name).ok_or_else(|| at.error("joints", format!("unknown joint `{name}`")))?;
             }
             if joints[0] == joints[1] {
                 return Err(at.error("joints", "the two joints must differ"));
             }
             if !(rs.fraction.is_finite() && rs.fraction > 0.0 && rs.fraction < 1.0) {
-                return Err(
-                    at.error("fraction", format!("must be a fraction of stature in (0, 1), got {}", rs.fraction))
-                );
+                return Err(at.error("fraction", format!("must be a fraction of stature in (0, 1), got {}", rs.fraction)));
             }
-            segments.push(AnthropometricSegment {
-                name: rs.name.clone(),
-                joints,
-                fraction: rs.fraction,
-                measure: rs.measure,
-            });
+            segments.push(AnthropometricSegment { name: rs.name.clone(), joints, fraction: rs.fraction, measure: rs.measure });
         }
         Ok(Self { source: raw.source, segments })
     }
@@ -1250,10 +1197,7 @@ mod tests {
         let s = template();
         let markers = s.default_rigid_markers().unwrap();
         assert_eq!(markers.len(), 41);
-        let e = s.parse_rigid_markers(
-            Path::new("m.toml"),
-            "markers = [\n{ name = \"A\", joint = \"tail\", offset = [0, 0, 0] },\n]\n",
-        );
+        let e = s.parse_rigid_markers(Path::new("m.toml"), "markers = [\n{ name = \"A\", joint = \"tail\", offset = [0, 0, 0] },\n]\n");
         assert_eq!(e.unwrap_err().to_string(), "m.toml:2: marker 1 `A`: field `joint`: unknown joint `tail`");
     }
 

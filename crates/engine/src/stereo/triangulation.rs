@@ -315,11 +315,8 @@ impl FrameIndex {
             // Strip s holds the scaled positions that round to s: the first and the last are
             // half as wide as the others.
             let per_px = (STRIPS - 1) as f64 / (hi - lo);
-            let mut strips = CameraStrips {
-                x0: lo,
-                per_px: if per_px.is_finite() && per_px > 0.0 { per_px } else { 0.0 },
-                start: [0; STRIPS + 1],
-            };
+            let mut strips =
+                CameraStrips { x0: lo, per_px: if per_px.is_finite() && per_px > 0.0 { per_px } else { 0.0 }, start: [0; STRIPS + 1] };
             // Counting sort of the cell by strip.
             reset_u8(&mut self.strip_of, cell_xs.len());
             let mut counts = [0u32; STRIPS + 1];
@@ -527,7 +524,15 @@ fn min_of(a: f64, b: f64) -> f64 {
 /// the general sort), the standard stable sort beyond.
 pub(crate) fn sort_small_by<T: Copy>(v: &mut [T], before: impl Fn(&T, &T) -> bool) {
     if v.len() > 64 {
-        v.sort_by(|a, b| if before(a, b) { Ordering::Less } else if before(b, a) { Ordering::Greater } else { Ordering::Equal });
+        v.sort_by(|a, b| {
+            if before(a, b) {
+                Ordering::Less
+            } else if before(b, a) {
+                Ordering::Greater
+            } else {
+                Ordering::Equal
+            }
+        });
         return;
     }
     for i in 1..v.len() {
@@ -922,13 +927,7 @@ fn refine_measured(
 /// Add to `views` the nearest unclaimed centroid of every other camera that the point reprojects
 /// onto within the support tolerance. When support is added the views come out in camera order,
 /// so that the solution of a point depends on its set of views, not on the order they were found.
-pub fn collect_support(
-    cameras: &[Camera],
-    index: &FrameIndex,
-    position: DVec3,
-    views: &mut ViewList,
-    config: &TriangulationConfig,
-) {
+pub fn collect_support(cameras: &[Camera], index: &FrameIndex, position: DVec3, views: &mut ViewList, config: &TriangulationConfig) {
     collect_support_with(cameras, index, position, views, config, u64::MAX, |_, _| false);
 }
 
@@ -1082,7 +1081,9 @@ pub fn reconstruct_free(
                     // The linear solution is close enough to look for support; the full solve
                     // comes once all views are known.
                     let Some(pair) = triangulate_linear(cameras, &[(a, xa), (b, xb)]) else { continue };
-                    if residual_px(&cameras[a], pair, xa) > config.max_residual_px || residual_px(&cameras[b], pair, xb) > config.max_residual_px {
+                    if residual_px(&cameras[a], pair, xa) > config.max_residual_px
+                        || residual_px(&cameras[b], pair, xb) > config.max_residual_px
+                    {
                         continue;
                     }
                     let mut views = ViewList::default();
@@ -1217,11 +1218,8 @@ mod tests {
         let noise = Normal::new(0.0, noise_px.max(1e-12)).unwrap();
         let mut c = Centroids::with_capacity(cameras.len(), points.len() * cameras.len());
         for cam in cameras {
-            let pts: Vec<DVec2> = points
-                .iter()
-                .filter_map(|p| cam.project(*p))
-                .map(|p| p + DVec2::new(noise.sample(rng), noise.sample(rng)))
-                .collect();
+            let pts: Vec<DVec2> =
+                points.iter().filter_map(|p| cam.project(*p)).map(|p| p + DVec2::new(noise.sample(rng), noise.sample(rng))).collect();
             c.push_cell(pts);
         }
         c
@@ -1338,7 +1336,13 @@ mod tests {
                     _ => rng.random_range(2..70),
                 };
                 // Round 0 puts every centroid of a camera at one x (zero width).
-                let spread = if round == 0 { 0.0 } else if camera == 2 { 40.0 } else { 2000.0 };
+                let spread = if round == 0 {
+                    0.0
+                } else if camera == 2 {
+                    40.0
+                } else {
+                    2000.0
+                };
                 let mut pts: Vec<DVec2> =
                     (0..n).map(|_| DVec2::new(900.0 + rng.random_range(0.0..=spread), rng.random_range(0.0..2048.0))).collect();
                 if camera == 3 && round % 3 == 0 {
@@ -1359,7 +1363,11 @@ mod tests {
                 let p = if !cell.is_empty() && rng.random_bool(0.5) {
                     // Exactly a centroid, or a radius away from one along x.
                     let q = c.point(rng.random_range(cell.clone()));
-                    if rng.random_bool(0.5) { q } else { q + DVec2::new(7.5, 0.0) }
+                    if rng.random_bool(0.5) {
+                        q
+                    } else {
+                        q + DVec2::new(7.5, 0.0)
+                    }
                 } else {
                     DVec2::new(rng.random_range(800.0..3000.0), rng.random_range(0.0..2048.0))
                 };
@@ -1447,7 +1455,8 @@ mod tests {
                 for c in 0..rng.random_range(2..=MAX_VIEWS) {
                     views.push(c, c);
                 }
-                let rms_px = if rng.random_bool(0.5) { rms_choices[rng.random_range(0..rms_choices.len())] } else { rng.random_range(0.0..2.0) };
+                let rms_px =
+                    if rng.random_bool(0.5) { rms_choices[rng.random_range(0..rms_choices.len())] } else { rng.random_range(0.0..2.0) };
                 let position = DVec3::new(rng.random_range(-2.0..2.0_f64).round(), rng.random_range(-2.0..2.0), 0.0);
                 Rank::of(&Point3 { position, views, rms_px, seed: None }, index)
             })

@@ -29,7 +29,11 @@ pub fn assign(rows: usize, cols: usize, cost: &[f64]) -> Vec<Option<usize>> {
     let big = (finite_max + 1.0) * (rows as f64 + 1.0) * 4.0;
     let at = |r: usize, c: usize| {
         let v = cost[r * cols + c];
-        if v.is_finite() { v } else { big }
+        if v.is_finite() {
+            v
+        } else {
+            big
+        }
     };
     // 1-based arrays per the classical formulation; index 0 is the virtual column.
     let (n, m) = (rows, cols);

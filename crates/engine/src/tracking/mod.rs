@@ -30,7 +30,6 @@ pub mod assignment;
 
 use glam::{DVec2, DVec3};
 
-use crate::tracking::assignment::assign;
 use crate::geometry::camera::{epipolar_distance, Camera};
 use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
@@ -39,6 +38,7 @@ use crate::stereo::triangulation::{
     accept_best_first, collect_support_with, reconstruct_free, solve_robust_from, sort_small_by, FrameIndex, Point3, StereoRig,
     TriangulationConfig, ViewList,
 };
+use crate::tracking::assignment::assign;
 
 /// Tracking tolerances. Distances in mm, accelerations in mm per frame².
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -169,8 +169,8 @@ impl MarkerState {
             2 => (2.0 * x1 - x2, config.initial_search_radius_mm.min(config.search_radius_mm + (x1 - x2).length())),
             _ => {
                 let acceleration = x1 - 2.0 * x2 + x3;
-                let radius = (config.search_radius_mm + config.radius_per_acceleration * acceleration.length())
-                    .min(config.max_search_radius_mm);
+                let radius =
+                    (config.search_radius_mm + config.radius_per_acceleration * acceleration.length()).min(config.max_search_radius_mm);
                 (x1 + (x1 - x2) + acceleration, radius)
             }
         }
@@ -360,8 +360,7 @@ impl<'a> Tracker<'a> {
         // Trinocular first (the paper: binocular only when trinocular falls short).
         for pass_binocular in [false, true] {
             let pending: Vec<usize> = (0..labels.len()).filter(|&m| result.samples[m].is_none()).collect();
-            let candidates: Vec<usize> =
-                (0..points.len()).filter(|&k| !taken[k] && points[k].is_trinocular() != pass_binocular).collect();
+            let candidates: Vec<usize> = (0..points.len()).filter(|&k| !taken[k] && points[k].is_trinocular() != pass_binocular).collect();
             if pending.is_empty() || candidates.is_empty() {
                 continue;
             }
@@ -410,10 +409,14 @@ impl<'a> Tracker<'a> {
                 result.samples[m] = Some(sample_of(&points[k], Ident::Label));
             }
         }
-        tracker.markers = result.samples.iter().map(|s| match s {
-            Some(s) => MarkerState::new(s.position),
-            None => MarkerState { history: [DVec3::ZERO; 3], known: 0, alive: false, lost: None },
-        }).collect();
+        tracker.markers = result
+            .samples
+            .iter()
+            .map(|s| match s {
+                Some(s) => MarkerState::new(s.position),
+                None => MarkerState { history: [DVec3::ZERO; 3], known: 0, alive: false, lost: None },
+            })
+            .collect();
         for (m, s) in result.samples.iter().enumerate() {
             if s.is_none() {
                 result.decisions.push(Decision {
@@ -521,7 +524,9 @@ impl<'a> Tracker<'a> {
             if views.len() < 2 {
                 continue;
             }
-            let Some(first) = solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(prediction)) else { continue };
+            let Some(first) = solve_robust_from(cameras, undistorted, &mut views, &config.triangulation, Some(prediction)) else {
+                continue;
+            };
             let linked = views.len();
             // A camera whose whole link disc was empty has no support to give while the point
             // reprojects deep enough inside that disc for the support disc to fit in it (with a
@@ -770,7 +775,15 @@ impl<'a> Tracker<'a> {
     /// Predict-and-confirm in 2-D for two alike candidates of camera `c`: each one's image motion
     /// is continued into f+1; the one the f+1 centroids clearly confirm, else none.
     #[cold]
-    fn confirm_link(&self, marker: &MarkerState, c: usize, uv: DVec2, radius_px: f64, floor_px: f64, candidates: [(usize, f64); 2]) -> Option<usize> {
+    fn confirm_link(
+        &self,
+        marker: &MarkerState,
+        c: usize,
+        uv: DVec2,
+        radius_px: f64,
+        floor_px: f64,
+        candidates: [(usize, f64); 2],
+    ) -> Option<usize> {
         let config = &self.config;
         let previous_uv = self.cameras[c].project_undistorted(marker.history[0]).unwrap_or(uv);
         let cost = |(i, d): (usize, f64)| {
@@ -891,8 +904,7 @@ pub fn track_frames_with(
     let clock = std::time::Instant::now();
     let undistorted = crate::stereo::triangulation::undistort_frames(cameras, centroids, start..end);
     let (mut tracker, mut first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
-    let mut trajectories =
-        crate::io::trajectories::Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
+    let mut trajectories = crate::io::trajectories::Trajectories::new(tracker.marker_names().to_vec(), start, end - start, frame_rate);
     let mut stats = Vec::with_capacity(end - start);
     let mut decisions = Vec::new();
     let mut record = |offset: usize, result: FrameResult, trajectories: &mut crate::io::trajectories::Trajectories| {
@@ -928,7 +940,13 @@ mod tests {
         (0..n)
             .map(|i| {
                 let a = i as f64 / n as f64 * std::f64::consts::TAU;
-                Camera::look_at(&format!("c{i}"), DVec3::new(4000.0 * a.cos(), 4000.0 * a.sin(), 2500.0), DVec3::new(0.0, 0.0, 1000.0), 1600.0, [0.0; 5])
+                Camera::look_at(
+                    &format!("c{i}"),
+                    DVec3::new(4000.0 * a.cos(), 4000.0 * a.sin(), 2500.0),
+                    DVec3::new(0.0, 0.0, 1000.0),
+                    1600.0,
+                    [0.0; 5],
+                )
             })
             .collect()
     }
@@ -942,7 +960,8 @@ mod tests {
                 base.push(p);
             }
         }
-        let phases: Vec<(f64, f64)> = base.iter().map(|_| (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.5..1.5))).collect();
+        let phases: Vec<(f64, f64)> =
+            base.iter().map(|_| (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.5..1.5))).collect();
         (0..frames)
             .map(|f| {
                 let t = f as f64 / 120.0;

@@ -43,17 +43,17 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 
 use skelcap_engine::export::bvh::BvhError;
+use skelcap_engine::geometry::camera::Camera;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::calibration_file;
-use skelcap_engine::geometry::camera::Camera;
 use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::{OutputError, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, TakeManifest, Units};
 
-use skelcap_engine::skeleton::markerset::MarkerSet;
 pub use occlusion::{BodyModel, BodyPose, BodyRadii, OcclusionConfig, Visibility};
 pub use rig::{Rig, RigConfig, RigError, Volume};
 pub use routines::{Routine, RoutineConfig, RoutineError, RoutineMotion};
+use skelcap_engine::skeleton::markerset::MarkerSet;
 pub use skeleton_take::{subject_markers, SkeletonTake, SkeletonTakeError, SkeletonTruth};
 
 /// The artefacts of a simulated capture. Defaults are "default realism": what a well-set-up

@@ -295,8 +295,8 @@ fn mean(positions: &[DVec3], indices: &[usize]) -> Option<DVec3> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skelcap_engine::skeleton::markerset::{MarkerAttachment, SegmentSolid};
     use crate::simulate::rig::look_at;
+    use skelcap_engine::skeleton::markerset::{MarkerAttachment, SegmentSolid};
 
     /// Two markers on an upright "limb" capsule (x = 0, z from 0 to 1000, radius 50), the first
     /// on its +y side, the second on its -y side, and a third marker far out on +y.

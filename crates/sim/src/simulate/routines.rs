@@ -494,8 +494,7 @@ fn pose_of(skeleton: &Skeleton, rig: &Rig, body: &Body, root: DVec3) -> Pose {
 
         let leg = &body.legs[side];
         let [hip, knee, ankle, subtalar] = rig.legs[side];
-        pose.rotations[hip] =
-            by_axis(&joints[hip].dofs, &[(x, leg.hip_flexion), (y, m * leg.hip_abduction), (z, m * leg.hip_rotation)]);
+        pose.rotations[hip] = by_axis(&joints[hip].dofs, &[(x, leg.hip_flexion), (y, m * leg.hip_abduction), (z, m * leg.hip_rotation)]);
         pose.rotations[knee] = by_axis(&joints[knee].dofs, &[(x, -leg.knee_flexion)]);
         pose.rotations[ankle] = by_axis(&joints[ankle].dofs, &[(x, leg.ankle)]);
         pose.rotations[subtalar] = by_axis(&joints[subtalar].dofs, &[(y, m * leg.eversion)]);
@@ -504,7 +503,12 @@ fn pose_of(skeleton: &Skeleton, rig: &Rig, body: &Body, root: DVec3) -> Pose {
 }
 
 /// The routine as `frames` poses (its natural length when `None`).
-pub fn generate(skeleton: &Skeleton, routine: Routine, frames: Option<usize>, config: &RoutineConfig) -> Result<RoutineMotion, RoutineError> {
+pub fn generate(
+    skeleton: &Skeleton,
+    routine: Routine,
+    frames: Option<usize>,
+    config: &RoutineConfig,
+) -> Result<RoutineMotion, RoutineError> {
     if !(config.frame_rate_hz.is_finite() && config.frame_rate_hz > 0.0) {
         return Err(RoutineError::FrameRate(config.frame_rate_hz));
     }
@@ -516,10 +520,13 @@ pub fn generate(skeleton: &Skeleton, routine: Routine, frames: Option<usize>, co
     let keys = keys(routine);
     let total = routine.natural_seconds();
     // Key i is reached at times[i].
-    let times: Vec<f64> = keys.iter().scan(0.0, |t, (seconds, _)| {
-        *t += seconds;
-        Some(*t)
-    }).collect();
+    let times: Vec<f64> = keys
+        .iter()
+        .scan(0.0, |t, (seconds, _)| {
+            *t += seconds;
+            Some(*t)
+        })
+        .collect();
     let [x0, y0] = config.start_xy_mm;
     let root = DVec3::new(x0, y0, skeleton.joints()[0].offset.z);
     let mut poses = Vec::with_capacity(frames);

@@ -28,13 +28,13 @@ use std::fmt::Write as _;
 
 use glam::DVec3;
 
+use crate::simulate::routines::{Routine, RoutineMotion};
+use skelcap_engine::calibration::marker_pairs::{MarkerPair, MarkerPairConfig};
 use skelcap_engine::export::bvh::{self, BvhConfig, BvhError};
 use skelcap_engine::io::c3d::C3dPoints;
-use skelcap_engine::skeleton::kinematics::{forward_kinematics_into, JointFrames, KinematicsError};
-use skelcap_engine::calibration::marker_pairs::{MarkerPair, MarkerPairConfig};
-use crate::simulate::routines::{Routine, RoutineMotion};
-use skelcap_engine::skeleton::{Pose, RigidMarker, Skeleton};
 use skelcap_engine::io::take::{FrameRange, Units};
+use skelcap_engine::skeleton::kinematics::{forward_kinematics_into, JointFrames, KinematicsError};
+use skelcap_engine::skeleton::{Pose, RigidMarker, Skeleton};
 
 /// Errors of building a skeleton take.
 #[derive(Debug, thiserror::Error)]
