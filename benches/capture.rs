@@ -20,7 +20,7 @@ use skelcap_engine::calibration::subject::{Subject, SubjectFile};
 use skelcap_engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
 use skelcap_engine::capture::{capture_frames, CaptureConfig};
 use skelcap_engine::io::c3d::C3dPoints;
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::io::take::{FrameRange, Take, TakeFrames, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::Skeleton;
 use skelcap_sim::simulate::{
@@ -75,8 +75,19 @@ fn calibrate(take: &Take) -> TakeCalibration {
 fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
     let frames = take.frame_count();
     let run = || {
-        capture_frames(subject, &take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, CaptureConfig::default(), &mut |_, _| true)
-            .unwrap()
+        capture_frames(
+            subject,
+            TakeFrames {
+                cameras: &take.cameras,
+                centroids: &take.centroids,
+                labels: &take.labels,
+                range: FrameRange { start: 0, end: frames },
+                frame_rate: 120.0,
+            },
+            CaptureConfig::default(),
+            &mut |_, _| true,
+        )
+        .unwrap()
     };
     let once = run();
     eprintln!(

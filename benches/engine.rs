@@ -9,7 +9,7 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::centroids::Centroids;
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::io::take::{FrameRange, Take, TakeFrames, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
@@ -43,8 +43,17 @@ fn benches(c: &mut Criterion) {
     // The first 120 frames, where all 41 markers are still tracked (the baseline loses markers
     // later, which would flatter the figure); then the whole clip.
     let all_tracked = 120.min(take.frame_count());
-    let check =
-        track_frames(&take.cameras, &take.centroids, &take.labels, 0, all_tracked, 120.0, TrackingConfig::default(), &mut |_, _| true);
+    let check = track_frames(
+        TakeFrames {
+            cameras: &take.cameras,
+            centroids: &take.centroids,
+            labels: &take.labels,
+            range: FrameRange { start: 0, end: all_tracked },
+            frame_rate: 120.0,
+        },
+        TrackingConfig::default(),
+        &mut |_, _| true,
+    );
     let identified: usize = check.stats.iter().map(|s| s.identified).sum();
     eprintln!(
         "bench take: {} centroids; {:.1}% of marker-frames tracked in frames 0..{all_tracked}",
@@ -57,7 +66,17 @@ fn benches(c: &mut Criterion) {
         group.throughput(Throughput::Elements(frames as u64));
         group.bench_function(format!("triangulate_and_track_41_markers_8_cameras_{frames}_frames"), |b| {
             b.iter(|| {
-                track_frames(&take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true)
+                track_frames(
+                    TakeFrames {
+                        cameras: &take.cameras,
+                        centroids: &take.centroids,
+                        labels: &take.labels,
+                        range: FrameRange { start: 0, end: frames },
+                        frame_rate: 120.0,
+                    },
+                    TrackingConfig::default(),
+                    &mut |_, _| true,
+                )
             });
         });
     }

@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use skelcap_engine::io::c3d::C3dPoints;
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::io::take::{FrameRange, Take, TakeFrames, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 use skelcap_sim::simulate::{self, Rig, SimulationConfig, SimulationSetup, TakeInfo};
@@ -33,8 +33,17 @@ fn main() {
     let clock = std::time::Instant::now();
     let mut run = None;
     for _ in 0..repeat {
-        run =
-            Some(track_frames(&take.cameras, &take.centroids, &take.labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true));
+        run = Some(track_frames(
+            TakeFrames {
+                cameras: &take.cameras,
+                centroids: &take.centroids,
+                labels: &take.labels,
+                range: FrameRange { start: 0, end: frames },
+                frame_rate: 120.0,
+            },
+            TrackingConfig::default(),
+            &mut |_, _| true,
+        ));
     }
     let seconds = clock.elapsed().as_secs_f64();
     let run = run.unwrap();

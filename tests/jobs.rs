@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use skelcap::gui::jobs::{CalibrateJob, CaptureJob, Job, JobOutcome, Progress, RunningJob, TrackJob};
-use skelcap_engine::io::take::Take;
+use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::stereo::triangulation::undistort_all;
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
@@ -30,12 +30,7 @@ fn tracking_job_matches_the_batch_tracker_and_reports_progress() {
     let JobOutcome::Done(run) = running.wait() else { panic!("the job did not finish") };
     assert_eq!(progress.fraction(), 1.0);
     let batch = track_frames(
-        &take.cameras,
-        &take.centroids,
-        &take.labels,
-        0,
-        take.frame_count(),
-        take.manifest.frame_rate,
+        take.frames(&take.labels, FrameRange { start: 0, end: take.frame_count() }),
         TrackingConfig::default(),
         &mut |_, _| true,
     );
@@ -117,12 +112,7 @@ fn capture_job_matches_the_batch_capture_and_poses_every_frame() {
     assert_eq!(progress.fraction(), 1.0);
     let batch = skelcap_engine::capture::capture_frames(
         &subject,
-        &take.cameras,
-        &take.centroids,
-        &take.labels,
-        0,
-        take.frame_count(),
-        take.manifest.frame_rate,
+        take.frames(&take.labels, FrameRange { start: 0, end: take.frame_count() }),
         skelcap_engine::capture::CaptureConfig::default(),
         &mut |_, _| true,
     )

@@ -10,7 +10,7 @@ use anyhow::Context;
 
 use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
-use skelcap_engine::export::report::Report;
+use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
@@ -57,12 +57,14 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let subject_json = serde_json::to_string_pretty(&subject)?;
 
     let report = Report::new(
-        "calibrate",
-        &take.manifest.name,
-        range.start,
-        take.manifest.frame_rate,
-        run.trajectories.marker_names.clone(),
-        seconds,
+        ReportHeader {
+            command: "calibrate",
+            take: &take.manifest.name,
+            first_frame: range.start,
+            frame_rate: take.manifest.frame_rate,
+            marker_names: run.trajectories.marker_names.clone(),
+            seconds: seconds,
+        },
         run.stats,
         run.decisions,
         take.warnings.clone(),

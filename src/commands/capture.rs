@@ -15,11 +15,11 @@ use glam::DVec3;
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
-use skelcap_engine::export::report::Report;
+use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::StagedOutput;
-use skelcap_engine::io::take::{FrameRange, Take, Units};
+use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 #[derive(Debug, clap::Args)]
@@ -59,12 +59,14 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
         t
     });
     let mut report = Report::new(
-        "capture",
-        &name,
-        run.trajectories.first_frame,
-        run.trajectories.frame_rate,
-        run.trajectories.marker_names.clone(),
-        run.seconds,
+        ReportHeader {
+            command: "capture",
+            take: &name,
+            first_frame: run.trajectories.first_frame,
+            frame_rate: run.trajectories.frame_rate,
+            marker_names: run.trajectories.marker_names.clone(),
+            seconds: run.seconds,
+        },
         run.stats.clone(),
         run.decisions.clone(),
         warnings,
@@ -138,36 +140,19 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
             range.start
         );
     }
-    let run = capture_frames(
-        subject,
-        &take.cameras,
-        &take.centroids,
-        &take.labels,
-        range.start,
-        range.end,
-        take.manifest.frame_rate,
-        config.clone(),
-        &mut |_, _| true,
-    )
-    .with_context(|| labels_path.display().to_string())?;
+    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
+        .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(
-            &take.cameras,
-            &take.centroids,
-            &take.labels,
-            range.start,
-            range.end,
-            take.manifest.frame_rate,
-            TrackingConfig::default(),
-            &mut |_, _| true,
-        );
+        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut |_, _| true);
         Report::new(
-            "track",
-            &take.manifest.name,
-            range.start,
-            take.manifest.frame_rate,
-            t.trajectories.marker_names.clone(),
-            t.seconds,
+            ReportHeader {
+                command: "track",
+                take: &take.manifest.name,
+                first_frame: range.start,
+                frame_rate: take.manifest.frame_rate,
+                marker_names: t.trajectories.marker_names.clone(),
+                seconds: t.seconds,
+            },
             t.stats,
             Vec::new(),
             Vec::new(),
@@ -193,8 +178,13 @@ fn capture_c3d(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) ->
         );
     }
     let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
-    let run = capture_points(subject, frame_points, &labels, range.start, range.end, points.frame_rate, config.clone(), &mut |_, _| true)
-        .with_context(|| labels_source.clone())?;
+    let run = capture_points(
+        subject,
+        PointFrames { points: &frame_points, labels: &labels, range: range, frame_rate: points.frame_rate },
+        config.clone(),
+        &mut |_, _| true,
+    )
+    .with_context(|| labels_source.clone())?;
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok((run, name, Units::Millimetres, Vec::new(), None))
 }

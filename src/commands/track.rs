@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use skelcap_engine::export::report::Report;
+use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::StagedOutput;
 use skelcap_engine::io::take::{FrameRange, Take};
@@ -38,24 +38,17 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
         );
     }
     let config = TrackingConfig::default();
-    let run = track_frames(
-        &take.cameras,
-        &take.centroids,
-        &take.labels,
-        range.start,
-        range.end,
-        take.manifest.frame_rate,
-        config,
-        &mut |_, _| true,
-    );
+    let run = track_frames(take.frames(&take.labels, range), config, &mut |_, _| true);
     let mm = take.manifest.units.mm_per_unit();
     let report = Report::new(
-        "track",
-        &take.manifest.name,
-        range.start,
-        take.manifest.frame_rate,
-        run.trajectories.marker_names.clone(),
-        run.seconds,
+        ReportHeader {
+            command: "track",
+            take: &take.manifest.name,
+            first_frame: range.start,
+            frame_rate: take.manifest.frame_rate,
+            marker_names: run.trajectories.marker_names.clone(),
+            seconds: run.seconds,
+        },
         run.stats,
         run.decisions,
         take.warnings.clone(),

@@ -16,7 +16,7 @@ use skelcap_engine::calibration::subject::{Subject, SubjectFile};
 use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig, TakeCalibrationError};
 use skelcap_engine::capture::body_solids::{BodyConfig, BodyShape, PosedBody};
 use skelcap_engine::capture::{capture_frames, CaptureConfig, InventoryCounts, MarkerViews};
-use skelcap_engine::export::report::Report;
+use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::centroids::Centroids;
 use skelcap_engine::io::labels::Label;
 use skelcap_engine::io::take::FrameRange;
@@ -187,12 +187,14 @@ impl Job for TrackJob {
         let seconds = clock.elapsed().as_secs_f64();
         let config = serde_json::to_value(self.config).unwrap_or_default();
         let report = Report::new(
-            "track",
-            &take.manifest.name,
-            start,
-            take.manifest.frame_rate,
-            names,
-            seconds,
+            ReportHeader {
+                command: "track",
+                take: &take.manifest.name,
+                first_frame: start,
+                frame_rate: take.manifest.frame_rate,
+                marker_names: names,
+                seconds: seconds,
+            },
             stats.clone(),
             decisions.clone(),
             take.warnings.clone(),
@@ -246,12 +248,7 @@ impl Job for CaptureJob {
         };
         let run = match capture_frames(
             subject,
-            &take.cameras,
-            &take.centroids,
-            &self.labels,
-            start,
-            end,
-            take.manifest.frame_rate,
+            take.frames(&self.labels, FrameRange { start: start, end: end }),
             self.config.clone(),
             &mut report_progress,
         ) {
@@ -377,12 +374,14 @@ pub fn skeleton_run(take: &Take, run: SkeletonRun) -> Result<RunResult, String> 
     let skeleton = fitted_skeleton(&run.subject, run.poses, &run.trajectories)
         .map_err(|e| format!("subject `{}`: posing the fitted skeleton: {e}", run.subject.name))?;
     let mut report = Report::new(
-        run.command,
-        &take.manifest.name,
-        run.trajectories.first_frame,
-        take.manifest.frame_rate,
-        run.trajectories.marker_names.clone(),
-        run.seconds,
+        ReportHeader {
+            command: run.command,
+            take: &take.manifest.name,
+            first_frame: run.trajectories.first_frame,
+            frame_rate: take.manifest.frame_rate,
+            marker_names: run.trajectories.marker_names.clone(),
+            seconds: run.seconds,
+        },
         run.stats.clone(),
         run.decisions,
         take.warnings.clone(),

@@ -15,7 +15,7 @@ use crate::gui::project::Verdict;
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{InventoryCounts, MarkerViews};
-use skelcap_engine::export::report::Report;
+use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::centroids::Centroids;
 use skelcap_engine::io::labels::Label;
 use skelcap_engine::io::take::Take;
@@ -344,12 +344,14 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
         stats.push(s);
     }
     let report = Report::new(
-        "import",
-        &name,
-        0,
-        points.frame_rate,
-        points.labels.clone(),
-        0.0,
+        ReportHeader {
+            command: "import",
+            take: &name,
+            first_frame: 0,
+            frame_rate: points.frame_rate,
+            marker_names: points.labels.clone(),
+            seconds: 0.0,
+        },
         stats.clone(),
         Vec::new(),
         Vec::new(),

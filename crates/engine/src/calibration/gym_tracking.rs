@@ -20,9 +20,7 @@
 use glam::DVec3;
 
 use crate::calibration::joint_localisation::register;
-use crate::geometry::camera::Camera;
-use crate::io::centroids::Centroids;
-use crate::io::labels::Label;
+use crate::io::take::TakeFrames;
 use crate::io::trajectories::{Ident, MarkerSample, Trajectories};
 use crate::tracking::{sample_of, track_frames_with, FrameResult, TrackRun, Tracker, TrackingConfig};
 
@@ -140,19 +138,9 @@ impl PairStats {
     }
 }
 
-/// Track frames `start..end`, reattaching lost markers frame by frame.
-#[allow(clippy::too_many_arguments)]
-pub fn track_gym(
-    cameras: &[Camera],
-    centroids: &Centroids,
-    labels: &[Label],
-    start: usize,
-    end: usize,
-    frame_rate: f64,
-    config: &GymTrackingConfig,
-    progress: &mut dyn FnMut(usize, usize) -> bool,
-) -> TrackRun {
-    let n = labels.len();
+/// Track `input`'s frames, reattaching lost markers frame by frame.
+pub fn track_gym(input: TakeFrames, config: &GymTrackingConfig, progress: &mut dyn FnMut(usize, usize) -> bool) -> TrackRun {
+    let (n, start) = (input.labels.len(), input.range.start);
     let mut pair = PairStats::new(n);
     let mut last_seen: Vec<Option<usize>> = vec![None; n];
     let mut revived_at: Vec<Option<usize>> = vec![None; n];
@@ -173,7 +161,7 @@ pub fn track_gym(
         }
         pair.push_frame(&result.samples);
     };
-    track_frames_with(cameras, centroids, labels, start, end, frame_rate, config.tracking, progress, &mut after_step)
+    track_frames_with(input, config.tracking, progress, &mut after_step)
 }
 
 /// How many of marker `m`'s rigid neighbours tracked in `samples` there are, and how many of
@@ -234,7 +222,6 @@ fn drop_nonrigid(
 /// Give each marker `result` lacks the reconstructed point of the frame nearest where its rigid
 /// neighbours carry it from where it was last seen, when that point is unclaimed, within the
 /// gate and clearly nearer than any other; the tracker then tracks it again from there.
-#[allow(clippy::too_many_arguments)]
 fn reattach(
     tracker: &mut Tracker,
     result: &mut FrameResult,
@@ -446,6 +433,9 @@ fn carry(
 mod tests {
     use super::*;
     use crate::geometry::camera::Camera;
+    use crate::io::centroids::Centroids;
+    use crate::io::labels::Label;
+    use crate::io::take::FrameRange;
     use glam::{DQuat, DVec2};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -543,9 +533,28 @@ mod tests {
         let hidden = |f: usize, m: usize| ((200..230).contains(&f) && (6..10).contains(&m)) || ((300..330).contains(&f) && m == 11);
         let (cameras, centroids, truth) = take(frames, hidden);
         let labels = labels(&truth[0]);
-        let plain =
-            crate::tracking::track_frames(&cameras, &centroids, &labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true);
-        let gym = track_gym(&cameras, &centroids, &labels, 0, frames, 120.0, &GymTrackingConfig::default(), &mut |_, _| true);
+        let plain = crate::tracking::track_frames(
+            TakeFrames {
+                cameras: &cameras,
+                centroids: &centroids,
+                labels: &labels,
+                range: FrameRange { start: 0, end: frames },
+                frame_rate: 120.0,
+            },
+            TrackingConfig::default(),
+            &mut |_, _| true,
+        );
+        let gym = track_gym(
+            TakeFrames {
+                cameras: &cameras,
+                centroids: &centroids,
+                labels: &labels,
+                range: FrameRange { start: 0, end: frames },
+                frame_rate: 120.0,
+            },
+            &GymTrackingConfig::default(),
+            &mut |_, _| true,
+        );
         let visible =
             |markers: std::ops::Range<usize>| (0..frames).map(|f| markers.clone().filter(|&m| !hidden(f, m)).count()).sum::<usize>();
         let (plain_limb, _) = score(&plain, &truth, 6..10);

@@ -832,19 +832,10 @@ pub fn calibrate_take(
     let table = Anthropometry::default_table(&template)?;
     let mut cancelled = false;
     let clock = std::time::Instant::now();
-    let run = track_gym(
-        &take.cameras,
-        &take.centroids,
-        labels,
-        range.start,
-        range.end,
-        take.manifest.frame_rate,
-        &config.tracking,
-        &mut |done, _| {
-            cancelled = !progress("tracking the gym", done, total);
-            !cancelled
-        },
-    );
+    let run = track_gym(take.frames(labels, range), &config.tracking, &mut |done, _| {
+        cancelled = !progress("tracking the gym", done, total);
+        !cancelled
+    });
     if cancelled {
         return Err(TakeCalibrationError::Cancelled);
     }

@@ -83,6 +83,7 @@ use crate::capture::initial_pose::{initial_pose, MarkerPlacement};
 use crate::geometry::camera::Camera;
 use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
+use crate::io::take::{PointFrames, TakeFrames};
 use crate::io::trajectories::{Ident, MarkerSample, Source};
 use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
@@ -1346,48 +1347,38 @@ impl CaptureRun {
     }
 }
 
-/// Capture frames `start..end` of a 2-D take through the streaming API. `progress(done, total)`
-/// may return false to cancel (the run then ends where it is).
-#[allow(clippy::too_many_arguments)]
+/// Capture a 2-D take's frames through the streaming API. `progress(done, total)` may return false
+/// to cancel (the run then ends where it is).
 pub fn capture_frames(
     subject: &Subject,
-    cameras: &[Camera],
-    centroids: &Centroids,
-    labels: &[Label],
-    start: usize,
-    end: usize,
-    frame_rate: f64,
+    input: TakeFrames,
     config: CaptureConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<CaptureRun, CaptureError> {
+    let TakeFrames { cameras, centroids, labels, range, frame_rate } = input;
     drive(
         subject,
-        start..end,
+        range.start..range.end,
         frame_rate,
-        || Capture::start(subject, cameras, labels, centroids, start, config),
+        || Capture::start(subject, cameras, labels, centroids, range.start, config),
         |capture, frame| capture.push_frame(centroids, frame),
         progress,
     )
 }
 
-/// Capture stored frames `start..end` of anonymous 3-D points (`points(frame)` gives a frame's
-/// points in mm; gaps simply absent).
-#[allow(clippy::too_many_arguments)]
+/// Capture stored frames of anonymous 3-D points.
 pub fn capture_points(
     subject: &Subject,
-    points: impl Fn(usize) -> Vec<DVec3>,
-    labels: &[Label],
-    start: usize,
-    end: usize,
-    frame_rate: f64,
+    input: PointFrames,
     config: CaptureConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<CaptureRun, CaptureError> {
+    let PointFrames { points, labels, range, frame_rate } = input;
     drive(
         subject,
-        start..end,
+        range.start..range.end,
         frame_rate,
-        || Capture::start_points(subject, labels, &points(start), start, config),
+        || Capture::start_points(subject, labels, &points(range.start), range.start, config),
         |capture, frame| capture.push_points(&points(frame), frame),
         progress,
     )

@@ -43,21 +43,32 @@ pub struct Report {
     pub inventory: Option<Vec<crate::capture::InventoryCounts>>,
 }
 
+/// What a report is about: the command that ran, on which take, over which frames and markers,
+/// and how long it took.
+#[derive(Debug, Clone)]
+pub struct ReportHeader<'a> {
+    /// `track`, `capture`, `calibrate`, …
+    pub command: &'a str,
+    /// The take's name.
+    pub take: &'a str,
+    pub first_frame: usize,
+    /// Frames per second.
+    pub frame_rate: f64,
+    pub marker_names: Vec<String>,
+    /// Processing wall time, excluding reading and writing files.
+    pub seconds: f64,
+}
+
 impl Report {
     /// Assemble a report; decisions are ranked by doubt (then frame).
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
-        command: &str,
-        take: &str,
-        first_frame: usize,
-        frame_rate: f64,
-        marker_names: Vec<String>,
-        seconds: f64,
+        header: ReportHeader,
         per_frame: Vec<FrameStats>,
         mut decisions: Vec<Decision>,
         warnings: Vec<String>,
         config: serde_json::Value,
     ) -> Self {
+        let ReportHeader { command, take, first_frame, frame_rate, marker_names, seconds } = header;
         let markers = marker_names.len().max(1);
         let identified_percent: Vec<f64> = per_frame.iter().map(|s| 100.0 * s.identified as f64 / markers as f64).collect();
         let frames = per_frame.len();

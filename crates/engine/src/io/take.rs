@@ -216,6 +216,40 @@ impl FrameRange {
     }
 }
 
+/// A take's 2-D input over a range of frames: what skeleton-free tracking, gym tracking and
+/// skeleton-based capture run on. Lengths are in millimetres, as in a loaded [`Take`].
+#[derive(Debug, Clone, Copy)]
+pub struct TakeFrames<'a> {
+    pub cameras: &'a [Camera],
+    pub centroids: &'a Centroids,
+    /// The first-frame labels: they name the markers at `range.start`.
+    pub labels: &'a [Label],
+    /// The frames to process.
+    pub range: FrameRange,
+    /// Frames per second.
+    pub frame_rate: f64,
+}
+
+/// 3-D input over a range of frames: the anonymous points of each frame (a C3D of reconstructed
+/// markers, gaps simply absent), in millimetres.
+#[derive(Clone, Copy)]
+pub struct PointFrames<'a> {
+    /// `points(frame)`: that frame's points.
+    pub points: &'a dyn Fn(usize) -> Vec<glam::DVec3>,
+    /// The first-frame labels: they name the points at `range.start`.
+    pub labels: &'a [Label],
+    pub range: FrameRange,
+    /// Frames per second.
+    pub frame_rate: f64,
+}
+
+impl Take {
+    /// The take's input over `range`, labelled by `labels` (the take's own, or a user's).
+    pub fn frames<'a>(&'a self, labels: &'a [Label], range: FrameRange) -> TakeFrames<'a> {
+        TakeFrames { cameras: &self.cameras, centroids: &self.centroids, labels, range, frame_rate: self.manifest.frame_rate }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

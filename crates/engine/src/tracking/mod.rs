@@ -33,6 +33,7 @@ use glam::{DVec2, DVec3};
 use crate::geometry::camera::{epipolar_distance, Camera};
 use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
+use crate::io::take::{FrameRange, TakeFrames};
 use crate::io::trajectories::{Ident, MarkerSample, Source};
 use crate::stereo::triangulation::{
     accept_best_first, collect_support_with, reconstruct_free, solve_robust_from, sort_small_by, FrameIndex, Point3, StereoRig,
@@ -870,37 +871,24 @@ pub struct TrackRun {
     pub seconds: f64,
 }
 
-/// Track frames `start..end` of a take; `labels` name the markers at `start`. `progress(done, total)`
-/// is called every few frames and may return false to cancel (then the run stops where it is).
-pub fn track_frames(
-    cameras: &[Camera],
-    centroids: &Centroids,
-    labels: &[Label],
-    start: usize,
-    end: usize,
-    frame_rate: f64,
-    config: TrackingConfig,
-    progress: &mut dyn FnMut(usize, usize) -> bool,
-) -> TrackRun {
-    track_frames_with(cameras, centroids, labels, start, end, frame_rate, config, progress, &mut |_, _, _| {})
+/// Track `input`'s frames; its labels name the markers at the range's first frame.
+/// `progress(done, total)` is called every few frames and may return false to cancel (then the run
+/// stops where it is).
+pub fn track_frames(input: TakeFrames, config: TrackingConfig, progress: &mut dyn FnMut(usize, usize) -> bool) -> TrackRun {
+    track_frames_with(input, config, progress, &mut |_, _, _| {})
 }
 
 /// [`track_frames`], with `after_step(tracker, result, so_far)` called on each frame's result
 /// (the labeled frame's too) before it is recorded: it may change the result and the tracker
 /// (e.g. reattach lost markers, [`crate::calibration::gym_tracking`]); `so_far` holds the frames
 /// recorded before it.
-#[allow(clippy::too_many_arguments)]
 pub fn track_frames_with(
-    cameras: &[Camera],
-    centroids: &Centroids,
-    labels: &[Label],
-    start: usize,
-    end: usize,
-    frame_rate: f64,
+    input: TakeFrames,
     config: TrackingConfig,
     progress: &mut dyn FnMut(usize, usize) -> bool,
     after_step: &mut dyn FnMut(&mut Tracker, &mut FrameResult, &crate::io::trajectories::Trajectories),
 ) -> TrackRun {
+    let TakeFrames { cameras, centroids, labels, range: FrameRange { start, end }, frame_rate } = input;
     let clock = std::time::Instant::now();
     let undistorted = crate::stereo::triangulation::undistort_frames(cameras, centroids, start..end);
     let (mut tracker, mut first) = Tracker::start(cameras, &undistorted, labels, start, end, config);
@@ -1027,7 +1015,17 @@ mod tests {
                 position: *p + DVec3::new(jitter.sample(&mut rng), jitter.sample(&mut rng), jitter.sample(&mut rng)),
             })
             .collect();
-        let run = track_frames(&cameras, &centroids, &labels, 0, frames, 120.0, TrackingConfig::default(), &mut |_, _| true);
+        let run = track_frames(
+            TakeFrames {
+                cameras: &cameras,
+                centroids: &centroids,
+                labels: &labels,
+                range: FrameRange { start: 0, end: frames },
+                frame_rate: 120.0,
+            },
+            TrackingConfig::default(),
+            &mut |_, _| true,
+        );
         let mut wrong = 0;
         let mut present = 0;
         let mut sq = 0.0;
