@@ -42,6 +42,7 @@ use glam::{DMat3, DQuat, DVec3};
 use nalgebra::{Matrix3, SymmetricEigen};
 
 use crate::calibration::hinge_pair::fit_hinge_pair;
+use crate::geometry::not_above;
 use crate::io::trajectories::Trajectories;
 
 /// The 13 key joints of the paper's initial localisation, in the order they are reported.
@@ -726,7 +727,7 @@ fn solve_centre(
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
     let lambda_max = eigen.eigenvalues[order[0]];
-    if !(lambda_max > 0.0) {
+    if not_above(lambda_max, 0.0) {
         return Err("the markers do not move about the joint".into());
     }
     let vec_of = |i: usize| DVec3::new(eigen.eigenvectors[(0, i)], eigen.eigenvectors[(1, i)], eigen.eigenvectors[(2, i)]);

@@ -11,6 +11,8 @@
 
 use glam::{DMat3, DQuat, DVec2, DVec3};
 
+use super::not_above;
+
 /// How a camera was given in `calibration.toml`; kept so that a calibration is written back in the
 /// form it was read.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,7 +128,7 @@ impl Camera {
         let mut p4 = DVec3::new(p[0][3], p[1][3], p[2][3]);
         let det = m[0].dot(m[1].cross(m[2]));
         let scale = m[0].length() * m[1].length() * m[2].length();
-        if !(det.abs() > 1e-12 * scale) || scale == 0.0 {
+        if not_above(det.abs(), 1e-12 * scale) || scale == 0.0 {
             return Err(CameraError::DegenerateProjection);
         }
         if det < 0.0 {
@@ -228,7 +230,7 @@ impl Camera {
     fn project_homogeneous(&self, p: DVec3) -> Option<(f64, f64, f64)> {
         let r = &self.projection_rows;
         let w = r[2][0] * p.x + r[2][1] * p.y + r[2][2] * p.z + r[2][3];
-        if !(w > 1e-9) {
+        if not_above(w, 1e-9) {
             return None;
         }
         let u = r[0][0] * p.x + r[0][1] * p.y + r[0][2] * p.z + r[0][3];
@@ -256,7 +258,7 @@ impl Camera {
     /// Distorted (as the sensor sees it) pixel of a world point, or None behind the camera.
     pub fn project(&self, p: DVec3) -> Option<DVec2> {
         let pc = self.camera_from_world(p);
-        if !(pc.z > 1e-9) {
+        if not_above(pc.z, 1e-9) {
             return None;
         }
         let normalized = DVec2::new(pc.x / pc.z, pc.y / pc.z);
@@ -311,7 +313,7 @@ impl Camera {
             let dydx = 2.0 * x * y * radial_slope + 2.0 * p1 * x + 2.0 * p2 * y;
             let dydy = radial + 2.0 * y * y * radial_slope + 6.0 * p1 * y + 2.0 * p2 * x;
             let det = dxdx * dydy - dxdy * dydx;
-            if !(det.abs() > 1e-12) {
+            if not_above(det.abs(), 1e-12) {
                 break;
             }
             let step = DVec2::new(dydy * residual.x - dxdy * residual.y, -dydx * residual.x + dxdx * residual.y) / det;

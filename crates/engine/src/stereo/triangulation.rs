@@ -25,6 +25,7 @@ use std::ops::Range;
 use glam::{DMat3, DVec2, DVec3};
 
 use crate::geometry::camera::{pair_fundamentals, Camera};
+use crate::geometry::not_above;
 use crate::io::centroids::Centroids;
 
 /// Tolerances of stereo matching. Defaults suit 0.25-0.6 px centroid noise on 2-megapixel sensors.
@@ -672,7 +673,7 @@ impl Symmetric3 {
         let det = xx * c00 + xy * c01 + xz * c02;
         let length = |a: f64, b: f64, c: f64| (a * a + b * b + c * c).sqrt();
         let scale = length(xx, xy, xz) * length(xy, yy, yz) * length(xz, yz, zz);
-        if !(det.abs() > 1e-14 * scale) || !det.is_finite() {
+        if not_above(det.abs(), 1e-14 * scale) || !det.is_finite() {
             return None;
         }
         let inv_det = 1.0 / det;
@@ -699,7 +700,7 @@ pub fn refine(cameras: &[Camera], observations: &[(usize, DVec2)], x: DVec3, ite
 #[inline]
 fn project_rows(p: &[[f64; 4]; 3], x: DVec3) -> Option<(f64, f64, f64)> {
     let w = p[2][0] * x.x + p[2][1] * x.y + p[2][2] * x.z + p[2][3];
-    if !(w > 0.0) {
+    if not_above(w, 0.0) {
         return None;
     }
     let inv_w = 1.0 / w;
