@@ -1471,7 +1471,7 @@ mod tests {
 
     #[test]
     fn view_lists_compare_and_hash_by_their_views_only() {
-        use std::hash::{BuildHasher, Hash, Hasher};
+        use std::hash::BuildHasher;
         let mut a = ViewList::default();
         a.push(0, 10);
         a.push(1, 11);
@@ -1481,11 +1481,7 @@ mod tests {
         b.push(0, 10);
         b.push(1, 11);
         assert_eq!(a, b);
-        let hash = |v: &ViewList| {
-            let mut h = SmallKeyBuild::default().build_hasher();
-            v.hash(&mut h);
-            h.finish()
-        };
+        let hash = |v: &ViewList| SmallKeyBuild::default().hash_one(v);
         assert_eq!(hash(&a), hash(&b));
         b.push(3, 9);
         b.push(2, 12);
