@@ -1266,11 +1266,7 @@ impl MarkerViews {
     }
 
     pub fn frame_count(&self) -> usize {
-        if self.markers == 0 {
-            0
-        } else {
-            self.rms_px.len() / self.markers
-        }
+        self.rms_px.len().checked_div(self.markers).unwrap_or(0)
     }
 
     /// The views of `marker` in stored frame `frame` (empty when predicted or out of range).

@@ -67,11 +67,8 @@ impl Centroids {
     }
 
     pub fn frame_count(&self) -> usize {
-        if self.camera_count == 0 {
-            0
-        } else {
-            (self.cell_start.len() - 1) / self.camera_count
-        }
+        // `saturating_sub`: the default store (no cameras) has no end entry either.
+        self.cell_start.len().saturating_sub(1).checked_div(self.camera_count).unwrap_or(0)
     }
 
     /// Total number of centroids.
