@@ -154,7 +154,7 @@ impl Partners {
         verdict
     }
 
-    /// Where along the ray `origin + t * direction` (unit direction) marker m best keeps its
+    /// Where along the ray `(origin, direction)`, `origin + t * direction` (unit direction), marker m best keeps its
     /// distances to the partners `placed` gives a position for, each weighted by its spread,
     /// against a prior `t_prior` of standard deviation `prior_sigma_mm`: a 1 mm grid search within
     /// `search_mm` of the prior (a ray meets each partner's sphere twice; the prior and the other
@@ -162,8 +162,7 @@ impl Partners {
     pub fn depth_on_ray(
         &self,
         m: usize,
-        origin: DVec3,
-        direction: DVec3,
+        (origin, direction): (DVec3, DVec3),
         t_prior: f64,
         prior_sigma_mm: f64,
         search_mm: f64,
@@ -214,7 +213,8 @@ mod tests {
         };
         let partners = Partners::resolve(&names, &[pair("A", a), pair("B", b), pair("C", c)]).unwrap();
         let only = |keep: &'static [usize]| move |k: usize| keep.contains(&k).then(|| [marker, a, b, c][k]);
-        let depth = |prior: f64, placed: &'static [usize]| partners.depth_on_ray(0, DVec3::ZERO, DVec3::Z, prior, 30.0, 90.0, only(placed));
+        let depth =
+            |prior: f64, placed: &'static [usize]| partners.depth_on_ray(0, (DVec3::ZERO, DVec3::Z), prior, 30.0, 90.0, only(placed));
         // The skeleton's depth 40 mm off: the partners bring it back to the 1 mm grid.
         assert_eq!(depth(1040.0, &[1, 2]), Some(1000.0));
         // One partner: the nearer of its two meetings with the ray.

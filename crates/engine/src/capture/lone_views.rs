@@ -55,7 +55,7 @@ impl<'a> Capture<'a> {
             let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
             let t_skeleton = (s.position - origin).dot(direction);
             let sigma = self.config.single_view_depth_sigma_mm;
-            let t = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
+            let t = self.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
             s.position = origin + direction * t.unwrap_or(t_skeleton);
             self.lone_views[m] = Some((c, i));
         }
@@ -80,7 +80,7 @@ impl<'a> Capture<'a> {
             let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
             let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
             let t_skeleton = (s.position - origin).dot(direction);
-            let Some(t) = self.subject.partners.depth_on_ray(m, origin, direction, t_skeleton, wide, 2.0 * wide, |k| placed[k]) else {
+            let Some(t) = self.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, wide, 2.0 * wide, |k| placed[k]) else {
                 continue;
             };
             let p = origin + direction * t;
