@@ -872,6 +872,9 @@ pub struct TrackRun {
 
 /// Track frames `start..end` of a take; `labels` name the markers at `start`. `progress(done, total)`
 /// is called every few frames and may return false to cancel (then the run stops where it is).
+// Allowed until the argument cluster (cameras ... progress) becomes a context struct, which is
+// being done on another branch.
+#[allow(clippy::too_many_arguments)]
 pub fn track_frames(
     cameras: &[Camera],
     centroids: &Centroids,
