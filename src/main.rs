@@ -28,7 +28,7 @@ enum Command {
     /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
     Track(commands::track::TrackArgs),
     /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file) or a subject skeleton and a routine.
-    Simulate(commands::simulate::SimulateArgs),
+    Simulate(Box<commands::simulate::SimulateArgs>),
     /// Score an output folder against a simulated take's ground truth.
     Evaluate(commands::evaluate::EvaluateArgs),
 }
