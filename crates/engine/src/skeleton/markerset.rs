@@ -27,7 +27,7 @@ pub enum MarkerSetError {
 }
 
 /// The shape class of a segment's solid; it selects the radius in
-/// [`skelcap_sim::simulate::occlusion::BodyRadii`].
+/// `skelcap_sim::simulate::occlusion::BodyRadii` (not a link: the engine does not depend on the simulator).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SolidKind {
