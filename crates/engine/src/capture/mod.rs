@@ -1195,7 +1195,7 @@ fn positions_at_their_points(samples: &[Option<MarkerSample>]) -> Vec<Option<DVe
     samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect()
 }
 
-/// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
+/// Where the subject's rigid marker model puts each marker, for [`initial_pose()`].
 fn placements(subject: &Subject) -> Vec<MarkerPlacement> {
     subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect()
 }
