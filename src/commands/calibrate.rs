@@ -63,7 +63,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             first_frame: range.start,
             frame_rate: take.manifest.frame_rate,
             marker_names: run.trajectories.marker_names.clone(),
-            seconds: seconds,
+            seconds,
         },
         run.stats,
         run.decisions,

@@ -180,7 +180,7 @@ fn capture_c3d(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) ->
     let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
     let run = capture_points(
         subject,
-        PointFrames { points: &frame_points, labels: &labels, range: range, frame_rate: points.frame_rate },
+        PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate },
         config.clone(),
         &mut |_, _| true,
     )

@@ -193,7 +193,7 @@ impl Job for TrackJob {
                 first_frame: start,
                 frame_rate: take.manifest.frame_rate,
                 marker_names: names,
-                seconds: seconds,
+                seconds,
             },
             stats.clone(),
             decisions.clone(),
@@ -248,7 +248,7 @@ impl Job for CaptureJob {
         };
         let run = match capture_frames(
             subject,
-            take.frames(&self.labels, FrameRange { start: start, end: end }),
+            take.frames(&self.labels, FrameRange { start, end }),
             self.config.clone(),
             &mut report_progress,
         ) {

@@ -1196,7 +1196,7 @@ fn positions_at_their_points(samples: &[Option<MarkerSample>]) -> Vec<Option<DVe
     samples.iter().map(|s| s.filter(|s| s.source != Source::Bound).map(|s| s.position)).collect()
 }
 
-/// Where the subject's rigid marker model puts each marker, for [`initial_pose`].
+/// Where the subject's rigid marker model puts each marker, for [`initial_pose()`].
 fn placements(subject: &Subject) -> Vec<MarkerPlacement> {
     subject.markers.iter().map(|m| MarkerPlacement { joint: m.segment_joint, offset: m.offset_in_segment }).collect()
 }
@@ -1267,11 +1267,7 @@ impl MarkerViews {
     }
 
     pub fn frame_count(&self) -> usize {
-        if self.markers == 0 {
-            0
-        } else {
-            self.rms_px.len() / self.markers
-        }
+        self.rms_px.len().checked_div(self.markers).unwrap_or(0)
     }
 
     /// The views of `marker` in stored frame `frame` (empty when predicted or out of range).
