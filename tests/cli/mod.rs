@@ -112,7 +112,8 @@ pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u
 }
 
 /// A digest of a command's outputs in `out_dir`: FNV-1a (64-bit) over `markers.csv`, `joints.csv`,
-/// `motion.bvh`, `markers.c3d`, `subject.json` (those present) and `report.json` with its timings removed. Two runs
+/// `motion.bvh`, `markers.c3d`, `subject.json` (those present) and `report.json` with its timings
+/// removed and the checkout folder in its paths replaced by `<repo>`. Two runs
 /// of the same code on the same inputs give the same digest; a refactor that claims to leave the
 /// outputs unchanged is checked by it.
 pub fn output_digest(out_dir: &Path) -> String {
@@ -129,6 +130,8 @@ pub fn output_digest(out_dir: &Path) -> String {
                 map.values_mut().for_each(strip_timings);
             }
             serde_json::Value::Array(items) => items.iter_mut().for_each(strip_timings),
+            // Paths the test passed in (a subject named after its .asf) name the checkout folder.
+            serde_json::Value::String(text) => *text = text.replace(env!("CARGO_MANIFEST_DIR"), "<repo>"),
             _ => {}
         }
     }
