@@ -14,6 +14,7 @@ use skelcap::gui::app::Item;
 use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::trajectories::{Ident, Source};
+use skelcap_engine::tracking::DecisionKind;
 
 /// Answers every open-file dialog with one file (None: cancel) and every save dialog with the
 /// suggested name in a folder.
@@ -300,7 +301,7 @@ fn after_a_capture_the_plot_shows_the_inventory_rays_follow_the_views_and_the_sk
     h.get_by_label("Accept match").click();
     h.run();
     h.get_by_label(&format!("Match {position} of {}", count - 1));
-    assert_eq!(h.state().decisions().verdict(frame, &marker_name, "binocular_match"), Some(true));
+    assert_eq!(h.state().decisions().verdict(frame, &marker_name, DecisionKind::BinocularMatch), Some(true));
 }
 
 #[test]

@@ -122,7 +122,7 @@ pub struct SkelcapApp {
     calibration_frames: Option<usize>,
     /// The skeleton's opinion of the binocular candidate shown, computed once per candidate:
     /// (frame, marker, kind) and the text.
-    opinion: Option<((usize, String, String), String)>,
+    opinion: Option<((usize, String, skelcap_engine::tracking::DecisionKind), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
     gpu: bool,
@@ -611,7 +611,7 @@ impl SkelcapApp {
         run.decisions
             .iter()
             .enumerate()
-            .filter(|(_, d)| is_binocular(d) && self.decisions.verdict(d.frame, &d.marker, &d.kind).is_none())
+            .filter(|(_, d)| is_binocular(d) && self.decisions.verdict(d.frame, &d.marker, d.kind).is_none())
             .map(|(i, _)| i)
             .collect()
     }
@@ -910,7 +910,7 @@ impl SkelcapApp {
             if let (Some(c), Some(a @ (BinocularAction::Accept | BinocularAction::Reject))) = (&candidate, action) {
                 let accepted = a == BinocularAction::Accept;
                 verdict = Some((
-                    Verdict { frame: c.decision.frame, marker: c.decision.marker.clone(), kind: c.decision.kind.clone(), accepted },
+                    Verdict { frame: c.decision.frame, marker: c.decision.marker.clone(), kind: c.decision.kind, accepted },
                     format!("{} {} at frame {}", if accepted { "accept" } else { "reject" }, c.decision.marker, c.decision.frame),
                 ));
             }
@@ -937,7 +937,7 @@ impl SkelcapApp {
     fn update_opinion(&mut self, k: usize) {
         let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return };
         let Some(decision) = run.decisions.get(k) else { return };
-        let key = (decision.frame, decision.marker.clone(), decision.kind.clone());
+        let key = (decision.frame, decision.marker.clone(), decision.kind);
         if self.opinion.as_ref().is_some_and(|(k, _)| *k == key) {
             return;
         }

@@ -33,7 +33,7 @@ pub enum BinocularAction {
 
 /// Decisions that ask for a binocular confirmation and have no verdict yet.
 pub fn is_binocular(decision: &Decision) -> bool {
-    decision.kind.contains("binocular")
+    decision.kind.is_binocular()
 }
 
 pub fn confirm_binocular_dialog(ctx: &egui::Context, candidate: Option<&BinocularCandidate>) -> Option<BinocularAction> {

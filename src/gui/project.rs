@@ -12,6 +12,7 @@ use glam::DVec3;
 use crate::gui::viewport::eye::Eye;
 use skelcap_engine::io::labels::Label;
 use skelcap_engine::io::output_dir::write_atomically;
+use skelcap_engine::tracking::DecisionKind;
 
 /// Version of the project file format; bumped on incompatible changes.
 pub const PROJECT_FORMAT_VERSION: u32 = 1;
@@ -36,8 +37,8 @@ impl LabelDecision {
 pub struct Verdict {
     pub frame: usize,
     pub marker: String,
-    /// The decision's kind (`binocular_label`, ...).
-    pub kind: String,
+    /// The decision's kind (saved by name: `binocular_label`, ...).
+    pub kind: DecisionKind,
     pub accepted: bool,
 }
 
@@ -53,7 +54,7 @@ impl Decisions {
         self.labels.iter().map(LabelDecision::to_label).collect()
     }
 
-    pub fn verdict(&self, frame: usize, marker: &str, kind: &str) -> Option<bool> {
+    pub fn verdict(&self, frame: usize, marker: &str, kind: DecisionKind) -> Option<bool> {
         self.verdicts.iter().find(|v| v.frame == frame && v.marker == marker && v.kind == kind).map(|v| v.accepted)
     }
 
@@ -188,10 +189,10 @@ mod tests {
         assert_eq!(d.labels.len(), 2);
         h.undo(&mut d);
         h.edit(&mut d, "reject", |d| {
-            d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: "binocular_label".into(), accepted: false })
+            d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: DecisionKind::BinocularLabel, accepted: false })
         });
         assert!(!h.can_redo());
-        assert_eq!(d.verdict(0, "A", "binocular_label"), Some(false));
+        assert_eq!(d.verdict(0, "A", DecisionKind::BinocularLabel), Some(false));
         h.undo(&mut d);
         h.undo(&mut d);
         assert_eq!(d, Decisions::default());
@@ -215,5 +216,25 @@ mod tests {
         let e = ProjectFile::load(&path).unwrap_err().to_string();
         assert!(e.ends_with("field `format_version`: project format 9 is newer than this skelcap reads (1)"), "{e}");
         assert_eq!(recovery_path(&path).file_name().unwrap(), "p.skelcap.json.recovery");
+    }
+
+    /// Verdicts were saved with the kind as a string before it was an enum; those files load, and
+    /// a verdict is saved with the same strings.
+    #[test]
+    fn a_project_saved_with_kind_strings_loads_its_verdicts() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.skelcap.json");
+        let text = r#"{"format_version": 1, "take_dir": "take", "frame": 3,
+            "decisions": {"labels": [], "verdicts": [
+                {"frame": 0, "marker": "LELB", "kind": "binocular_label", "accepted": false},
+                {"frame": 41, "marker": "RKNE", "kind": "binocular_match", "accepted": true}]}}"#;
+        std::fs::write(&path, text).unwrap();
+        let project = ProjectFile::load(&path).unwrap();
+        let d = &project.decisions;
+        assert_eq!(d.verdict(0, "LELB", DecisionKind::BinocularLabel), Some(false));
+        assert_eq!(d.verdict(41, "RKNE", DecisionKind::BinocularMatch), Some(true));
+        assert_eq!(d.verdict(41, "RKNE", DecisionKind::BinocularLabel), None);
+        let saved = serde_json::to_string(&d.verdicts[0]).unwrap();
+        assert_eq!(saved, r#"{"frame":0,"marker":"LELB","kind":"binocular_label","accepted":false}"#);
     }
 }

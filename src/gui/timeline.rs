@@ -131,6 +131,7 @@ pub fn review_queue_ui(ui: &mut egui::Ui, decisions: &[Decision], first_frame: u
 #[cfg(test)]
 mod tests {
     use super::*;
+    use skelcap_engine::tracking::DecisionKind;
 
     #[test]
     fn playback_follows_wall_time_and_stops_at_the_end() {
@@ -146,7 +147,7 @@ mod tests {
 
     #[test]
     fn next_review_skips_settled_decisions_and_wraps() {
-        let d = |frame, doubt| Decision { frame, marker: "M".into(), kind: "lost".into(), reason: String::new(), doubt };
+        let d = |frame, doubt| Decision { frame, marker: "M".into(), kind: DecisionKind::Lost, reason: String::new(), doubt };
         let decisions = [d(10, 1.0), d(30, 0.0), d(50, 0.4)];
         assert_eq!(next_review_frame(&decisions, 10, 0), Some(50));
         assert_eq!(next_review_frame(&decisions, 60, 0), Some(10));

@@ -75,7 +75,7 @@ impl<'a> Capture<'a> {
                     decisions.push(Decision {
                         frame,
                         marker: marker.name.clone(),
-                        kind: "rejected_by_sphere".into(),
+                        kind: DecisionKind::RejectedBySphere,
                         reason: format!(
                             "{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn",
                             self.config.bind_max_mm
@@ -185,7 +185,7 @@ impl<'a> Capture<'a> {
                     decisions.push(Decision {
                         frame,
                         marker: marker.name.clone(),
-                        kind: "rejected_by_skeleton".into(),
+                        kind: DecisionKind::RejectedBySkeleton,
                         reason: format!("{e:.0} mm from the fitted skeleton's position (limit {limit:.0} mm): identity withdrawn"),
                         doubt: 0.7,
                     });
@@ -201,7 +201,7 @@ impl<'a> Capture<'a> {
                     decisions.push(Decision {
                         frame,
                         marker: marker.name.clone(),
-                        kind: "recovered".into(),
+                        kind: DecisionKind::Recovered,
                         reason: format!("an unexplained point the refitted skeleton carries the marker to within {e:.1} mm"),
                         doubt: 0.4,
                     });
@@ -322,7 +322,7 @@ impl<'a> Capture<'a> {
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
-                kind: if binocular { "binocular_match" } else { "identified_by_elimination" }.into(),
+                kind: if binocular { DecisionKind::BinocularMatch } else { DecisionKind::IdentifiedByElimination },
                 reason: format!(
                     "the only {}point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
                     if binocular { "binocular " } else { "" },
@@ -410,7 +410,7 @@ impl<'a> Capture<'a> {
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
-                kind: "followed_off_skeleton".into(),
+                kind: DecisionKind::FollowedOffSkeleton,
                 reason: format!("the only unexplained point near where it was last seen, {off:.0} mm from where the skeleton carries it"),
                 doubt: 0.6,
             });

@@ -91,7 +91,7 @@ use crate::stereo::triangulation::{
     collect_support, reconstruct_free, solve_robust, FrameIndex, Point3, StereoRig, TriangulationConfig, ViewList,
 };
 use crate::tracking::assignment::assign;
-use crate::tracking::{Decision, FrameStats, IdentCounts};
+use crate::tracking::{Decision, DecisionKind, FrameStats, IdentCounts};
 
 /// Tolerances of skeleton-based capture. Distances in mm.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -560,7 +560,7 @@ pub struct Capture<'a> {
     targets: Vec<Target>,
     /// The last frame each (marker, decision kind) was recorded in: a decision that repeats
     /// frame after frame is one episode for the review queue, recorded where it starts.
-    last_decided: std::collections::HashMap<(String, String), usize>,
+    last_decided: std::collections::HashMap<(String, DecisionKind), usize>,
     /// Per marker and camera (`m * cameras + c`), where its image was in the last two frames
     /// (undistorted pixels; `[f-1, f-2]`), while it was seen there frame after frame: the lone
     /// views of step 5 follow these image tracks.
@@ -738,7 +738,7 @@ impl<'a> Capture<'a> {
                 decisions.push(Decision {
                     frame,
                     marker: subject.markers[m].name.clone(),
-                    kind: "label_not_found".into(),
+                    kind: DecisionKind::LabelNotFound,
                     reason: format!("no reconstructed marker within {} mm of the label; placed by the skeleton", self.config.label_gate_mm),
                     doubt: 0.5,
                 });
@@ -944,7 +944,7 @@ impl<'a> Capture<'a> {
         let subject = self.subject;
         let mut decisions = decisions;
         decisions.retain(|d| {
-            let previous = self.last_decided.insert((d.marker.clone(), d.kind.clone()), frame);
+            let previous = self.last_decided.insert((d.marker.clone(), d.kind), frame);
             previous.is_none_or(|p| p + 1 != frame)
         });
         let pose = self.poses[0].clone();
@@ -1475,7 +1475,7 @@ mod tests {
         let mut anonymous = Vec::new();
         capture.return_uncontested_tracks(7, contested.clone(), &mut anonymous, &mut found, &mut decisions);
         assert!(found[wrist].is_none());
-        assert_eq!((decisions.len(), decisions[0].kind.as_str(), decisions[0].frame), (1, "track_contested_by_partners", 7));
+        assert_eq!((decisions.len(), decisions[0].kind, decisions[0].frame), (1, DecisionKind::TrackContestedByPartners, 7));
         assert!(decisions[0].reason.contains("LFWT explains it"), "{}", decisions[0].reason);
         // Nobody took it: it goes back to the wrist.
         found[waist] = None;
@@ -1500,7 +1500,7 @@ mod tests {
         capture.move_tracks_to_free_points(3, &mut free, &mut found, &mut decisions);
         assert_eq!(found[waist].map(|(o, ident)| (o.position, ident)), Some((carried(waist), Ident::Tracked)));
         assert_eq!(free[1].position, off);
-        assert_eq!((decisions.len(), decisions[0].kind.as_str()), (1, "moved_by_partners"));
+        assert_eq!((decisions.len(), decisions[0].kind), (1, DecisionKind::MovedByPartners));
     }
 
     #[test]

@@ -126,7 +126,7 @@ impl<'a> Capture<'a> {
                 decisions.push(Decision {
                     frame,
                     marker: self.subject.markers[m].name.clone(),
-                    kind: "binocular_match".into(),
+                    kind: DecisionKind::BinocularMatch,
                     reason: format!(
                         "binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"
                     ),
@@ -235,7 +235,7 @@ impl<'a> Capture<'a> {
                     decisions.push(Decision {
                         frame,
                         marker: self.subject.markers[a].name.clone(),
-                        kind: "swapped_by_partners".into(),
+                        kind: DecisionKind::SwappedByPartners,
                         reason: format!(
                             "tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged",
                             self.subject.markers[a].name, self.subject.markers[b].name
@@ -328,7 +328,7 @@ impl<'a> Capture<'a> {
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[a].name.clone(),
-                kind: "moved_by_partners".into(),
+                kind: DecisionKind::MovedByPartners,
                 reason: format!("partner distances off by {ea:.0} mm at the tracked point, {eq:.0} mm at a free one"),
                 doubt: 0.5,
             });
@@ -363,7 +363,7 @@ impl<'a> Capture<'a> {
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
-                kind: "track_contested_by_partners".into(),
+                kind: DecisionKind::TrackContestedByPartners,
                 reason: match taken_by {
                     Some(k) => {
                         format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name)

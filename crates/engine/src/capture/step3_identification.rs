@@ -43,7 +43,7 @@ impl<'a> Capture<'a> {
                 decisions.push(Decision {
                     frame,
                     marker: subject.markers[m].name.clone(),
-                    kind: "rejected_by_partners".into(),
+                    kind: DecisionKind::RejectedByPartners,
                     reason: format!(
                         "the point breaks {} of the {} distances to its rigid partners: identity withdrawn",
                         verdict.misfits, verdict.anchors
@@ -148,7 +148,7 @@ impl<'a> Capture<'a> {
                 decisions.push(Decision {
                     frame,
                     marker: name.clone(),
-                    kind: "contested_identity".into(),
+                    kind: DecisionKind::ContestedIdentity,
                     reason: format!(
                         "{} explains it almost as well ({:.1} mm from the skeleton's position); left to the skeleton",
                         if rival_point { "another point" } else { "another marker" },
@@ -164,7 +164,7 @@ impl<'a> Capture<'a> {
                     decisions.push(Decision {
                         frame,
                         marker: name.clone(),
-                        kind: "rejected_views".into(),
+                        kind: DecisionKind::RejectedViews,
                         reason: "the point's views fail the visibility or occlusion check for this marker".into(),
                         doubt: 0.3,
                     });
@@ -180,7 +180,7 @@ impl<'a> Capture<'a> {
                 decisions.push(Decision {
                     frame,
                     marker: name.clone(),
-                    kind: "binocular_match".into(),
+                    kind: DecisionKind::BinocularMatch,
                     reason: format!(
                         "binocular point {:.1} mm from where the skeleton carries the marker: accepted by the skeleton",
                         d - 5.0
@@ -365,7 +365,7 @@ impl<'a> Capture<'a> {
             decisions.push(Decision {
                 frame,
                 marker: self.subject.markers[m].name.clone(),
-                kind: "identified_by_elimination".into(),
+                kind: DecisionKind::IdentifiedByElimination,
                 reason: format!(
                     "the only point left within {reach:.0} mm of the marker ({:.0} mm away), and no other missing marker near it",
                     (anonymous[k].position - centres[i]).length()

@@ -99,11 +99,121 @@ impl Default for TrackingConfig {
 pub struct Decision {
     pub frame: usize,
     pub marker: String,
-    /// `binocular_label`, `ambiguous_label`, `lost`.
-    pub kind: String,
+    pub kind: DecisionKind,
     pub reason: String,
     /// 0 (sure) .. 1 (a coin toss): how much a human should look.
     pub doubt: f64,
+}
+
+/// What a [`Decision`] was about. Saved by its snake_case name (`binocular_label`, ...) in
+/// report.json and in the GUI's project files, so a variant's name is part of the file formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DecisionKind {
+    /// First frame: no trinocular point lay near a label, so the nearest binocular (two-view)
+    /// point was taken for it; the user is asked to confirm it.
+    BinocularLabel,
+    /// First frame: a label was given to its nearest point although another point is nearly as
+    /// close.
+    AmbiguousLabel,
+    /// The marker is no longer tracked: no reconstructed point near its label (first frame) or
+    /// its prediction, or it was seen in fewer than two views.
+    Lost,
+    /// Capture: a binocular (two-view) point was taken for a missing marker, on the word of its
+    /// track across the gap, of the skeleton, or as the only point left; the user is asked to
+    /// confirm it.
+    BinocularMatch,
+    /// Capture, first frame: no reconstructed point near a label; the skeleton places the marker.
+    LabelNotFound,
+    /// Capture, tracking: the tracks of two markers were exchanged, since their rigid partners'
+    /// distances fit the exchanged points far better.
+    SwappedByPartners,
+    /// Capture, tracking: a tracked marker was moved to a free point that its rigid partners'
+    /// distances fit far better.
+    MovedByPartners,
+    /// Capture, tracking: the marker's tracked point breaks its rigid partners' distances and was
+    /// withdrawn, and the marker is left without a point.
+    TrackContestedByPartners,
+    /// Capture, identification: a point identified from the skeleton breaks most distances to
+    /// the marker's rigid partners, so its identity was withdrawn.
+    RejectedByPartners,
+    /// Capture, identification: another point or another missing marker explains the match
+    /// almost as well, so the marker is left to the skeleton.
+    ContestedIdentity,
+    /// Capture, identification: the point's views fail the visibility or occlusion check for the
+    /// marker, so it was not identified.
+    RejectedViews,
+    /// Capture: the only (trinocular) point left near where the marker should be, with no other
+    /// missing marker near it, was identified as the marker.
+    IdentifiedByElimination,
+    /// Capture, marker inventory: the point lies too far off its joint's sphere to be bound to
+    /// it, so its identity was withdrawn.
+    RejectedBySphere,
+    /// Capture, marker inventory: the marker lies too far from where the fitted skeleton carries
+    /// it, so its identity was withdrawn.
+    RejectedBySkeleton,
+    /// Capture, marker inventory: an unexplained point that the refitted skeleton carries a
+    /// missing marker to was identified as that marker.
+    Recovered,
+    /// Capture, marker inventory: a missing marker was followed to the only unexplained point
+    /// near where it was last seen, away from where the skeleton carries it.
+    FollowedOffSkeleton,
+}
+
+impl DecisionKind {
+    /// Every kind, in the order above.
+    pub const ALL: [DecisionKind; 16] = [
+        DecisionKind::BinocularLabel,
+        DecisionKind::AmbiguousLabel,
+        DecisionKind::Lost,
+        DecisionKind::BinocularMatch,
+        DecisionKind::LabelNotFound,
+        DecisionKind::SwappedByPartners,
+        DecisionKind::MovedByPartners,
+        DecisionKind::TrackContestedByPartners,
+        DecisionKind::RejectedByPartners,
+        DecisionKind::ContestedIdentity,
+        DecisionKind::RejectedViews,
+        DecisionKind::IdentifiedByElimination,
+        DecisionKind::RejectedBySphere,
+        DecisionKind::RejectedBySkeleton,
+        DecisionKind::Recovered,
+        DecisionKind::FollowedOffSkeleton,
+    ];
+
+    /// The name saved in report.json and project files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DecisionKind::BinocularLabel => "binocular_label",
+            DecisionKind::AmbiguousLabel => "ambiguous_label",
+            DecisionKind::Lost => "lost",
+            DecisionKind::BinocularMatch => "binocular_match",
+            DecisionKind::LabelNotFound => "label_not_found",
+            DecisionKind::SwappedByPartners => "swapped_by_partners",
+            DecisionKind::MovedByPartners => "moved_by_partners",
+            DecisionKind::TrackContestedByPartners => "track_contested_by_partners",
+            DecisionKind::RejectedByPartners => "rejected_by_partners",
+            DecisionKind::ContestedIdentity => "contested_identity",
+            DecisionKind::RejectedViews => "rejected_views",
+            DecisionKind::IdentifiedByElimination => "identified_by_elimination",
+            DecisionKind::RejectedBySphere => "rejected_by_sphere",
+            DecisionKind::RejectedBySkeleton => "rejected_by_skeleton",
+            DecisionKind::Recovered => "recovered",
+            DecisionKind::FollowedOffSkeleton => "followed_off_skeleton",
+        }
+    }
+
+    /// Whether the decision accepted a binocular (two-view) point, which the user is asked to
+    /// confirm or reject.
+    pub fn is_binocular(self) -> bool {
+        matches!(self, DecisionKind::BinocularLabel | DecisionKind::BinocularMatch)
+    }
+}
+
+impl std::fmt::Display for DecisionKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// How many markers each identification step identified in a frame (the paper's Figure 6).
@@ -390,7 +500,7 @@ impl<'a> Tracker<'a> {
                     result.decisions.push(Decision {
                         frame,
                         marker: labels[m].marker.clone(),
-                        kind: "binocular_label".into(),
+                        kind: DecisionKind::BinocularLabel,
                         reason: format!(
                             "no trinocular point within {:.0} mm of the label; accepted the binocular match {d:.1} mm from it (needs confirmation)",
                             config.label_gate_mm
@@ -401,7 +511,7 @@ impl<'a> Tracker<'a> {
                     result.decisions.push(Decision {
                         frame,
                         marker: labels[m].marker.clone(),
-                        kind: "ambiguous_label".into(),
+                        kind: DecisionKind::AmbiguousLabel,
                         reason: format!("label is {d:.1} mm from its marker but another point is {second:.1} mm away"),
                         doubt: ((d + floor) / (second + floor)).min(1.0),
                     });
@@ -422,7 +532,7 @@ impl<'a> Tracker<'a> {
                 result.decisions.push(Decision {
                     frame,
                     marker: labels[m].marker.clone(),
-                    kind: "lost".into(),
+                    kind: DecisionKind::Lost,
                     reason: format!("no reconstructed point within {:.0} mm of the label", config.label_gate_mm),
                     doubt: 1.0,
                 });
@@ -682,7 +792,7 @@ impl<'a> Tracker<'a> {
                             format!("no reconstructed point within {:.1} mm of the prediction", predictions[m].1)
                         }
                     });
-                    result.decisions.push(Decision { frame, marker: self.names[m].clone(), kind: "lost".into(), reason, doubt: 1.0 });
+                    result.decisions.push(Decision { frame, marker: self.names[m].clone(), kind: DecisionKind::Lost, reason, doubt: 1.0 });
                 }
             }
         }
@@ -933,6 +1043,42 @@ mod tests {
     use super::*;
     use crate::geometry::camera::Camera;
     use rand::{Rng, SeedableRng};
+
+    /// The kinds are saved by name in report.json and project files: the names are the ones
+    /// written before the kind was an enum, and `as_str` agrees with serde.
+    #[test]
+    fn decision_kinds_are_saved_by_their_old_names() {
+        let names: Vec<String> = DecisionKind::ALL.iter().map(|k| serde_json::to_string(k).unwrap()).collect();
+        let expected = [
+            "binocular_label",
+            "ambiguous_label",
+            "lost",
+            "binocular_match",
+            "label_not_found",
+            "swapped_by_partners",
+            "moved_by_partners",
+            "track_contested_by_partners",
+            "rejected_by_partners",
+            "contested_identity",
+            "rejected_views",
+            "identified_by_elimination",
+            "rejected_by_sphere",
+            "rejected_by_skeleton",
+            "recovered",
+            "followed_off_skeleton",
+        ];
+        assert_eq!(names, expected.map(|n| format!("\"{n}\"")));
+        for kind in DecisionKind::ALL {
+            assert_eq!(serde_json::to_string(&kind).unwrap(), format!("\"{kind}\""));
+            assert_eq!(serde_json::from_str::<DecisionKind>(&format!("\"{}\"", kind.as_str())).unwrap(), kind);
+        }
+        let binocular: Vec<DecisionKind> = DecisionKind::ALL.into_iter().filter(|k| k.is_binocular()).collect();
+        assert_eq!(binocular, [DecisionKind::BinocularLabel, DecisionKind::BinocularMatch]);
+        let d = Decision { frame: 3, marker: "LELB".into(), kind: DecisionKind::BinocularLabel, reason: "r".into(), doubt: 0.5 };
+        let json = serde_json::to_string(&d).unwrap();
+        assert_eq!(json, r#"{"frame":3,"marker":"LELB","kind":"binocular_label","reason":"r","doubt":0.5}"#);
+        assert_eq!(serde_json::from_str::<Decision>(&json).unwrap(), d);
+    }
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal, Poisson};
 
