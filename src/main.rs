@@ -4,6 +4,7 @@
 
 use std::process::ExitCode;
 
+use clap::error::{ContextKind, ContextValue};
 use clap::{Parser, Subcommand};
 use skelcap::commands;
 
@@ -40,7 +41,13 @@ fn main() -> ExitCode {
             // clap explains usage errors over several lines; the contract wants one.
             let rendered = e.render().to_string();
             let first = rendered.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid command line");
-            eprintln!("skelcap: {} (see skelcap --help)", first.trim_start_matches("error: ").trim());
+            // A value outside a closed set (--rig, --units, --routine): clap lists the values
+            // on a line of their own.
+            let values = match e.get(ContextKind::ValidValue) {
+                Some(ContextValue::Strings(values)) => format!("possible values: {}; ", values.join(", ")),
+                _ => String::new(),
+            };
+            eprintln!("skelcap: error: {} ({values}see skelcap --help)", first.trim_start_matches("error: ").trim());
             return ExitCode::from(2);
         }
         Err(e) => {

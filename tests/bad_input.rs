@@ -102,3 +102,36 @@ fn a_missing_take_and_bad_frames_are_one_line_errors() {
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("outside the take's 2 frames"));
 }
+
+/// A value outside a closed set of the command line (a rig, a unit, a routine) is refused before
+/// anything is read or written: one line naming the option and the values it takes, exit 2.
+#[test]
+fn a_bad_rig_units_or_routine_is_a_one_line_error_listing_the_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let (take, truth) = (dir.path().join("take"), dir.path().join("truth"));
+    let (take, truth) = (take.to_str().unwrap(), truth.to_str().unwrap());
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["--c3d", "x.c3d", "--rig", "ring9"],
+            "skelcap: error: invalid value 'ring9' for '--rig <RIG>' (possible values: ring8, ring12, uneven6;",
+        ),
+        (&["--c3d", "x.c3d", "--units", "cm"], "skelcap: error: invalid value 'cm' for '--units <mm|m>' (possible values: mm, m;"),
+        (
+            &["--skeleton", "x.asf", "--routine", "dance"],
+            "skelcap: error: invalid value 'dance' for '--routine <gym|fast>' (possible values: gym, fast;",
+        ),
+    ];
+    for (extra, expected) in cases {
+        let output = Command::new(env!("CARGO_BIN_EXE_skelcap"))
+            .arg("simulate")
+            .args(extra)
+            .args(["--out", take, "--truth", truth])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{extra:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{extra:?}: not one line: {stderr}");
+        assert!(stderr.starts_with(expected), "{extra:?}: `{stderr}` does not start with `{expected}`");
+        assert!(!dir.path().join("take").exists() && !dir.path().join("truth").exists(), "{extra:?}: output written");
+    }
+}

@@ -501,8 +501,8 @@ fn bad_input_to_simulate_and_evaluate_exits_2_with_one_line_and_no_output() {
         (with(&clip_file, &["--frames", "50..20"]), "--frames"),
         (with(&clip_file, &["--frames", "0..601"]), "outside"),
         (with(&clip_file, &["--frames", "a..b"]), "--frames"),
-        (with(&clip_file, &["--rig", "ring9"]), "unknown rig `ring9`"),
-        (with(&clip_file, &["--units", "cm"]), "--units"),
+        (with(&clip_file, &["--rig", "ring9"]), "invalid value 'ring9' for '--rig <RIG>' (possible values: ring8, ring12, uneven6;"),
+        (with(&clip_file, &["--units", "cm"]), "invalid value 'cm' for '--units <mm|m>' (possible values: mm, m;"),
         (with(&clip_file, &["--dropout", "2"]), "dropout_probability"),
         (with(&clip_file, &["--rig", "uneven6", "--projection-form"]), "lens distortion"),
     ];

@@ -373,7 +373,7 @@ fn bad_skeleton_arguments_exit_2_with_one_line_and_no_output() {
         skelcap(&args)
     };
     let cases: [(&Path, &[&str], &str); 4] = [
-        (&asf, &["--routine", "dance"], "--routine: unknown routine `dance` (expected gym or fast)"),
+        (&asf, &["--routine", "dance"], "invalid value 'dance' for '--routine <gym|fast>' (possible values: gym, fast;"),
         (&asf, &["--routine", "gym", "--frames", "10..20"], "--frames: with --skeleton, expected a frame count"),
         (&broken, &["--routine", "gym"], "broken.asf:"),
         (&dir.path().join("none.asf"), &["--routine", "gym"], "none.asf: cannot read"),

@@ -28,7 +28,7 @@ pub struct SimulateArgs {
     /// With --skeleton: gym (the slow calibration sequence, 80.5 s) or fast (karate-speed
     /// kicks, punches and turns, 6.2 s).
     #[arg(long, value_name = "gym|fast", requires = "skeleton")]
-    pub routine: Option<String>,
+    pub routine: Option<RoutineArg>,
     /// Take folder to write (take.toml, calibration.toml, centroids.csv, labels.csv).
     #[arg(long, value_name = "TAKE_DIR")]
     pub out: PathBuf,
@@ -44,7 +44,7 @@ pub struct SimulateArgs {
     pub frames: Option<String>,
     /// Camera rig: ring8, ring12 or uneven6.
     #[arg(long, value_name = "RIG", default_value = "ring8")]
-    pub rig: String,
+    pub rig: RigArg,
     /// Gaussian centroid noise, px per image axis (default 0.25).
     #[arg(long, value_name = "F")]
     pub noise_px: Option<f64>,
@@ -65,7 +65,7 @@ pub struct SimulateArgs {
     pub name: Option<String>,
     /// Unit of the take's lengths: mm or m.
     #[arg(long, value_name = "mm|m", default_value = "mm")]
-    pub units: String,
+    pub units: UnitsArg,
     /// Write every camera as a raw 3x4 projection matrix (rigs without lens distortion only).
     #[arg(long)]
     pub projection_form: bool,
@@ -80,14 +80,68 @@ pub struct SimulateArgs {
     pub markerset: Option<PathBuf>,
 }
 
+/// `--rig`: a camera rig of the simulator ([`Rig`]), by its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RigArg {
+    #[value(name = "ring8")]
+    Ring8,
+    #[value(name = "ring12")]
+    Ring12,
+    #[value(name = "uneven6")]
+    Uneven6,
+}
+
+impl From<RigArg> for Rig {
+    fn from(rig: RigArg) -> Self {
+        match rig {
+            RigArg::Ring8 => Rig::Ring8,
+            RigArg::Ring12 => Rig::Ring12,
+            RigArg::Uneven6 => Rig::Uneven6,
+        }
+    }
+}
+
+/// `--routine`: a routine of the simulated skeleton ([`Routine`]), by its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RoutineArg {
+    #[value(name = "gym")]
+    Gym,
+    #[value(name = "fast")]
+    Fast,
+}
+
+impl From<RoutineArg> for Routine {
+    fn from(routine: RoutineArg) -> Self {
+        match routine {
+            RoutineArg::Gym => Routine::Gym,
+            RoutineArg::Fast => Routine::Fast,
+        }
+    }
+}
+
+/// `--units`: the unit of the take's lengths ([`Units`]), by the name take.toml gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum UnitsArg {
+    #[value(name = "mm")]
+    Mm,
+    #[value(name = "m")]
+    M,
+}
+
+impl From<UnitsArg> for Units {
+    fn from(units: UnitsArg) -> Self {
+        match units {
+            UnitsArg::Mm => Units::Millimetres,
+            UnitsArg::M => Units::Metres,
+        }
+    }
+}
+
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
-    // Everything the command line can get wrong is checked before any file is read or written.
-    let rig = Rig::parse(&args.rig).with_context(|| format!("--rig: unknown rig `{}` (expected ring8, ring12 or uneven6)", args.rig))?;
-    let units = match args.units.as_str() {
-        "mm" => Units::Millimetres,
-        "m" => Units::Metres,
-        other => anyhow::bail!("--units: expected mm or m, got `{other}`"),
-    };
+    // Everything the command line can get wrong is checked before any file is read or written
+    // (clap has checked the names of the rig, the routine and the units).
+    let rig = Rig::from(args.rig);
+    let units = Units::from(args.units);
     let mut config = SimulationConfig::default();
     if let Some(v) = args.noise_px {
         config.noise_px = v;
@@ -125,8 +179,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             (c3d, String::new(), started, simulation)
         }
         (None, Some(asf_path)) => {
-            let name = args.routine.as_deref().unwrap_or_default();
-            let routine = Routine::parse(name).with_context(|| format!("--routine: unknown routine `{name}` (expected gym or fast)"))?;
+            let routine = Routine::from(args.routine.context("--skeleton needs --routine gym or fast")?);
             let frames = match args.frames.as_deref() {
                 None => None,
                 Some(text) => Some(
@@ -188,4 +241,26 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     );
     say!("take: {}  truth: {}", args.out.display(), args.truth.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::ValueEnum;
+
+    /// The command line names every rig, routine and unit as the simulator and take.toml do.
+    #[test]
+    fn the_command_line_names_are_the_library_names() {
+        let name = |v: Option<clap::builder::PossibleValue>| v.map(|v| v.get_name().to_string());
+        for &rig in RigArg::value_variants() {
+            assert_eq!(name(rig.to_possible_value()).as_deref(), Some(Rig::from(rig).as_str()));
+        }
+        for &routine in RoutineArg::value_variants() {
+            assert_eq!(name(routine.to_possible_value()).as_deref(), Some(Routine::from(routine).as_str()));
+        }
+        for &units in UnitsArg::value_variants() {
+            assert_eq!(name(units.to_possible_value()).as_deref(), Some(Units::from(units).as_str()));
+        }
+        assert_eq!((RigArg::value_variants().len(), RoutineArg::value_variants().len()), (Rig::ALL.len(), Routine::ALL.len()));
+    }
 }
