@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use c3d_support::{read_with, PythonReader};
 use glam::DVec3;
-use skelcap_engine::io::c3d::{C3dPoints, GapCounts};
+use skelcap_engine::io::c3d::{C3dPoints, C3dUnit, GapCounts};
 use skelcap_engine::io::take::Units;
 use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
 
@@ -216,8 +216,10 @@ fn mismatches(points: &C3dPoints, gaps: &GapCounts, e: &Expected) -> Vec<String>
     check(points.frame_count == e.frames, format!("frames {} != {}", points.frame_count, e.frames));
     check((points.frame_rate - e.rate).abs() <= e.rate_tolerance, format!("rate {} != {}", points.frame_rate, e.rate));
     check(points.first_frame == e.first_frame, format!("first frame {} != {}", points.first_frame, e.first_frame));
-    check(points.units == e.units, format!("units {:?} != {:?}", points.units, e.units));
-    let unit = mm_per_unit(&points.units);
+    // No unit (none in the file) is an empty cell in the table.
+    let units = points.units.map_or("", C3dUnit::as_str);
+    check(units == e.units, format!("units {units:?} != {:?}", e.units));
+    let unit = mm_per_unit(units);
     let sum: f64 = points.positions.iter().filter(|p| p.is_finite()).map(|p| (p.x + p.y + p.z) / unit).sum();
     check((sum - e.sum).abs() <= 1e-6 * e.sum.abs().max(1.0), format!("sum {sum:.7e} != {:.7e}", e.sum));
     match e.first_point {

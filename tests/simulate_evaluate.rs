@@ -12,7 +12,7 @@ mod shared_data;
 
 use glam::{DVec2, DVec3};
 use skelcap_engine::geometry::camera::CameraForm;
-use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::c3d::{C3dPoints, C3dUnit};
 use skelcap_engine::io::calibration_file;
 use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
@@ -31,7 +31,7 @@ fn clip() -> C3dPoints {
 #[test]
 fn the_bundled_clip_is_the_first_600_frames_of_cmu_135_02() {
     let clip = clip();
-    assert_eq!((clip.frame_count, clip.frame_rate, clip.units.as_str()), (600, 120.0, "mm"));
+    assert_eq!((clip.frame_count, clip.frame_rate, clip.units), (600, 120.0, Some(C3dUnit::Millimetres)));
     assert_eq!(clip.labels.first().map(String::as_str), Some("LFHD"), "the reader strips the `male:` prefix");
     // EXPECTED_VALUES.md: point[0] frame[0] of 135_02.c3d is (-1195.177, -285.319, 1745.941).
     assert!(clip.positions[0].distance(DVec3::new(-1195.177, -285.319, 1745.941)) < 1e-3);

@@ -104,7 +104,7 @@ pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u
         frame_rate: 120.0,
         first_frame: 0,
         frame_count: frames,
-        units: "mm".into(),
+        units: Some(skelcap_engine::io::c3d::C3dUnit::Millimetres),
         positions,
     };
     unlabeled.write(out).unwrap();

@@ -58,9 +58,9 @@ pub struct C3dPoints {
     /// The file's first frame number (0-based).
     pub first_frame: usize,
     pub frame_count: usize,
-    /// The file's POINT:UNITS ("mm" or "m"; empty when the file has none, which means mm);
-    /// positions are converted to millimetres.
-    pub units: String,
+    /// The file's POINT:UNITS; `None` when the file gives none (no POINT:UNITS, or an empty
+    /// one), which means mm. Positions are converted to millimetres.
+    pub units: Option<C3dUnit>,
     /// `positions[frame * labels.len() + point]`, mm, NaN where the point is missing.
     pub positions: Vec<DVec3>,
 }
@@ -79,13 +79,52 @@ pub struct GapCounts {
     pub zero_or_non_finite: usize,
 }
 
-/// Millimetres per unit of a POINT:UNITS value; `None` for units we do not know.
-fn mm_per_unit(units: &str) -> Option<f64> {
-    match units.to_ascii_lowercase().as_str() {
-        "" | "mm" => Some(1.0),
-        "cm" => Some(10.0),
-        "m" => Some(1000.0),
-        _ => None,
+/// A length unit of C3D's POINT:UNITS. The files in ../shared/data write "mm" (padded with
+/// spaces or NULs, which the reader trims) or "m", or no unit at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum C3dUnit {
+    Millimetres,
+    Centimetres,
+    Metres,
+}
+
+impl C3dUnit {
+    /// The unit a trimmed POINT:UNITS value names, in any letter case; `None` for one we do not
+    /// know.
+    pub fn parse(text: &str) -> Option<Self> {
+        match text.to_ascii_lowercase().as_str() {
+            "mm" => Some(C3dUnit::Millimetres),
+            "cm" => Some(C3dUnit::Centimetres),
+            "m" => Some(C3dUnit::Metres),
+            _ => None,
+        }
+    }
+
+    /// The POINT:UNITS value written for the unit.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            C3dUnit::Millimetres => "mm",
+            C3dUnit::Centimetres => "cm",
+            C3dUnit::Metres => "m",
+        }
+    }
+
+    /// Millimetres per unit.
+    pub fn mm_per_unit(self) -> f64 {
+        match self {
+            C3dUnit::Millimetres => 1.0,
+            C3dUnit::Centimetres => 10.0,
+            C3dUnit::Metres => 1000.0,
+        }
+    }
+}
+
+impl From<Units> for C3dUnit {
+    fn from(units: Units) -> Self {
+        match units {
+            Units::Millimetres => C3dUnit::Millimetres,
+            Units::Metres => C3dUnit::Metres,
+        }
     }
 }
 
@@ -119,7 +158,7 @@ impl C3dPoints {
             frame_rate: trajectories.frame_rate,
             first_frame: trajectories.first_frame,
             frame_count,
-            units: units.as_str().to_string(),
+            units: Some(units.into()),
             positions,
         }
     }
@@ -159,7 +198,7 @@ impl C3dPoints {
             frame_rate: self.frame_rate,
             first_frame: self.first_frame + start,
             frame_count: end - start,
-            units: self.units.clone(),
+            units: self.units,
             positions: self.positions.get(start * n..end * n).unwrap_or(&[]).to_vec(),
         }
     }
@@ -173,7 +212,7 @@ impl C3dPoints {
             let row = self.frame(frame);
             positions.extend(indices.iter().map(|&i| row.get(i).copied().unwrap_or(DVec3::NAN)));
         }
-        Some(Self { labels, positions, units: self.units.clone(), ..*self })
+        Some(Self { labels, positions, ..*self })
     }
 
     /// Write a float C3D file (see [`C3dPoints::to_bytes`]).
@@ -187,8 +226,8 @@ impl C3dPoints {
         std::fs::write(path, bytes).map_err(|cause| C3dError::Io { path: path.to_path_buf(), action: "cannot write", cause })
     }
 
-    /// The bytes of a float C3D file (Intel byte order) holding these points in `units` ("mm" when
-    /// empty): POINT:USED/LABELS/RATE/UNITS/FRAMES/SCALE(-1)/DATA_START, ANALOG:USED 0, and for
+    /// The bytes of a float C3D file (Intel byte order) holding these points in `units` (mm when
+    /// `None`): POINT:USED/LABELS/RATE/UNITS/FRAMES/SCALE(-1)/DATA_START, ANALOG:USED 0, and for
     /// each gap (0, 0, 0) with residual -1. Present samples get residual 0 (no residual is known).
     pub fn to_bytes(&self) -> Result<Vec<u8>, C3dError> {
         let point_count = self.labels.len();
@@ -209,13 +248,13 @@ impl C3dPoints {
         if !(self.frame_rate.is_finite() && self.frame_rate > 0.0) {
             return Err(unwritable(format!("frame rate {} is not positive", self.frame_rate)));
         }
-        let units = if self.units.is_empty() { "mm" } else { self.units.as_str() };
-        let scale = mm_per_unit(units).ok_or_else(|| unwritable(format!("unknown units \"{units}\"")))?;
+        let units = self.units.unwrap_or(C3dUnit::Millimetres);
+        let scale = units.mm_per_unit();
         if let Some(label) = self.labels.iter().find(|l| !l.is_ascii() || l.len() > 255) {
             return Err(unwritable(format!("label {label:?} is not ASCII of at most 255 characters")));
         }
 
-        let mut parameters = parameter_section(self, points_word, units)?;
+        let mut parameters = parameter_section(self, points_word, units.as_str())?;
         let data_start = 2 + parameters.len() / BLOCK;
         let data_start_word = i16::try_from(data_start).map_err(|_| unwritable("parameter section too large"))?;
         parameters.patch_i16("POINT", "DATA_START", data_start_word);
@@ -515,8 +554,11 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     }
 
     // Optotrak writes one unit per point ([4, 54] characters); the first one stands for all.
-    let units = parameters.strings("POINT", "UNITS").and_then(|u| u.into_iter().next()).unwrap_or_default();
-    let mm = mm_per_unit(&units).ok_or_else(|| format!("POINT:UNITS \"{units}\" is not mm, cm or m"))?;
+    let units = match parameters.strings("POINT", "UNITS").and_then(|u| u.into_iter().next()).unwrap_or_default() {
+        text if text.is_empty() => None,
+        text => Some(C3dUnit::parse(&text).ok_or_else(|| format!("POINT:UNITS \"{text}\" is not mm, cm or m"))?),
+    };
+    let mm = units.map_or(1.0, C3dUnit::mm_per_unit);
     let mut gaps = GapCounts::default();
     let mut positions = Vec::with_capacity(frame_count * point_count);
     let scale = f64::from(scale.abs());
@@ -725,7 +767,7 @@ mod tests {
             let (back, gaps) = C3dPoints::read_with_gap_counts(&path).unwrap();
             assert_eq!(back.labels, t.marker_names);
             assert_eq!((back.first_frame, back.frame_count, back.frame_rate), (7, 4, 120.0));
-            assert_eq!(back.units, units.as_str());
+            assert_eq!(back.units, Some(C3dUnit::from(units)));
             // 12 slots, 3 present: 9 gaps, each written as (0, 0, 0) with residual -1.
             assert_eq!(gaps, GapCounts { invalid: 9, zero_with_residual: 0, zero_or_non_finite: 9 });
             let p = back.position(0, 2).unwrap();
@@ -793,6 +835,32 @@ mod tests {
         broken[at] = 1;
         let err = C3dPoints::from_bytes(&broken, Path::new("broken.c3d")).unwrap_err().to_string();
         assert!(err.starts_with("broken.c3d: malformed parameter section"), "{err}");
+    }
+
+    /// POINT:UNITS is read in any letter case; a unit we do not know is an error naming the file
+    /// and the parameter, and a file without one is in mm.
+    #[test]
+    fn units_are_read_by_name_and_an_unknown_one_is_refused() {
+        let mut t = Trajectories::new(vec!["A".into()], 0, 1, 100.0);
+        t.set(0, 0, sample(1.0, 2.0, 3.0));
+        let bytes = C3dPoints::from_trajectories(&t, Units::Metres).to_bytes().unwrap();
+        let name = bytes.windows(5).position(|w| w == b"UNITS").unwrap();
+        // Name, offset to the next entry, type, one dimension of 1: the unit's one character.
+        let unit = name + 5 + 2 + 3;
+        assert_eq!(&bytes[unit - 1..=unit], [1, b'm']);
+        let with_unit = |byte: u8| {
+            let mut b = bytes.clone();
+            b[unit] = byte;
+            C3dPoints::from_bytes(&b, Path::new("d/u.c3d")).map(|(p, _)| p)
+        };
+        let upper = with_unit(b'M').unwrap();
+        assert_eq!(upper.units, Some(C3dUnit::Metres));
+        assert!(upper.positions[0].distance(DVec3::new(1.0, 2.0, 3.0)) < 1e-6, "{}", upper.positions[0]);
+        let unknown = with_unit(b'x').unwrap_err().to_string();
+        assert_eq!(unknown, "d/u.c3d: POINT:UNITS \"x\" is not mm, cm or m");
+        let blank = with_unit(b' ').unwrap();
+        assert_eq!(blank.units, None);
+        assert_eq!(blank.positions[0], DVec3::new(0.001, 0.002, 0.003).as_vec3().as_dvec3());
     }
 
     /// Random damage to a valid file must give `Ok` or `Err`, never a panic or a huge allocation.

@@ -870,7 +870,14 @@ mod tests {
             positions.extend(spots.iter().map(|(_, p)| DVec3::from_array(*p) + shift));
             positions.push(DVec3::new(5000.0, 5000.0, 0.0));
         }
-        C3dPoints { labels, frame_rate: 120.0, first_frame: 0, frame_count: frames, units: "mm".into(), positions }
+        C3dPoints {
+            labels,
+            frame_rate: 120.0,
+            first_frame: 0,
+            frame_count: frames,
+            units: Some(skelcap_engine::io::c3d::C3dUnit::Millimetres),
+            positions,
+        }
     }
 
     fn setup(frames: usize) -> SimulationSetup {

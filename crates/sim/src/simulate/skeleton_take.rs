@@ -31,7 +31,7 @@ use glam::DVec3;
 use crate::simulate::routines::{Routine, RoutineMotion};
 use skelcap_engine::calibration::marker_pairs::{MarkerPair, MarkerPairConfig};
 use skelcap_engine::export::bvh::{self, BvhConfig, BvhError};
-use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::c3d::{C3dPoints, C3dUnit};
 use skelcap_engine::io::take::{FrameRange, Units};
 use skelcap_engine::skeleton::kinematics::{forward_kinematics_into, JointFrames, KinematicsError};
 use skelcap_engine::skeleton::{Pose, RigidMarker, Skeleton};
@@ -105,7 +105,7 @@ impl SkeletonTake {
             frame_rate: self.motion.frame_rate,
             first_frame: 0,
             frame_count: self.frame_count(),
-            units: "mm".into(),
+            units: Some(C3dUnit::Millimetres),
             positions: self.marker_positions.clone(),
         }
     }
