@@ -34,14 +34,67 @@ use crate::io::trajectories::Trajectories;
 #[derive(Debug, thiserror::Error)]
 pub enum C3dError {
     /// The file is not a C3D file we can read, or its contents are inconsistent.
-    #[error("{}: {message}", path.display())]
-    Invalid { path: PathBuf, message: String },
+    #[error("{}: {defect}", path.display())]
+    Invalid { path: PathBuf, defect: C3dDefect },
     /// The operating system refused to read or write the file.
     #[error("{}: {action}: {cause}", path.display())]
     Io { path: PathBuf, action: &'static str, cause: std::io::Error },
     /// The points cannot be stored as a C3D file (too many frames, a bad rate, ...).
     #[error("cannot write C3D: {message}")]
     Unwritable { message: String },
+    /// [`C3dError::Unwritable`] when writing the file at `path`.
+    #[error("{}: cannot write C3D: {message}", path.display())]
+    UnwritableFile { path: PathBuf, message: String },
+}
+
+/// What is wrong with a file that is not a C3D file we can read (in one line, without the file).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum C3dDefect {
+    #[error("{length} bytes, too short for a C3D header")]
+    TooShort { length: usize },
+    #[error("header puts the parameter section at block {block} (not a C3D file?)")]
+    ParameterBlock { block: usize },
+    #[error("the parameter section (block {block}) lies past the end of the file")]
+    ParametersPastEnd { block: usize },
+    #[error("unknown processor type {byte} in the parameter section (not a C3D file?)")]
+    UnknownProcessor { byte: u8 },
+    #[error("header puts the data section at block {block}")]
+    DataBlock { block: usize },
+    #[error("the file ends at byte {length}, before its data section (block {block})")]
+    EndsBeforeData { length: usize, block: usize },
+    /// An entry of the parameter section (at byte `at`) breaks the chain.
+    #[error("malformed parameter section: entry at byte {at} {entry}")]
+    ParameterEntry { at: usize, entry: EntryDefect },
+    #[error("POINT:USED is {used} but the header says {header} points per frame")]
+    PointCountMismatch { used: usize, header: usize },
+    #[error("header's last frame {last} is before its first frame {first}")]
+    LastFrameBeforeFirst { first: usize, last: usize },
+    #[error("POINT:SCALE {scale} is not a number")]
+    ScaleNotANumber { scale: f32 },
+    #[error("POINT:UNITS \"{units}\" is not mm, cm or m")]
+    UnknownUnits { units: String },
+    #[error("frame {frame} lies past the end of the file")]
+    FramePastEnd { frame: usize },
+}
+
+/// How an entry of the parameter section breaks its chain; `parameter` is GROUP:NAME when the
+/// group came first, else NAME.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EntryDefect {
+    #[error("runs past the end of the file")]
+    PastEndOfFile,
+    #[error("has no valid name")]
+    NoValidName,
+    #[error("(group {group}) runs past its entry")]
+    GroupPastEntry { group: String },
+    #[error("({parameter}) runs past the end of the file")]
+    ParameterPastEndOfFile { parameter: String },
+    #[error("({parameter}) has unknown data type {kind}")]
+    UnknownDataType { parameter: String, kind: i8 },
+    #[error("({parameter}): its data runs past the next entry")]
+    DataPastNextEntry { parameter: String },
+    #[error("({parameter}): its data runs past the parameter section")]
+    DataPastSection { parameter: String },
 }
 
 fn unwritable(message: impl Into<String>) -> C3dError {
@@ -142,7 +195,7 @@ impl C3dPoints {
 
     /// Parse the bytes of a C3D file; `path` only names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<(Self, GapCounts), C3dError> {
-        parse(bytes).map_err(|message| C3dError::Invalid { path: path.to_path_buf(), message })
+        parse(bytes).map_err(|defect| C3dError::Invalid { path: path.to_path_buf(), defect })
     }
 
     /// Convert labeled trajectories for `markers.c3d`: every marker, in order, with a gap where it
@@ -218,9 +271,7 @@ impl C3dPoints {
     /// Write a float C3D file (see [`C3dPoints::to_bytes`]).
     pub fn write(&self, path: &Path) -> Result<(), C3dError> {
         let bytes = self.to_bytes().map_err(|error| match error {
-            C3dError::Unwritable { message } => {
-                C3dError::Invalid { path: path.to_path_buf(), message: format!("cannot write C3D: {message}") }
-            }
+            C3dError::Unwritable { message } => C3dError::UnwritableFile { path: path.to_path_buf(), message },
             other => other,
         })?;
         std::fs::write(path, bytes).map_err(|cause| C3dError::Io { path: path.to_path_buf(), action: "cannot write", cause })
@@ -369,9 +420,9 @@ impl<'a> Parameters<'a> {
     /// Parse the chain of groups and parameters in `bytes[start..end]`. Every entry's contents must
     /// lie before the next entry and inside the section, and every name must be printable ASCII;
     /// a chain that breaks these (it points into the middle of other data) is an error.
-    fn parse(bytes: Bytes<'a>, start: usize, end: usize) -> Result<Self, String> {
+    fn parse(bytes: Bytes<'a>, start: usize, end: usize) -> Result<Self, C3dDefect> {
         let mut out = Self { bytes, groups: Vec::new(), parameters: Vec::new() };
-        let broken = |at: usize, what: &str| format!("malformed parameter section: entry at byte {at} {what}");
+        let broken = |at: usize, entry: EntryDefect| C3dDefect::ParameterEntry { at, entry };
         let mut at = start + 4; // after the section's own 4-byte header
         while at + 2 <= end {
             let (Some(name_len), Some(id)) = (bytes.u8(at), bytes.u8(at + 1)) else { break };
@@ -381,11 +432,11 @@ impl<'a> Parameters<'a> {
             }
             let offset_at = at + 2 + name_len;
             let (Some(name), Some(offset)) = (bytes.slice(at + 2, name_len), bytes.u16(offset_at)) else {
-                return Err(broken(at, "runs past the end of the file"));
+                return Err(broken(at, EntryDefect::PastEndOfFile));
             };
             // Qualisys writes names with spaces; anything else unprintable means a broken chain.
             if !name.iter().all(|&b| b.is_ascii_graphic() || b == b' ') {
-                return Err(broken(at, "has no valid name"));
+                return Err(broken(at, EntryDefect::NoValidName));
             }
             let name = String::from_utf8_lossy(name).to_ascii_uppercase();
             // The offset counts from the offset field; 0 marks the last entry. So does an offset
@@ -398,7 +449,7 @@ impl<'a> Parameters<'a> {
             if id < 0 {
                 let description_end = bytes.u8(body).map(|len| body + 1 + len as usize);
                 if description_end.is_none_or(|e| e > entry_end) {
-                    return Err(broken(at, &format!("(group {name}) runs past its entry")));
+                    return Err(broken(at, EntryDefect::GroupPastEntry { group: name }));
                 }
                 out.groups.push((id.unsigned_abs(), name));
             } else {
@@ -408,18 +459,18 @@ impl<'a> Parameters<'a> {
                     None => name.clone(),
                 };
                 let (Some(kind), Some(dimension_count)) = (bytes.u8(body), bytes.u8(body + 1)) else {
-                    return Err(broken(at, &format!("({name_in_errors}) runs past the end of the file")));
+                    return Err(broken(at, EntryDefect::ParameterPastEndOfFile { parameter: name_in_errors }));
                 };
                 let kind = kind as i8;
                 let element_size = match kind {
                     -1 | 1 => 1,
                     2 => 2,
                     4 => 4,
-                    _ => return Err(broken(at, &format!("({name_in_errors}) has unknown data type {kind}"))),
+                    _ => return Err(broken(at, EntryDefect::UnknownDataType { parameter: name_in_errors, kind })),
                 };
                 let dimensions: Vec<usize> = bytes
                     .slice(body + 2, dimension_count as usize)
-                    .ok_or_else(|| broken(at, &format!("({name_in_errors}) runs past the end of the file")))?
+                    .ok_or_else(|| broken(at, EntryDefect::ParameterPastEndOfFile { parameter: name_in_errors.clone() }))?
                     .iter()
                     .map(|&d| d as usize)
                     .collect();
@@ -427,8 +478,10 @@ impl<'a> Parameters<'a> {
                 let data_len = dimensions.iter().try_fold(element_size, |n: usize, &d| n.checked_mul(d));
                 let data = data_len.and_then(|n| Some(data_start..data_start.checked_add(n)?));
                 let Some(data) = data.filter(|d| d.end <= entry_end) else {
-                    let place = if last { "the parameter section" } else { "the next entry" };
-                    return Err(broken(at, &format!("({name_in_errors}): its data runs past {place}")));
+                    let parameter = name_in_errors;
+                    let entry =
+                        if last { EntryDefect::DataPastSection { parameter } } else { EntryDefect::DataPastNextEntry { parameter } };
+                    return Err(broken(at, entry));
                 };
                 out.parameters.push(Parameter { group_id: id as u8, name, kind, dimensions, data });
             }
@@ -487,21 +540,20 @@ impl<'a> Parameters<'a> {
     }
 }
 
-/// Parse a whole C3D file; `Err` is the defect, in one line.
-fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
+/// Parse a whole C3D file; `Err` is the defect.
+fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), C3dDefect> {
     let Some(header) = file.get(..BLOCK) else {
-        return Err(format!("{} bytes, too short for a C3D header", file.len()));
+        return Err(C3dDefect::TooShort { length: file.len() });
     };
     let parameter_block = header[0] as usize;
     if parameter_block < 2 {
-        return Err(format!("header puts the parameter section at block {parameter_block} (not a C3D file?)"));
+        return Err(C3dDefect::ParameterBlock { block: parameter_block });
     }
     let section = (parameter_block - 1) * BLOCK;
     let Some(processor_byte) = file.get(section + 3).copied() else {
-        return Err(format!("the parameter section (block {parameter_block}) lies past the end of the file"));
+        return Err(C3dDefect::ParametersPastEnd { block: parameter_block });
     };
-    let processor = Processor::from_byte(processor_byte)
-        .ok_or_else(|| format!("unknown processor type {processor_byte} in the parameter section (not a C3D file?)"))?;
+    let processor = Processor::from_byte(processor_byte).ok_or(C3dDefect::UnknownProcessor { byte: processor_byte })?;
     let bytes = Bytes { bytes: file, processor };
     // The header block is present, so these reads cannot fail.
     let word = |at: usize| bytes.u16(at).unwrap_or(0) as usize;
@@ -510,11 +562,11 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     let header_scale = bytes.f32(12).unwrap_or(0.0);
     let header_rate = bytes.f32(20).unwrap_or(0.0);
     if data_block < 2 || data_block == parameter_block {
-        return Err(format!("header puts the data section at block {data_block}"));
+        return Err(C3dDefect::DataBlock { block: data_block });
     }
     let data_start = (data_block - 1) * BLOCK;
     if file.len() < data_start {
-        return Err(format!("the file ends at byte {}, before its data section (block {data_block})", file.len()));
+        return Err(C3dDefect::EndsBeforeData { length: file.len(), block: data_block });
     }
     // Parameters end where the data begin (not where the section's own block count says: some
     // writers get that count wrong).
@@ -524,11 +576,11 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     let point_count = header_points;
     if let Some(used) = parameters.count("POINT", "USED") {
         if used != point_count {
-            return Err(format!("POINT:USED is {used} but the header says {point_count} points per frame"));
+            return Err(C3dDefect::PointCountMismatch { used, header: point_count });
         }
     }
     if last + 1 < first {
-        return Err(format!("header's last frame {last} is before its first frame {first}"));
+        return Err(C3dDefect::LastFrameBeforeFirst { first, last });
     }
     let mut frame_count = last + 1 - first;
     if last == u16::MAX as usize {
@@ -542,7 +594,7 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     }
     let scale = parameters.float("POINT", "SCALE").unwrap_or(header_scale);
     if !scale.is_finite() {
-        return Err(format!("POINT:SCALE {scale} is not a number"));
+        return Err(C3dDefect::ScaleNotANumber { scale });
     }
     let is_float = scale < 0.0;
     let word_size = if is_float { 4 } else { 2 };
@@ -556,7 +608,7 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
     // Optotrak writes one unit per point ([4, 54] characters); the first one stands for all.
     let units = match parameters.strings("POINT", "UNITS").and_then(|u| u.into_iter().next()).unwrap_or_default() {
         text if text.is_empty() => None,
-        text => Some(C3dUnit::parse(&text).ok_or_else(|| format!("POINT:UNITS \"{text}\" is not mm, cm or m"))?),
+        text => Some(C3dUnit::parse(&text).ok_or(C3dDefect::UnknownUnits { units: text })?),
     };
     let mm = units.map_or(1.0, C3dUnit::mm_per_unit);
     let mut gaps = GapCounts::default();
@@ -574,7 +626,7 @@ fn parse(file: &[u8]) -> Result<(C3dPoints, GapCounts), String> {
             v(0).zip(v(1)).zip(v(2)).zip(v(3)).map(|(((x, y), z), w)| (DVec3::new(x, y, z) * scale, w))
         };
         let Some((raw, residual_word)) = sample else {
-            return Err(format!("frame {frame} lies past the end of the file"));
+            return Err(C3dDefect::FramePastEnd { frame });
         };
         let zero = raw == DVec3::ZERO;
         let non_finite = !raw.is_finite() || !residual_word.is_finite();
@@ -856,8 +908,9 @@ mod tests {
         let upper = with_unit(b'M').unwrap();
         assert_eq!(upper.units, Some(C3dUnit::Metres));
         assert!(upper.positions[0].distance(DVec3::new(1.0, 2.0, 3.0)) < 1e-6, "{}", upper.positions[0]);
-        let unknown = with_unit(b'x').unwrap_err().to_string();
-        assert_eq!(unknown, "d/u.c3d: POINT:UNITS \"x\" is not mm, cm or m");
+        let unknown = with_unit(b'x').unwrap_err();
+        assert_eq!(unknown.to_string(), "d/u.c3d: POINT:UNITS \"x\" is not mm, cm or m");
+        assert!(matches!(unknown, C3dError::Invalid { defect: C3dDefect::UnknownUnits { units }, .. } if units == "x"));
         let blank = with_unit(b' ').unwrap();
         assert_eq!(blank.units, None);
         assert_eq!(blank.positions[0], DVec3::new(0.001, 0.002, 0.003).as_vec3().as_dvec3());
