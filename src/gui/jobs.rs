@@ -305,7 +305,7 @@ impl Job for CalibrateJob {
         }
         let range = match FrameRange::resolve(self.frames.map(|n| (0, Some(n.max(1)))), take.frame_count()) {
             Ok(range) => range,
-            Err(e) => return JobOutcome::Failed(format!("{}: {}", take.dir.display(), e.replace("--frames: ", "frames "))),
+            Err(e) => return JobOutcome::Failed(format!("{}: {}", take.dir.display(), e.to_string().replace("--frames: ", "frames "))),
         };
         let mut report_progress = |stage: &str, done: usize, total: usize| {
             progress.set_stage(stage);

@@ -37,7 +37,7 @@ use glam::DVec3;
 
 use skelcap_engine::io::error::{read_text, TakeError};
 use skelcap_engine::io::output_dir::{write_atomically, OutputError};
-use skelcap_engine::io::take::{FrameRange, Units};
+use skelcap_engine::io::take::{FrameRange, FrameRangeError, Units};
 use skelcap_engine::io::trajectories::{Source, Trajectories};
 
 /// The 13 key joints located during calibration (take-format.md, "Joint names").
@@ -82,6 +82,8 @@ pub enum EvaluateError {
     Truth { path: PathBuf, message: String },
     #[error("{0}")]
     Frames(String),
+    #[error(transparent)]
+    FrameRange(#[from] FrameRangeError),
     #[error("evaluation configuration: {0}")]
     Config(String),
     #[error(transparent)]
@@ -292,7 +294,7 @@ pub fn evaluate_with_subject(
 ) -> Result<Evaluation, EvaluateError> {
     let truth = Truth::read(truth_dir)?;
     let output = Trajectories::read_csv(&out_dir.join("markers.csv"), truth.units.mm_per_unit(), truth.frame_rate)?;
-    let frames = FrameRange::resolve(frames, truth.frame_count).map_err(EvaluateError::Frames)?;
+    let frames = FrameRange::resolve(frames, truth.frame_count)?;
     let mut evaluation = score(&output, &truth, frames, config)?;
 
     let joints_path = out_dir.join("joints.csv");

@@ -173,6 +173,19 @@ impl Take {
     }
 }
 
+/// Errors of a frame range `--frames A..B`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameRangeError {
+    #[error("--frames: expected A..B, got `{text}`")]
+    NotARange { text: String },
+    #[error("--frames: `{text}` is not a frame number")]
+    NotAFrameNumber { text: String },
+    #[error("--frames: empty range {start}..{end}")]
+    Empty { start: usize, end: usize },
+    #[error("--frames: {start}..{end} is outside the take's {frame_count} frames")]
+    OutsideTake { start: usize, end: usize, frame_count: usize },
+}
+
 /// A frame range `A..B` (A inclusive, B exclusive) from the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameRange {
@@ -182,28 +195,28 @@ pub struct FrameRange {
 
 impl FrameRange {
     /// Parse `A..B`; `B` may be omitted (to the end), checked later against the take.
-    pub fn parse(text: &str) -> Result<(usize, Option<usize>), String> {
-        let (a, b) = text.split_once("..").ok_or_else(|| format!("--frames: expected A..B, got `{text}`"))?;
-        let start = a.trim().parse::<usize>().map_err(|_| format!("--frames: `{a}` is not a frame number"))?;
+    pub fn parse(text: &str) -> Result<(usize, Option<usize>), FrameRangeError> {
+        let (a, b) = text.split_once("..").ok_or_else(|| FrameRangeError::NotARange { text: text.to_string() })?;
+        let start = a.trim().parse::<usize>().map_err(|_| FrameRangeError::NotAFrameNumber { text: a.to_string() })?;
         let end = if b.trim().is_empty() {
             None
         } else {
-            Some(b.trim().parse::<usize>().map_err(|_| format!("--frames: `{b}` is not a frame number"))?)
+            Some(b.trim().parse::<usize>().map_err(|_| FrameRangeError::NotAFrameNumber { text: b.to_string() })?)
         };
         if let Some(end) = end {
             if end <= start {
-                return Err(format!("--frames: empty range {start}..{end}"));
+                return Err(FrameRangeError::Empty { start, end });
             }
         }
         Ok((start, end))
     }
 
     /// Resolve a parsed range against a take's frame count.
-    pub fn resolve(parsed: Option<(usize, Option<usize>)>, frame_count: usize) -> Result<Self, String> {
+    pub fn resolve(parsed: Option<(usize, Option<usize>)>, frame_count: usize) -> Result<Self, FrameRangeError> {
         let (start, end) = parsed.unwrap_or((0, None));
         let end = end.unwrap_or(frame_count);
         if start >= frame_count || end > frame_count {
-            return Err(format!("--frames: {start}..{end} is outside the take's {frame_count} frames"));
+            return Err(FrameRangeError::OutsideTake { start, end, frame_count });
         }
         Ok(Self { start, end })
     }
@@ -245,9 +258,12 @@ mod tests {
     fn frame_ranges() {
         assert_eq!(FrameRange::parse("10..20"), Ok((10, Some(20))));
         assert_eq!(FrameRange::parse("10.."), Ok((10, None)));
-        assert!(FrameRange::parse("20..10").is_err());
-        assert!(FrameRange::parse("x..10").is_err());
+        assert_eq!(FrameRange::parse("20..10"), Err(FrameRangeError::Empty { start: 20, end: 10 }));
+        assert_eq!(FrameRange::parse("x..10").unwrap_err().to_string(), "--frames: `x` is not a frame number");
+        assert_eq!(FrameRange::parse("10").unwrap_err().to_string(), "--frames: expected A..B, got `10`");
         assert_eq!(FrameRange::resolve(Some((10, None)), 50), Ok(FrameRange { start: 10, end: 50 }));
-        assert!(FrameRange::resolve(Some((10, Some(60))), 50).is_err());
+        let outside = FrameRange::resolve(Some((10, Some(60))), 50).unwrap_err();
+        assert_eq!(outside, FrameRangeError::OutsideTake { start: 10, end: 60, frame_count: 50 });
+        assert_eq!(outside.to_string(), "--frames: 10..60 is outside the take's 50 frames");
     }
 }
