@@ -217,6 +217,20 @@ pub struct JointFit {
     pub problem: Option<String>,
 }
 
+/// Why a key joint's centre could not be located from one side (its [`JointFit::problem`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LocalisationError {
+    #[error("the frame markers are never all present together")]
+    FrameNeverComplete,
+    /// Fewer than `needed` ([`LocalisationConfig::min_fit_frames`]) frames to fit.
+    #[error("only {found} frames with the joint's markers and its frame together")]
+    TooFewFrames { found: usize, needed: usize },
+    #[error("the markers do not move about the joint")]
+    NoMotion,
+    #[error("the markers hardly move about the joint (less than a hinge's worth of motion)")]
+    TooLittleMotion,
+}
+
 /// The result of §3.1.2.
 #[derive(Debug, Clone)]
 pub struct Localisation {
@@ -389,7 +403,7 @@ pub fn locate_joints_in_body_parts(
                         members[b].push(Member::Centre(k));
                     }
                 }
-                Err(problem) => fit.problem = Some(problem),
+                Err(problem) => fit.problem = Some(problem.to_string()),
             }
             fits[k] = Some(fit);
             progress = true;
@@ -566,11 +580,10 @@ fn fit_centre(
     hinge_reference: Option<&Track>,
     rule: HingeRule,
     config: &LocalisationConfig,
-) -> Result<CentreFit, String> {
+) -> Result<CentreFit, LocalisationError> {
     let frames = frame.first().map_or(0, |t| t.len());
     // Reference shape: the first frame where every frame point is present.
-    let shape_frame =
-        (0..frames).find(|&f| frame.iter().all(|t| t[f].is_some())).ok_or("the frame markers are never all present together")?;
+    let shape_frame = (0..frames).find(|&f| frame.iter().all(|t| t[f].is_some())).ok_or(LocalisationError::FrameNeverComplete)?;
     let shape: Vec<DVec3> = frame.iter().map(|t| t[shape_frame].unwrap_or_default()).collect();
     let mut poses: Vec<Option<(DQuat, DVec3)>> = vec![None; frames];
     let mut reference = Vec::with_capacity(shape.len());
@@ -600,7 +613,7 @@ fn fit_centre(
         .collect();
     let frames_used = tagged.iter().map(Vec::len).max().unwrap_or(0);
     if frames_used < config.min_fit_frames {
-        return Err(format!("only {frames_used} frames with the joint's markers and its frame together"));
+        return Err(LocalisationError::TooFewFrames { found: frames_used, needed: config.min_fit_frames });
     }
     let hinge_target = hinge_reference
         .and_then(|track| {
@@ -708,7 +721,7 @@ fn solve_centre(
     hinge_target: DVec3,
     rule: HingeRule,
     config: &LocalisationConfig,
-) -> Result<(DVec3, bool, DVec3), String> {
+) -> Result<(DVec3, bool, DVec3), LocalisationError> {
     let mut scatter = DMat3::ZERO;
     let mut rhs = DVec3::ZERO;
     for samples in local.iter().filter(|s| s.len() >= 2) {
@@ -727,11 +740,11 @@ fn solve_centre(
     order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
     let lambda_max = eigen.eigenvalues[order[0]];
     if !(lambda_max > 0.0) {
-        return Err("the markers do not move about the joint".into());
+        return Err(LocalisationError::NoMotion);
     }
     let vec_of = |i: usize| DVec3::new(eigen.eigenvectors[(0, i)], eigen.eigenvectors[(1, i)], eigen.eigenvectors[(2, i)]);
     if eigen.eigenvalues[order[1]] < config.hinge_eigen_ratio * lambda_max {
-        return Err("the markers hardly move about the joint (less than a hinge's worth of motion)".into());
+        return Err(LocalisationError::TooLittleMotion);
     }
     let mut centre = DVec3::ZERO;
     for &i in &order[..2] {
