@@ -50,7 +50,7 @@ use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::{OutputError, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, TakeManifest, Units};
 
-pub use occlusion::{BodyModel, BodyPose, BodyRadii, OcclusionConfig, Visibility};
+pub use occlusion::{BodyModel, BodyPose, BodyRadii, OcclusionConfig, OcclusionError, Visibility};
 pub use rig::{Rig, RigConfig, RigError, Volume};
 pub use routines::{Routine, RoutineConfig, RoutineError, RoutineMotion};
 use skelcap_engine::skeleton::markerset::MarkerSet;
@@ -192,6 +192,8 @@ pub enum SimulateError {
     SameFolder(PathBuf),
     #[error("{0}")]
     Body(String),
+    #[error(transparent)]
+    Occlusion(#[from] OcclusionError),
     #[error(transparent)]
     Rig(#[from] RigError),
     #[error(transparent)]
@@ -404,7 +406,7 @@ pub fn simulate(
             .collect::<Result<_, _>>()
             .map_err(|e| SimulateError::Body(format!("projection form: {e}")))?;
     }
-    let model = BodyModel::new(set, &marker_names, &config.occlusion).map_err(SimulateError::Body)?;
+    let model = BodyModel::new(set, &marker_names, &config.occlusion)?;
 
     let mut film = Film::new(setup.seed, config, &cameras, marker_count);
     let mut pose = BodyPose::default();

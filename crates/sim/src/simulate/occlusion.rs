@@ -142,6 +142,13 @@ pub struct Capsule {
 /// Most solids a body model can have (a marker's contact set is a 64-bit mask).
 pub const MAX_SOLIDS: usize = 64;
 
+/// Errors building a [`BodyModel`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OcclusionError {
+    #[error("the marker set has {found} solids; at most {max} are supported")]
+    TooManySolids { found: usize, max: usize },
+}
+
 /// The static part of the body model: which markers make each solid, which solid each marker
 /// is on.
 #[derive(Debug, Clone)]
@@ -167,9 +174,9 @@ pub struct BodyPose {
 impl BodyModel {
     /// The body model of `markers` (simulated markers, in the simulator's order) under `set`.
     /// Markers of a solid's groups that are not simulated are left out of that solid.
-    pub fn new(set: &MarkerSet, markers: &[String], config: &OcclusionConfig) -> Result<Self, String> {
+    pub fn new(set: &MarkerSet, markers: &[String], config: &OcclusionConfig) -> Result<Self, OcclusionError> {
         if set.solids.len() > MAX_SOLIDS {
-            return Err(format!("the marker set has {} solids; at most {MAX_SOLIDS} are supported", set.solids.len()));
+            return Err(OcclusionError::TooManySolids { found: set.solids.len(), max: MAX_SOLIDS });
         }
         let indices = |names: &[String]| -> Vec<usize> { names.iter().filter_map(|n| markers.iter().position(|m| m == n)).collect() };
         let solids = set.solids.iter().map(|s| (indices(&s.from), indices(&s.to), config.radii.radius(s.kind))).collect();
