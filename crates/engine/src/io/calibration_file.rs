@@ -61,17 +61,17 @@ fn parse_camera(path: &Path, key: &str, cam: &toml::Table, mm_per_unit: f64) -> 
         Some(_) => return Err(err("name", "must be a string".into())),
         None => key.to_string(),
     };
-    let size = numbers(cam.get("size"), 2).map_err(|p| err("size", p))?;
+    let size = numbers(cam.get("size"), 2).map_err(|p| err("size", p.to_string()))?;
     if size.iter().any(|&v| !(v >= 1.0 && v.fract() == 0.0 && v < 1e6)) {
         return Err(err("size", format!("must be two positive whole pixel counts, got {size:?}")));
     }
     let size = [size[0] as u32, size[1] as u32];
     let camera = if let Some(projection) = cam.get("projection") {
-        let rows = matrix(Some(projection), 3, 4).map_err(|p| err("projection", p))?;
+        let rows = matrix(Some(projection), 3, 4).map_err(|p| err("projection", p.to_string()))?;
         let p = [0, 1, 2].map(|r| [0, 1, 2, 3].map(|c| rows[r * 4 + c]));
         Camera::from_projection(name, size, p).map_err(|e| err("projection", e.to_string()))?
     } else {
-        let m = matrix(cam.get("matrix"), 3, 3).map_err(|p| err("matrix", p))?;
+        let m = matrix(cam.get("matrix"), 3, 3).map_err(|p| err("matrix", p.to_string()))?;
         let k = DMat3::from_cols(DVec3::new(m[0], m[3], m[6]), DVec3::new(m[1], m[4], m[7]), DVec3::new(m[2], m[5], m[8]));
         if m[3] != 0.0 || m[6] != 0.0 || m[7] != 0.0 || m[8] != 1.0 {
             return Err(err("matrix", "must be upper triangular with a 1 in the corner".into()));
@@ -79,7 +79,7 @@ fn parse_camera(path: &Path, key: &str, cam: &toml::Table, mm_per_unit: f64) -> 
         let distortion = match cam.get("distortions") {
             None => vec![0.0; 5],
             Some(v) => {
-                let d = numbers(Some(v), usize::MAX).map_err(|p| err("distortions", p))?;
+                let d = numbers(Some(v), usize::MAX).map_err(|p| err("distortions", p.to_string()))?;
                 if d.len() > 5 || d.is_empty() {
                     return Err(err("distortions", format!("expected 1 to 5 coefficients (k1 k2 p1 p2 k3), got {}", d.len())));
                 }
@@ -88,8 +88,8 @@ fn parse_camera(path: &Path, key: &str, cam: &toml::Table, mm_per_unit: f64) -> 
         };
         let mut dist = [0.0; 5];
         dist[..distortion.len()].copy_from_slice(&distortion);
-        let r = numbers(cam.get("rotation"), 3).map_err(|p| err("rotation", p))?;
-        let t = numbers(cam.get("translation"), 3).map_err(|p| err("translation", p))?;
+        let r = numbers(cam.get("rotation"), 3).map_err(|p| err("rotation", p.to_string()))?;
+        let t = numbers(cam.get("translation"), 3).map_err(|p| err("translation", p.to_string()))?;
         Camera::from_opencv(name, size, k, dist, DVec3::new(r[0], r[1], r[2]), DVec3::new(t[0], t[1], t[2]))
             .map_err(|e| err("camera", e.to_string()))?
     };
@@ -104,31 +104,52 @@ fn number(v: &toml::Value) -> Option<f64> {
     }
 }
 
+/// What is wrong with a field that should hold numbers (the problem of a [`TakeError::Field`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum NumbersProblem {
+    #[error("missing")]
+    Missing,
+    #[error("must be an array of numbers")]
+    NotAnArray,
+    #[error("expected {expected} numbers, got {found}")]
+    LengthMismatch { expected: usize, found: usize },
+    #[error("must contain only numbers")]
+    NotANumber,
+    #[error("contains a non-finite number")]
+    NonFinite,
+    #[error("must be a {rows}x{cols} array of arrays")]
+    NotAMatrix { rows: usize, cols: usize },
+    #[error("expected {expected} rows, got {found}")]
+    RowCountMismatch { expected: usize, found: usize },
+    #[error("row {row}: {problem}")]
+    Row { row: usize, problem: Box<NumbersProblem> },
+}
+
 /// A flat array of `len` numbers (`usize::MAX`: any length).
-fn numbers(v: Option<&toml::Value>, len: usize) -> Result<Vec<f64>, String> {
-    let Some(v) = v else { return Err("missing".into()) };
-    let toml::Value::Array(items) = v else { return Err("must be an array of numbers".into()) };
+fn numbers(v: Option<&toml::Value>, len: usize) -> Result<Vec<f64>, NumbersProblem> {
+    let Some(v) = v else { return Err(NumbersProblem::Missing) };
+    let toml::Value::Array(items) = v else { return Err(NumbersProblem::NotAnArray) };
     if len != usize::MAX && items.len() != len {
-        return Err(format!("expected {len} numbers, got {}", items.len()));
+        return Err(NumbersProblem::LengthMismatch { expected: len, found: items.len() });
     }
     let values: Option<Vec<f64>> = items.iter().map(number).collect();
-    let values = values.ok_or_else(|| "must contain only numbers".to_string())?;
+    let values = values.ok_or(NumbersProblem::NotANumber)?;
     if values.iter().any(|x| !x.is_finite()) {
-        return Err("contains a non-finite number".into());
+        return Err(NumbersProblem::NonFinite);
     }
     Ok(values)
 }
 
 /// A `rows` x `cols` nested array, row-major.
-fn matrix(v: Option<&toml::Value>, rows: usize, cols: usize) -> Result<Vec<f64>, String> {
-    let Some(v) = v else { return Err("missing".into()) };
-    let toml::Value::Array(items) = v else { return Err(format!("must be a {rows}x{cols} array of arrays")) };
+fn matrix(v: Option<&toml::Value>, rows: usize, cols: usize) -> Result<Vec<f64>, NumbersProblem> {
+    let Some(v) = v else { return Err(NumbersProblem::Missing) };
+    let toml::Value::Array(items) = v else { return Err(NumbersProblem::NotAMatrix { rows, cols }) };
     if items.len() != rows {
-        return Err(format!("expected {rows} rows, got {}", items.len()));
+        return Err(NumbersProblem::RowCountMismatch { expected: rows, found: items.len() });
     }
     let mut out = Vec::with_capacity(rows * cols);
     for (r, row) in items.iter().enumerate() {
-        out.extend(numbers(Some(row), cols).map_err(|p| format!("row {r}: {p}"))?);
+        out.extend(numbers(Some(row), cols).map_err(|p| NumbersProblem::Row { row: r, problem: Box::new(p) })?);
     }
     Ok(out)
 }
