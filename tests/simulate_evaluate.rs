@@ -12,7 +12,7 @@ mod shared_data;
 
 use glam::{DVec2, DVec3};
 use skelcap_engine::geometry::camera::CameraForm;
-use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::c3d::{C3dPoints, C3dUnit};
 use skelcap_engine::io::calibration_file;
 use skelcap_engine::io::take::{FrameRange, Take, Units};
 use skelcap_engine::io::trajectories::{Ident, MarkerSample, Source, Trajectories};
@@ -31,7 +31,7 @@ fn clip() -> C3dPoints {
 #[test]
 fn the_bundled_clip_is_the_first_600_frames_of_cmu_135_02() {
     let clip = clip();
-    assert_eq!((clip.frame_count, clip.frame_rate, clip.units.as_str()), (600, 120.0, "mm"));
+    assert_eq!((clip.frame_count, clip.frame_rate, clip.units), (600, 120.0, Some(C3dUnit::Millimetres)));
     assert_eq!(clip.labels.first().map(String::as_str), Some("LFHD"), "the reader strips the `male:` prefix");
     // EXPECTED_VALUES.md: point[0] frame[0] of 135_02.c3d is (-1195.177, -285.319, 1745.941).
     assert!(clip.positions[0].distance(DVec3::new(-1195.177, -285.319, 1745.941)) < 1e-3);
@@ -501,8 +501,8 @@ fn bad_input_to_simulate_and_evaluate_exits_2_with_one_line_and_no_output() {
         (with(&clip_file, &["--frames", "50..20"]), "--frames"),
         (with(&clip_file, &["--frames", "0..601"]), "outside"),
         (with(&clip_file, &["--frames", "a..b"]), "--frames"),
-        (with(&clip_file, &["--rig", "ring9"]), "unknown rig `ring9`"),
-        (with(&clip_file, &["--units", "cm"]), "--units"),
+        (with(&clip_file, &["--rig", "ring9"]), "invalid value 'ring9' for '--rig <RIG>' (possible values: ring8, ring12, uneven6;"),
+        (with(&clip_file, &["--units", "cm"]), "invalid value 'cm' for '--units <mm|m>' (possible values: mm, m;"),
         (with(&clip_file, &["--dropout", "2"]), "dropout_probability"),
         (with(&clip_file, &["--rig", "uneven6", "--projection-form"]), "lens distortion"),
     ];
