@@ -22,10 +22,9 @@ use crate::skeleton::kinematics::JointFrames;
 pub struct BodyConfig {
     /// Largest angle between a marker's outward normal and the direction to a camera for the
     /// camera to see it, degrees. Default 100: a marker ball stands off the skin and is seen a
-    /// little past 90°, and the normal comes from the predicted skeleton, not the body's surface
-    /// (real karate 1200..5202: 99.734% -> 99.781% correct, 4 -> 2 swaps; with 2 ghosts, 0.6 px
-    /// and 3% dropouts 99.657% -> 99.688%; the fast take 99.987% -> 100.000%; at 105° the gym's
-    /// subject on the fast take makes a swap on seeds 1, 3 and 4).
+    /// little past 90°, and the normal comes from the predicted skeleton, not the body's surface.
+    /// Wider, a marker behind its own limb is looked for in cameras that cannot see it. Chosen
+    /// by a sweep on the CMU karate take and the fast routine (see docs/experiments.md).
     pub visibility_limit_deg: f64,
     /// A marker nearer than this to its segment's axis has no defined normal and always passes
     /// the visibility check, mm.

@@ -35,9 +35,8 @@ impl<'a> Capture<'a> {
             .collect();
         // Step 4: bind doubtful points lying off their joint sphere (by at most `bind_max_mm`;
         // farther off, a point is not the marker's), unless the marker's rigid
-        // partners vouch for them: the sphere is the looser model (karate 1200..5202: 774 of
-        // 1,053 bound rows were wrong, and 97.25% -> 97.91% correct, 28 -> 12 swaps, without
-        // binding vouched points; the gym subject on the fast take 98.56% -> 99.23%).
+        // partners vouch for them: the sphere is the looser model, and binding the points they
+        // vouch for moved right identities off their points (see docs/experiments.md).
         let observed: Vec<Option<DVec3>> = samples.iter().map(|s| s.map(|s| s.position)).collect();
         for (m, sample) in samples.iter_mut().enumerate() {
             let Some(s) = sample else { continue };
@@ -46,18 +45,15 @@ impl<'a> Capture<'a> {
             }
             // A tracked trinocular point is reliably reconstructed; so is every point of 3-D
             // input (no cameras), whose positions are the data: binding them there would only
-            // move a right identity off its point (karate as 3-D points: 3,556 bound rows of
-            // present points more than 20 mm from them, 95.1% relabeled against 93.0%).
+            // move a right identity off its point.
             if s.source == Source::Trinocular && (s.ident == Ident::Tracked || self.cameras.is_empty()) {
                 continue;
             }
             let marker = &subject.markers[m];
             // Nor is a point where the marker last sat in its segment: a toe marker that slid on
-            // the shoe keeps its new place, and its sphere is the one that is wrong (karate
-            // 1200..5202: 99.51% -> 99.59% correct, its right toe 159 -> 61 wrong rows; with 2
-            // ghosts, 0.6 px and 3% dropouts 99.27% -> 99.34%; the gym subject on the fast take
-            // 99.96% / 0 swaps -> 99.94% / 1 on seed 2, seeds 3 and 4 unchanged; within 15 mm
-            // instead of 8: 99.61%, but 99.18% / 21 swaps with ghosts).
+            // the shoe keeps its new place, and its sphere is the one that is wrong. The radius
+            // (`bind_live_offset_mm`) is tight: a wider one also spares wrong points under ghosts;
+            // 8 mm was chosen on the CMU karate take (see docs/experiments.md).
             if self.live_offset(m).is_some_and(|offset| {
                 (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm
             }) {
@@ -89,12 +85,10 @@ impl<'a> Capture<'a> {
         }
         // Lone views of the markers still missing, near where the predicted skeleton carries them
         // (or where their image tracks lead): each adds its line of sight to the fit, which turns
-        // the segment so that the marker's place lies on it (karate 1200..5202: 99.620% ->
-        // 99.625% correct, 8 -> 7 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.386% ->
-        // 99.403%, 14 -> 12 swaps; frames 0..1200, seeds 1/2/3: 99.76/99.68/99.69% ->
-        // 99.77/99.69/99.71%; weighted 0.3 or 0.5 instead of 1: 16 and 15 swaps with ghosts).
-        // "Carries" is at the carried offset, as for the rays and the placement after the fit
-        // (at the calibrated offset instead: 99.584 and 99.362%, against 99.581 and 99.356%).
+        // the segment so that the marker's place lies on it, weighted as a marker
+        // (`lone_view_weight`). "Carries" is at the carried offset, as for the rays and the
+        // placement after the fit. Both were chosen on the CMU karate take (see
+        // docs/experiments.md).
         let ray_weight = self.config.lone_view_weight;
         let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
             self.find_lone_views(
@@ -136,9 +130,7 @@ impl<'a> Capture<'a> {
                 break;
             }
             // The refit (pass 1) starts where pass 0 ended, not at the prediction again: the same
-            // cost, found in fewer solves (real karate 1200..5202: 1,405-1,519 -> 1,767-1,940
-            // frames/s, 95.69 -> 95.72% correct, 40 swaps both; with 2 ghosts, 0.6 px and 3%
-            // dropouts 95.24 -> 95.22% but 33 -> 50 swaps; the fast take unchanged).
+            // cost, found in fewer solves.
             let Ok(warm) = self.fitter.fit(&self.targets, &mut pose, &self.config.fit) else {
                 pose = self.poses[0].clone();
                 break;
@@ -223,7 +215,7 @@ impl<'a> Capture<'a> {
             let marker = &subject.markers[m];
             // Extrapolating a marker's own track (the paper's step 5: its acceleration over the
             // three frames before) is only sound one frame into a gap; beyond, the recurrence
-            // feeds on its own guesses and swings (hundreds of mm on the real karate take), so
+            // feeds on its own guesses and swings (by hundreds of mm on real data), so
             // the skeleton carries it at its offset however loosely that fits. A rigid marker
             // takes the extrapolation where it stays within `extrapolate_reach_mm` of the
             // carried place; a sphere marker's is bound to its sphere.
@@ -264,17 +256,11 @@ impl<'a> Capture<'a> {
     /// and no identified marker lies
     /// within `leftover_clearance_mm` of it. The fitted skeleton is surer than the predicted one
     /// the identification steps asked: a wrist marker the gates turned away is found here.
-    /// Karate 1200..5202: 99.28% -> 99.51% correct, 10 -> 8 swaps (99.36% / 9 with points of
-    /// three or more views only); with 2 ghosts, 0.6 px and 3% dropouts 99.03% -> 99.27%, 12 ->
-    /// 14 swaps (a wrist marker within 20 mm of its finger marker and the waist); frames 0..1200,
-    /// seeds 1/2/3: 99.69/99.50/99.52% -> 99.74/99.68/99.67%; the gym subject on the fast take,
-    /// seeds 2/3/4: 99.76/99.80/99.75% -> 99.96/99.97/99.92%, 0/0/0 -> 0/1/1 swaps. With no
-    /// partner in disagreement allowed instead of one (points of 3+ views): 99.29%, 99.06% / 12
-    /// swaps, 99.82%. A lone placed partner that breaks its distance refuses the point: a finger
-    /// marker whose wrist marker is missing took the wrist's point, 16 mm from where the fit
-    /// carried the finger, while the real finger marker was 50 mm off its calibrated place (with
-    /// 2 ghosts, 0.6 px and 3% dropouts, noise seed 2: 99.843% / 4 swaps -> 99.849% / 2; the other
-    /// karate takes, frames 0..1200 and the fast take unchanged).
+    /// One partner in disagreement is allowed, since a real marker slides against its partners;
+    /// a lone placed partner that breaks its distance refuses the point: otherwise a finger
+    /// marker whose wrist marker is missing takes the wrist's point near where the fit carries
+    /// the finger, while the real finger marker has slid off its calibrated place. Measured on
+    /// the CMU karate take and the fast routine (see docs/experiments.md).
     pub(super) fn identify_leftover_points(
         &self,
         frame: usize,
@@ -342,16 +328,12 @@ impl<'a> Capture<'a> {
     /// goes on in the next frames while its rigid partners disown it, but it is neither fitted
     /// nor learnt as its segment's offset. The paper's step 2 keeps a
     /// marker on its own trajectory; the skeleton's checks throw such a point away when the
-    /// marker has left its place in the segment, and nothing else can be it. On the real karate
-    /// take the left toe marker comes off the shoe for 160 frames and lies on the floor, 100 mm
-    /// from where the foot carries it, in 3-5 views; the right toe marker slides 30-90 mm in a
-    /// kick. Karate 1200..5202: 99.781% -> 99.903% correct (the toes 194 -> 1 wrong rows); with 2
-    /// ghosts, 0.6 px and 3% dropouts 99.688% -> 99.709%; frames 0..1200, seeds 1/2: 99.821/99.783%
-    /// -> 99.825/99.797%; swaps unchanged (2, 2, 3, 4); the fast take unchanged. Fitting the
-    /// followed toe pulled its foot 140 mm off (99.829%). The points looked at are those left
-    /// over and those steps 4 and 5 took back (the toe's first point off the shoe is often
-    /// bound, then rejected by its sphere): karate 1200..5202, seeds 1/2/3, 99.903/99.875/99.733%
-    /// -> 99.906/99.881/99.842%; with ghosts 99.725%; frames 0..1200, seed 2, 99.803%.
+    /// marker has left its place in the segment, and nothing else can be it: a toe marker that
+    /// comes off the shoe and lies on the floor, 100 mm from where the foot carries it, or
+    /// slides tens of mm in a kick. The followed marker is not fitted: it would pull its segment
+    /// off with it. The points looked at are those left over and those steps 4 and 5 took back
+    /// (the toe's first point off the shoe is often bound, then rejected by its sphere).
+    /// Measured on the CMU karate take (see docs/experiments.md).
     pub(super) fn follow_unexplained_tracks(
         &mut self,
         frame: usize,

@@ -18,15 +18,12 @@ impl<'a> Capture<'a> {
     /// against the fitted skeleton's depth
     /// ([`Partners::depth_on_ray`](crate::calibration::marker_pairs::Partners::depth_on_ray)), else
     /// the skeleton's. The nearest such view of each marker is used, each centroid for one
-    /// marker at most. Not gated by the visibility check: its prediction is a hidden marker's, and 161 of
-    /// the 613 lone views of wrong predicted rows on karate 1200..5202 failed it. Karate
-    /// 1200..5202: 99.03% -> 99.13% correct with the skeleton's depth, 99.28% with the
-    /// partners' (the predicted rows 47% -> 63% correct); with 2 ghosts, 0.6 px and 3% dropouts
-    /// 98.73% -> 98.84% -> 99.03% (11 -> 12 swaps); frames 0..1200 99.46% -> 99.69%. The image
-    /// tracks (the paper's 2-D tracking, kept up while one camera alone sees the marker) find the
-    /// views of markers the skeleton carries further off: later, 99.59% -> 99.62%, with ghosts
-    /// 99.34% -> 99.39%, frames 0..1200 99.74% -> 99.76% (seeds 2/3: 99.68/99.68% ->
-    /// 99.68/99.69%).
+    /// marker at most. Not gated by the visibility check: its prediction is a hidden marker's,
+    /// and many lone views of wrongly predicted markers fail it. The partners' depth places
+    /// more predicted markers right than the skeleton's alone. The image tracks (the paper's
+    /// 2-D tracking, kept up while one camera alone sees the marker) find the views of markers
+    /// the skeleton carries further off. Measured on the CMU karate take (see
+    /// docs/experiments.md).
     pub(super) fn place_on_single_views(&mut self, samples: &mut [Option<MarkerSample>], before_fit: &[Option<(f64, u16, u32)>]) {
         self.lone_views.iter_mut().for_each(|v| *v = None);
         if self.cameras.is_empty() {
@@ -62,10 +59,8 @@ impl<'a> Capture<'a> {
         // Then, wider, the lone views of markers the skeleton carries too far off for them (a
         // wrist marker the hand's fit swings 60 mm about its other two markers), where the
         // marker's placed partners find a depth on the line of sight that keeps all of their
-        // distances (karate 1200..5202, seeds 1/2/3: 99.906/99.881/99.842% -> 99.910/99.882/
-        // 99.855%; with 2 ghosts, 0.6 px and 3% dropouts 99.725% -> 99.740%; swaps, frames
-        // 0..1200 and the fast take unchanged; 120 mm instead of 90: the same; 8 px instead of
-        // 4: 99.910/99.881/99.854%, 99.737%).
+        // distances. `partner_view_reach_mm` and `partner_view_clear_px` were chosen by a sweep
+        // on the CMU karate take (see docs/experiments.md).
         let wide = self.config.partner_view_reach_mm;
         let margin = self.config.partner_margin_mm;
         let anchored = |m: usize| self.subject.partners.of(m).iter().filter(|p| placed[p.marker].is_some()).count() >= 2;

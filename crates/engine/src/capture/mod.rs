@@ -122,22 +122,20 @@ pub struct CaptureConfig {
     /// How far from every other marker (its point, and where the fitted skeleton carries it) a
     /// point must lie for a lost marker's own track to take it off the skeleton, mm
     /// ([`Capture`]'s step 5), at most: `follow_clearance_ratio` times the point's distance from
-    /// where the marker was, but at least `leftover_clearance_mm`. A fixed 25 / 32 / 40 mm gave
-    /// karate 1200..5202 99.912 / 99.903 / 99.903% correct; with 2 ghosts, 0.6 px and 3%
-    /// dropouts 99.721 / 99.723 / 99.711%; frames 0..1200, seed 2: 99.766 / 99.766 / 99.799%
-    /// (a wrist marker's track into its fist).
+    /// where the marker was, but at least `leftover_clearance_mm`. The cap keeps a wrist marker's
+    /// track from following a point into its fist, among the hand's other markers. 40 mm was
+    /// chosen by a sweep on the CMU karate take (see docs/experiments.md).
     pub follow_clearance_mm: f64,
     /// A point near where the lost marker was may lie nearer other markers: a finger marker
-    /// that moves off its calibrated place 30 mm from its wrist marker. Against 40 mm fixed:
-    /// karate 1200..5202, seeds 1/2/3, 99.909/99.882/99.854% -> 99.910/99.890/99.906% correct,
-    /// 2/6/8 -> 2/2/4 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.838% -> 99.849%, 2 -> 1
-    /// swaps; frames 0..1200 seed 1 unchanged, seed 2 99.801% -> 99.770% (a wrist and a waist
-    /// marker at the hip); the fast take unchanged. A ratio of 3: seed 3 99.854% / 7 swaps.
+    /// that moves off its calibrated place 30 mm from its wrist marker. So the clearance grows
+    /// with the step the track asks for: a point a short step from where the marker was is
+    /// likely its own even with other markers near. The ratio 2 was chosen by a sweep on the
+    /// CMU karate take, against a fixed clearance and a ratio of 3 (see docs/experiments.md).
     pub follow_clearance_ratio: f64,
     /// Frames a lost marker may have gone unobserved for its track to follow a point off the
-    /// skeleton, the search radius growing with each (a toe marker bound onto its sphere for a
-    /// frame, with 2 ghosts, 0.6 px and 3% dropouts: 99.740% -> 99.838% correct at 1 frame; at 3,
-    /// frames 0..1200 seed 2 went from 4 to 7 swaps).
+    /// skeleton, the search radius growing with each. One frame bridges a marker that was bound
+    /// onto its sphere for a frame (a toe marker leaving the shoe); over longer gaps the grown
+    /// radius reaches other markers' points (see docs/experiments.md).
     pub follow_gap_frames: usize,
     /// How far from where the fitted skeleton puts a predicted marker a lone view of it is looked
     /// for, mm (step 5: the marker is moved onto that view's line of sight).
@@ -150,9 +148,10 @@ pub struct CaptureConfig {
     /// than the predicted marker's).
     pub partner_view_clear_px: f64,
     /// How far the fitted skeleton's depth of a marker placed on a lone view is trusted, mm: its
-    /// rigid partners' distances weigh against it, searched within three of these. Since the
-    /// fit takes the lines of sight, 15 rather than 30 (karate 1200..5202: 99.625% -> 99.631%;
-    /// with 2 ghosts, 0.6 px and 3% dropouts 99.403% -> 99.420%; 60: 99.620%, 99.390%).
+    /// rigid partners' distances weigh against it, searched within three of these. The fit
+    /// takes the lone views' lines of sight, so its depth is trusted more than it would be
+    /// without them; 15 mm was chosen by a sweep on the CMU karate take (see
+    /// docs/experiments.md).
     pub single_view_depth_sigma_mm: f64,
     /// Gate around where a marker's image track in a camera leads, px, plus half its last step.
     pub image_track_gate_px: f64,
@@ -172,20 +171,16 @@ pub struct CaptureConfig {
     pub bind_live_offset_mm: f64,
     /// Farthest a point is moved onto its joint sphere (step 4's "acceptable distance"), mm; a
     /// point farther off is not that marker: its identity is withdrawn and step 5 predicts the
-    /// marker. Binding every point, 70-75% of bound rows were more than 20 mm from the truth
-    /// (karate 1200..5202: 117 of 166; with 2 ghosts, 0.6 px and 3% dropouts 309 of 410). At 20 mm:
-    /// 99.581% -> 99.617% correct (9 -> 10 swaps), with ghosts 99.356% -> 99.465% (8 -> 8),
-    /// frames 0..1200 seeds 1/2/3 99.772/99.569/99.705% -> 99.791/99.697/99.707% (2/9/4 ->
-    /// 2/3/4 swaps), the fast take 99.993% -> 100.000%. At 16, 25, 30 mm, or withdrawing every
-    /// point off its sphere (0 mm): 99.592/99.611/99.595/99.589% and 99.450/99.405/99.372/99.450%;
-    /// keeping such points unbound: 99.655% and 99.604%, but 12 and 18 swaps, 99.671% on 0..1200.
+    /// marker. With no limit, most of the rows bound lay more than 20 mm from the true marker:
+    /// a point that far off its sphere is rarely the marker's. 20 mm was chosen by a sweep on
+    /// the CMU karate take, against other limits, withdrawing every point off its sphere, and
+    /// keeping such points unbound (see docs/experiments.md).
     pub bind_max_mm: f64,
     /// A rigid marker missing for one frame is put where its track's acceleration takes it when
     /// that is within this of where the skeleton carries it, mm (else where the skeleton carries
-    /// it). A toe at karate speed moves 40 mm a frame, and the fitted foot put single-frame gaps
-    /// 20-67 mm off (karate 1200..5202 with 2 ghosts, 0.6 px and 3% dropouts: 99.465% -> 99.487%,
-    /// 8 swaps; without the ghosts 99.617% -> 99.636%, 10 -> 11 swaps; frames 0..1200 seeds
-    /// 1/2/3 99.791/99.697/99.707% -> 99.793/99.701/99.722%; 60 mm: 99.485% and 99.631%).
+    /// it). A toe at karate speed moves 40 mm a frame, and the fitted foot can put a one-frame
+    /// gap tens of mm off, where the track's own acceleration is nearer. 100 mm was chosen by a
+    /// sweep on the CMU karate take (see docs/experiments.md).
     pub extrapolate_reach_mm: f64,
     /// Markers whose rigid offset varied less than this over the gym take are modelled rigidly
     /// (§4.3.5); others by their joint sphere.
@@ -216,8 +211,8 @@ pub struct CaptureConfig {
     /// The next frame's posture is extrapolated from the last two only when the last fit's
     /// weighted RMS residual is under this, mm; otherwise it starts from the last posture. A
     /// frame fitted badly (a restart, a limb in the wrong basin) gives a false velocity that the
-    /// extrapolation would repeat every frame: on the real karate take the whole body ran off at
-    /// 4 m/s and took every marker's identity with it.
+    /// extrapolation would repeat every frame, until the whole body runs off and takes every
+    /// marker's identity with it.
     pub velocity_trust_rms_mm: f64,
     /// Identification by rigid partners ([`Subject::partners`]): a point keeps a partner's
     /// distance within 3 standard deviations plus this, mm, …
@@ -250,12 +245,11 @@ pub struct CaptureConfig {
     pub contest_min_anchors: usize,
     /// A marker's track spans gaps of up to this many frames (see
     /// `MarkerHistory::tracked_prediction`): in 3-D input in step 2; in 2-D input only for
-    /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input, karate 1200..5202
-    /// as unlabeled points with 10% gaps, two draws of the gaps, 98.27% -> 98.96% and 97.56% ->
-    /// 99.80% of present points relabeled (a slipping toe marker the model no longer places is
-    /// kept by its track). In 2-D step 2 a marker missed was often hidden behind, or merged
-    /// with, a neighbour whose centroids its extrapolation would take (karate 0..1200, three
-    /// noise seeds: 99.35/99.10/99.17% -> 98.06/97.77/99.06% correct).
+    /// points steps 1-3 left over (`Capture::continue_tracks`). In 3-D input the track keeps a
+    /// slipping toe marker the model no longer places. In 2-D step 2 a marker missed was often
+    /// hidden behind, or merged with, a neighbour whose centroids its extrapolation would take.
+    /// What spanning gaps does in each input was measured on the CMU karate take (see
+    /// docs/experiments.md).
     pub track_gap_frames: usize,
 }
 
@@ -264,23 +258,24 @@ impl Default for CaptureConfig {
         Self {
             triangulation: TriangulationConfig::default(),
             body: BodyConfig::default(),
-            // Fast limbs move the warm start far from the answer; 12 iterations left fits 5-10 mm short
-            // in a karate kick, 60 converge (most frames still take 3-5).
-            // The template's joint limits soft for 30° past them. Held to the table's ranges, the
-            // real karate take's fits stall on their bounds (its wrists, elbows and ankles fitted up
-            // to 100° past) and lose the subject (frames 0..1200, seed 1: 83% correct, 93% with
-            // the soft zone); with no limits at all, turns the markers leave free wander into
-            // postures that mislabel gaps (3-D input of the fast take: 99.80% against 99.97%).
+            // Fast limbs move the warm start far from the answer: a kick needs many more
+            // iterations than a calm frame to converge, so the cap is high (most frames still
+            // take 3-5).
+            // The template's joint limits soft for 30° past them. Held to the table's ranges, a
+            // real performer's fits stall on their bounds (wrists, elbows and ankles go well past a
+            // generic adult's range) and lose the subject; with no limits at all, turns the markers
+            // leave free wander into postures that mislabel gaps. Chosen on the CMU karate take
+            // and the fast routine (see docs/experiments.md).
             fit: FitConfig {
                 max_iterations: 60,
                 posture_prior_mm_per_rad: 10.0,
                 limit_margin_rad: crate::skeleton::fitting::SOFT_LIMIT_MARGIN_RAD,
                 soft_limit_mm_per_rad: crate::skeleton::fitting::SOFT_LIMIT_MM_PER_RAD,
                 // Real markers on soft tissue leave residuals of 10-30 mm, where Gauss-Newton
-                // converges only linearly: at the default 1e-6 a karate frame took 13 iterations
-                // per fit and one fit in fifteen ran to the cap. A last 0.1% of cost is a few
-                // hundredths of a millimetre; karate 1200..5202 runs 3x faster (and 87.7% -> 89.4%
-                // correct).
+                // converges only linearly, and a tight relative tolerance spends many iterations
+                // (often up to the cap) on the last of the cost. A last 0.1% of cost is a few
+                // hundredths of a millimetre, far below the soft tissue's error (see
+                // docs/experiments.md).
                 cost_tolerance_relative: 1e-3,
                 ..FitConfig::default()
             },
@@ -770,8 +765,7 @@ impl<'a> Capture<'a> {
         // Rigid partners first, the joint's model after, then partners again for what that
         // placed: a limb whose markers all lost their tracks at once (a foot landing) is found
         // by its markers' distances to each other before the loose model hands one of them a
-        // neighbour's point (karate 1200..5202: 98.42% -> 98.47% correct, 13 -> 11 swaps; the
-        // gym subject on the fast take, seed 4: 99.40% / 2 swaps -> 99.62% / 0).
+        // neighbour's point.
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, true);
         let mut contested = Vec::new();
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, &mut contested, true);
@@ -804,8 +798,7 @@ impl<'a> Capture<'a> {
         remove_used(&mut anonymous, &used);
         self.swap_tracked_by_partners(frame, &mut found, &mut decisions);
         self.repredict(&mut predicted, &found);
-        // Partners, joint, partners, as in `push_frame` (karate 1200..5202 as 3-D points: 97.2%
-        // -> 98.9% of present points relabeled, 247 -> 92 swaps).
+        // Partners, joint, partners, as in `push_frame`.
         self.identify_by_partners(frame, &mut anonymous, &mut found, &mut decisions, false);
         let mut contested = Vec::new();
         self.identify_by_joint(frame, &mut anonymous, &mut found, &mut decisions, &mut contested, false);
@@ -1183,7 +1176,7 @@ pub fn skeleton_opinion(
 
 /// The joints capture fits: those that move a marker, on its sphere or its segment. The feet's
 /// joints below the ankle stay neutral when calibration put the foot's markers on the talus
-/// (left free, they drifted 20° off in fast turns and held there: toe joints 23 mm RMS).
+/// (left free, nothing holds them: they drift off in fast turns and stay there).
 fn carrying_mask(subject: &Subject) -> Vec<bool> {
     let carriers: Vec<usize> = subject.markers.iter().flat_map(|m| [m.joint, m.segment_joint]).collect();
     subject.skeleton.carrying_mask(&carriers)

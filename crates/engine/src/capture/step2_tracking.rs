@@ -75,9 +75,7 @@ impl<'a> Capture<'a> {
         // check chose the camera: the point takes it, as a free reconstruction would (after every
         // tracked point has claimed its chosen views, so that none takes another's). Left
         // unclaimed, these views made a second, anonymous point at the marker's place that step 3
-        // could hand to another marker (karate 1200..5202: 99.642% -> 99.734% correct, 5 -> 4
-        // swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.570% -> 99.657%, 5 -> 1 swaps; frames
-        // 0..1200, seeds 1/2: 99.791/99.705% -> 99.807/99.774%, 2/2 -> 3/3 swaps).
+        // could hand to another marker.
         for (point, &m) in points.iter_mut().zip(&point_markers) {
             let mut views = point.views;
             collect_support(self.cameras, &self.index, point.position, &mut views, &self.config.triangulation);
@@ -99,13 +97,10 @@ impl<'a> Capture<'a> {
     /// takes the point nothing else explained near where its track's constant velocity carries
     /// it (mutual choice as in tracking), unless another missing marker's model places that
     /// point better; a binocular one is recorded as a binocular match. Tracking itself does not
-    /// span gaps in 2-D (the extrapolation takes a hidden marker's neighbour's centroids:
-    /// karate 0..1200 99.35% -> 98.06% correct), but a point left over after identification is
-    /// the marker whose track it continues: a toe marker that slid 60 mm on the foot is found by
-    /// nothing else. Karate 1200..5202: 98.47% -> 99.04% correct, 11 -> 10 swaps (its right toe
-    /// 745 -> 192 wrong rows); with 2 ghosts, 0.6 px and 3% dropouts 98.13% -> 98.73%, 13 -> 11
-    /// swaps; frames 0..1200 99.35% -> 99.46% on seed 1, 99.10/99.16% -> 99.21/99.25% on seeds
-    /// 2/3 (trinocular points only: 98.95%, 98.66%, 99.43%).
+    /// span gaps in 2-D (the extrapolation takes a hidden marker's neighbour's centroids), but a
+    /// point left over after identification is the marker whose track it continues: a toe
+    /// marker that slid 60 mm on the foot is found by nothing else. Measured on the CMU karate
+    /// take (see docs/experiments.md).
     pub(super) fn continue_tracks(
         &self,
         frame: usize,
@@ -210,8 +205,8 @@ impl<'a> Capture<'a> {
     /// so, the excesses over the partner distances summing over `swap_min_excess_mm` as tracked
     /// and under a `swap_gain`-th of that exchanged. Tracks of neighbouring markers that crossed
     /// while one was in a gap (a wrist and a finger marker within 20 mm of each other) otherwise
-    /// keep the crossed identities for hundreds of frames (karate 1200..5202 as 3-D points:
-    /// 98.96% -> 99.75% of present points relabeled, 92 -> 22 swaps; 2-D input unchanged).
+    /// keep the crossed identities for hundreds of frames (seen in 3-D input; see
+    /// docs/experiments.md).
     pub(super) fn swap_tracked_by_partners(&self, frame: usize, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
         let n = found.len();
         for a in 0..n {
@@ -252,17 +247,15 @@ impl<'a> Capture<'a> {
     /// more than `contest_excess_mm`, is withdrawn and offered to step 3 with the untracked
     /// points. Returns the withdrawn (marker, point) pairs for
     /// [`Self::return_uncontested_tracks`]. Where a fast hand's track overshoots, its
-    /// extrapolation lands on the neighbouring marker's point, which the tracking then takes:
-    /// on the real karate take a wrist marker moving 35 mm a frame took its finger marker's
-    /// point, 50 mm off its forearm partner's distance, while the finger marker lost its track
-    /// and the wrist's own point went to nobody. There the data themselves break the wrist's
-    /// distances by 21 mm a frame before (the CMU marker moves 20 mm towards the finger), so
-    /// the wrist's track is withdrawn then and restarts instead of overshooting. Karate
-    /// 1200..5202, seeds 1/2/3: 99.910/99.890/99.906% -> 99.911/99.894/99.907% correct,
-    /// 2/2/4 -> 1/1/3 swaps; with 2 ghosts, 0.6 px and 3% dropouts 99.849% -> 99.850%, 1 -> 0
-    /// swaps; frames 0..1200 and the fast take unchanged. At 15 mm instead of 20: 99.80% on
-    /// seeds 1 and 2 (real wrist and foot markers that far off their partners lose good
-    /// points); at 25 mm the wrist keeps its track and the swap.
+    /// extrapolation lands on the neighbouring marker's point, which the tracking then takes: a
+    /// fast wrist marker takes its finger marker's point, far off its forearm partner's
+    /// distance, while the finger marker loses its track and the wrist's own point goes to
+    /// nobody. In the case that prompted this check the data broke the wrist's distances a
+    /// frame earlier (the marker moving towards the finger), so the wrist's track is withdrawn
+    /// then and restarts instead of overshooting. `contest_excess_mm` sits between two
+    /// failures: lower, real wrist and foot markers that far off their partners lose good
+    /// points; higher, the overshooting track is kept. 20 mm was chosen by a sweep on the CMU
+    /// karate take (see docs/experiments.md).
     pub(super) fn contest_tracks_by_partners(&self, found: &mut [Option<(Observation, Ident)>]) -> Vec<(usize, Observation)> {
         let mut contested = Vec::new();
         for m in 0..found.len() {
@@ -289,10 +282,7 @@ impl<'a> Capture<'a> {
     /// becomes free for step 3. A hand brushing the waist merges their images; as it leaves, the
     /// waist marker's track follows the hand for a few frames onto the wrist marker's point,
     /// 25 mm off its pelvis partners' distance, while its own point is free (often binocular
-    /// in those frames). Karate 1200..5202, seeds 1/2/3: 99.911/99.894/99.907% ->
-    /// 99.913/99.898/99.907% correct, 1/1/3 -> 0/1/3 swaps; with 2 ghosts, 0.6 px and 3%
-    /// dropouts 99.850% -> 99.857%, 0 swaps both; frames 0..1200 and the fast take unchanged
-    /// (each of the 18 moves on these karate takes lands on the marker's true point).
+    /// in those frames). Measured on the CMU karate take (see docs/experiments.md).
     pub(super) fn move_tracks_to_free_points(
         &self,
         frame: usize,
@@ -338,10 +328,9 @@ impl<'a> Capture<'a> {
     /// After step 3: a point [`Self::contest_tracks_by_partners`] withdrew that no other marker
     /// took goes back to its track's marker when that marker is still missing: a real marker
     /// that slid off its partners' distances is still the only one there (a fifth metatarsal
-    /// marker 20 mm off its foot in a kick; withdrawn for good, it was predicted 47 mm off, the
-    /// foot's fit was lost the next frame and its heel took the ankle's point: with 2 ghosts,
-    /// 0.6 px and 3% dropouts, 1 swap without the return, 0 with it). A marker left without a
-    /// point while its old one went elsewhere is recorded as a decision.
+    /// marker 20 mm off its foot in a kick: withdrawn for good, it is predicted off its point,
+    /// the foot's fit is lost the next frame and its heel takes the ankle's point). A marker
+    /// left without a point while its old one went elsewhere is recorded as a decision.
     pub(super) fn return_uncontested_tracks(
         &self,
         frame: usize,

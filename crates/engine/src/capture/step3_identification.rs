@@ -20,8 +20,8 @@ impl<'a> Capture<'a> {
     /// three missing markers that are partners of each other may be found together
     /// ([`Self::rigid_triangle`]). The skeleton's model of a segment is looser than the markers
     /// on it: a real toe sits 20-40 mm off a one-axis ankle's sphere, while its distances to the
-    /// heel and the fifth metatarsal hold within a few mm. Binocular points: karate 1200..5202
-    /// 97.91% -> 98.42% correct (trinocular only: 98.26% with 3 anchors asked of them).
+    /// heel and the fifth metatarsal hold within a few mm. Binocular points are taken too: the
+    /// partners' distances check what two views alone cannot (see docs/experiments.md).
     pub(super) fn identify_by_partners(
         &self,
         frame: usize,
@@ -197,8 +197,7 @@ impl<'a> Capture<'a> {
     /// The point partners chose for marker m, re-solved from the views the body lets see it
     /// when those still keep its partners' distances. When they leave too few, or move the
     /// point off its partners, the partners' word stands: the visibility check judges a normal
-    /// the skeleton carries, which a wrist's pronation turns (karate 1200..5202: 97.03% ->
-    /// 97.25% correct; frames 0..1200 98.29% -> 98.73%).
+    /// the skeleton carries, which a wrist's pronation turns.
     pub(super) fn partner_checked_views(
         &self,
         m: usize,
@@ -287,8 +286,7 @@ impl<'a> Capture<'a> {
     /// assigned (Hungarian) by distance to the model positions within the wide recovery gate. The
     /// fit decides which to keep. Points step 3 left contested (`contested`: a rival explained
     /// them almost as well) are not tried: the recovery's wide gate handed them to a third marker
-    /// (a wrist's point to the hip marker beside it), karate 1200..5202: 11 -> 5 swaps, 99.636%
-    /// -> 99.642% correct; with 2 ghosts, 0.6 px and 3% dropouts 8 -> 5 swaps, 99.555% -> 99.570%.
+    /// (a wrist's point to the hip marker beside it).
     pub(super) fn recovery_trials(
         &self,
         anonymous: &[Observation],
@@ -332,10 +330,8 @@ impl<'a> Capture<'a> {
     /// marker has no other such point (around where its track ended when that was at most
     /// `track_gap_frames` frames ago, else where the predicted skeleton carries it). This finds
     /// what neither the track nor any model can: a toe marker knocked off the foot onto the
-    /// floor, a wrist marker that moved past its finger marker while hidden. Karate 1200..5202
-    /// as 3-D points with 10% gaps, two draws: 99.75% -> 99.98% and 99.84% -> 99.97% of present
-    /// points relabeled, 22 -> 5 and 12 -> 5 swaps. Not in 2-D input, where points left over
-    /// include ghosts (there: karate 1200..5202 99.03% -> 99.01%, with 2 ghosts 98.73% -> 98.62%).
+    /// floor, a wrist marker that moved past its finger marker while hidden. Not in 2-D input,
+    /// where points left over include ghosts (see docs/experiments.md).
     pub(super) fn identify_by_elimination(
         &self,
         frame: usize,
