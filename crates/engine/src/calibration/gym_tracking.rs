@@ -32,10 +32,10 @@ pub struct GymTrackingConfig {
     pub tracking: TrackingConfig,
     /// Largest standard deviation (mm) of a marker's distance to a neighbour for that neighbour to
     /// carry it (or check it). A thigh marker has one segment-mate (the knee marker) and needs
-    /// three carriers: at 3 mm the skeleton-driven gym lost RTHI for its last 2,876 frames, so the
-    /// right knee and ankle were located from 6,784 frames (and the ankle 27.6 mm off); at 8 mm
-    /// the pelvis markers nearest the hip also carry it, still with no wrong label. On real
-    /// karate the forearm markers keep 5-11 mm to each other (pronation, skin).
+    /// three carriers: too tight a limit leaves it without them for long stretches, and the knee
+    /// and ankle below are then located from fewer frames; at 8 mm the pelvis markers nearest the
+    /// hip also carry it, still with no wrong label. Real forearm markers keep 5-11 mm to each
+    /// other (pronation, skin). Chosen on the skeleton-driven gym (see docs/experiments.md).
     pub carrier_std_mm: f64,
     /// Frames a marker and a neighbour must have been seen together.
     pub carrier_min_frames: usize,

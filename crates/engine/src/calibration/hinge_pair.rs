@@ -11,8 +11,8 @@
 //! Model: with q_m marker m's position in a reference frame, frame f puts it at
 //! `a1 + R(u1, θ_f) (a2 + R(u2, φ_f) (q_m − a2) − a1)`: the distal axis (a2, u2) turns with the
 //! proximal one. A single centre of rotation fitted to such motion lies between the two axes
-//! (on the skeleton-driven gym the ankle's came out 6 mm high and 3 mm forward); the proximal axis
-//! of this model does not. Where along its axis the joint lies the model cannot say (every point of
+//! (for an ankle over its subtalar joint, a few mm off the ankle's axis); the proximal axis of
+//! this model does not. Where along its axis the joint lies the model cannot say (every point of
 //! the axis fits): the caller keeps its own estimate of that.
 //!
 //! Method: alternation, as bundle adjustment does without a sparse solver: each frame's two
@@ -36,10 +36,11 @@ pub struct HingePairFit {
     pub frames: usize,
 }
 
-/// A marker must move this far (mm) from the last kept frame for its frame to be kept. On the
-/// skeleton-driven gym (0.25 px noise, the shank's frame from two markers and the knee) 2 mm kept
-/// enough jitter for the right ankle's axis to drift 10° (5 mm off); 3 mm keeps 1,200-1,400
-/// frames and puts both ankles within 1.5 mm; 10 mm leaves too few frames.
+/// A marker must move this far (mm) from the last kept frame for its frame to be kept: frames
+/// nearer each other add noise rather than motion (the parent's frame itself is noisy when built
+/// from two markers and a joint), and the axis fitted to them drifts; a much larger step leaves
+/// too few frames. Chosen by a sweep on the skeleton-driven gym at default realism (see
+/// docs/experiments.md).
 const MIN_MOTION_MM: f64 = 3.0;
 /// Most frames the fit uses (evenly spaced among the kept ones).
 const MAX_FRAMES: usize = 1500;

@@ -26,14 +26,14 @@
 //!    centroid. The ankle is a hinge whose foot also turns at the subtalar joint below it: seen
 //!    from the shank, the foot's markers then leave the hinge plane a little, the fit is no longer
 //!    singular along the axis, yet what fixes the centre there is the subtalar turn, not the
-//!    ankle's (on a skeleton-driven gym the ankle slid 20-27 mm along its axis). Its centre is put
-//!    by the hinge rule while the axis stays the clearly weakest direction, unless the rule would
-//!    move it further along the axis than a subtalar offset explains (on real karate, with little
-//!    ankle motion and a tibia not square to the axis found, the rule asked for 50-120 mm).
+//!    ankle's, and the centre slides along the axis. Its centre is put by the hinge rule while
+//!    the axis stays the clearly weakest direction, unless the rule would move it further along
+//!    the axis than a subtalar offset explains (with little ankle motion and a tibia not square
+//!    to the axis found, the rule can ask for several times that).
 //!    Across the axis, a single centre fitted to a foot that turns about two axes falls between
-//!    them (the skeleton-driven gym's ankles 6 mm high, the shanks 1.45% short), so the ankle's
-//!    axis is fitted as the first of two hinges in series ([`crate::calibration::hinge_pair`]) and each
-//!    frame's centre moved onto it (ankles then within 1.5 mm, shanks within 0.1%).
+//!    them, a few mm off the ankle and enough to shorten the shank, so the ankle's axis is fitted
+//!    as the first of two hinges in series ([`crate::calibration::hinge_pair`]) and each frame's
+//!    centre moved onto it (the figures on the skeleton-driven gym: docs/experiments.md).
 //!
 //! Joints are located in rounds until no more can be, so that centres found early (hips, elbows)
 //! give the thigh or upper arm the third point its frame needs.
@@ -165,15 +165,16 @@ pub struct LocalisationConfig {
     /// Frames a centre-of-rotation fit needs.
     pub min_fit_frames: usize,
     /// A fit whose smallest scatter eigenvalue is below this fraction of the largest is a hinge:
-    /// its centre is fixed along the axis by the hinge rule. Measured on synthetic gyms: a true
-    /// hinge (knee) gives 0.0005 with 0.3 mm noise, an elbow that also pronates 0.01.
+    /// its centre is fixed along the axis by the hinge rule. A true hinge (a knee) with
+    /// sub-millimetre noise gives well under a thousandth, an elbow that also pronates about a
+    /// hundredth (synthetic gyms; see docs/experiments.md).
     pub hinge_eigen_ratio: f64,
     /// For an anatomical hinge (the ankle): the fit is treated as a hinge while its weakest scatter
-    /// eigenvalue is below this fraction of the largest (the skeleton-driven gym's ankles: 0.03-0.04
-    /// with the subtalar turning below) …
+    /// eigenvalue is below this fraction of the largest (an ankle with the subtalar joint turning
+    /// below gives a few hundredths) …
     pub anatomical_hinge_eigen_ratio: f64,
     /// … and the hinge rule moves the centre along the axis by no more than this (mm) from the
-    /// sphere fit's: about a subtalar offset (25-35 mm on the gym).
+    /// sphere fit's: about a subtalar offset (a few centimetres).
     pub anatomical_hinge_max_shift_mm: f64,
     /// A frame whose moving markers' RMS distance error from their spheres exceeds this multiple of
     /// the take's median is left out of the second solve of a centre …

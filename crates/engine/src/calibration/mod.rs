@@ -77,25 +77,23 @@ pub struct CalibrationConfig {
     pub restart_rms_mm: f64,
     /// Stiffness of the global fit's pull towards the previous frame's posture
     /// ([`FitConfig::posture_prior_mm_per_rad`]). Spheres leave a thigh's or forearm's turn about
-    /// its bone free whenever the limb is straight, and the fit then spun it: on the
-    /// skeleton-driven gym the hips jumped 70-77° in one frame where the truth turns 0.5°
-    /// (§4.3.4's spurious twisting). At 20 mm/rad the largest jump the truth lacks is 5°, the key
-    /// joints move by under 0.1 mm, and the fit converges in fewer iterations.
+    /// its bone free whenever the limb is straight, and the fit then spun it by tens of degrees
+    /// in one frame where the truth barely turns (§4.3.4's spurious twisting). At 20 mm/rad those
+    /// jumps are gone while the key joints move by a small fraction of a millimetre, and the fit
+    /// converges in fewer iterations. Chosen on the skeleton-driven gym (see
+    /// docs/experiments.md).
     pub posture_prior_mm_per_rad: f64,
     /// Most linear solves of a frame's global fit. On real soft tissue the sphere model leaves
-    /// flat directions where the fit creeps on without changing the model: on 1,200 frames of
-    /// real karate a third of the frames ran to 100, and the fit took 4 of the calibration's 6.5
-    /// s. At 30 the calibration takes 3.5-4.2 s, the skeleton-driven gym's key joints, bones and
-    /// rotation jumps are unchanged (3.77 mm, the same bone errors, largest extra jump 5.5°), and
-    /// capture with the subjects it gives is as good (real karate frames 0..1200, seeds 1-3:
-    /// 94.1 / 88.7 / 90.1% correct against 93.3 / 90.2 / 90.2%; frames 1200..5202 88.5% against
-    /// 89.4%). Looser tolerances instead cost more (1e-3: 85.7% on frames 1200..5202).
+    /// flat directions where the fit creeps on without changing the model, so frames run to
+    /// whatever cap is set and the fit dominates the calibration's time. A cap of 30 stops them
+    /// where further solves no longer change the key joints, bones or the capture the subject
+    /// gives, while a looser convergence tolerance instead costs accuracy. Chosen on the CMU
+    /// karate take's calibration frames and the skeleton-driven gym (see docs/experiments.md).
     pub global_fit_max_iterations: usize,
     /// The global fit's soft joint limits ([`FitConfig::limit_margin_rad`],
     /// [`FitConfig::soft_limit_mm_per_rad`]), as in capture. Real kicks go past the template's hip
-    /// limits: with hard limits, the last 35 frames of the demo take (600 frames of real karate)
-    /// drifted 70-140 mm off the pelvis and thigh markers (marker residual 9.0 mm RMS); with a
-    /// 30° zone at 30 mm/rad they follow (2.2 mm), and the skeleton-driven gym is unchanged.
+    /// limits: with hard limits the fit leaves the pelvis and thigh markers behind; with a 30°
+    /// zone at 30 mm/rad it follows them (see docs/experiments.md).
     pub global_fit_limit_margin_rad: f64,
     pub global_fit_soft_limit_mm_per_rad: f64,
     /// Which marker pairs the subject keeps as rigid (for capture's identification by partners).
@@ -104,12 +102,11 @@ pub struct CalibrationConfig {
     /// the global fit, for the markers on segments the spheres leave free to turn
     /// (`generic_placements`: the foot beyond the ankle). A sphere about the ankle does not
     /// change as the foot turns, so the foot kept whatever heading the first frame gave it, and
-    /// the rigid offsets were measured in that frame: on the skeleton-driven gym the toe joints
-    /// sat 86-89 mm RMS from the truth's, the foot pointing off to one side. With the generic
-    /// placement's pull at 0.1 they sit 5-7 mm from it and the rest of the body moves by well
-    /// under a millimetre; capture with the subjects it gives is as good (real karate frames
-    /// 1200..5202: 99.59% against 99.63%; 0..1200 seeds 1-3 unchanged to 0.01%; the fast routine
-    /// with the gym's subject 100.00 / 100.00 / 99.997% against 99.94 / 99.98 / 99.92%).
+    /// the rigid offsets were measured in that frame: the foot could point off to one side. A
+    /// weak pull towards the generic placement sets the foot's heading while moving the rest of
+    /// the body by well under a millimetre, and capture with the subjects it gives is as good.
+    /// 0.1 was chosen on the skeleton-driven gym, the CMU karate take and the fast routine (see
+    /// docs/experiments.md).
     pub generic_placement_weight: f64,
 }
 
@@ -736,7 +733,7 @@ pub fn calibrate_with_body_parts(
 }
 
 /// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;
-/// the third changes offsets by well under a millimetre on the skeleton-driven gym).
+/// by the third the offsets change by well under a millimetre: see docs/experiments.md).
 pub const RIGID_OFFSET_ROUNDS: usize = 3;
 
 /// Settings of [`calibrate_take`].
@@ -769,8 +766,7 @@ pub struct TakeCalibration {
     pub run: crate::tracking::TrackRun,
     /// The calibration, its markers' rigid offsets refined. Its postures are the global fit's
     /// (the refinement's only serve the offsets: the global fit's joints are held by the located
-    /// centres, the refinement's by the markers alone, key joints 10.1 vs 12.4 mm RMS on the
-    /// skeleton-driven gym when measured before the ankle's hinge rule).
+    /// centres, the refinement's by the markers alone, which hold them less well).
     pub calibration: Calibration,
     /// RMS marker residual of the global fit over the take, mm.
     pub marker_residual_rms_mm: f64,
