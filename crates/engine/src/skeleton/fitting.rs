@@ -370,8 +370,8 @@ impl<'s> Fitter<'s> {
         let skeleton = self.skeleton;
         // The start onto the joints' degrees of freedom (and into their limits): the steps are
         // taken in them, so a start off them would make every trial, however short, a jump (a
-        // universal elbow extrapolated from two frames: the fast take's fits stalled at their start
-        // for up to 7 frames, the elbow 136 mm off).
+        // universal elbow extrapolated from two frames stalled the fit at its start, frame after
+        // frame, the elbow ever further off; see docs/experiments.md).
         let margin = if config.enforce_limits { config.limit_margin_rad } else { f64::INFINITY };
         let excess2 = clamp_active(skeleton, &self.params, pose, margin, &mut self.coordinates);
         let excess2 = if config.enforce_limits { excess2 } else { 0.0 };
@@ -998,8 +998,8 @@ mod tests {
         // too. The fit's steps are taken in the joint's two coordinates, so every trial from such
         // a start lands back on the axes; where that costs more than the step gains, every step
         // was refused and the fit ended where it began, off the axes, and the next prediction
-        // went further off (the fast take: the elbow 136 mm from its marker after 7 frames). Here
-        // the markers sit where such an extrapolation put them, and the start is 3° past it.
+        // went further off, frame after frame (see docs/experiments.md). Here the markers sit
+        // where such an extrapolation put them, and the start is 3° past it.
         let s = Skeleton::default_template().unwrap();
         let markers = s.default_rigid_markers().unwrap();
         let elbow = s.joint_index("l_elbow").unwrap();

@@ -58,9 +58,10 @@ const REFINE_ITERATIONS: usize = 2;
 const WARM_ITERATIONS: usize = 3;
 
 /// [`solve_robust`] stops refining after a step shorter than this (mm). Gauss-Newton converges
-/// quadratically here: on the bundled karate take (ring of 8, default realism) the step after
-/// one of s mm was at most 0.36 s² mm (median 0.003 s²), so after a step under 50 µm the next
-/// would move the point by less than a micrometre, far below the 0.25 px noise (~0.5 mm).
+/// quadratically here (the next step is at most a fraction of the square of the last, measured
+/// on a simulated ring of 8 at default realism: see docs/experiments.md), so after a step under
+/// 50 µm the next would move the point by less than a micrometre, far below the 0.25 px noise
+/// (~0.5 mm).
 const SETTLED_STEP_MM: f64 = 0.05;
 
 /// Most views recorded per point; more cameras than this keep the best-fitting ones.

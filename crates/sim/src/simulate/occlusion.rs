@@ -94,8 +94,9 @@ pub struct OcclusionConfig {
     /// is hidden behind its own segment, degrees. Default 110: a marker sphere stands about 10 mm
     /// off the skin on its base, so it is still seen past edge-on (90°); the limb itself would
     /// only hide it beyond 180° - asin(r / (r + 10 mm)), about 125° on a forearm, and a detector
-    /// loses the blob somewhat before that, when the skin covers part of it. (At 100° a marker on
-    /// the underside of a raised forearm, as in the karate clip, is seen by 2 of 8 ring cameras.)
+    /// loses the blob somewhat before that, when the skin covers part of it. (Nearer 90°, a marker
+    /// on the underside of a raised forearm is hidden from most of a ring's cameras; see
+    /// docs/experiments.md.)
     pub facing_limit_deg: f64,
     /// No facing test for a marker closer than this to its segment's axis (its normal is
     /// undefined there, e.g. a marker at a capsule end such as the elbow marker), mm. Default 15.
