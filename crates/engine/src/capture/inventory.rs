@@ -6,11 +6,60 @@
 //! left over. Out: a sample for every marker, each identified sample's supporting observation,
 //! the fitted posture (in `poses`), and the decisions.
 
-use super::*;
+use glam::DVec3;
 
-impl<'a> Capture<'a> {
-    pub(super) fn target(&self, m: usize, position: DVec3, source: Source) -> Target {
-        marker_target(&self.subject.markers[m], self.rigid[m], &self.config, position, source)
+use crate::capture::initial_pose::initial_pose;
+use crate::capture::lone_views::LoneViews;
+use crate::capture::memory::Memory;
+use crate::capture::model::CaptureModel;
+use crate::capture::observation::{positions_at_their_points, Observation};
+use crate::capture::scene::Scene;
+use crate::io::trajectories::{Ident, MarkerSample, Source};
+use crate::skeleton::fitting::{Fitter, Target};
+use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
+use crate::skeleton::Pose;
+use crate::tracking::{Decision, DecisionKind};
+
+/// What the frame's fit works with: the fitter (warm between frames), the targets of the current
+/// fit, and the joint frames of the last fitted posture.
+pub(super) struct FitState<'a> {
+    pub(super) fitter: Fitter<'a>,
+    pub(super) targets: Vec<Target>,
+    pub(super) fitted_frames: JointFrames,
+}
+
+/// Steps 4-5's inputs: the model, this frame's scene, and what they update: the markers'
+/// memory (the fitted posture, detached markers) and the fit's state. Their outputs are what each
+/// method returns.
+pub(super) struct Inventory<'s, 'a> {
+    pub(super) model: &'s CaptureModel<'a>,
+    pub(super) memory: &'s mut Memory,
+    pub(super) scene: &'s mut Scene,
+    pub(super) fit: &'s mut FitState<'a>,
+}
+
+impl<'a> Inventory<'_, 'a> {
+    /// Lone views, on this inventory's parts.
+    fn lone_views(&mut self) -> LoneViews<'_, 'a> {
+        LoneViews { model: self.model, memory: &*self.memory, scene: &mut *self.scene }
+    }
+
+    /// A warm-started fit that lands far from the markers has fallen into the wrong basin (a
+    /// leg turned the wrong way about its bone, frame after frame): start again from the posture
+    /// the observed markers give segment by segment (§4.3's automatic initialisation), fitted
+    /// cold. Returns it when it explains the same targets better than `warm`.
+    pub(super) fn restart(&mut self, samples: &[Option<MarkerSample>], warm: &crate::skeleton::fitting::FitReport) -> Option<Pose> {
+        let skeleton = &self.model.subject.skeleton;
+        let seen: Vec<Option<DVec3>> = samples
+            .iter()
+            .enumerate()
+            .map(|(m, s)| s.filter(|s| s.source != Source::Bound && !self.memory.detached[m]).map(|s| s.position))
+            .collect();
+        let mut fresh = initial_pose(skeleton, &self.model.placements, &seen)?;
+        self.fit.fitter.set_posture_prior(None).ok()?;
+        let cold = self.fit.fitter.fit_cold(&self.fit.targets, &mut fresh, &self.model.config.fit);
+        self.fit.fitter.set_posture_prior(Some(&self.memory.poses[0])).ok()?;
+        (cold.ok()?.cost < warm.cost).then_some(fresh)
     }
 
     /// Step 4 (binding), the fit, the skeleton's veto, and step 5 (prediction). Returns every
@@ -24,7 +73,7 @@ impl<'a> Capture<'a> {
         leftover: &[Observation],
         decisions: &mut Vec<Decision>,
     ) -> (Vec<Option<MarkerSample>>, Vec<Option<Observation>>) {
-        let subject = self.subject;
+        let subject = self.model.subject;
         let n = subject.markers.len();
         let mut support: Vec<Option<Observation>> = found.iter().map(|f| f.map(|(o, _)| o)).collect();
         // Points whose identity steps 4 and 5 withdraw: unexplained again, for the tracks after the fit.
@@ -40,13 +89,13 @@ impl<'a> Capture<'a> {
         let observed: Vec<Option<DVec3>> = samples.iter().map(|s| s.map(|s| s.position)).collect();
         for (m, sample) in samples.iter_mut().enumerate() {
             let Some(s) = sample else { continue };
-            if self.partners_vouch(m, s.position, |k| observed[k].filter(|_| k != m)) {
+            if self.model.partners_vouch(m, s.position, |k| observed[k].filter(|_| k != m)) {
                 continue;
             }
             // A tracked trinocular point is reliably reconstructed; so is every point of 3-D
             // input (no cameras), whose positions are the data: binding them there would only
             // move a right identity off its point.
-            if s.source == Source::Trinocular && (s.ident == Ident::Tracked || self.cameras.is_empty()) {
+            if s.source == Source::Trinocular && (s.ident == Ident::Tracked || self.model.cameras.is_empty()) {
                 continue;
             }
             let marker = &subject.markers[m];
@@ -54,17 +103,18 @@ impl<'a> Capture<'a> {
             // the shoe keeps its new place, and its sphere is the one that is wrong. The radius
             // (`bind_live_offset_mm`) is tight: a wider one also spares wrong points under ghosts;
             // 8 mm was chosen on the CMU karate take (see docs/experiments.md).
-            if self.live_offset(m).is_some_and(|offset| {
-                (self.predicted_frames.point(marker.segment_joint, offset) - s.position).length() <= self.config.bind_live_offset_mm
+            if self.memory.live_offset(self.model, m).is_some_and(|offset| {
+                (self.scene.predicted_frames.point(marker.segment_joint, offset) - s.position).length()
+                    <= self.model.config.bind_live_offset_mm
             }) {
                 continue;
             }
-            let joint = self.predicted_frames.positions[marker.joint];
+            let joint = self.scene.predicted_frames.positions[marker.joint];
             let to = s.position - joint;
             let d = to.length();
-            if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm + 2.0 * marker.sphere_spread_mm {
+            if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.model.config.bind_tolerance_mm + 2.0 * marker.sphere_spread_mm {
                 let off_by = (d - marker.sphere_radius_mm).abs();
-                if off_by <= self.config.bind_max_mm {
+                if off_by <= self.model.config.bind_max_mm {
                     s.position = joint + to * (marker.sphere_radius_mm / d);
                     s.source = Source::Bound;
                 } else {
@@ -74,7 +124,7 @@ impl<'a> Capture<'a> {
                         kind: DecisionKind::RejectedBySphere,
                         reason: format!(
                             "{off_by:.0} mm off its joint sphere (binds up to {:.0} mm): identity withdrawn",
-                            self.config.bind_max_mm
+                            self.model.config.bind_max_mm
                         ),
                         doubt: 0.7,
                     });
@@ -89,15 +139,13 @@ impl<'a> Capture<'a> {
         // (`lone_view_weight`). "Carries" is at the carried offset, as for the rays and the
         // placement after the fit. Both were chosen on the CMU karate take (see
         // docs/experiments.md).
-        let ray_weight = self.config.lone_view_weight;
-        let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.cameras.is_empty() {
-            self.find_lone_views(
-                &samples,
-                |m| samples[m].is_none().then(|| self.carried_position(m, &self.predicted_frames)),
-                &[],
-                self.config.single_view_reach_mm,
-                None,
-            )
+        let ray_weight = self.model.config.lone_view_weight;
+        let before_fit: Vec<Option<(f64, u16, u32)>> = if ray_weight > 0.0 && !self.model.cameras.is_empty() {
+            let carried: Vec<Option<DVec3>> = (0..n)
+                .map(|m| samples[m].is_none().then(|| self.memory.carried_position(self.model, m, &self.scene.predicted_frames)))
+                .collect();
+            let reach = self.model.config.single_view_reach_mm;
+            self.lone_views().find_lone_views(&samples, |m| carried[m], &[], reach, None)
         } else {
             Vec::new()
         };
@@ -105,41 +153,41 @@ impl<'a> Capture<'a> {
         // markers it cannot explain lose their identity, trials it carries close are kept.
         let mut pose = predicted.clone();
         for pass in 0..2 {
-            self.targets.clear();
+            self.fit.targets.clear();
             for (m, s) in samples.iter().enumerate() {
-                if let (Some(s), false) = (s, self.detached[m]) {
-                    let t = self.target(m, s.position, s.source);
-                    self.targets.push(t);
+                if let (Some(s), false) = (s, self.memory.detached[m]) {
+                    let t = self.model.target(m, s.position, s.source);
+                    self.fit.targets.push(t);
                 }
             }
-            let observed = self.targets.len();
+            let observed = self.fit.targets.len();
             for (m, view) in before_fit.iter().enumerate() {
                 let (Some((_, c, i)), None) = (view, samples[m]) else { continue };
-                let (origin, direction) = self.cameras[*c as usize].ray_undistorted(self.undistorted.point(*i as usize));
-                let ray = Target::ray(subject.markers[m].segment_joint, self.carried_offset(m), origin, direction);
-                self.targets.push(Target { weight: ray_weight, ..ray });
+                let (origin, direction) = self.model.cameras[*c as usize].ray_undistorted(self.scene.undistorted.point(*i as usize));
+                let ray = Target::ray(subject.markers[m].segment_joint, self.memory.carried_offset(self.model, m), origin, direction);
+                self.fit.targets.push(Target { weight: ray_weight, ..ray });
             }
             for &(m, o) in &trials {
-                let mut t = self.target(m, o.position, o.source());
-                t.weight = self.config.recovery_weight;
-                self.targets.push(t);
+                let mut t = self.model.target(m, o.position, o.source());
+                t.weight = self.model.config.recovery_weight;
+                self.fit.targets.push(t);
             }
-            if observed < self.config.min_fit_markers {
+            if observed < self.model.config.min_fit_markers {
                 // Too little to fit: hold the last posture rather than extrapolate into nowhere.
-                pose = self.poses[0].clone();
+                pose = self.memory.poses[0].clone();
                 break;
             }
             // The refit (pass 1) starts where pass 0 ended, not at the prediction again: the same
             // cost, found in fewer solves.
-            let Ok(warm) = self.fitter.fit(&self.targets, &mut pose, &self.config.fit) else {
-                pose = self.poses[0].clone();
+            let Ok(warm) = self.fit.fitter.fit(&self.fit.targets, &mut pose, &self.model.config.fit) else {
+                pose = self.memory.poses[0].clone();
                 break;
             };
-            let warm_rms_mm = warm.weighted_rms_mm(&self.targets);
+            let warm_rms_mm = warm.weighted_rms_mm(&self.fit.targets);
             if pass == 0 {
-                self.velocity_trusted = warm_rms_mm <= self.config.velocity_trust_rms_mm;
+                self.memory.velocity_trusted = warm_rms_mm <= self.model.config.velocity_trust_rms_mm;
             }
-            if pass == 0 && warm_rms_mm > self.config.restart_rms_mm {
+            if pass == 0 && warm_rms_mm > self.model.config.restart_rms_mm {
                 if let Some(fresh) = self.restart(&samples, &warm) {
                     pose = fresh;
                 }
@@ -147,10 +195,10 @@ impl<'a> Capture<'a> {
             if pass == 1 {
                 break;
             }
-            forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+            forward_kinematics_into(&subject.skeleton, &pose, &mut self.fit.fitted_frames).expect("fitted pose");
             let miss = |m: usize, p: DVec3, frames: &JointFrames| {
                 let marker = &subject.markers[m];
-                if self.rigid[m] {
+                if self.model.rigid[m] {
                     (p - frames.point(marker.segment_joint, marker.offset_in_segment)).length()
                 } else {
                     ((p - frames.positions[marker.joint]).length() - marker.sphere_radius_mm).abs()
@@ -159,17 +207,18 @@ impl<'a> Capture<'a> {
             let mut changed = false;
             let before = samples.clone();
             for m in 0..n {
-                let Some(s) = samples[m].filter(|_| !self.detached[m]) else { continue };
+                let Some(s) = samples[m].filter(|_| !self.memory.detached[m]) else { continue };
                 let marker = &subject.markers[m];
-                let e = miss(m, s.position, &self.fitted_frames);
+                let e = miss(m, s.position, &self.fit.fitted_frames);
                 // Partners that keep their distances to it vouch for it against the fit (a
                 // segment the fit turned wrong, or a joint the skeleton lacks, would take them all).
                 let placed = |k: usize| before[k].filter(|t| k != m && t.source != Source::Bound).map(|t| t.position);
-                let vouched = s.source != Source::Bound && self.partners_vouch(m, s.position, placed);
+                let vouched = s.source != Source::Bound && self.model.partners_vouch(m, s.position, placed);
                 // A marker tracked from the previous frame has its own trajectory's word for it;
                 // where a limb has few markers left the fit is the doubtful party.
-                let trust = if s.ident == Ident::Tracked { self.config.tracked_outlier_factor } else { 1.0 };
-                let limit = trust * (self.config.fit_outlier_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
+                let trust = if s.ident == Ident::Tracked { self.model.config.tracked_outlier_factor } else { 1.0 };
+                let limit =
+                    trust * (self.model.config.fit_outlier_mm + self.model.config.model_gate_spreads * marker.offset_spread_mm.min(50.0));
                 if e > limit && !vouched {
                     samples[m] = None;
                     withdrawn.extend(support[m].take());
@@ -185,8 +234,8 @@ impl<'a> Capture<'a> {
             }
             for (m, o) in std::mem::take(&mut trials) {
                 let marker = &subject.markers[m];
-                let e = miss(m, o.position, &self.fitted_frames);
-                if e <= self.config.recovery_accept_mm + self.config.model_gate_spreads * marker.offset_spread_mm.min(50.0) {
+                let e = miss(m, o.position, &self.fit.fitted_frames);
+                if e <= self.model.config.recovery_accept_mm + self.model.config.model_gate_spreads * marker.offset_spread_mm.min(50.0) {
                     samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Joint, views: o.view_count });
                     support[m] = Some(o);
                     changed = true;
@@ -203,7 +252,7 @@ impl<'a> Capture<'a> {
                 break;
             }
         }
-        forward_kinematics_into(&subject.skeleton, &pose, &mut self.fitted_frames).expect("fitted pose");
+        forward_kinematics_into(&subject.skeleton, &pose, &mut self.fit.fitted_frames).expect("fitted pose");
         self.identify_leftover_points(frame, leftover, &mut samples, &mut support, decisions);
         withdrawn.extend_from_slice(leftover);
         self.follow_unexplained_tracks(frame, &withdrawn, &mut samples, &mut support, decisions);
@@ -219,23 +268,23 @@ impl<'a> Capture<'a> {
             // the skeleton carries it at its offset however loosely that fits. A rigid marker
             // takes the extrapolation where it stays within `extrapolate_reach_mm` of the
             // carried place; a sphere marker's is bound to its sphere.
-            let track_observed = self.history[m].observed == [true; 3];
-            let carried = self.carried_position(m, &self.fitted_frames);
-            let [x1, x2, x3] = self.history[m].positions;
+            let track_observed = self.memory.history[m].observed == [true; 3];
+            let carried = self.memory.carried_position(self.model, m, &self.fit.fitted_frames);
+            let [x1, x2, x3] = self.memory.history[m].positions;
             let extrapolated = 3.0 * x1 - 3.0 * x2 + x3;
             let position = if !track_observed {
                 carried
-            } else if self.rigid[m] {
-                if (extrapolated - carried).length() <= self.config.extrapolate_reach_mm {
+            } else if self.model.rigid[m] {
+                if (extrapolated - carried).length() <= self.model.config.extrapolate_reach_mm {
                     extrapolated
                 } else {
                     carried
                 }
             } else {
-                let joint = self.fitted_frames.positions[marker.joint];
+                let joint = self.fit.fitted_frames.positions[marker.joint];
                 let to = extrapolated - joint;
                 let d = to.length();
-                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.config.bind_tolerance_mm {
+                if d > 0.0 && (d - marker.sphere_radius_mm).abs() > self.model.config.bind_tolerance_mm {
                     joint + to * (marker.sphere_radius_mm / d)
                 } else {
                     extrapolated
@@ -243,8 +292,8 @@ impl<'a> Capture<'a> {
             };
             samples[m] = Some(MarkerSample { position, source: Source::Predicted, ident: Ident::Predicted, views: 0 });
         }
-        self.place_on_single_views(&mut samples, &before_fit);
-        self.poses = [pose, self.poses[0].clone()];
+        self.lone_views().place_on_single_views(&mut samples, &before_fit);
+        self.memory.poses = [pose, self.memory.poses[0].clone()];
         (samples, support)
     }
 
@@ -269,33 +318,33 @@ impl<'a> Capture<'a> {
         support: &mut [Option<Observation>],
         decisions: &mut Vec<Decision>,
     ) {
-        if self.cameras.is_empty() {
+        if self.model.cameras.is_empty() {
             return;
         }
         // Clear of every identified marker (which also leaves out the recovery trials the fit kept).
         let clear = |o: &Observation| {
-            samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.config.leftover_clearance_mm))
+            samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > self.model.config.leftover_clearance_mm))
         };
         let points: Vec<&Observation> = leftover.iter().filter(|o| clear(o)).collect();
         if points.is_empty() {
             return;
         }
-        let reach = self.config.leftover_reach_mm;
-        let fitted = |j: usize| self.carried_position(j, &self.fitted_frames);
+        let reach = self.model.config.leftover_reach_mm;
+        let fitted = |j: usize| self.memory.carried_position(self.model, j, &self.fit.fitted_frames);
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for m in (0..samples.len()).filter(|&m| samples[m].is_none()) {
             let at = fitted(m);
             for (k, o) in points.iter().enumerate() {
                 let d = (o.position - at).length();
-                if d <= reach * self.config.ambiguity_ratio {
+                if d <= reach * self.model.config.ambiguity_ratio {
                     candidates.push((d / reach, m, k));
                 }
             }
         }
         let placed = positions_at_their_points(samples);
-        for (_, m, k) in self.mutual_choices(&candidates, samples.len(), points.len()) {
+        for (_, m, k) in self.model.mutual_choices(&candidates, samples.len(), points.len()) {
             let o = *points[k];
-            let verdict = self.subject.partners.verdict(m, o.position, |j| placed[j], self.config.partner_margin_mm);
+            let verdict = self.model.subject.partners.verdict(m, o.position, |j| placed[j], self.model.config.partner_margin_mm);
             let own = (fitted(m) - o.position).length();
             // At most one placed partner may break its distance, and not the only one placed.
             let partners_refuse = verdict.misfits > 1 || (verdict.misfits == 1 && verdict.anchors == 1);
@@ -307,7 +356,7 @@ impl<'a> Capture<'a> {
             let binocular = o.view_count < 3;
             decisions.push(Decision {
                 frame,
-                marker: self.subject.markers[m].name.clone(),
+                marker: self.model.subject.markers[m].name.clone(),
                 kind: if binocular { DecisionKind::BinocularMatch } else { DecisionKind::IdentifiedByElimination },
                 reason: format!(
                     "the only {}point left near where the fitted skeleton carries the marker ({own:.0} mm); {} of its {} placed partners keep their distances",
@@ -342,14 +391,15 @@ impl<'a> Capture<'a> {
         support: &mut [Option<Observation>],
         decisions: &mut Vec<Decision>,
     ) {
-        let clearance = self.config.follow_clearance_mm;
-        let reach = self.config.max_search_radius_mm;
+        let clearance = self.model.config.follow_clearance_mm;
+        let reach = self.model.config.max_search_radius_mm;
         let n = samples.len();
         let placed = positions_at_their_points(samples);
         for m in 0..n {
-            if self.detached[m] {
-                self.detached[m] = samples[m]
-                    .is_some_and(|s| s.ident == Ident::Tracked && !self.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m)));
+            if self.memory.detached[m] {
+                self.memory.detached[m] = samples[m].is_some_and(|s| {
+                    s.ident == Ident::Tracked && !self.model.partners_vouch(m, s.position, |k| placed[k].filter(|_| k != m))
+                });
             }
         }
         let unexplained: Vec<Observation> = points
@@ -357,16 +407,16 @@ impl<'a> Capture<'a> {
             .filter(|o| samples.iter().all(|s| s.is_none_or(|s| (s.position - o.position).length() > 1e-6)))
             .copied()
             .collect();
-        let gap = self.config.follow_gap_frames;
+        let gap = self.model.config.follow_gap_frames;
         for m in 0..n {
             if samples[m].is_some() {
                 continue;
             }
-            let (last, reach) = if self.history[m].observed[0] {
-                (self.history[m].positions[0], reach)
+            let (last, reach) = if self.memory.history[m].observed[0] {
+                (self.memory.history[m].positions[0], reach)
             } else {
-                let Some(track) = self.history[m].last_track else { continue };
-                let frames = self.frames_seen.saturating_sub(track.frame_index);
+                let Some(track) = self.memory.history[m].last_track else { continue };
+                let frames = self.memory.frames_seen.saturating_sub(track.frame_index);
                 if frames == 0 || frames > 1 + gap {
                     continue;
                 }
@@ -376,22 +426,22 @@ impl<'a> Capture<'a> {
             // now sits on it, inside every clearance: no second marker takes it.
             let mut near = unexplained.iter().filter(|o| (o.position - last).length() <= reach);
             let (Some(o), None) = (near.next(), near.next()) else { continue };
-            let clearance =
-                (self.config.follow_clearance_ratio * (o.position - last).length()).clamp(self.config.leftover_clearance_mm, clearance);
+            let clearance = (self.model.config.follow_clearance_ratio * (o.position - last).length())
+                .clamp(self.model.config.leftover_clearance_mm, clearance);
             let crowded = (0..n).filter(|&j| j != m).any(|j| {
                 samples[j].is_some_and(|s| (s.position - o.position).length() < clearance)
-                    || (self.carried_position(j, &self.fitted_frames) - o.position).length() < clearance
+                    || (self.memory.carried_position(self.model, j, &self.fit.fitted_frames) - o.position).length() < clearance
             });
             if crowded {
                 continue;
             }
-            let off = (self.carried_position(m, &self.fitted_frames) - o.position).length();
+            let off = (self.memory.carried_position(self.model, m, &self.fit.fitted_frames) - o.position).length();
             samples[m] = Some(MarkerSample { position: o.position, source: o.source(), ident: Ident::Tracked, views: o.view_count });
             support[m] = Some(*o);
-            self.detached[m] = true;
+            self.memory.detached[m] = true;
             decisions.push(Decision {
                 frame,
-                marker: self.subject.markers[m].name.clone(),
+                marker: self.model.subject.markers[m].name.clone(),
                 kind: DecisionKind::FollowedOffSkeleton,
                 reason: format!("the only unexplained point near where it was last seen, {off:.0} mm from where the skeleton carries it"),
                 doubt: 0.6,

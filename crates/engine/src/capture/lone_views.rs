@@ -6,9 +6,22 @@
 //! the image tracks. Out: the lone view chosen for each marker (`lone_views`) and the predicted
 //! samples moved onto their lines of sight.
 
-use super::*;
+use glam::{DVec2, DVec3};
 
-impl<'a> Capture<'a> {
+use crate::capture::memory::Memory;
+use crate::capture::model::CaptureModel;
+use crate::capture::scene::Scene;
+use crate::io::trajectories::{Ident, MarkerSample, Source};
+
+/// The lone-view step's inputs: the model, the markers' image tracks, and this frame's centroids
+/// (it claims the views it places markers on, and records them in `scene.lone_views`).
+pub(super) struct LoneViews<'s, 'a> {
+    pub(super) model: &'s CaptureModel<'a>,
+    pub(super) memory: &'s Memory,
+    pub(super) scene: &'s mut Scene,
+}
+
+impl LoneViews<'_, '_> {
     /// Step 5, 2-D input: a predicted marker that one camera still sees (a centroid no point
     /// used lies where the marker's image track in that camera leads, within
     /// `image_track_gate_px`; else within `single_view_reach_mm` of where the predicted skeleton
@@ -25,8 +38,8 @@ impl<'a> Capture<'a> {
     /// the skeleton carries further off. Measured on the CMU karate take (see
     /// docs/experiments.md).
     pub(super) fn place_on_single_views(&mut self, samples: &mut [Option<MarkerSample>], before_fit: &[Option<(f64, u16, u32)>]) {
-        self.lone_views.iter_mut().for_each(|v| *v = None);
-        if self.cameras.is_empty() {
+        self.scene.lone_views.iter_mut().for_each(|v| *v = None);
+        if self.model.cameras.is_empty() {
             return;
         }
         let predicted = |m: usize| samples[m].is_some_and(|s| s.ident == Ident::Predicted);
@@ -37,7 +50,7 @@ impl<'a> Capture<'a> {
             samples,
             |m| (predicted(m) && chosen[m].is_none()).then(|| samples[m].map(|s| s.position)).flatten(),
             &taken,
-            self.config.single_view_reach_mm,
+            self.model.config.single_view_reach_mm,
             None,
         );
         for (m, choice) in found.into_iter().enumerate() {
@@ -49,40 +62,43 @@ impl<'a> Capture<'a> {
             samples.iter().map(|s| s.filter(|s| s.ident != Ident::Predicted && s.source != Source::Bound).map(|s| s.position)).collect();
         for (m, choice) in chosen.into_iter().enumerate() {
             let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
-            let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
+            let (origin, direction) = self.model.cameras[c as usize].ray_undistorted(self.scene.undistorted.point(i as usize));
             let t_skeleton = (s.position - origin).dot(direction);
-            let sigma = self.config.single_view_depth_sigma_mm;
-            let t = self.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
+            let sigma = self.model.config.single_view_depth_sigma_mm;
+            let t = self.model.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, sigma, 3.0 * sigma, |k| placed[k]);
             s.position = origin + direction * t.unwrap_or(t_skeleton);
-            self.lone_views[m] = Some((c, i));
+            self.scene.lone_views[m] = Some((c, i));
         }
         // Then, wider, the lone views of markers the skeleton carries too far off for them (a
         // wrist marker the hand's fit swings 60 mm about its other two markers), where the
         // marker's placed partners find a depth on the line of sight that keeps all of their
         // distances. `partner_view_reach_mm` and `partner_view_clear_px` were chosen by a sweep
         // on the CMU karate take (see docs/experiments.md).
-        let wide = self.config.partner_view_reach_mm;
-        let margin = self.config.partner_margin_mm;
-        let anchored = |m: usize| self.subject.partners.of(m).iter().filter(|p| placed[p.marker].is_some()).count() >= 2;
-        let taken: Vec<u32> = self.lone_views.iter().flatten().map(|&(_, i)| i).collect();
+        let wide = self.model.config.partner_view_reach_mm;
+        let margin = self.model.config.partner_margin_mm;
+        let anchored = |m: usize| self.model.subject.partners.of(m).iter().filter(|p| placed[p.marker].is_some()).count() >= 2;
+        let taken: Vec<u32> = self.scene.lone_views.iter().flatten().map(|&(_, i)| i).collect();
         let wanted: Vec<Option<DVec3>> = samples
             .iter()
             .enumerate()
-            .map(|(m, s)| s.filter(|s| s.ident == Ident::Predicted && self.lone_views[m].is_none() && anchored(m)).map(|s| s.position))
+            .map(|(m, s)| {
+                s.filter(|s| s.ident == Ident::Predicted && self.scene.lone_views[m].is_none() && anchored(m)).map(|s| s.position)
+            })
             .collect();
-        let found = self.find_lone_views(samples, |m| wanted[m], &taken, wide, Some(self.config.partner_view_clear_px));
+        let found = self.find_lone_views(samples, |m| wanted[m], &taken, wide, Some(self.model.config.partner_view_clear_px));
         for (m, choice) in found.into_iter().enumerate() {
             let (Some((_, c, i)), Some(s)) = (choice, samples[m].as_mut()) else { continue };
-            let (origin, direction) = self.cameras[c as usize].ray_undistorted(self.undistorted.point(i as usize));
+            let (origin, direction) = self.model.cameras[c as usize].ray_undistorted(self.scene.undistorted.point(i as usize));
             let t_skeleton = (s.position - origin).dot(direction);
-            let Some(t) = self.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, wide, 2.0 * wide, |k| placed[k]) else {
+            let Some(t) = self.model.subject.partners.depth_on_ray(m, (origin, direction), t_skeleton, wide, 2.0 * wide, |k| placed[k])
+            else {
                 continue;
             };
             let p = origin + direction * t;
-            let verdict = self.subject.partners.verdict(m, p, |k| placed[k], margin);
+            let verdict = self.model.subject.partners.verdict(m, p, |k| placed[k], margin);
             if verdict.anchors >= 2 && verdict.misfits == 0 {
                 s.position = p;
-                self.lone_views[m] = Some((c, i));
+                self.scene.lone_views[m] = Some((c, i));
             }
         }
     }
@@ -100,30 +116,30 @@ impl<'a> Capture<'a> {
         reach: f64,
         others_px: Option<f64>,
     ) -> Vec<Option<(f64, u16, u32)>> {
-        let n_cam = self.cameras.len();
-        let ratio = self.config.ambiguity_ratio;
+        let n_cam = self.model.cameras.len();
+        let ratio = self.model.config.ambiguity_ratio;
         let someone_elses = |m: usize, c: usize, at: DVec2, d: f64| {
             let near = others_px.unwrap_or(d * ratio);
             samples.iter().enumerate().any(|(k, t)| {
                 k != m
                     && t.is_some_and(|t| {
                         t.ident != Ident::Predicted
-                            && self.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= near)
+                            && self.model.cameras[c].project_undistorted(t.position).is_some_and(|q| (q - at).length() <= near)
                     })
             })
         };
-        let free = |i: usize| !self.index.is_claimed(i) && !taken.contains(&(i as u32));
+        let free = |i: usize| !self.scene.index.is_claimed(i) && !taken.contains(&(i as u32));
         let wanted: Vec<(usize, DVec3)> = (0..samples.len()).filter_map(|m| around(m).map(|p| (m, p))).collect();
         // First the image tracks: the free centroid nearest where the marker's image in a camera
         // is carried by its last two positions there.
         let mut track_claims: Vec<(f64, u32, u16, u32)> = Vec::new();
         for &(m, _) in &wanted {
             for c in 0..n_cam {
-                let [Some(p1), p2] = self.image_tracks[m * n_cam + c] else { continue };
+                let [Some(p1), p2] = self.memory.image_tracks[m * n_cam + c] else { continue };
                 let step = p2.map_or(DVec2::ZERO, |p2| p1 - p2);
-                let gate = self.config.image_track_gate_px + 0.5 * step.length();
-                self.index.for_each_near(c, p1 + step, gate * ratio, |i, d| {
-                    if free(i) && !someone_elses(m, c, self.undistorted.point(i), d) {
+                let gate = self.model.config.image_track_gate_px + 0.5 * step.length();
+                self.scene.index.for_each_near(c, p1 + step, gate * ratio, |i, d| {
+                    if free(i) && !someone_elses(m, c, self.scene.undistorted.point(i), d) {
                         track_claims.push((d / gate, m as u32, c as u16, i as u32));
                     }
                 });
@@ -134,14 +150,14 @@ impl<'a> Capture<'a> {
         let tracked: Vec<u32> = chosen.iter().flatten().map(|&(_, _, i)| i).collect();
         let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
         for &(m, position) in wanted.iter().filter(|(m, _)| chosen[*m].is_none()) {
-            for (c, camera) in self.cameras.iter().enumerate() {
+            for (c, camera) in self.model.cameras.iter().enumerate() {
                 let Some((px, depth)) = camera.project_undistorted_with_depth(position) else { continue };
                 if depth <= 0.0 {
                     continue;
                 }
-                let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
-                self.index.for_each_near(c, px, gate * ratio, |i, d| {
-                    if free(i) && !tracked.contains(&(i as u32)) && !someone_elses(m, c, self.undistorted.point(i), d) {
+                let gate = (reach * camera.intrinsics.x_axis.x / depth).max(self.model.config.min_gate_px);
+                self.scene.index.for_each_near(c, px, gate * ratio, |i, d| {
+                    if free(i) && !tracked.contains(&(i as u32)) && !someone_elses(m, c, self.scene.undistorted.point(i), d) {
                         claims.push((d / gate, m as u32, c as u16, i as u32));
                     }
                 });
@@ -157,16 +173,16 @@ impl<'a> Capture<'a> {
 
     /// From (distance / gate, marker, camera, centroid) claims, each marker's nearest view among
     /// those that are clearly the nearest for both their (marker, camera) and their centroid
-    /// ([`Self::mutual_choices`]).
+    /// ([`CaptureModel::mutual_choices`]).
     pub(super) fn lone_view_choices(&self, claims: &[(f64, u32, u16, u32)], markers: usize) -> Vec<Option<(f64, u16, u32)>> {
         let mut chosen: Vec<Option<(f64, u16, u32)>> = vec![None; markers];
         if claims.is_empty() {
             return chosen;
         }
-        let n_cam = self.cameras.len();
+        let n_cam = self.model.cameras.len();
         let candidates: Vec<(f64, usize, usize)> =
             claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
-        for (d, view, i) in self.mutual_choices(&candidates, markers * n_cam, self.undistorted.len()) {
+        for (d, view, i) in self.model.mutual_choices(&candidates, markers * n_cam, self.scene.undistorted.len()) {
             let slot = &mut chosen[view / n_cam];
             if slot.is_none_or(|(best, _, _)| d < best) {
                 *slot = Some((d, (view % n_cam) as u16, i as u32));

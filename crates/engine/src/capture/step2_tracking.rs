@@ -5,31 +5,51 @@
 //! solids (visibility and occlusion), this frame's undistorted centroids. Out: the markers each
 //! tracked point is given to in `found` (claiming its centroids), the free points the checks
 //! withdraw for step 3, and the decisions. Also the track continuation across short gaps in 2-D
-//! input, after step 3 ([`Capture::continue_tracks`]).
+//! input, after step 3 ([`Tracking::continue_tracks`]).
 
-use super::*;
+use glam::DVec3;
 
-impl<'a> Capture<'a> {
+use crate::capture::memory::Memory;
+use crate::capture::model::CaptureModel;
+use crate::capture::observation::{remove_used, Observation, TrackChoice};
+use crate::capture::scene::Scene;
+use crate::io::trajectories::Ident;
+use crate::stereo::triangulation::{collect_support, solve_robust, Point3, ViewList};
+use crate::tracking::{Decision, DecisionKind};
+
+/// Step 2's inputs: the model, each marker's history, and this frame's centroids and predicted
+/// skeleton; tracking claims the centroids it takes in `scene.index`. Its outputs are what each
+/// method returns and writes into the `found`, `anonymous` and `decisions` it is given.
+pub(super) struct Tracking<'s, 'a> {
+    pub(super) model: &'s CaptureModel<'a>,
+    pub(super) memory: &'s Memory,
+    pub(super) scene: &'s mut Scene,
+}
+
+impl Tracking<'_, '_> {
     /// Step 2 in 2-D: each marker tracked in f−1 and f−2 is looked for in the cameras that pass
     /// the visibility and occlusion checks, and triangulated. Claims its centroids. Returns the points.
     pub(super) fn track_in_views(&mut self, found: &mut [Option<(Observation, Ident)>]) -> Vec<Point3> {
-        let n = self.subject.markers.len();
+        let n = self.model.subject.markers.len();
         // (pixel distance / gate, marker, camera, centroid) of every centroid near a projection.
         let mut claims: Vec<(f64, u32, u16, u32)> = Vec::new();
         let mut radii = vec![0.0; n];
         let mut centres = vec![DVec3::ZERO; n];
         for m in 0..n {
-            let Some((at, radius)) =
-                self.history[m].tracked_prediction(&self.config, self.frames_seen, self.frames_seen == 1, self.step2_gap_frames())
-            else {
+            let Some((at, radius)) = self.memory.history[m].tracked_prediction(
+                &self.model.config,
+                self.memory.frames_seen,
+                self.memory.frames_seen == 1,
+                self.model.step2_gap_frames(),
+            ) else {
                 continue;
             };
             radii[m] = radius;
             centres[m] = at;
-            let segment = self.subject.markers[m].segment_joint;
-            for (c, camera) in self.cameras.iter().enumerate() {
+            let segment = self.model.subject.markers[m].segment_joint;
+            for (c, camera) in self.model.cameras.iter().enumerate() {
                 let eye = camera.centre();
-                if !self.shape.sees(m, at, segment, &self.predicted_frames, &self.body, eye) {
+                if !self.model.shape.sees(m, at, segment, &self.scene.predicted_frames, &self.scene.body, eye) {
                     continue;
                 }
                 let depth = camera.camera_from_world(at).z;
@@ -37,19 +57,19 @@ impl<'a> Capture<'a> {
                 if depth <= 0.0 {
                     continue;
                 }
-                let gate = (radius * camera.intrinsics.x_axis.x / depth).max(self.config.min_gate_px);
-                self.index.for_each_near(c, px, gate * self.config.ambiguity_ratio, |i, d| {
+                let gate = (radius * camera.intrinsics.x_axis.x / depth).max(self.model.config.min_gate_px);
+                self.scene.index.for_each_near(c, px, gate * self.model.config.ambiguity_ratio, |i, d| {
                     claims.push((d / gate, m as u32, c as u16, i as u32));
                 });
             }
         }
         // Per (marker, camera) the nearest centroid, and per centroid the nearest marker, each
         // only when clearly nearer than the runner-up.
-        let n_cam = self.cameras.len();
+        let n_cam = self.model.cameras.len();
         let candidates: Vec<(f64, usize, usize)> =
             claims.iter().map(|&(d, m, c, i)| (d, m as usize * n_cam + c as usize, i as usize)).collect();
         let mut views: Vec<ViewList> = vec![ViewList::default(); n];
-        for (_, row, i) in self.mutual_choices(&candidates, n * n_cam, self.undistorted.len()) {
+        for (_, row, i) in self.model.mutual_choices(&candidates, n * n_cam, self.scene.undistorted.len()) {
             views[row / n_cam].push(row % n_cam, i);
         }
         let (mut points, mut point_markers) = (Vec::new(), Vec::new());
@@ -59,14 +79,16 @@ impl<'a> Capture<'a> {
             }
             views[m].sort_by_camera();
             let mut v = views[m];
-            let Some(point) = solve_robust(self.cameras, &self.undistorted, &mut v, &self.config.triangulation) else { continue };
+            let Some(point) = solve_robust(self.model.cameras, &self.scene.undistorted, &mut v, &self.model.config.triangulation) else {
+                continue;
+            };
             if (point.position - centres[m]).length() > radii[m] {
                 continue;
             }
-            if point.views.as_slice().iter().any(|&(_, i)| self.index.is_claimed(i as usize)) {
+            if point.views.as_slice().iter().any(|&(_, i)| self.scene.index.is_claimed(i as usize)) {
                 continue;
             }
-            self.index.claim_views(&point.views);
+            self.scene.index.claim_views(&point.views);
             found[m] = Some((Observation::of(&point), Ident::Tracked));
             points.push(point);
             point_markers.push(m);
@@ -78,15 +100,18 @@ impl<'a> Capture<'a> {
         // could hand to another marker.
         for (point, &m) in points.iter_mut().zip(&point_markers) {
             let mut views = point.views;
-            collect_support(self.cameras, &self.index, point.position, &mut views, &self.config.triangulation);
+            collect_support(self.model.cameras, &self.scene.index, point.position, &mut views, &self.model.config.triangulation);
             if views.len() == point.views.len() {
                 continue;
             }
-            let Some(extended) = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation) else { continue };
+            let Some(extended) = solve_robust(self.model.cameras, &self.scene.undistorted, &mut views, &self.model.config.triangulation)
+            else {
+                continue;
+            };
             if extended.views.len() <= point.views.len() || (extended.position - centres[m]).length() > radii[m] {
                 continue;
             }
-            self.index.claim_views(&extended.views);
+            self.scene.index.claim_views(&extended.views);
             found[m] = Some((Observation::of(&extended), Ident::Tracked));
             *point = extended;
         }
@@ -108,19 +133,21 @@ impl<'a> Capture<'a> {
         found: &mut [Option<(Observation, Ident)>],
         decisions: &mut Vec<Decision>,
     ) {
-        let in_gap = |m: usize| found[m].is_none() && !self.history[m].observed[0];
-        let choices = self.track_choices(anonymous, false, self.config.track_gap_frames, in_gap);
+        let in_gap = |m: usize| found[m].is_none() && !self.memory.history[m].observed[0];
+        let choices = self.track_choices(anonymous, false, self.model.config.track_gap_frames, in_gap);
         let mut used = vec![false; anonymous.len()];
         for TrackChoice { marker: m, point: k, distance_mm, radius_mm } in choices {
             let o = anonymous[k];
-            let own = self.model_cost(m, o.position);
-            if (0..found.len()).any(|j| j != m && found[j].is_none() && self.model_cost(j, o.position) < own) {
+            let own = self.model.model_cost(m, &self.scene.predicted_frames, o.position);
+            if (0..found.len())
+                .any(|j| j != m && found[j].is_none() && self.model.model_cost(j, &self.scene.predicted_frames, o.position) < own)
+            {
                 continue;
             }
             if o.view_count < 3 {
                 decisions.push(Decision {
                     frame,
-                    marker: self.subject.markers[m].name.clone(),
+                    marker: self.model.subject.markers[m].name.clone(),
                     kind: DecisionKind::BinocularMatch,
                     reason: format!(
                         "binocular point {distance_mm:.1} mm from where the marker's track leads across its gap: accepted by the track"
@@ -135,9 +162,9 @@ impl<'a> Capture<'a> {
     }
 
     /// The points of `anonymous` that markers with a track (those `include` admits, see
-    /// [`MarkerHistory::tracked_prediction`] for `just_started` and `gap_frames`) take: each
+    /// [`crate::capture::memory::MarkerHistory::tracked_prediction`] for `just_started` and `gap_frames`) take: each
     /// marker the nearest point in its neighbourhood and each point the nearest marker, when
-    /// clearly so ([`Self::mutual_choices`]).
+    /// clearly so ([`CaptureModel::mutual_choices`]).
     pub(super) fn track_choices(
         &self,
         anonymous: &[Observation],
@@ -146,42 +173,26 @@ impl<'a> Capture<'a> {
         include: impl Fn(usize) -> bool,
     ) -> Vec<TrackChoice> {
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
-        let mut radii = vec![0.0; self.history.len()];
-        for (m, h) in self.history.iter().enumerate() {
+        let mut radii = vec![0.0; self.memory.history.len()];
+        for (m, h) in self.memory.history.iter().enumerate() {
             if !include(m) {
                 continue;
             }
-            let Some((at, radius)) = h.tracked_prediction(&self.config, self.frames_seen, just_started, gap_frames) else { continue };
+            let Some((at, radius)) = h.tracked_prediction(&self.model.config, self.memory.frames_seen, just_started, gap_frames) else {
+                continue;
+            };
             radii[m] = radius;
             for (k, o) in anonymous.iter().enumerate() {
                 let d = (o.position - at).length();
-                if d <= radius * self.config.ambiguity_ratio {
+                if d <= radius * self.model.config.ambiguity_ratio {
                     candidates.push((d / radius, m, k));
                 }
             }
         }
-        self.mutual_choices(&candidates, self.history.len(), anonymous.len())
+        self.model
+            .mutual_choices(&candidates, self.memory.history.len(), anonymous.len())
             .into_iter()
             .map(|(scaled, m, k)| TrackChoice { marker: m, point: k, distance_mm: scaled * radii[m], radius_mm: radii[m] })
-            .collect()
-    }
-
-    /// From (cost, row, column) candidates, those whose row and column are each other's clear
-    /// best (cost ≤ 1).
-    pub(super) fn mutual_choices(&self, candidates: &[(f64, usize, usize)], rows: usize, cols: usize) -> Vec<(f64, usize, usize)> {
-        let mut best_row: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; rows];
-        let mut best_col: Vec<[f64; 2]> = vec![[f64::INFINITY; 2]; cols];
-        for &(d, r, c) in candidates {
-            keep_two(&mut best_row[r], d);
-            keep_two(&mut best_col[c], d);
-        }
-        let ratio = self.config.ambiguity_ratio;
-        candidates
-            .iter()
-            .filter(|&&(d, r, c)| {
-                d <= 1.0 && best_row[r][0] == d && best_col[c][0] == d && best_row[r][1] > d * ratio && best_col[c][1] > d * ratio
-            })
-            .copied()
             .collect()
     }
 
@@ -189,13 +200,13 @@ impl<'a> Capture<'a> {
     /// placed in `found` other than `skip`, and how many partners that was.
     pub(super) fn partner_excess(&self, m: usize, p: DVec3, found: &[Option<(Observation, Ident)>], skip: [usize; 2]) -> (usize, f64) {
         let (mut anchors, mut total) = (0, 0.0);
-        for partner in self.subject.partners.of(m) {
+        for partner in self.model.subject.partners.of(m) {
             if skip.contains(&partner.marker) {
                 continue;
             }
             let Some((o, _)) = found[partner.marker] else { continue };
             anchors += 1;
-            total += partner.excess(o.position, p, self.config.partner_margin_mm);
+            total += partner.excess(o.position, p, self.model.config.partner_margin_mm);
         }
         (anchors, total)
     }
@@ -212,7 +223,7 @@ impl<'a> Capture<'a> {
         for a in 0..n {
             for b in a + 1..n {
                 let (Some((oa, Ident::Tracked)), Some((ob, Ident::Tracked))) = (found[a], found[b]) else { continue };
-                if (oa.position - ob.position).length() > self.config.swap_radius_mm {
+                if (oa.position - ob.position).length() > self.model.config.swap_radius_mm {
                     continue;
                 }
                 let skip = [a, b];
@@ -224,16 +235,16 @@ impl<'a> Capture<'a> {
                 let (_, sa) = self.partner_excess(a, ob.position, found, skip);
                 let (_, sb) = self.partner_excess(b, oa.position, found, skip);
                 let (current, swapped) = (ea + eb, sa + sb);
-                if current > self.config.swap_min_excess_mm && swapped * self.config.swap_gain < current {
+                if current > self.model.config.swap_min_excess_mm && swapped * self.model.config.swap_gain < current {
                     found[a] = Some((ob, Ident::Tracked));
                     found[b] = Some((oa, Ident::Tracked));
                     decisions.push(Decision {
                         frame,
-                        marker: self.subject.markers[a].name.clone(),
+                        marker: self.model.subject.markers[a].name.clone(),
                         kind: DecisionKind::SwappedByPartners,
                         reason: format!(
                             "tracks of {} and {} exchanged: partner distances off by {current:.0} mm, {swapped:.0} mm exchanged",
-                            self.subject.markers[a].name, self.subject.markers[b].name
+                            self.model.subject.markers[a].name, self.model.subject.markers[b].name
                         ),
                         doubt: 0.5,
                     });
@@ -260,12 +271,12 @@ impl<'a> Capture<'a> {
         let mut contested = Vec::new();
         for m in 0..found.len() {
             let Some((o, Ident::Tracked)) = found[m] else { continue };
-            if self.detached[m] {
+            if self.memory.detached[m] {
                 continue;
             }
             let placed = |k: usize| found[k].filter(|_| k != m).map(|(o, _)| o.position);
-            let verdict = self.subject.partners.verdict(m, o.position, placed, self.config.contest_excess_mm);
-            if verdict.anchors >= self.config.contest_min_anchors && 2 * verdict.misfits > verdict.anchors {
+            let verdict = self.model.subject.partners.verdict(m, o.position, placed, self.model.config.contest_excess_mm);
+            if verdict.anchors >= self.model.config.contest_min_anchors && 2 * verdict.misfits > verdict.anchors {
                 contested.push((m, o));
             }
         }
@@ -290,16 +301,16 @@ impl<'a> Capture<'a> {
         found: &mut [Option<(Observation, Ident)>],
         decisions: &mut Vec<Decision>,
     ) {
-        let reach = self.config.max_search_radius_mm;
+        let reach = self.model.config.max_search_radius_mm;
         for a in 0..found.len() {
             let Some((oa, Ident::Tracked)) = found[a] else { continue };
-            if self.detached[a] {
+            if self.memory.detached[a] {
                 continue;
             }
             // Every placed partner counts (a marker is not its own partner).
             let no_skip = [a, a];
             let (na, ea) = self.partner_excess(a, oa.position, found, no_skip);
-            if na < self.config.partner_min_anchors || ea <= self.config.swap_min_excess_mm {
+            if na < self.model.config.partner_min_anchors || ea <= self.model.config.swap_min_excess_mm {
                 continue;
             }
             let mut best: Option<(f64, usize)> = None;
@@ -308,7 +319,7 @@ impl<'a> Capture<'a> {
                     continue;
                 }
                 let (_, eq) = self.partner_excess(a, q.position, found, no_skip);
-                if eq * self.config.swap_gain < ea && best.is_none_or(|(b, _)| eq < b) {
+                if eq * self.model.config.swap_gain < ea && best.is_none_or(|(b, _)| eq < b) {
                     best = Some((eq, k));
                 }
             }
@@ -317,7 +328,7 @@ impl<'a> Capture<'a> {
             anonymous[k] = oa;
             decisions.push(Decision {
                 frame,
-                marker: self.subject.markers[a].name.clone(),
+                marker: self.model.subject.markers[a].name.clone(),
                 kind: DecisionKind::MovedByPartners,
                 reason: format!("partner distances off by {ea:.0} mm at the tracked point, {eq:.0} mm at a free one"),
                 doubt: 0.5,
@@ -351,16 +362,93 @@ impl<'a> Capture<'a> {
             let taken_by = found.iter().position(|f| f.is_some_and(|(f, _)| f.position == o.position));
             decisions.push(Decision {
                 frame,
-                marker: self.subject.markers[m].name.clone(),
+                marker: self.model.subject.markers[m].name.clone(),
                 kind: DecisionKind::TrackContestedByPartners,
                 reason: match taken_by {
                     Some(k) => {
-                        format!("its tracked point breaks its rigid partners' distances; {} explains it", self.subject.markers[k].name)
+                        format!(
+                            "its tracked point breaks its rigid partners' distances; {} explains it",
+                            self.model.subject.markers[k].name
+                        )
                     }
                     None => "its tracked point breaks its rigid partners' distances".into(),
                 },
                 doubt: 0.5,
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::capture::config::CaptureConfig;
+    use crate::capture::observation::point_observation;
+    use crate::capture::tests::{demo_subject, posture};
+    use crate::skeleton::Pose;
+
+    #[test]
+    fn tracked_points_their_partners_contradict_are_contested_moved_and_returned() {
+        let subject = demo_subject();
+        let frames = crate::skeleton::kinematics::forward_kinematics(&subject.skeleton, &posture(&subject)).unwrap();
+        let carried = |m: usize| frames.point(subject.markers[m].segment_joint, subject.markers[m].offset_in_segment);
+        // Step 2 driven alone, on 3-D input: the model, an empty memory, an empty scene.
+        let model = CaptureModel::new(&subject, &[], CaptureConfig::default());
+        let memory = Memory::new(subject.markers.len(), 0, Pose::rest(&subject.skeleton));
+        let mut scene = Scene::new(subject.markers.len(), 0);
+        let capture = Tracking { model: &model, memory: &memory, scene: &mut scene };
+        let tracked_at = |p: DVec3| Some((point_observation(p), Ident::Tracked));
+        let everyone: Vec<Option<(Observation, Ident)>> = (0..subject.markers.len()).map(|m| tracked_at(carried(m))).collect();
+        let [wrist, finger, waist] = ["LWRB", "LFIN", "LFWT"].map(|name| subject.marker_index(name).unwrap());
+        let mut decisions = Vec::new();
+
+        // Every marker where the posture carries it: nothing to contest, nothing to move.
+        let mut found = everyone.clone();
+        assert!(capture.contest_tracks_by_partners(&mut found).is_empty());
+        let mut free = vec![point_observation(carried(wrist) + DVec3::new(30.0, 0.0, 0.0))];
+        capture.move_tracks_to_free_points(0, &mut free, &mut found, &mut decisions);
+        let positions = |found: &[Option<(Observation, Ident)>]| found.iter().map(|f| f.map(|(o, _)| o.position)).collect::<Vec<_>>();
+        assert_eq!(positions(&found), positions(&everyone));
+        assert!(decisions.is_empty());
+
+        // The wrist's track on the waist marker's point (the hand brushed it), the waist marker
+        // untracked: the point breaks every distance to the wrist's arm partners and is withdrawn.
+        let on_waist = carried(waist) + DVec3::new(2.0, 0.0, 0.0);
+        found[wrist] = tracked_at(on_waist);
+        found[waist] = None;
+        let contested = capture.contest_tracks_by_partners(&mut found);
+        assert_eq!(contested.iter().map(|&(m, _)| m).collect::<Vec<_>>(), vec![wrist]);
+        assert!(found[wrist].is_none());
+        // Step 3 gave it to the waist marker: the wrist is left missing, and that is recorded.
+        found[waist] = Some((contested[0].1, Ident::Joint));
+        let mut anonymous = Vec::new();
+        capture.return_uncontested_tracks(7, contested.clone(), &mut anonymous, &mut found, &mut decisions);
+        assert!(found[wrist].is_none());
+        assert_eq!((decisions.len(), decisions[0].kind, decisions[0].frame), (1, DecisionKind::TrackContestedByPartners, 7));
+        assert!(decisions[0].reason.contains("LFWT explains it"), "{}", decisions[0].reason);
+        // Nobody took it: it goes back to the wrist.
+        found[waist] = None;
+        let mut anonymous = vec![point_observation(carried(finger) + DVec3::new(0.0, 0.0, 50.0)), contested[0].1];
+        capture.return_uncontested_tracks(7, contested, &mut anonymous, &mut found, &mut decisions);
+        assert_eq!(found[wrist].map(|(o, ident)| (o.position, ident)), Some((on_waist, Ident::Tracked)));
+        assert_eq!(anonymous.len(), 1);
+        // A track one partner alone contradicts stands (a real finger marker slides).
+        let mut found = everyone.clone();
+        found[finger] = tracked_at(carried(finger) + DVec3::new(0.0, 0.0, 30.0));
+        assert!(capture.contest_tracks_by_partners(&mut found).is_empty());
+
+        // The waist marker's track 30 mm off, away from the other front waist marker (a hand
+        // passing took it along), its own point free beside a point that fits nothing: it
+        // moves to its own, and the old point is free.
+        let mut found = everyone.clone();
+        let away = (carried(waist) - carried(subject.marker_index("RFWT").unwrap())).normalize();
+        let off = carried(waist) + 30.0 * away;
+        found[waist] = tracked_at(off);
+        let mut free = vec![point_observation(carried(waist) - 35.0 * away), point_observation(carried(waist))];
+        decisions.clear();
+        capture.move_tracks_to_free_points(3, &mut free, &mut found, &mut decisions);
+        assert_eq!(found[waist].map(|(o, ident)| (o.position, ident)), Some((carried(waist), Ident::Tracked)));
+        assert_eq!(free[1].position, off);
+        assert_eq!((decisions.len(), decisions[0].kind), (1, DecisionKind::MovedByPartners));
     }
 }

@@ -6,12 +6,31 @@
 //! joint frames and body solids. Out: newly identified markers in `found` (their points leave
 //! `anonymous`), contested points, recovery trials for the fit, and the decisions.
 
-use super::*;
+use glam::DVec3;
 
-impl<'a> Capture<'a> {
+use crate::calibration::marker_pairs::Partner;
+use crate::capture::memory::Memory;
+use crate::capture::model::CaptureModel;
+use crate::capture::observation::{remove_used, Observation};
+use crate::capture::scene::Scene;
+use crate::io::trajectories::Ident;
+use crate::stereo::triangulation::solve_robust;
+use crate::tracking::assignment::assign;
+use crate::tracking::{Decision, DecisionKind};
+
+/// Step 3's inputs: the model, each marker's history, and this frame's predicted skeleton and
+/// centroids (read only). Its outputs are what each method returns and writes into the `found`,
+/// `anonymous` and `decisions` it is given.
+pub(super) struct Identification<'s, 'a> {
+    pub(super) model: &'s CaptureModel<'a>,
+    pub(super) memory: &'s Memory,
+    pub(super) scene: &'s Scene,
+}
+
+impl Identification<'_, '_> {
     /// Step 3, by rigid partners (beyond the paper): first, a point step 3 gave a marker is
     /// taken back when it breaks most of the distances to the marker's partners placed this
-    /// frame ([`Subject::partners`]); then each marker still missing takes the point (binocular
+    /// frame ([`crate::calibration::subject::Subject::partners`]); then each marker still missing takes the point (binocular
     /// ones too) that keeps its distance to at least `partner_min_anchors` placed partners
     /// (within 3 standard deviations plus `partner_margin_mm`), within `partner_gate_mm` of
     /// where the predicted skeleton carries it, when that point is the only one that does with
@@ -30,9 +49,10 @@ impl<'a> Capture<'a> {
         decisions: &mut Vec<Decision>,
         check_views: bool,
     ) {
-        let subject = self.subject;
+        let subject = self.model.subject;
         let partners = &subject.partners;
-        let (margin, doubt, min_anchors) = (self.config.partner_margin_mm, self.config.partner_doubt_mm, self.config.partner_min_anchors);
+        let (margin, doubt, min_anchors) =
+            (self.model.config.partner_margin_mm, self.model.config.partner_doubt_mm, self.model.config.partner_min_anchors);
         for m in 0..found.len() {
             let Some((o, Ident::Joint)) = found[m] else { continue };
             let placed = |k: usize| found[k].filter(|_| k != m).map(|(o, _)| o.position);
@@ -63,10 +83,10 @@ impl<'a> Capture<'a> {
                 if partners.of(m).iter().filter(|p| found[p.marker].is_some()).count() < min_anchors {
                     continue;
                 }
-                let at = self.model_position(m, &self.predicted_frames);
+                let at = self.model.model_position(m, &self.scene.predicted_frames);
                 let (mut tight, mut loose) = (Vec::new(), 0usize);
                 for (c, o) in anonymous.iter().enumerate() {
-                    if (o.position - at).length() > self.config.partner_gate_mm {
+                    if (o.position - at).length() > self.model.config.partner_gate_mm {
                         continue;
                     }
                     let verdict = partners.verdict(m, o.position, placed, margin);
@@ -124,13 +144,13 @@ impl<'a> Capture<'a> {
         let mut cost = vec![f64::INFINITY; missing.len() * cols];
         for (r, &m) in missing.iter().enumerate() {
             for (c, o) in anonymous.iter().enumerate() {
-                let d = self.model_cost(m, o.position);
+                let d = self.model.model_cost(m, &self.scene.predicted_frames, o.position);
                 // Binocular points only when nothing trinocular explains the marker (step 1).
                 cost[r * cols + c] = d + if o.view_count < 3 { 5.0 } else { 0.0 };
             }
         }
         let chosen = assign(missing.len(), cols, &cost);
-        let ratio = self.config.ambiguity_ratio;
+        let ratio = self.model.config.ambiguity_ratio;
         let mut used = vec![false; cols];
         for (r, c) in chosen.into_iter().enumerate() {
             let Some(c) = c else { continue };
@@ -141,7 +161,7 @@ impl<'a> Capture<'a> {
             let margin = d * ratio + 3.0;
             let rival_point = (0..cols).any(|c2| c2 != c && cost[r * cols + c2] < margin);
             let rival_marker = (0..missing.len()).any(|r2| r2 != r && cost[r2 * cols + c] < margin);
-            let name = &self.subject.markers[m].name;
+            let name = &self.model.subject.markers[m].name;
             if rival_point || rival_marker {
                 contested.push(anonymous[c].position);
                 contested.extend((0..cols).filter(|&c2| c2 != c && cost[r * cols + c2] < margin).map(|c2| anonymous[c2].position));
@@ -171,12 +191,12 @@ impl<'a> Capture<'a> {
                     continue;
                 };
                 o = checked;
-                if !self.fits_model(m, o.position) {
+                if !self.model.fits_model(m, &self.scene.predicted_frames, o.position) {
                     continue;
                 }
             }
             if o.view_count < 3 {
-                let gate = self.model_gate(m);
+                let gate = self.model.model_gate(m);
                 decisions.push(Decision {
                     frame,
                     marker: name.clone(),
@@ -210,7 +230,9 @@ impl<'a> Capture<'a> {
         }
         let placed = |k: usize| found[k].map(|(o, _)| o.position);
         match self.checked_views(m, &o) {
-            Some(checked) if self.subject.partners.verdict(m, checked.position, placed, self.config.partner_margin_mm).misfits == 0 => {
+            Some(checked)
+                if self.model.subject.partners.verdict(m, checked.position, placed, self.model.config.partner_margin_mm).misfits == 0 =>
+            {
                 checked
             }
             _ => o,
@@ -223,15 +245,15 @@ impl<'a> Capture<'a> {
     /// a cluster the skeleton lost whole (a foot after a fast kick), whose markers have no placed
     /// partner to be found by.
     pub(super) fn rigid_triangle(&self, anonymous: &[Observation], found: &[Option<(Observation, Ident)>]) -> Option<[(usize, usize); 3]> {
-        let partners = &self.subject.partners;
-        let (margin, doubt) = (self.config.partner_margin_mm, self.config.partner_doubt_mm);
+        let partners = &self.model.subject.partners;
+        let (margin, doubt) = (self.model.config.partner_margin_mm, self.model.config.partner_doubt_mm);
         // Each marker's trinocular points within the partner gate, computed once when first asked.
         let near_cache: Vec<std::cell::OnceCell<Vec<usize>>> = (0..found.len()).map(|_| std::cell::OnceCell::new()).collect();
         let near = |m: usize| -> &[usize] {
             near_cache[m].get_or_init(|| {
-                let at = self.model_position(m, &self.predicted_frames);
+                let at = self.model.model_position(m, &self.scene.predicted_frames);
                 (0..anonymous.len())
-                    .filter(|&c| anonymous[c].view_count >= 3 && (anonymous[c].position - at).length() <= self.config.partner_gate_mm)
+                    .filter(|&c| anonymous[c].view_count >= 3 && (anonymous[c].position - at).length() <= self.model.config.partner_gate_mm)
                     .collect()
             })
         };
@@ -293,7 +315,7 @@ impl<'a> Capture<'a> {
         found: &[Option<(Observation, Ident)>],
         contested: &[DVec3],
     ) -> Vec<(usize, Observation)> {
-        let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none() && self.rigid[m]).collect();
+        let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none() && self.model.rigid[m]).collect();
         let candidates: Vec<&Observation> = anonymous.iter().filter(|o| o.view_count >= 3 && !contested.contains(&o.position)).collect();
         if missing.is_empty() || candidates.is_empty() {
             return Vec::new();
@@ -301,10 +323,10 @@ impl<'a> Capture<'a> {
         let cols = candidates.len();
         let mut cost = vec![f64::INFINITY; missing.len() * cols];
         for (r, &m) in missing.iter().enumerate() {
-            let at = self.model_position(m, &self.predicted_frames);
+            let at = self.model.model_position(m, &self.scene.predicted_frames);
             for (c, o) in candidates.iter().enumerate() {
                 let d = (o.position - at).length();
-                if d <= self.config.recovery_gate_mm {
+                if d <= self.model.config.recovery_gate_mm {
                     cost[r * cols + c] = d;
                 }
             }
@@ -315,13 +337,15 @@ impl<'a> Capture<'a> {
     /// The observation with only the views the body lets see marker m, re-solved; None when
     /// fewer than two remain.
     pub(super) fn checked_views(&self, m: usize, o: &Observation) -> Option<Observation> {
-        let segment = self.subject.markers[m].segment_joint;
+        let segment = self.model.subject.markers[m].segment_joint;
         let mut views = o.views;
-        views.retain(|c, _| self.shape.sees(m, o.position, segment, &self.predicted_frames, &self.body, self.cameras[c].centre()));
+        views.retain(|c, _| {
+            self.model.shape.sees(m, o.position, segment, &self.scene.predicted_frames, &self.scene.body, self.model.cameras[c].centre())
+        });
         if views.len() == o.views.len() {
             return Some(*o);
         }
-        let point = solve_robust(self.cameras, &self.undistorted, &mut views, &self.config.triangulation)?;
+        let point = solve_robust(self.model.cameras, &self.scene.undistorted, &mut views, &self.model.config.triangulation)?;
         Some(Observation::of(&point))
     }
 
@@ -339,13 +363,13 @@ impl<'a> Capture<'a> {
         found: &mut [Option<(Observation, Ident)>],
         decisions: &mut Vec<Decision>,
     ) {
-        let reach = self.config.elimination_reach_mm;
+        let reach = self.model.config.elimination_reach_mm;
         let missing: Vec<usize> = (0..found.len()).filter(|&m| found[m].is_none()).collect();
         let centres: Vec<DVec3> = missing
             .iter()
-            .map(|&m| match self.history[m].last_track {
-                Some(t) if t.reaches(self.frames_seen, self.config.track_gap_frames) => t.position,
-                _ => self.model_position(m, &self.predicted_frames),
+            .map(|&m| match self.memory.history[m].last_track {
+                Some(t) if t.reaches(self.memory.frames_seen, self.model.config.track_gap_frames) => t.position,
+                _ => self.model.model_position(m, &self.scene.predicted_frames),
             })
             .collect();
         let within = |i: usize, p: DVec3| (p - centres[i]).length() <= reach;
@@ -360,7 +384,7 @@ impl<'a> Capture<'a> {
             used[k] = true;
             decisions.push(Decision {
                 frame,
-                marker: self.subject.markers[m].name.clone(),
+                marker: self.model.subject.markers[m].name.clone(),
                 kind: DecisionKind::IdentifiedByElimination,
                 reason: format!(
                     "the only point left within {reach:.0} mm of the marker ({:.0} mm away), and no other missing marker near it",
