@@ -8,6 +8,7 @@
 pub mod c3d;
 pub mod calibration_file;
 pub mod centroids;
+pub mod confine;
 pub mod error;
 pub mod labels;
 pub mod output_dir;

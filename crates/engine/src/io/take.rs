@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use crate::geometry::camera::Camera;
 use crate::io::calibration_file;
 use crate::io::centroids::Centroids;
+use crate::io::confine;
 use crate::io::error::{read_text, toml_line, TakeError};
 use crate::io::labels::Label;
 
@@ -93,9 +94,16 @@ impl TakeManifest {
             Some(_) => return Err(TakeError::field(path, None, "marker_count", "must be a positive integer")),
             None => return Err(TakeError::field(path, None, "marker_count", "missing")),
         };
+        // A take's files stay inside its folder: what the text shows is refused here, a symlink
+        // on load ([`take_file`]).
+        let get_file = |key: &str, default: Option<&str>| -> Result<String, TakeError> {
+            let name = get_str(key, default)?;
+            confine::check_name(Path::new(&name)).map_err(|e| TakeError::field(path, None, key, e.to_string()))?;
+            Ok(name)
+        };
         let labels = match table.get("labels") {
             None => None,
-            Some(_) => Some(get_str("labels", None)?),
+            Some(_) => Some(get_file("labels", None)?),
         };
         Ok((
             Self {
@@ -103,8 +111,8 @@ impl TakeManifest {
                 frame_rate,
                 units,
                 marker_count,
-                calibration: get_str("calibration", Some("calibration.toml"))?,
-                centroids: get_str("centroids", Some("centroids.csv"))?,
+                calibration: get_file("calibration", Some("calibration.toml"))?,
+                centroids: get_file("centroids", Some("centroids.csv"))?,
                 labels,
             },
             warnings,
@@ -127,6 +135,14 @@ impl TakeManifest {
     }
 }
 
+/// The path of the file that `take.toml`'s `field` names `name`, refused unless it stays inside the
+/// take folder `dir` ([`confine::resolve`]: relative, no `..` out, no symlink out). The error names
+/// `take.toml`, the field and the problem, on one line. Whatever the application writes into a
+/// take under a name from `take.toml` goes through here too.
+pub fn take_file(dir: &Path, field: &str, name: &str) -> Result<PathBuf, TakeError> {
+    confine::resolve(dir, Path::new(name)).map_err(|e| TakeError::field(&dir.join("take.toml"), None, field, e.to_string()))
+}
+
 /// A loaded take. All lengths in millimetres.
 #[derive(Debug, Clone)]
 pub struct Take {
@@ -147,14 +163,16 @@ impl Take {
         let text = read_text(&manifest_path)?;
         let (manifest, mut warnings) = TakeManifest::parse(&manifest_path, &text)?;
         let mm = manifest.units.mm_per_unit();
-        let calibration_path = dir.join(&manifest.calibration);
+        // Every named file is resolved before anything is read, so a take that escapes its folder
+        // is refused without opening a file outside it.
+        let calibration_path = take_file(dir, "calibration", &manifest.calibration)?;
+        let centroids_path = take_file(dir, "centroids", &manifest.centroids)?;
+        let labels_path = manifest.labels.as_deref().map(|name| take_file(dir, "labels", name)).transpose()?;
         let (cameras, calibration_warnings) = calibration_file::read(&calibration_path, mm)?;
         warnings.extend(calibration_warnings);
-        let centroids_path = dir.join(&manifest.centroids);
         let centroids = Centroids::read_csv(&centroids_path, cameras.len())?;
-        let labels = match &manifest.labels {
-            Some(name) => {
-                let path = dir.join(name);
+        let labels = match labels_path {
+            Some(path) => {
                 if path.exists() {
                     crate::io::labels::read_csv(&path, mm)?
                 } else {
@@ -273,6 +291,22 @@ mod tests {
         assert!(e.to_string().contains("marker_count"), "{e}");
         let e = TakeManifest::parse(Path::new("take.toml"), "name = \"k\"\nframe_rate = [1\n").unwrap_err();
         assert!(e.to_string().starts_with("take.toml:2:"), "{e}");
+    }
+
+    #[test]
+    fn manifest_file_names_stay_inside_the_take() {
+        let base = "name = \"k\"\nframe_rate = 120.0\nmarker_count = 4\n";
+        let (m, _) = TakeManifest::parse(Path::new("t/take.toml"), &format!("{base}centroids = \"data/centroids.csv\"\n")).unwrap();
+        assert_eq!(m.centroids, "data/centroids.csv");
+        let e = TakeManifest::parse(Path::new("t/take.toml"), &format!("{base}calibration = \"/etc/hostname\"\n")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "t/take.toml: field `calibration`: \"/etc/hostname\" is an absolute path; a take's files stay inside its folder"
+        );
+        let e = TakeManifest::parse(Path::new("t/take.toml"), &format!("{base}labels = \"../outside.csv\"\n")).unwrap_err();
+        assert_eq!(e.to_string(), "t/take.toml: field `labels`: \"../outside.csv\" leaves the take folder (`..`)");
+        let e = TakeManifest::parse(Path::new("t/take.toml"), &format!("{base}centroids = \"data/../../c.csv\"\n")).unwrap_err();
+        assert!(e.to_string().starts_with("t/take.toml: field `centroids`: "), "{e}");
     }
 
     #[test]
