@@ -88,6 +88,114 @@ fn malformed_takes_exit_2_with_one_line_and_no_outputs() {
     }
 }
 
+/// What the outside file holds: an error that read it could quote it.
+const OUTSIDE: &str = "SECRET_OUTSIDE_CONTENTS\n";
+
+/// A take in `root/take` whose take.toml names `name` for `field` (the other files by their
+/// defaults), beside `root/outside.csv`; with `link`, `take/link.csv` is a symlink to it.
+fn write_escaping_take(root: &Path, field: &str, name: &str, link: bool) -> std::path::PathBuf {
+    let take = root.join("take");
+    write_take(&take, &|_, t| t);
+    std::fs::write(root.join("outside.csv"), OUTSIDE).unwrap();
+    if link {
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(root.join("outside.csv"), take.join("link.csv")).unwrap();
+    }
+    let mut manifest = MANIFEST.replace("labels = \"labels.csv\"\n", "");
+    manifest += &format!("{field} = '{name}'\n");
+    if field != "labels" {
+        manifest += "labels = \"labels.csv\"\n";
+    }
+    std::fs::write(take.join("take.toml"), manifest).unwrap();
+    take
+}
+
+/// Exit status and stderr of `skelcap` with `args`.
+fn run_skelcap(args: &[&std::ffi::OsStr]) -> (i32, String) {
+    let output = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().unwrap();
+    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+#[test]
+fn take_files_outside_the_take_are_refused_and_never_read() {
+    let mut ways =
+        vec![("absolute", "is an absolute path; a take's files stay inside its folder"), ("parent", "leaves the take folder (`..`)")];
+    if cfg!(unix) {
+        ways.push(("symlink", "outside the take folder (a symlink)"));
+    }
+    for field in ["calibration", "centroids", "labels"] {
+        for &(way, problem) in &ways {
+            let dir = tempfile::tempdir().unwrap();
+            let outside = dir.path().join("outside.csv");
+            let name = match way {
+                "absolute" => outside.to_str().unwrap().to_string(),
+                "parent" => "../outside.csv".to_string(),
+                _ => "link.csv".to_string(),
+            };
+            let take = write_escaping_take(dir.path(), field, &name, way == "symlink");
+            let out = dir.path().join("out");
+            let (code, stderr) = run_track(&take, &out);
+            let what = format!("{field} {way}");
+            assert_eq!(code, 2, "{what}: exit {code}, stderr {stderr}");
+            assert_eq!(stderr.trim_end().lines().count(), 1, "{what}: not one line: {stderr}");
+            let expected = format!("{}: field `{field}`: ", take.join("take.toml").display());
+            assert!(stderr.contains(&expected) && stderr.contains(problem), "{what}: `{stderr}` lacks `{expected}…{problem}`");
+            assert!(!stderr.contains("SECRET"), "{what}: the outside file was read: {stderr}");
+            assert!(!out.exists(), "{what}: output written");
+            assert_eq!(std::fs::read_to_string(&outside).unwrap(), OUTSIDE, "{what}: the outside file changed");
+        }
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn calibrate_and_capture_refuse_an_escaping_take_too() {
+    let subject = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/subjects/demo_subject.json");
+    for (field, command) in [("centroids", "calibrate"), ("calibration", "capture")] {
+        let dir = tempfile::tempdir().unwrap();
+        let take = write_escaping_take(dir.path(), field, "link.csv", true);
+        let (out, subject_out) = (dir.path().join("out"), dir.path().join("subject.json"));
+        let (code, stderr) = match command {
+            "calibrate" => {
+                run_skelcap(&[command.as_ref(), take.as_ref(), "-o".as_ref(), subject_out.as_ref(), "--out-dir".as_ref(), out.as_ref()])
+            }
+            _ => {
+                run_skelcap(&[command.as_ref(), take.as_ref(), "--subject".as_ref(), subject.as_ref(), "--out-dir".as_ref(), out.as_ref()])
+            }
+        };
+        assert_eq!(code, 2, "{command}: exit {code}, stderr {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{command}: not one line: {stderr}");
+        assert!(stderr.contains(&format!("take.toml: field `{field}`: \"link.csv\" resolves to ")), "{command}: {stderr}");
+        assert!(!stderr.contains("SECRET"), "{command}: {stderr}");
+        assert!(!out.exists() && !subject_out.exists(), "{command}: output written");
+    }
+}
+
+#[test]
+fn files_in_a_subfolder_and_links_that_stay_inside_still_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let take = dir.path().join("take");
+    write_take(&take, &|_, t| t);
+    std::fs::create_dir(take.join("data")).unwrap();
+    for file in ["centroids.csv", "labels.csv"] {
+        std::fs::rename(take.join(file), take.join("data").join(file)).unwrap();
+    }
+    let mut manifest = MANIFEST.replace("labels = \"labels.csv\"\n", "labels = \"data/labels.csv\"\n");
+    manifest += "centroids = \"data/centroids.csv\"\n";
+    #[cfg(unix)]
+    {
+        std::fs::rename(take.join("calibration.toml"), take.join("data/calibration.toml")).unwrap();
+        std::os::unix::fs::symlink("data/calibration.toml", take.join("cameras.toml")).unwrap();
+        manifest += "calibration = \"cameras.toml\"\n";
+    }
+    std::fs::write(take.join("take.toml"), manifest).unwrap();
+    let (code, stderr) = run_track(&take, &dir.path().join("out"));
+    assert_eq!(code, 0, "{stderr}");
+    // The centroids' two frames and the labels' one marker were read.
+    let report = std::fs::read_to_string(dir.path().join("out/report.json")).unwrap();
+    assert!(report.contains("\"frames\": 2,") && report.contains("\"marker_names\": [\n    \"LELB\"\n  ]"), "{report}");
+}
+
 #[test]
 fn a_missing_take_and_bad_frames_are_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
