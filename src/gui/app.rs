@@ -28,8 +28,9 @@ use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
 use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::io::confine;
 use skelcap_engine::io::output_dir::write_atomically;
-use skelcap_engine::io::take::Take;
+use skelcap_engine::io::take::{take_file, Take};
 use skelcap_engine::io::trajectories::{Ident, Source};
 
 /// Seconds between autosaves of a changed project to its recovery file.
@@ -210,7 +211,7 @@ impl SkelcapApp {
         };
         let mut eye = None;
         if project_path.exists() {
-            match ProjectFile::load(&project_path) {
+            match confine_to_take(dir, &project_path).and_then(|()| ProjectFile::load(&project_path).map_err(|e| e.to_string())) {
                 Ok(project) => {
                     decisions = project.decisions;
                     eye = project.eye;
@@ -350,6 +351,9 @@ impl SkelcapApp {
             Err(e) => return self.error(format!("subject not saved: {e}")),
         };
         let Some(path) = self.dialogs.save_file("Save the subject", "subject.json", &["json"]) else { return };
+        if let Err(e) = self.check_take_write(&path) {
+            return self.error(format!("subject not saved: {e}"));
+        }
         match write_atomically(&path, json.as_bytes()) {
             Ok(()) => {
                 self.info(format!("Saved subject {} to {}", subject.name, path.display()));
@@ -829,11 +833,23 @@ impl SkelcapApp {
         let take = &session.take;
         let mm = take.manifest.units.mm_per_unit();
         let name = take.manifest.labels.clone().unwrap_or_else(|| "labels.csv".into());
-        let path = take.dir.join(&name);
+        // The labels file, and take.toml when it has to name it, are checked before either is
+        // written: a name that leaves the take folder is refused, never written through.
+        let manifest_path = take.dir.join("take.toml");
+        let checked = take_file(&take.dir, "labels", &name).map_err(|e| e.to_string()).and_then(|path| match take.manifest.labels {
+            None => confine_to_take(&take.dir, &manifest_path).map(|()| path),
+            Some(_) => Ok(path),
+        });
+        let path = match checked {
+            Ok(path) => path,
+            Err(e) => {
+                self.error(format!("labels not written: {e}"));
+                return self.start_tracking();
+            }
+        };
         let text = skelcap_engine::io::labels::to_csv(&self.decisions.labels(), mm);
         let mut result = write_atomically(&path, text.as_bytes()).map_err(|e| e.to_string());
         if result.is_ok() && take.manifest.labels.is_none() {
-            let manifest_path = take.dir.join("take.toml");
             result = std::fs::read_to_string(&manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display())).and_then(|text| {
                 // A flat manifest takes one more line; one with tables is rewritten whole.
                 let updated = if text.lines().any(|l| l.trim_start().starts_with('[')) {
@@ -1011,6 +1027,9 @@ impl SkelcapApp {
             return self.error("open a take first");
         };
         let project = self.project_file(session);
+        if let Err(e) = self.check_take_write(&path) {
+            return self.error(format!("project not saved: {e}"));
+        }
         match project.save(&path) {
             Ok(()) => {
                 self.dirty = false;
@@ -1018,6 +1037,15 @@ impl SkelcapApp {
                 self.info(format!("Saved {}", path.display()));
             }
             Err(e) => self.error(format!("project not saved: {e}")),
+        }
+    }
+
+    /// Refuse a write into the open take that would land outside its folder ([`confine_to_take`]).
+    /// A C3D opened on its own is no take: its folder is the user's.
+    fn check_take_write(&self, path: &Path) -> Result<(), String> {
+        match &self.session {
+            Some(session) if !session.take.cameras.is_empty() => confine_to_take(&session.take.dir, path),
+            _ => Ok(()),
         }
     }
 
@@ -1043,7 +1071,10 @@ impl SkelcapApp {
         }
         self.last_autosave = Some(now);
         if let (Some(session), Some(path)) = (&self.session, &self.project_path) {
-            if let Err(e) = self.project_file(session).save(&recovery_path(path)) {
+            let recovery = recovery_path(path);
+            let saved =
+                self.check_take_write(&recovery).and_then(|()| self.project_file(session).save(&recovery).map_err(|e| e.to_string()));
+            if let Err(e) = saved {
                 let text = format!("autosave failed: {e}");
                 self.error(text);
             }
@@ -1089,6 +1120,9 @@ impl SkelcapApp {
             Err(e) => return self.error(e),
         };
         let Some(path) = self.dialogs.save_file(title, default_name, &[extension]) else { return };
+        if let Err(e) = self.check_take_write(&path) {
+            return self.error(format!("export failed: {e}"));
+        }
         match write_atomically(&path, &bytes) {
             Ok(()) => self.info(format!("Exported {}", path.display())),
             Err(e) => self.error(format!("export failed: {e}")),
@@ -1346,6 +1380,21 @@ impl SkelcapApp {
 impl eframe::App for SkelcapApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.ui_frame(ui);
+    }
+}
+
+/// A write (or read) the application makes at `path`, checked against the take folder `take_dir`
+/// (take-format.md: a take's files, and everything written into it, stay inside its folder): a path
+/// in the folder must also resolve inside it, every symlink followed ([`confine::resolve`]). A path
+/// elsewhere (an export the user sent to another folder) is the user's choice and passes. The
+/// error is one line naming the take folder.
+fn confine_to_take(take_dir: &Path, path: &Path) -> Result<(), String> {
+    let take_dir = if take_dir.as_os_str().is_empty() { Path::new(".") } else { take_dir };
+    let absolute = |p: &Path| std::path::absolute(p).map_err(|e| format!("{}: {e}", p.display()));
+    let (dir, path) = (absolute(take_dir)?, absolute(path)?);
+    match path.strip_prefix(&dir) {
+        Ok(name) => confine::resolve(&dir, name).map(|_| ()).map_err(|e| format!("{}: {e}", take_dir.display())),
+        Err(_) => Ok(()),
     }
 }
 
