@@ -242,6 +242,56 @@ fn verdicts_survive_a_rerun_a_save_and_a_reopen_and_are_autosaved() {
     h.get_by_label("Frame 0: 12/13 identified, markers missing");
 }
 
+#[cfg(unix)]
+#[test]
+fn labels_and_a_project_that_would_leave_the_take_are_refused_not_written() {
+    let root = tempfile::tempdir().unwrap();
+    let exports = tempfile::tempdir().unwrap();
+    let (take, outside) = (root.path().join("take"), root.path().join("outside"));
+    std::fs::create_dir_all(&take).unwrap();
+    std::fs::create_dir_all(&outside).unwrap();
+    common::write_take(&take, false);
+    // take.toml names labels in a folder that does not exist yet: accepted on open, with a warning.
+    let manifest = std::fs::read_to_string(take.join("take.toml")).unwrap() + "labels = \"data/labels.csv\"\n";
+    std::fs::write(take.join("take.toml"), &manifest).unwrap();
+    // The project file beside the take is a symlink to a file outside: neither read nor written.
+    std::fs::write(outside.join("p.json"), "SECRET").unwrap();
+    std::os::unix::fs::symlink(outside.join("p.json"), take.join("project.skelcap.json")).unwrap();
+    let mut h = harness(&take, exports.path());
+    h.run();
+    h.get_by_label_contains("labels file named in take.toml does not exist");
+    h.get_by_label_contains("project not loaded, starting from the take's files: ");
+    // Then the labels' folder turns out to be a symlink to a folder outside the take.
+    std::os::unix::fs::symlink(&outside, take.join("data")).unwrap();
+    h.get_by_label("Label markers…").click();
+    h.run();
+    let mut labelled = 0;
+    while let Some(p) = h.state().labelling_position() {
+        h.event(egui::Event::Text(nearest_joint(p).0.to_string()));
+        h.run();
+        h.key_press(egui::Key::Enter);
+        h.run_steps(2);
+        labelled += 1;
+        assert!(labelled <= 20, "the dialog does not advance");
+    }
+    h.state_mut().wait_for_job();
+    h.run();
+    let refusal = h.get_by_label_contains("labels not written: ").value().unwrap_or_default();
+    let expected = format!("{}: field `labels`: \"data/labels.csv\" resolves to ", take.join("take.toml").display());
+    assert!(refusal.contains(&expected) && refusal.ends_with("outside the take folder (a symlink)"), "{refusal}");
+    assert!(!refusal.contains('\n'), "{refusal}");
+    // The labels still drive the run; only the write was refused.
+    assert_eq!(h.state().decisions().labels.len(), common::JOINTS.len());
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label_contains("Save project").click();
+    h.run();
+    h.get_by_label_contains("project not saved: ");
+    assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 1, "something was written outside the take");
+    assert_eq!(std::fs::read_to_string(outside.join("p.json")).unwrap(), "SECRET");
+    assert_eq!(std::fs::read_to_string(take.join("take.toml")).unwrap(), manifest);
+}
+
 #[test]
 fn labelling_dialog_is_keyboard_driven() {
     use skelcap::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelMarkersDialog};
