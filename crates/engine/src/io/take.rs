@@ -310,6 +310,37 @@ mod tests {
     }
 
     #[test]
+    fn a_missing_labels_file_is_a_warning_only_when_its_name_stays_inside() {
+        let root = tempfile::tempdir().unwrap();
+        let take = root.path().join("take");
+        std::fs::create_dir_all(&take).unwrap();
+        let calibration =
+            "[cam_0]\nsize = [100, 100]\nprojection = [[100.0, 0.0, 50.0, 0.0], [0.0, 100.0, 50.0, 0.0], [0.0, 0.0, 1.0, 1000.0]]\n";
+        std::fs::write(take.join("calibration.toml"), calibration).unwrap();
+        std::fs::write(take.join("centroids.csv"), "frame,camera,x,y\n0,0,50.0,50.0\n").unwrap();
+        let load = |labels: &str| {
+            std::fs::write(take.join("take.toml"), format!("name = \"k\"\nframe_rate = 100\nmarker_count = 1\nlabels = '{labels}'\n"))
+                .unwrap();
+            Take::load(&take)
+        };
+        let loaded = load("missing.csv").unwrap();
+        assert!(loaded.labels.is_empty() && loaded.warnings.len() == 1, "{:?}", loaded.warnings);
+        assert!(loaded.warnings[0].ends_with("missing.csv: labels file named in take.toml does not exist; take is unlabeled"));
+        let e = load("../missing.csv").unwrap_err().to_string();
+        assert!(e.ends_with("take.toml: field `labels`: \"../missing.csv\" leaves the take folder (`..`)"), "{e}");
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(root.path().join("missing.csv"), take.join("dangling.csv")).unwrap();
+            let e = load("dangling.csv").unwrap_err().to_string();
+            assert!(
+                e.contains("take.toml: field `labels`: \"dangling.csv\" resolves to ")
+                    && e.ends_with("outside the take folder (a symlink)"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
     fn frame_ranges() {
         assert_eq!(FrameRange::parse("10..20"), Ok((10, Some(20))));
         assert_eq!(FrameRange::parse("10.."), Ok((10, None)));
