@@ -195,7 +195,7 @@ fn calibrate_job_is_the_command_and_its_subject_captures() {
     assert_eq!(subject.file.marker_residual_rms_mm, batch.marker_residual_rms_mm);
     assert_eq!(run.trajectories, batch.run.trajectories);
     assert_eq!(fitted.poses, batch.calibration.filled_poses());
-    let located = subject.file.joint_fits.iter().filter(|f| f.method != "not_located").count();
+    let located = subject.file.joint_fits.iter().filter(|f| f.method.is_located()).count();
     assert_eq!(located, 13, "key joints located on 120 frames");
 
     // It feeds a capture job like a subject file does.

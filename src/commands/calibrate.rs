@@ -101,7 +101,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     } else {
         write_atomically(&args.subject, subject_json.as_bytes())?;
     }
-    let located = result.joint_fits.iter().filter(|f| f.method != "not_located").count();
+    let located = result.joint_fits.iter().filter(|f| f.method.is_located()).count();
     say!(
         "calibrated {} from {} frames in {:.2} s: {located} of 13 key joints located, {} limbs measured, marker residual {:.2} mm RMS",
         take.manifest.name,

@@ -425,7 +425,7 @@ impl SkelcapApp {
                 self.info(summary);
                 if let Some(subject) = calibrated {
                     let file = &subject.file;
-                    let located = file.joint_fits.iter().filter(|f| f.method != "not_located").count();
+                    let located = file.joint_fits.iter().filter(|f| f.method.is_located()).count();
                     self.info(format!(
                         "Subject {} calibrated on frames {}..{}: {located} of {} key joints located, marker residual {:.2} mm RMS; Run capture uses it (Save subject… writes it)",
                         subject.name,

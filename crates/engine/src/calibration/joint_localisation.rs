@@ -199,12 +199,44 @@ impl Default for LocalisationConfig {
     }
 }
 
+/// How a key joint's centre was found (its name in report.json and subject.json is the
+/// snake_case of the variant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LocationMethod {
+    /// The centre of the sphere the moving markers stay on (a ball joint).
+    Sphere,
+    /// A point on the axis the moving markers turn about, placed by the hinge rule.
+    Hinge,
+    /// Not located: [`JointFit::problem`] says why.
+    NotLocated,
+}
+
+impl LocationMethod {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Sphere => "sphere",
+            Self::Hinge => "hinge",
+            Self::NotLocated => "not_located",
+        }
+    }
+
+    pub fn is_located(self) -> bool {
+        self != Self::NotLocated
+    }
+}
+
+impl std::fmt::Display for LocationMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
+
 /// How a key joint was located.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointFit {
     pub joint: String,
-    /// `sphere` (ball joint), `hinge` (axis plus hinge rule), or `not_located`.
-    pub method: String,
+    pub method: LocationMethod,
     /// Markers whose frame carried the centre (names; `*joint` for a virtual marker).
     pub frame_markers: Vec<String>,
     /// Markers that moved about the centre.
@@ -380,7 +412,7 @@ pub fn locate_joints_in_body_parts(
             };
             let mut fit = JointFit {
                 joint: sides.joint.to_string(),
-                method: "not_located".into(),
+                method: LocationMethod::NotLocated,
                 frame_markers: describe(&members[reference]),
                 moving_markers: moving.iter().map(|&m| names[m].clone()).collect(),
                 frames_used: 0,
@@ -390,7 +422,7 @@ pub fn locate_joints_in_body_parts(
             };
             match outcome {
                 Ok(result) => {
-                    fit.method = if result.hinge { "hinge" } else { "sphere" }.into();
+                    fit.method = if result.hinge { LocationMethod::Hinge } else { LocationMethod::Sphere };
                     fit.frames_used = result.frames_used;
                     fit.residual_rms_mm = result.residual_rms_mm;
                     fit.range_of_motion_deg = result.range_of_motion_deg;
@@ -420,7 +452,7 @@ pub fn locate_joints_in_body_parts(
         .map(|(k, fit)| {
             fit.unwrap_or_else(|| JointFit {
                 joint: KEY_JOINTS[k].to_string(),
-                method: "not_located".into(),
+                method: LocationMethod::NotLocated,
                 frame_markers: Vec::new(),
                 moving_markers: Vec::new(),
                 frames_used: 0,
@@ -876,8 +908,8 @@ mod tests {
         assert_eq!(result.groups.len(), 3, "groups {:?}", result.groups);
         let s = Localisation::key_index("l_shoulder").unwrap();
         let e = Localisation::key_index("l_elbow").unwrap();
-        assert_eq!(result.fits[s].method, "sphere");
-        assert_eq!(result.fits[e].method, "hinge");
+        assert_eq!(result.fits[s].method, LocationMethod::Sphere);
+        assert_eq!(result.fits[e].method, LocationMethod::Hinge);
         for f in 0..frames {
             let ds = (result.centres[f][s].unwrap() - truth_shoulder[f]).length();
             let de = (result.centres[f][e].unwrap() - truth_elbow[f]).length();

@@ -524,7 +524,7 @@ pub fn calibrate_with_body_parts(
         let spread_mm = quantile(&lengths, 0.75) - quantile(&lengths, 0.25);
         limbs.push(LimbLength { from: from.into(), to: to.into(), length_mm, spread_mm, frames: lengths.len() });
     }
-    let located = localisation.fits.iter().filter(|f| f.method != "not_located").count();
+    let located = localisation.fits.iter().filter(|f| f.method.is_located()).count();
     if limbs.is_empty() {
         let detail =
             localisation.fits.iter().filter_map(|f| f.problem.as_ref().map(|p| format!("{}: {p}", f.joint))).collect::<Vec<_>>().join("; ");
@@ -603,7 +603,7 @@ pub fn calibrate_with_body_parts(
     };
     let initial_radii = sphere_radius(&initial, &mut frames_fk);
     let located: Vec<usize> =
-        localisation.fits.iter().zip(&key_joint_in_skeleton).filter(|(fit, _)| fit.method != "not_located").map(|(_, &j)| j).collect();
+        localisation.fits.iter().zip(&key_joint_in_skeleton).filter(|(fit, _)| fit.method.is_located()).map(|(_, &j)| j).collect();
     let generic = if config.generic_placement_weight > 0.0 {
         generic_placements(template, &skeleton, &trajectories.marker_names, &marker_joint_index, &located)
     } else {
