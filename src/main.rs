@@ -24,11 +24,11 @@ enum Command {
     },
     /// Calibrate a subject (skeleton and marker model) from a gym take (§3.1).
     Calibrate(commands::calibrate::CalibrateArgs),
-    /// Skeleton-based capture of a take (or a C3D of 3-D points) with a calibrated subject (§3.2).
+    /// Skeleton-based capture of a take (or a C3D or TRC file of 3-D points) with a calibrated subject (§3.2).
     Capture(commands::capture::CaptureArgs),
     /// Skeleton-free reconstruction and tracking (the baseline of §3.1.1).
     Track(commands::track::TrackArgs),
-    /// Write a synthetic take, with ground truth, from real labeled motion (a C3D file) or a subject skeleton and a routine.
+    /// Write a synthetic take, with ground truth, from real labeled motion (a C3D or TRC file) or a subject skeleton and a routine.
     Simulate(Box<commands::simulate::SimulateArgs>),
     /// Score an output folder against a simulated take's ground truth.
     Evaluate(commands::evaluate::EvaluateArgs),

@@ -1,7 +1,8 @@
 //! `skelcap capture TAKE --subject SUBJECT.json --out-dir DIR [--frames A..B]` (§3.2): skeleton-based
-//! capture of a take with a calibrated subject. TAKE is a take folder (2-D centroids) or a C3D file
-//! of already reconstructed, unlabeled or partly labeled 3-D points (then `--labels FILE` gives the
-//! first frame's labels, else the C3D's own labels that name subject markers are used).
+//! capture of a take with a calibrated subject. TAKE is a take folder (2-D centroids) or a C3D or
+//! TRC file of already reconstructed, unlabeled or partly labeled 3-D points (then `--labels FILE`
+//! gives the first frame's labels, else the file's own labels that name subject markers are used;
+//! a TRC file is Y-up unless `--up z` says otherwise).
 //!
 //! Writes `markers.csv`, `joints.csv`, `motion.bvh`, `markers.c3d` and `report.json` (per-frame
 //! inventory counts — the paper's Figure 6 — and, for a take folder, the `track` baseline's survival
@@ -22,10 +23,12 @@ use skelcap_engine::io::output_dir::StagedOutput;
 use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
+use super::points::{read_points, PointsFormat, UpArg};
+
 #[derive(Debug, clap::Args)]
 pub struct CaptureArgs {
-    /// The take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or a C3D file of
-    /// 3-D points.
+    /// The take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or a C3D or TRC
+    /// file of 3-D points.
     pub take: PathBuf,
     /// The subject file written by `skelcap calibrate`.
     #[arg(long)]
@@ -36,9 +39,14 @@ pub struct CaptureArgs {
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
     #[arg(long, value_parser = FrameRange::parse)]
     pub frames: Option<(usize, Option<usize>)>,
-    /// With a C3D input: first-frame labels (labels.csv form) instead of the file's own labels.
+    /// With a C3D or TRC input: first-frame labels (labels.csv form) instead of the file's own
+    /// labels.
     #[arg(long)]
     pub labels: Option<PathBuf>,
+    /// With a TRC input: the axis that points up in the file (default y, as OpenSim and Pose2Sim
+    /// write it; skelcap's world is Z-up).
+    #[arg(long, value_name = "y|z")]
+    pub up: Option<UpArg>,
     /// With a take folder: skip the skeleton-free baseline run that report.json compares with.
     #[arg(long)]
     pub no_baseline: bool,
@@ -46,10 +54,12 @@ pub struct CaptureArgs {
 
 pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     let subject = Subject::load(&args.subject)?;
-    let is_c3d = args.take.extension().is_some_and(|e| e.eq_ignore_ascii_case("c3d"));
     let config = CaptureConfig::default();
-    let (run, name, units, warnings, baseline) =
-        if is_c3d { capture_c3d(args, &subject, &config)? } else { capture_take(args, &subject, &config)? };
+    let (run, name, units, warnings, baseline) = match PointsFormat::of(&args.take) {
+        Some(format) => capture_points_file(args, format, &subject, &config)?,
+        None if args.up.is_some() => anyhow::bail!("--up applies to a TRC file only; {} is a take folder", args.take.display()),
+        None => capture_take(args, &subject, &config)?,
+    };
 
     let mm = units.mm_per_unit();
     let inventory_totals = run.inventory.iter().fold([0usize; 5], |mut t, c| {
@@ -162,8 +172,12 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
     Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
 }
 
-fn capture_c3d(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
-    let points = C3dPoints::read(&args.take)?;
+/// Capture from a C3D or TRC file of 3-D points.
+fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
+    let (points, warnings) = read_points(&args.take, format, args.up)?;
+    for warning in &warnings {
+        eprintln!("skelcap: warning: {warning}");
+    }
     let range = FrameRange::resolve(args.frames, points.frame_count).map_err(anyhow::Error::msg)?;
     let (labels, labels_source) = match &args.labels {
         Some(path) => (labels::read_csv(path, 1.0)?, path.display().to_string()),
@@ -186,10 +200,10 @@ fn capture_c3d(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) ->
     )
     .with_context(|| labels_source.clone())?;
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    Ok((run, name, Units::Millimetres, Vec::new(), None))
+    Ok((run, name, Units::Millimetres, warnings, None))
 }
 
-/// First-frame labels from the C3D's own point labels that name subject markers.
+/// First-frame labels from the file's own point labels that name subject markers.
 fn labels_from_c3d(points: &C3dPoints, subject: &Subject, frame: usize) -> Vec<Label> {
     points
         .labels

@@ -1,4 +1,4 @@
-//! `skelcap simulate`: film real labeled motion (a C3D file) or a subject skeleton performing a
+//! `skelcap simulate`: film real labeled motion (a C3D or TRC file) or a subject skeleton performing a
 //! routine (`--skeleton FILE.asf --routine gym|fast`) with a virtual camera rig and write a take
 //! folder plus, separately, its ground truth (see [`skelcap_sim::simulate`]; a skeleton's truth
 //! adds joints.csv, skeleton.json and motion.bvh).
@@ -7,7 +7,6 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::take::{FrameRange, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 use skelcap_engine::skeleton::Skeleton;
@@ -16,11 +15,21 @@ use skelcap_sim::simulate::{
     self, routines, subject_markers, Rig, Routine, RoutineConfig, SimulationConfig, SimulationSetup, SkeletonTake, TakeInfo,
 };
 
+use super::points::{read_points, PointsFormat, UpArg};
+
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// Labeled motion to film: a C3D file whose marker names the marker set knows (CMU / Vicon 41).
-    #[arg(long, value_name = "FILE", required_unless_present = "skeleton", conflicts_with = "skeleton")]
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["skeleton", "trc"], conflicts_with_all = ["skeleton", "trc"])]
     pub c3d: Option<PathBuf>,
+    /// Instead of a C3D: labeled motion in a TRC file (OpenSim, Pose2Sim, Cortex), read as `--up`
+    /// says; its markers must be in the marker set (`--markerset` for other sets than CMU's).
+    #[arg(long, value_name = "FILE", conflicts_with = "skeleton")]
+    pub trc: Option<PathBuf>,
+    /// With --trc: the axis that points up in the file (default y, as OpenSim and Pose2Sim write
+    /// it; skelcap's world is Z-up).
+    #[arg(long, value_name = "y|z", requires = "trc")]
+    pub up: Option<UpArg>,
     /// Instead of a C3D: an Acclaim ASF skeleton (e.g. CMU's 135.asf); the built-in H-Anim
     /// template scaled to it performs `--routine` with the Vicon 41 markers rigidly attached.
     #[arg(long, value_name = "ASF_FILE", requires = "routine")]
@@ -36,7 +45,7 @@ pub struct SimulateArgs {
     /// joints.csv, skeleton.json and motion.bvh); not inside the take.
     #[arg(long, value_name = "TRUTH_DIR")]
     pub truth: PathBuf,
-    /// With --c3d: frames of the C3D to film, A..B (A inclusive, B exclusive), counting the file's
+    /// With --c3d or --trc: frames of the file to film, A..B (A inclusive, B exclusive), counting the file's
     /// stored frames from 0 (whatever its first frame number); the take numbers them from 0 again.
     /// With --skeleton: a frame count N, the routine stretched or compressed in time to N frames
     /// at 120 Hz (default: its natural length).
@@ -60,7 +69,7 @@ pub struct SimulateArgs {
     /// Seed of every random draw; the same seed gives the same take.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub seed: u64,
-    /// Take name (default: the C3D or ASF file's stem, the routine and the rig).
+    /// Take name (default: the C3D, TRC or ASF file's stem, the routine and the rig).
     #[arg(long, value_name = "S")]
     pub name: Option<String>,
     /// Unit of the take's lengths: mm or m.
@@ -168,15 +177,23 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         None => MarkerSet::cmu41()?,
     };
 
-    let (input, stem_suffix, started, simulation) = match (&args.c3d, &args.skeleton) {
-        (Some(c3d), _) => {
+    let motion = match (&args.c3d, &args.trc) {
+        (Some(c3d), _) => Some((c3d, PointsFormat::C3d)),
+        (None, Some(trc)) => Some((trc, PointsFormat::Trc)),
+        (None, None) => None,
+    };
+    let (input, stem_suffix, started, simulation) = match (motion, &args.skeleton) {
+        (Some((path, format)), _) => {
             let frames = args.frames.as_deref().map(FrameRange::parse).transpose().map_err(anyhow::Error::msg)?;
-            let points = C3dPoints::read(c3d)?;
-            let frames = FrameRange::resolve(frames, points.frame_count).map_err(|e| anyhow::anyhow!("{}: {e}", c3d.display()))?;
+            let (points, warnings) = read_points(path, format, args.up)?;
+            for warning in &warnings {
+                eprintln!("skelcap: warning: {warning}");
+            }
+            let frames = FrameRange::resolve(frames, points.frame_count).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             let setup = SimulationSetup { rig, frames, seed: args.seed, projection_form: args.projection_form };
             let started = std::time::Instant::now();
-            let simulation = simulate::simulate(&points, &set, &setup, &config).with_context(|| c3d.display().to_string())?;
-            (c3d, String::new(), started, simulation)
+            let simulation = simulate::simulate(&points, &set, &setup, &config).with_context(|| path.display().to_string())?;
+            (path, String::new(), started, simulation)
         }
         (None, Some(asf_path)) => {
             let routine = Routine::from(args.routine.context("--skeleton needs --routine gym or fast")?);
@@ -201,7 +218,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             let simulation = simulate::simulate_skeleton(&take, &set, &setup, &config).with_context(|| asf_path.display().to_string())?;
             (asf_path, format!("_{}", routine.as_str()), started, simulation)
         }
-        (None, None) => anyhow::bail!("give --c3d FILE or --skeleton ASF_FILE --routine gym|fast"),
+        (None, None) => anyhow::bail!("give --c3d FILE, --trc FILE or --skeleton ASF_FILE --routine gym|fast"),
     };
     let seconds = started.elapsed().as_secs_f64();
     let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "take".into());

@@ -76,6 +76,23 @@ pub fn truth_markers(path: &Path) -> Vec<Vec<Option<glam::DVec3>>> {
 /// `gap_share` of them after frame 0 punched out as gaps (random stream `seed`). Returns (gaps,
 /// present points).
 pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u64) -> (usize, usize) {
+    let (unlabeled, gaps, present) = unlabeled_points(truth_csv, gap_share, seed);
+    unlabeled.write(out).unwrap();
+    (gaps, present)
+}
+
+/// [`write_unlabeled_c3d`] as a TRC file (Y-up, as OpenSim and Pose2Sim write it; gaps as empty
+/// cells), the same points for the same seed.
+pub fn write_unlabeled_trc(truth_csv: &Path, out: &Path, gap_share: f64, seed: u64) -> (usize, usize) {
+    use skelcap_engine::io::trc::{to_text, UpAxis};
+    let (unlabeled, gaps, present) = unlabeled_points(truth_csv, gap_share, seed);
+    let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("unlabeled.trc");
+    std::fs::write(out, to_text(&unlabeled, name, UpAxis::Y).unwrap()).unwrap();
+    (gaps, present)
+}
+
+/// The points of [`write_unlabeled_c3d`], with (gaps, present points).
+fn unlabeled_points(truth_csv: &Path, gap_share: f64, seed: u64) -> (skelcap_engine::io::c3d::C3dPoints, usize, usize) {
     use rand::seq::SliceRandom;
     use rand::{Rng, SeedableRng};
     let truth = truth_markers(truth_csv);
@@ -107,8 +124,7 @@ pub fn write_unlabeled_c3d(truth_csv: &Path, out: &Path, gap_share: f64, seed: u
         units: Some(skelcap_engine::io::c3d::C3dUnit::Millimetres),
         positions,
     };
-    unlabeled.write(out).unwrap();
-    (gaps, present)
+    (unlabeled, gaps, present)
 }
 
 /// A digest of a command's outputs in `out_dir`: FNV-1a (64-bit) over `markers.csv`, `joints.csv`,
