@@ -17,8 +17,20 @@ fn calibrate_a_skeleton_driven_gym() {
     skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "gym", "--out", &p("take"), "--truth", &p("truth")]);
     let summary = skelcap(&["calibrate", &p("take"), "-o", &p("subject.json"), "--out-dir", &p("cal")]);
     eprintln!("{summary}");
-    for file in ["joints.csv", "motion.bvh", "markers.csv", "markers.c3d", "report.json"] {
+    for file in ["joints.csv", "motion.bvh", "markers.csv", "markers.c3d", "markers.trc", "report.json"] {
         assert!(dir.path().join("cal").join(file).exists(), "{file} missing");
+    }
+    // markers.trc (Y-up, for OpenSim) holds what markers.c3d holds, gaps included, to within the
+    // C3D's float and the TRC's 3 decimals.
+    let trc = skelcap_engine::io::trc::read(&dir.path().join("cal/markers.trc"), skelcap_engine::io::trc::UpAxis::Y).unwrap();
+    let c3d = skelcap_engine::io::c3d::C3dPoints::read(&dir.path().join("cal/markers.c3d")).unwrap();
+    assert_eq!(
+        (&trc.labels, trc.first_frame, trc.frame_count, trc.frame_rate),
+        (&c3d.labels, c3d.first_frame, c3d.frame_count, c3d.frame_rate)
+    );
+    assert_eq!(trc.positions.len(), c3d.positions.len());
+    for (a, b) in trc.positions.iter().zip(&c3d.positions) {
+        assert!(a.is_nan() == b.is_nan() && (a.is_nan() || a.distance(*b) < 2e-3), "markers.trc {a} vs markers.c3d {b}");
     }
     let subject: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("subject.json")).unwrap()).unwrap();
     assert_eq!(subject["format"], "skelcap-subject");

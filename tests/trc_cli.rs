@@ -1,13 +1,16 @@
 //! TRC files through the commands (take-format.md, "Additions"): `simulate --trc` films the
 //! Delaware running trial (OpenSim's example data, Y-up) with a marker set for its cluster
-//! markers.
+//! markers, and `capture FILE.trc` captures the fast routine given as an unlabeled TRC of 3-D
+//! points, writing `markers.trc` beside `markers.c3d`.
 
 mod cli;
-use cli::{read_json, shared_data};
+use cli::{read_json, shared_c3d, shared_data, skelcap, write_unlabeled_trc};
 
+use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
+use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::trc::{self, UpAxis};
 
 /// The Delaware lab's 41 running markers (opensim-models' subject02_running.trc): each marker's
@@ -104,4 +107,87 @@ fn simulate_films_the_delaware_running_trc_upright() {
     // --up belongs to --trc.
     let (code, stderr) = run(&["simulate", "--c3d", trc_arg, "--up", "y", "--out", &p("t2"), "--truth", &p("t3")]);
     assert_eq!((code, stderr.lines().count()), (Some(2), 1), "{stderr}");
+}
+
+/// The positions of `markers.csv` (`frame,marker,x,y,z,…`, mm) by (frame, marker).
+fn markers_csv(path: &Path) -> Vec<(usize, String, DVec3)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|line| {
+            let f: Vec<&str> = line.split(',').collect();
+            let v = |k: usize| f[k].parse::<f64>().unwrap();
+            (f[0].parse().unwrap(), f[1].to_string(), DVec3::new(v(2), v(3), v(4)))
+        })
+        .collect()
+}
+
+#[test]
+fn capture_reads_an_unlabeled_trc_and_writes_markers_trc() {
+    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    skelcap(&[
+        "simulate",
+        "--skeleton",
+        asf.to_str().unwrap(),
+        "--routine",
+        "fast",
+        "--seed",
+        "2",
+        "--out",
+        &p("take"),
+        "--truth",
+        &p("truth"),
+    ]);
+    // The truth's markers as a Y-up TRC: labels stripped, shuffled in every frame, 10% gaps.
+    let (gaps, present) = write_unlabeled_trc(&dir.path().join("truth/markers.csv"), &dir.path().join("unlabeled.trc"), 0.10, 7);
+    let subject = p("truth/subject.json");
+    let summary =
+        skelcap(&["capture", &p("unlabeled.trc"), "--subject", &subject, "--labels", &p("take/labels.csv"), "--out-dir", &p("out")]);
+    eprintln!("{summary}");
+    for file in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d", "markers.trc", "report.json"] {
+        assert!(dir.path().join("out").join(file).exists(), "{file} missing");
+    }
+    skelcap(&["evaluate", &p("out"), "--truth", &p("truth")]);
+    let e = read_json(&dir.path().join("out/evaluation.json"));
+    let by_source = |s: &str, key: &str| {
+        e["by_source"].as_array().unwrap().iter().find(|b| b["source"] == s).and_then(|b| b[key].as_f64()).unwrap_or(0.0)
+    };
+    let observed = by_source("trinocular", "rows");
+    let relabeled = 100.0 * by_source("trinocular", "correct") / observed.max(1.0);
+    eprintln!("TRC input: {relabeled:.3}% of {observed} present points relabeled ({present} present, {gaps} gaps); swaps {}", e["swaps"]);
+    // The present points come back where the truth has them: the Y-up file was turned Z-up.
+    let correct_of_present = 100.0 * by_source("trinocular", "correct") / present as f64;
+    assert!(correct_of_present >= 99.9, "{correct_of_present:.3}% of the present points relabeled correctly");
+    assert_eq!(e["missing"], 0);
+    assert!(relabeled >= 99.9, "{relabeled:.3}% relabeled");
+    assert!(e["swaps"].as_u64().unwrap() <= 2, "swaps {}", e["swaps"]);
+
+    // markers.trc holds what markers.c3d and markers.csv hold, Y-up in the file.
+    let written = trc::read(&dir.path().join("out/markers.trc"), UpAxis::Y).unwrap();
+    let c3d = C3dPoints::read(&dir.path().join("out/markers.c3d")).unwrap();
+    assert_eq!(
+        (&written.labels, written.frame_count, written.first_frame, written.frame_rate),
+        (&c3d.labels, c3d.frame_count, c3d.first_frame, c3d.frame_rate)
+    );
+    let rows = markers_csv(&dir.path().join("out/markers.csv"));
+    assert!(!rows.is_empty());
+    let mut worst = 0.0f64;
+    for (frame, marker, position) in &rows {
+        let m = written.point_index(marker).unwrap();
+        let trc_position = written.position(frame - written.first_frame, m).unwrap();
+        worst = worst.max(trc_position.distance(*position));
+        assert!(c3d.position(frame - c3d.first_frame, m).unwrap().distance(trc_position) < 2e-3);
+    }
+    // Both print 3 decimals of a millimetre.
+    assert!(worst <= 1e-3, "markers.trc is {worst:.1e} mm from markers.csv");
+    let first_line = std::fs::read_to_string(dir.path().join("out/markers.trc")).unwrap();
+    assert!(first_line.starts_with("PathFileType\t4\t(X/Y/Z)\tmarkers.trc\n"));
+
+    // --up names a TRC file's axis; with a take folder it is refused before any work.
+    let (code, stderr) = run(&["capture", &p("take"), "--subject", &subject, "--up", "z", "--out-dir", &p("out2")]);
+    assert_eq!(code, Some(2));
+    assert!(stderr.contains("--up applies to a TRC file only") && stderr.lines().count() == 1, "{stderr}");
+    assert!(!dir.path().join("out2").exists());
 }

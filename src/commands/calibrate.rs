@@ -2,7 +2,8 @@
 //! track the gym take skeleton-free, locate the key joints (rigid groups: the Vicon 41 body parts
 //! when the markers carry its names), scale and fit the skeleton, derive the
 //! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
-//! `markers.csv`, `markers.c3d` and `report.json` through a staging folder.
+//! `markers.csv`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim reads it) and `report.json`
+//! through a staging folder.
 
 use std::path::PathBuf;
 
@@ -14,6 +15,7 @@ use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
+use skelcap_engine::io::trc::{self, UpAxis};
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
@@ -22,7 +24,7 @@ pub struct CalibrateArgs {
     /// The subject file to write (skeleton and marker model).
     #[arg(short = 'o', long = "output")]
     pub subject: PathBuf,
-    /// Where to write joints.csv, motion.bvh, markers.csv, markers.c3d and report.json.
+    /// Where to write joints.csv, motion.bvh, markers.csv, markers.c3d, markers.trc and report.json.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
@@ -93,8 +95,9 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             out.write("motion.bvh", bvh.as_bytes())?;
         }
         out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
-        let c3d = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units).to_bytes().context("markers.c3d")?;
-        out.write("markers.c3d", &c3d)?;
+        let points = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units);
+        out.write("markers.c3d", &points.to_bytes().context("markers.c3d")?)?;
+        out.write("markers.trc", trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?.as_bytes())?;
         out.write("report.json", serde_json::to_string_pretty(&report_value)?.as_bytes())?;
         write_atomically(&args.subject, subject_json.as_bytes())?;
         out.commit()?;

@@ -4,9 +4,10 @@
 //! gives the first frame's labels, else the file's own labels that name subject markers are used;
 //! a TRC file is Y-up unless `--up z` says otherwise).
 //!
-//! Writes `markers.csv`, `joints.csv`, `motion.bvh`, `markers.c3d` and `report.json` (per-frame
-//! inventory counts — the paper's Figure 6 — and, for a take folder, the `track` baseline's survival
-//! curve beside the skeleton-based one, Figures 4-5) through a staging folder.
+//! Writes `markers.csv`, `joints.csv`, `motion.bvh`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim
+//! reads it) and `report.json` (per-frame inventory counts — the paper's Figure 6 — and, for a take
+//! folder, the `track` baseline's survival curve beside the skeleton-based one, Figures 4-5)
+//! through a staging folder.
 
 use std::path::PathBuf;
 
@@ -21,6 +22,7 @@ use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::StagedOutput;
 use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
+use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 use super::points::{read_points, PointsFormat, UpArg};
@@ -33,7 +35,7 @@ pub struct CaptureArgs {
     /// The subject file written by `skelcap calibrate`.
     #[arg(long)]
     pub subject: PathBuf,
-    /// Where to write markers.csv, joints.csv, motion.bvh, markers.c3d and report.json.
+    /// Where to write markers.csv, joints.csv, motion.bvh, markers.c3d, markers.trc and report.json.
     #[arg(long)]
     pub out_dir: PathBuf,
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
@@ -108,7 +110,9 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     }
 
     let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, units, &BvhConfig::default())?;
-    let c3d = C3dPoints::from_trajectories(&run.trajectories, units).to_bytes().context("markers.c3d")?;
+    let points = C3dPoints::from_trajectories(&run.trajectories, units);
+    let c3d = points.to_bytes().context("markers.c3d")?;
+    let trc = trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?;
     let mut out = StagedOutput::new(&args.out_dir)?;
     out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
     out.write(
@@ -118,6 +122,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     )?;
     out.write("motion.bvh", bvh.as_bytes())?;
     out.write("markers.c3d", &c3d)?;
+    out.write("markers.trc", trc.as_bytes())?;
     out.write("report.json", serde_json::to_string_pretty(&value)?.as_bytes())?;
     out.commit()?;
     let observed = report.identified_percent_overall;
