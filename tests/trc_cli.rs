@@ -191,3 +191,45 @@ fn capture_reads_an_unlabeled_trc_and_writes_markers_trc() {
     assert!(stderr.contains("--up applies to a TRC file only") && stderr.lines().count() == 1, "{stderr}");
     assert!(!dir.path().join("out2").exists());
 }
+
+/// A malformed TRC file stops `simulate --trc` and `capture FILE.trc` before any output: exit 2,
+/// one line naming the file, the line and the field or column.
+#[test]
+fn a_malformed_trc_is_one_line_exit_2_and_no_output() {
+    const GOOD: &str = "PathFileType\t4\t(X/Y/Z)\tbad.trc\n\
+DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n\
+120.0\t120.0\t2\t1\tmm\t120.0\t1\t2\n\
+Frame#\tTime\tLFHD\t\t\t\n\
+\t\tX1\tY1\tZ1\t\n\
+\n\
+1\t0\t1.0\t1700.0\t2.0\t\n\
+2\t0.008333\t1.5\t1700.0\t2.0\t\n";
+    let cases = [
+        (
+            GOOD.replace("\t1.5\t1700.0\t2.0\t", "\t1.5\t1700.0\t"),
+            "bad.trc:8: column 5 (Z1 of `LFHD`): empty while other coordinates of `LFHD` are not",
+        ),
+        (GOOD.replace("\t2\t1\tmm", "\t3\t1\tmm"), "bad.trc:3: field `NumFrames`: 3, but the file has 2 data rows"),
+        (GOOD.replace("\tmm\t", "\tinch\t"), "bad.trc:3: field `Units`: `inch` is not mm, cm or m"),
+        (GOOD.replace("1.5", "1,5"), "bad.trc:8: column 3 (X1 of `LFHD`): `1,5` is not a number"),
+    ];
+    let subject = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/subjects/demo_subject.json");
+    for (text, expected) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+        std::fs::write(p("bad.trc"), &text).unwrap();
+        for args in [
+            vec!["simulate", "--trc", &p("bad.trc"), "--out", &p("take"), "--truth", &p("truth")],
+            vec!["capture", &p("bad.trc"), "--subject", subject.to_str().unwrap(), "--out-dir", &p("out")],
+        ] {
+            let (code, stderr) = run(&args);
+            assert_eq!(code, Some(2), "{args:?}: {stderr}");
+            let line = stderr.trim();
+            assert!(line.lines().count() == 1 && line.ends_with(expected), "{args:?}: {line}");
+            assert!(line.contains(&p("bad.trc")), "{line}");
+        }
+        for out in ["take", "truth", "out"] {
+            assert!(!dir.path().join(out).exists(), "{out} written");
+        }
+    }
+}
