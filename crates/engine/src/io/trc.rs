@@ -167,6 +167,8 @@ pub enum TrcUnwritable {
     FrameRate { rate: f64 },
     #[error("marker label {label:?} is empty, has spaces around it, or holds a tab or a line break")]
     Label { label: String },
+    #[error("frames {first}.. do not fit the frame numbers")]
+    FrameNumbers { first: usize },
 }
 
 /// The header names of line 2 that the reader needs.
@@ -265,7 +267,8 @@ fn parse_lines(lines: &[&str], up: UpAxis) -> Result<C3dPoints, Located> {
             c => format!("{}{} of `{}`", ['X', 'Y', 'Z'][(c - 2) % 3], (c - 2) / 3 + 1, labels[(c - 2) / 3]),
         }
     };
-    let mut positions = Vec::with_capacity(frame_count.min(1 << 20) * marker_count);
+    // NumFrames is the file's word until the rows are counted: reserve at most a million samples.
+    let mut positions = Vec::with_capacity(frame_count.saturating_mul(marker_count).min(1 << 20));
     let (mut rows, mut first_number, mut previous) = (0usize, None, 0usize);
     for (index, line) in lines.iter().enumerate().skip(5) {
         let n = index + 1;
@@ -281,7 +284,7 @@ fn parse_lines(lines: &[&str], up: UpAxis) -> Result<C3dPoints, Located> {
         let number: usize = cells[0].parse().map_err(|_| (n, TrcDefect::NotAFrameNumber { text: shorten(cells[0]) }))?;
         match first_number {
             None => first_number = Some(number),
-            Some(_) if number != previous + 1 => return Err((n, TrcDefect::FrameSequence { found: number, previous })),
+            Some(_) if previous.checked_add(1) != Some(number) => return Err((n, TrcDefect::FrameSequence { found: number, previous })),
             Some(_) => {}
         }
         previous = number;
@@ -356,7 +359,8 @@ pub fn to_text(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<String
     let mm = units.mm_per_unit();
     // A micrometre in any unit: 3 decimals in mm, 4 in cm, 6 in m.
     let decimals = 3 + mm.log10().round() as usize;
-    let first = points.first_frame + 1;
+    let first = points.first_frame.checked_add(1).filter(|f| f.checked_add(frames).is_some());
+    let first = first.ok_or(TrcError::Unwritable(TrcUnwritable::FrameNumbers { first: points.first_frame }))?;
 
     let mut s = String::with_capacity(64 + markers * 24 + frames * (24 + markers * 30));
     // Writing into a String cannot fail.
@@ -569,6 +573,26 @@ Frame#\tTime\tA\t\t\tB\t\t\t\n\
         }
     }
 
+    /// Random damage to a valid file must give `Ok` or `Err`, never a panic.
+    #[test]
+    fn damaged_files_never_panic() {
+        use rand::{Rng, SeedableRng};
+        let pieces = ["\t", "\n", "\r\n", " ", "0", "9", "-", ".", "e", "x", "NaN", "", "18446744073709551615", "99999999"];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let bytes: Vec<char> = SMALL.chars().collect();
+        let mut read = 0;
+        for _ in 0..3000 {
+            let mut damaged: Vec<String> = bytes.iter().map(|c| c.to_string()).collect();
+            for _ in 0..rng.random_range(1..4) {
+                let at = rng.random_range(0..damaged.len());
+                damaged[at] = pieces[rng.random_range(0..pieces.len())].to_string();
+            }
+            read += parse_small(&damaged.concat()).is_ok() as usize;
+        }
+        // Damage to a digit of a coordinate, or a space in padding, still reads.
+        assert!(read > 100, "only {read} of 3000 damaged files read");
+    }
+
     #[test]
     fn crlf_line_ends_a_byte_order_mark_and_no_blank_line_before_the_data_are_read() {
         let text = format!("\u{feff}{}", SMALL.replace("\t\n\n1\t", "\t\n1\t").replace('\n', "\r\n"));
@@ -646,6 +670,9 @@ Frame#\tTime\tA\t\t\tB\t\t\t\n\
         points.labels[0] = "A\tB".into();
         assert!(matches!(to_text(&points, "m.trc", UpAxis::Y), Err(TrcError::Unwritable(TrcUnwritable::Label { .. }))));
         points.labels[0] = "A".into();
+        points.first_frame = usize::MAX;
+        assert!(matches!(to_text(&points, "m.trc", UpAxis::Y), Err(TrcError::Unwritable(TrcUnwritable::FrameNumbers { .. }))));
+        points.first_frame = 0;
         points.frame_count = 2;
         assert!(matches!(to_text(&points, "m.trc", UpAxis::Y), Err(TrcError::Unwritable(TrcUnwritable::PositionCount { .. }))));
     }
