@@ -4,7 +4,7 @@
 //! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue, and
 //! the two dialogs the method needs ([`label_markers_dialog`], [`confirm_binocular_dialog`]).
 //! Engine commands run as background [`jobs`]. UI code emits [`commands::Command`]s that the app
-//! applies after the frame. Nothing under `src/engine` depends on this module.
+//! applies after the frame. The engine crate (`crates/engine`) cannot depend on this module.
 
 pub mod app;
 pub mod body;
