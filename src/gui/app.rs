@@ -211,7 +211,7 @@ impl SkelcapApp {
         };
         let mut eye = None;
         if project_path.exists() {
-            match confine_to_take(dir, &project_path).and_then(|()| ProjectFile::load(&project_path).map_err(|e| e.to_string())) {
+            match confine_to_take(dir, &project_path).and_then(|()| ProjectFile::load(&project_path).map_err(|e| anyhow::anyhow!("{e}"))) {
                 Ok(project) => {
                     decisions = project.decisions;
                     eye = project.eye;
@@ -836,7 +836,7 @@ impl SkelcapApp {
         // The labels file, and take.toml when it has to name it, are checked before either is
         // written: a name that leaves the take folder is refused, never written through.
         let manifest_path = take.dir.join("take.toml");
-        let checked = take_file(&take.dir, "labels", &name).map_err(|e| e.to_string()).and_then(|path| match take.manifest.labels {
+        let checked = take_file(&take.dir, "labels", &name).map_err(anyhow::Error::from).and_then(|path| match take.manifest.labels {
             None => confine_to_take(&take.dir, &manifest_path).map(|()| path),
             Some(_) => Ok(path),
         });
@@ -1042,7 +1042,7 @@ impl SkelcapApp {
 
     /// Refuse a write into the open take that would land outside its folder ([`confine_to_take`]).
     /// A C3D opened on its own is no take: its folder is the user's.
-    fn check_take_write(&self, path: &Path) -> Result<(), String> {
+    fn check_take_write(&self, path: &Path) -> anyhow::Result<()> {
         match &self.session {
             Some(session) if !session.take.cameras.is_empty() => confine_to_take(&session.take.dir, path),
             _ => Ok(()),
@@ -1072,8 +1072,9 @@ impl SkelcapApp {
         self.last_autosave = Some(now);
         if let (Some(session), Some(path)) = (&self.session, &self.project_path) {
             let recovery = recovery_path(path);
-            let saved =
-                self.check_take_write(&recovery).and_then(|()| self.project_file(session).save(&recovery).map_err(|e| e.to_string()));
+            let saved = self
+                .check_take_write(&recovery)
+                .and_then(|()| self.project_file(session).save(&recovery).map_err(|e| anyhow::anyhow!("{e}")));
             if let Err(e) = saved {
                 let text = format!("autosave failed: {e}");
                 self.error(text);
@@ -1388,12 +1389,12 @@ impl eframe::App for SkelcapApp {
 /// in the folder must also resolve inside it, every symlink followed ([`confine::resolve`]). A path
 /// elsewhere (an export the user sent to another folder) is the user's choice and passes. The
 /// error is one line naming the take folder.
-fn confine_to_take(take_dir: &Path, path: &Path) -> Result<(), String> {
+fn confine_to_take(take_dir: &Path, path: &Path) -> anyhow::Result<()> {
     let take_dir = if take_dir.as_os_str().is_empty() { Path::new(".") } else { take_dir };
-    let absolute = |p: &Path| std::path::absolute(p).map_err(|e| format!("{}: {e}", p.display()));
+    let absolute = |p: &Path| std::path::absolute(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()));
     let (dir, path) = (absolute(take_dir)?, absolute(path)?);
     match path.strip_prefix(&dir) {
-        Ok(name) => confine::resolve(&dir, name).map(|_| ()).map_err(|e| format!("{}: {e}", take_dir.display())),
+        Ok(name) => confine::resolve(&dir, name).map(|_| ()).map_err(|e| anyhow::anyhow!("{}: {e}", take_dir.display())),
         Err(_) => Ok(()),
     }
 }

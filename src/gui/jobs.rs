@@ -274,7 +274,7 @@ impl Job for CaptureJob {
         };
         match skeleton_run(take, run) {
             Ok(result) => JobOutcome::Done(Box::new(result)),
-            Err(e) => JobOutcome::Failed(e),
+            Err(e) => JobOutcome::Failed(e.to_string()),
         }
     }
 }
@@ -346,7 +346,7 @@ impl Job for CalibrateJob {
         };
         match skeleton_run(take, run) {
             Ok(result) => JobOutcome::Done(Box::new(result)),
-            Err(e) => JobOutcome::Failed(e),
+            Err(e) => JobOutcome::Failed(e.to_string()),
         }
     }
 }
@@ -370,9 +370,9 @@ pub struct SkeletonRun {
 }
 
 /// The report, the skeleton posed in every frame and the frame statuses of a skeleton job.
-pub fn skeleton_run(take: &Take, run: SkeletonRun) -> Result<RunResult, String> {
+pub fn skeleton_run(take: &Take, run: SkeletonRun) -> anyhow::Result<RunResult> {
     let skeleton = fitted_skeleton(&run.subject, run.poses, &run.trajectories)
-        .map_err(|e| format!("subject `{}`: posing the fitted skeleton: {e}", run.subject.name))?;
+        .map_err(|e| anyhow::anyhow!("subject `{}`: posing the fitted skeleton: {e}", run.subject.name))?;
     let mut report = Report::new(
         ReportHeader {
             command: run.command,
