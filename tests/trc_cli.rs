@@ -13,55 +13,6 @@ use glam::DVec3;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::trc::{self, UpAxis};
 
-/// The Delaware lab's 41 running markers (opensim-models' subject02_running.trc): each marker's
-/// body segment and the joint it moves about — pelvis markers about the sacroiliac, thigh clusters
-/// about the hip, shank clusters about the knee, foot markers about the ankle, the acromion and the
-/// biceps about the shoulder, the elbow marker about the elbow, the wrist pair about the wrist and
-/// the head markers about skullbase, as the CMU set attaches the same places.
-const DELAWARE_MARKERS: &str = r#"[markers]
-"R.ASIS" = { segment = "pelvis", joint = "sacroiliac" }
-"L.ASIS" = { segment = "pelvis", joint = "sacroiliac" }
-"V.Sacral" = { segment = "pelvis", joint = "sacroiliac" }
-"R.Thigh.Upper" = { segment = "r_thigh", joint = "r_hip" }
-"R.Thigh.Front" = { segment = "r_thigh", joint = "r_hip" }
-"R.Thigh.Rear" = { segment = "r_thigh", joint = "r_hip" }
-"L.Thigh.Upper" = { segment = "l_thigh", joint = "l_hip" }
-"L.Thigh.Front" = { segment = "l_thigh", joint = "l_hip" }
-"L.Thigh.Rear" = { segment = "l_thigh", joint = "l_hip" }
-"R.Shank.Upper" = { segment = "r_calf", joint = "r_knee" }
-"R.Shank.Front" = { segment = "r_calf", joint = "r_knee" }
-"R.Shank.Rear" = { segment = "r_calf", joint = "r_knee" }
-"L.Shank.Upper" = { segment = "l_calf", joint = "l_knee" }
-"L.Shank.Front" = { segment = "l_calf", joint = "l_knee" }
-"L.Shank.Rear" = { segment = "l_calf", joint = "l_knee" }
-"R.Heel" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"R.Midfoot.Sup" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"R.Midfoot.Lat" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"R.Toe.Tip" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"R.Toe.Lat" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"R.Toe.Med" = { segment = "r_hindfoot", joint = "r_talocrural" }
-"L.Heel" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"L.Midfoot.Sup" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"L.Midfoot.Lat" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"L.Toe.Tip" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"L.Toe.Lat" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"L.Toe.Med" = { segment = "l_hindfoot", joint = "l_talocrural" }
-"Sternum" = { segment = "t10", joint = "vt10" }
-"R.Acromium" = { segment = "r_clavicle", joint = "r_shoulder" }
-"L.Acromium" = { segment = "l_clavicle", joint = "l_shoulder" }
-"R.Bicep" = { segment = "r_upperarm", joint = "r_shoulder" }
-"L.Bicep" = { segment = "l_upperarm", joint = "l_shoulder" }
-"R.Elbow" = { segment = "r_upperarm", joint = "r_elbow" }
-"L.Elbow" = { segment = "l_upperarm", joint = "l_elbow" }
-"R.Wrist.Med" = { segment = "r_forearm", joint = "r_radiocarpal" }
-"R.Wrist.Lat" = { segment = "r_forearm", joint = "r_radiocarpal" }
-"L.Wrist.Med" = { segment = "l_forearm", joint = "l_radiocarpal" }
-"L.Wrist.Lat" = { segment = "l_forearm", joint = "l_radiocarpal" }
-"R.Temple" = { segment = "skull", joint = "skullbase" }
-"L.Temple" = { segment = "skull", joint = "skullbase" }
-"Top.Head" = { segment = "skull", joint = "skullbase" }
-"#;
-
 /// Run `skelcap` with `args`: (exit status, stderr).
 fn run(args: &[&str]) -> (Option<i32>, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_skelcap")).args(args).output().unwrap();
@@ -73,9 +24,10 @@ fn simulate_films_the_delaware_running_trc_upright() {
     let Some(trc_path) = shared_data("trc/delaware/subject02_running.trc") else { return };
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    std::fs::write(p("delaware.toml"), DELAWARE_MARKERS).unwrap();
+    // The Delaware lab's marker set (its 41 running markers plus the static trials' 8).
+    let set = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/markersets/delaware.toml");
     let trc_arg = trc_path.to_str().unwrap();
-    let args = ["simulate", "--trc", trc_arg, "--frames", "0..120", "--markerset", &p("delaware.toml")];
+    let args = ["simulate", "--trc", trc_arg, "--frames", "0..120", "--markerset", set.to_str().unwrap()];
     let (code, stderr) = run(&[&args[..], &["--out", &p("take"), "--truth", &p("truth")]].concat());
     assert_eq!(code, Some(0), "{stderr}");
     // L.Bicep is 0, 0, 0 in every frame of the file; the data agree with the default Y-up.

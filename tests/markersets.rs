@@ -1,0 +1,108 @@
+//! The marker sets of `assets/markersets/` against the real data they were written for: each set
+//! parses, names every marker its data files carry, and films its motion end to end through
+//! `skelcap simulate`, the take's first-frame labels naming every marker present in frame 0.
+
+mod cli;
+#[path = "common/shared_data.rs"]
+mod shared_data;
+use cli::skelcap;
+use shared_data::shared_data;
+
+use std::path::{Path, PathBuf};
+
+use skelcap_engine::io::c3d::C3dPoints;
+use skelcap_engine::io::trc::{self, UpAxis};
+use skelcap_engine::skeleton::markerset::MarkerSet;
+
+fn set_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/markersets").join(name)
+}
+
+/// The set `name`, parsed, with every marker on a segment that has a solid or is named in `no_solid`.
+fn parse_set(name: &str, no_solid: &[&str]) -> MarkerSet {
+    let set = MarkerSet::read(&set_path(name)).unwrap_or_else(|e| panic!("{e}"));
+    for m in &set.markers {
+        assert!(
+            set.solid_index(&m.segment).is_some() || no_solid.contains(&m.segment.as_str()),
+            "{name}: {} sits on {} which has no solid",
+            m.marker,
+            m.segment
+        );
+    }
+    // Every one of the 13 key joints of the calibration has at least one marker.
+    for key in ["sacroiliac", "l_shoulder", "l_elbow", "l_radiocarpal", "l_hip", "l_knee", "l_talocrural"] {
+        for side in [key.to_string(), key.replacen("l_", "r_", 1)] {
+            assert!(set.markers.iter().any(|m| m.joint == side), "{name}: no marker on {side}");
+        }
+    }
+    set
+}
+
+/// The point labels of a data file (TRC or C3D, by extension).
+fn labels_of(path: &Path) -> Vec<String> {
+    if path.extension().is_some_and(|e| e == "trc") {
+        trc::read(path, UpAxis::Y).unwrap_or_else(|e| panic!("{e}")).labels
+    } else {
+        C3dPoints::read(path).unwrap_or_else(|e| panic!("{e}")).labels
+    }
+}
+
+/// Every label of `path` is a marker of `set`, except those in `not_worn`.
+fn assert_set_names_every_marker(set: &MarkerSet, path: &Path, not_worn: &[&str]) -> usize {
+    let labels = labels_of(path);
+    let missing: Vec<&String> = labels.iter().filter(|l| set.marker(l).is_none() && !not_worn.contains(&l.as_str())).collect();
+    assert!(missing.is_empty(), "{}: not in the set: {missing:?}", path.display());
+    labels.len()
+}
+
+/// `skelcap simulate --trc|--c3d FILE --markerset SET --frames 0..60`; then the take's labels.csv
+/// names every marker the truth has in frame 0, with the set's joint. Returns the labels' count.
+fn simulate_with(set: &MarkerSet, set_name: &str, flag: &str, data: &Path) -> usize {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let set_arg = set_path(set_name);
+    skelcap(&[
+        "simulate",
+        flag,
+        data.to_str().unwrap(),
+        "--markerset",
+        set_arg.to_str().unwrap(),
+        "--frames",
+        "0..60",
+        "--out",
+        &p("take"),
+        "--truth",
+        &p("truth"),
+    ]);
+    let truth = std::fs::read_to_string(dir.path().join("truth/markers.csv")).unwrap();
+    let present: Vec<&str> = truth.lines().skip(1).filter(|l| l.starts_with("0,")).map(|l| l.split(',').nth(1).unwrap()).collect();
+    assert!(!present.is_empty());
+    let labels = std::fs::read_to_string(dir.path().join("take/labels.csv")).unwrap();
+    let labelled: Vec<(&str, &str)> = labels
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0], f[1])
+        })
+        .collect();
+    for name in &present {
+        let joint = labelled.iter().find(|(m, _)| m == name).map(|(_, j)| *j);
+        assert_eq!(joint, Some(set.marker(name).unwrap().joint.as_str()), "{set_name}: {name} in labels.csv");
+    }
+    labelled.len()
+}
+
+#[test]
+fn the_delaware_set_names_all_49_markers_and_films_the_running_trial() {
+    let set = parse_set("delaware.toml", &[]);
+    assert_eq!(set.markers.len(), 49);
+    for file in ["subject01_static", "subject01_walk1", "subject02_running", "subject02_static"] {
+        let Some(path) = shared_data(&format!("trc/delaware/{file}.trc")) else { return };
+        let count = assert_set_names_every_marker(&set, &path, &[]);
+        assert_eq!(count, if file.ends_with("static") { 49 } else { 41 }, "{file}");
+    }
+    let Some(running) = shared_data("trc/delaware/subject02_running.trc") else { return };
+    // L.Bicep is 0, 0, 0 in every frame of the file: 40 of the 41 are labelled.
+    assert_eq!(simulate_with(&set, "delaware.toml", "--trc", &running), 40);
+}
