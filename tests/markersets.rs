@@ -106,3 +106,39 @@ fn the_delaware_set_names_all_49_markers_and_films_the_running_trial() {
     // L.Bicep is 0, 0, 0 in every frame of the file: 40 of the 41 are labelled.
     assert_eq!(simulate_with(&set, "delaware.toml", "--trc", &running), 40);
 }
+
+/// The static trial's points that the lab computed (joint centres, their floor projections,
+/// midpoints): not markers a subject wears, so not in the set.
+const RAJAGOPAL_COMPUTED: [&str; 17] = [
+    "R_HJC",
+    "L_HJC",
+    "R.KneeJoint",
+    "L.KneeJoint",
+    "R.AnkleJoint",
+    "L.AnkleJoint",
+    "R.AnkleJointGround",
+    "L.AnkleJointGround",
+    "R.HeelGround",
+    "L.HeelGround",
+    "R.ToeGround",
+    "L.ToeGround",
+    "R.MT5Ground",
+    "L.MT5Ground",
+    "MidASIS",
+    "MidPSIS",
+    "MidClavicle",
+];
+
+#[test]
+fn the_rajagopal_set_names_the_walk_and_static_markers_but_not_the_computed_points_and_films_the_walk() {
+    let set = parse_set("rajagopal.toml", &[]);
+    assert_eq!(set.markers.len(), 47);
+    for computed in RAJAGOPAL_COMPUTED {
+        assert!(set.marker(computed).is_none(), "{computed} is computed, not worn");
+    }
+    let Some(walk) = shared_data("trc/rajagopal/walk.trc") else { return };
+    assert_eq!(assert_set_names_every_marker(&set, &walk, &[]), 41);
+    let Some(static_trial) = shared_data("trc/rajagopal/static_walk_1.trc") else { return };
+    assert_eq!(assert_set_names_every_marker(&set, &static_trial, &RAJAGOPAL_COMPUTED), 64);
+    assert_eq!(simulate_with(&set, "rajagopal.toml", "--trc", &walk), 41);
+}
