@@ -142,3 +142,12 @@ fn the_rajagopal_set_names_the_walk_and_static_markers_but_not_the_computed_poin
     assert_eq!(assert_set_names_every_marker(&set, &static_trial, &RAJAGOPAL_COMPUTED), 64);
     assert_eq!(simulate_with(&set, "rajagopal.toml", "--trc", &walk), 41);
 }
+
+#[test]
+fn the_qualisys_set_names_all_55_markers_of_the_qtm_file_and_films_it() {
+    let set = parse_set("qualisys_fullbody.toml", &[]);
+    assert_eq!(set.markers.len(), 55);
+    let Some(path) = shared_data("c3d/ezc3d_testfiles/Qualisys.c3d") else { return };
+    assert_eq!(assert_set_names_every_marker(&set, &path, &[]), 55);
+    assert_eq!(simulate_with(&set, "qualisys_fullbody.toml", "--c3d", &path), 55);
+}
