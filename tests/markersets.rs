@@ -3,10 +3,8 @@
 //! `skelcap simulate`, the take's first-frame labels naming every marker present in frame 0.
 
 mod cli;
-#[path = "common/shared_data.rs"]
-mod shared_data;
-use cli::skelcap;
-use shared_data::shared_data;
+// tests/common/shared_data.rs, through cli (loading it twice is clippy's duplicate_mod).
+use cli::{shared_data, skelcap};
 
 use std::path::{Path, PathBuf};
 
