@@ -149,3 +149,32 @@ fn the_qualisys_set_names_all_55_markers_of_the_qtm_file_and_films_it() {
     assert_eq!(assert_set_names_every_marker(&set, &path, &[]), 55);
     assert_eq!(simulate_with(&set, "qualisys_fullbody.toml", "--c3d", &path), 55);
 }
+
+/// A point Nexus's Plug-in Gait model wrote into the trial: a segment's origin or axis point (a
+/// three-letter segment code then O, A, L or P: PELO, LFEA, …), a joint angle (LKneeAngles), or
+/// an unlabelled `*NNN`.
+fn plug_in_gait_model_output(label: &str) -> bool {
+    const SEGMENTS: [&str; 19] = [
+        "HED", "TRX", "PEL", "LCL", "RCL", "LHU", "RHU", "LRA", "RRA", "LHN", "RHN", "LFE", "RFE", "LTI", "RTI", "LFO", "RFO", "LTO", "RTO",
+    ];
+    let axis_point = label.len() == 4 && SEGMENTS.contains(&&label[..3]) && label.ends_with(['O', 'A', 'L', 'P']);
+    axis_point || label.starts_with('*') || label.ends_with("Angles") || label.ends_with("Angle")
+}
+
+#[test]
+fn the_plug_in_gait_set_names_the_35_worn_markers_of_the_pycgm_static_and_films_it() {
+    let set = parse_set("plug_in_gait.toml", &[]);
+    assert_eq!(set.markers.len(), 35);
+    for m in &set.markers {
+        assert!(!plug_in_gait_model_output(&m.marker), "{} reads as a model output", m.marker);
+    }
+    let Some(path) = shared_data("c3d/pycgm/Sample_Static.c3d") else { return };
+    let labels = labels_of(&path);
+    let outputs: Vec<&str> = labels.iter().map(String::as_str).filter(|l| plug_in_gait_model_output(l)).collect();
+    assert_eq!((labels.len(), outputs.len()), (141, 106));
+    assert_set_names_every_marker(&set, &path, &outputs);
+    for m in &set.markers {
+        assert!(labels.contains(&m.marker), "{} is not in the trial", m.marker);
+    }
+    assert_eq!(simulate_with(&set, "plug_in_gait.toml", "--c3d", &path), 35);
+}
