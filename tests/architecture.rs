@@ -140,7 +140,7 @@ fn paths_in(code: &str, children: &[String]) -> Vec<String> {
 
 /// The file (module path) that `path`, written in `module`, refers to: the longest prefix of its
 /// absolute form that is a file. None for paths outside the crate.
-fn resolve(path: &str, module: &[String], is_dir_module: bool, children: &[String], files: &BTreeSet<Vec<String>>) -> Option<Vec<String>> {
+fn resolve(path: &str, module: &[String], children: &[String], files: &BTreeSet<Vec<String>>) -> Option<Vec<String>> {
     let mut parts: Vec<&str> = path.split("::").filter(|p| !p.is_empty()).collect();
     let mut absolute: Vec<String> = match parts.first().copied() {
         Some("crate") => {
@@ -158,7 +158,6 @@ fn resolve(path: &str, module: &[String], is_dir_module: bool, children: &[Strin
                 parts.remove(0);
                 base.pop();
             }
-            let _ = is_dir_module;
             base
         }
         Some(first) if children.iter().any(|c| c == first) => module.to_vec(),
@@ -175,12 +174,8 @@ fn graph(src: &Path) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
     let mut edges = BTreeMap::new();
     for (module, code) in &modules {
         let children = declared_children(code);
-        let is_dir_module = src.join(module.join("/")).join("mod.rs").exists();
-        let targets: BTreeSet<Vec<String>> = paths_in(code, &children)
-            .iter()
-            .filter_map(|p| resolve(p, module, is_dir_module, &children, &files))
-            .filter(|t| t != module)
-            .collect();
+        let targets: BTreeSet<Vec<String>> =
+            paths_in(code, &children).iter().filter_map(|p| resolve(p, module, &children, &files)).filter(|t| t != module).collect();
         edges.insert(module.clone(), targets);
     }
     edges
