@@ -40,7 +40,7 @@ fn calibrate_a_skeleton_driven_gym() {
     let located = report["joint_fits"].as_array().unwrap().iter().filter(|f| f["method"] != "not_located").count();
     // Measured 13 of 13, with the markers' body parts as rigid groups.
     assert_eq!(located, 13, "only {located} of 13 key joints located");
-    assert_eq!(report["rigid_groups"], "body parts of the cmu41 marker set");
+    assert_eq!(report["rigid_groups"], "segments of the cmu41 marker set, merged within a key body where the motion keeps them rigid");
     // The gym tracking reattaches lost markers without mislabeling any (measured 99.98% of
     // marker-frames, 0 wrong).
     skelcap(&["evaluate", &p("cal"), "--truth", &p("truth")]);

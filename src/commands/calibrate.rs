@@ -9,13 +9,14 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
+use skelcap_engine::calibration::{calibrate_take_with_marker_set, TakeCalibrationConfig};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::io::trc::{self, UpAxis};
+use skelcap_engine::skeleton::markerset::MarkerSet;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
@@ -30,6 +31,10 @@ pub struct CalibrateArgs {
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
     #[arg(long, value_parser = FrameRange::parse)]
     pub frames: Option<(usize, Option<usize>)>,
+    /// The take's marker set (each marker's segment, `assets/markersets/*.toml` form); default:
+    /// the built-in set that holds every labeled marker, else rigid groups found in the motion.
+    #[arg(long, value_name = "FILE")]
+    pub markerset: Option<PathBuf>,
 }
 
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
@@ -47,9 +52,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             range.start
         );
     }
+    let marker_set = args.markerset.as_deref().map(MarkerSet::read).transpose()?;
     let config = TakeCalibrationConfig::default();
-    let calibrated =
-        calibrate_take(&take, &take.labels, range, &config, &mut |_, _, _| true).with_context(|| args.take.display().to_string())?;
+    let calibrated = calibrate_take_with_marker_set(&take, &take.labels, range, marker_set.as_ref(), &config, &mut |_, _, _| true)
+        .with_context(|| args.take.display().to_string())?;
     let (run, result, marker_residual_rms_mm, seconds) =
         (calibrated.run, calibrated.calibration, calibrated.marker_residual_rms_mm, calibrated.seconds);
     let tracking = config.tracking;
@@ -78,8 +84,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     report_value["placed_segments"] = serde_json::to_value(&result.placed_segments)?;
     report_value["markers_model"] = serde_json::to_value(&result.markers)?;
     report_value["marker_residual_rms_mm"] = serde_json::json!(marker_residual_rms_mm);
-    report_value["rigid_groups"] =
-        serde_json::json!(if calibrated.body_parts_known { "body parts of the cmu41 marker set" } else { "clustered from the motion" });
+    report_value["rigid_groups"] = serde_json::json!(match &calibrated.marker_set {
+        Some(set) => format!("segments of the {set} marker set, merged within a key body where the motion keeps them rigid"),
+        None => "clustered from the motion".to_string(),
+    });
     report_value["fitted_frames"] = serde_json::json!(result.poses.iter().filter(|p| p.is_some()).count());
 
     if let Some(out_dir) = &args.out_dir {

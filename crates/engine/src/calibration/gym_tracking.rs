@@ -16,10 +16,22 @@
 //!    taken when exactly one assignment explains the most of them.
 //!
 //! A reattached marker is tracked by the tracker again from its new point.
+//!
+//! When the take's marker set is known, two markers on the same segment are rigid neighbours
+//! from the first frame on (their first-frame distance counts as `carrier_min_frames`
+//! observations), so a marker lost in the first frames is reattached like any other instead of
+//! being lost for good for want of distances seen together; and
+//! 4. a segment whose markers were all lost (a running foot, gone in one frame, with no rigid
+//!    neighbour left to carry or anchor it) is looked for **by its pattern**: the first frame's
+//!    configuration of its markers, registered with a proper rigid motion onto the free points
+//!    within reach of where it was last seen
+//!    ([`crate::geometry::rigid_registration::match_pattern`]), and taken when one placement
+//!    matches more of its markers than any other.
 
 use glam::DVec3;
 
 use crate::calibration::joint_localisation::register;
+use crate::geometry::rigid_registration::match_pattern;
 use crate::io::take::TakeFrames;
 use crate::io::trajectories::{Ident, MarkerSample, Trajectories};
 use crate::tracking::{sample_of, track_frames_with, FrameResult, TrackRun, Tracker, TrackingConfig};
@@ -58,6 +70,10 @@ pub struct GymTrackingConfig {
     /// ... and only when no other unclaimed point, and no other missing marker, fits within this
     /// much more (mm): a neighbour's distances never cover the motion to come.
     pub shell_doubt_mm: f64,
+    /// The fastest a marker moves (mm/s), which bounds where a segment lost for some frames can
+    /// be now: 15 m/s, above a karate wrist (about 100 mm a frame at 120 Hz, 12 m/s) and a
+    /// running foot (Delaware running: 5.4 m/s at the 99th percentile).
+    pub max_marker_speed_mm_per_s: f64,
 }
 
 impl Default for GymTrackingConfig {
@@ -73,6 +89,7 @@ impl Default for GymTrackingConfig {
             drop_margin_mm: 10.0,
             shell_margin_mm: 3.0,
             shell_doubt_mm: 8.0,
+            max_marker_speed_mm_per_s: 15_000.0,
         }
     }
 }
@@ -86,6 +103,12 @@ struct DistanceStats {
 }
 
 impl DistanceStats {
+    /// `count` observations of distance `d`: what the marker set says of two markers on one
+    /// segment, before the take has shown them together for long.
+    fn prior(d: f64, count: usize) -> Self {
+        Self { count, mean: d, m2: 0.0 }
+    }
+
     fn push(&mut self, d: f64) {
         self.count += 1;
         let delta = d - self.mean;
@@ -125,6 +148,19 @@ impl PairStats {
         Some(self.of(a, b)).filter(|stats| stats.rigid(config))
     }
 
+    /// Seed every pair of markers on the same segment (`segments[m]`, empty for unknown) tracked
+    /// in `samples` with their distance there, as `count` observations.
+    fn seed_segments(&mut self, samples: &[Option<MarkerSample>], segments: &[String], count: usize) {
+        for a in 0..self.markers {
+            let (Some(pa), Some(segment)) = (samples[a], segments.get(a).filter(|s| !s.is_empty())) else { continue };
+            for b in a + 1..self.markers {
+                if let (Some(pb), true) = (samples[b], segments.get(b) == Some(segment)) {
+                    self.stats[a * self.markers + b] = DistanceStats::prior((pa.position - pb.position).length(), count);
+                }
+            }
+        }
+    }
+
     /// Add the distances of every pair tracked in a frame.
     fn push_frame(&mut self, samples: &[Option<MarkerSample>]) {
         for a in 0..self.markers {
@@ -138,9 +174,17 @@ impl PairStats {
     }
 }
 
-/// Track `input`'s frames, reattaching lost markers frame by frame.
-pub fn track_gym(input: TakeFrames, config: &GymTrackingConfig, progress: &mut dyn FnMut(usize, usize) -> bool) -> TrackRun {
-    let (n, start) = (input.labels.len(), input.range.start);
+/// Track `input`'s frames, reattaching lost markers frame by frame. `segments` gives each
+/// labeled marker's segment (in `input.labels` order; empty when the marker set is unknown).
+pub fn track_gym(
+    input: TakeFrames,
+    segments: &[String],
+    config: &GymTrackingConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> TrackRun {
+    let (n, start, frame_rate) = (input.labels.len(), input.range.start, input.frame_rate);
+    let groups = segment_groups(segments, n);
+    let mut pattern: Vec<Option<DVec3>> = vec![None; n];
     let mut pair = PairStats::new(n);
     let mut last_seen: Vec<Option<usize>> = vec![None; n];
     let mut revived_at: Vec<Option<usize>> = vec![None; n];
@@ -153,6 +197,12 @@ pub fn track_gym(input: TakeFrames, config: &GymTrackingConfig, progress: &mut d
             was_missing[m] = sample.is_none();
         }
         reattach(tracker, result, so_far, &pair, &last_seen, config, &mut claimed);
+        if frame == start {
+            pattern = result.samples.iter().map(|s| s.map(|s| s.position)).collect();
+        } else {
+            let lost = LostSegments { groups: &groups, pattern: &pattern, last_seen: &last_seen, frame_rate };
+            lost.find(tracker, result, so_far, frame - start, config, &mut claimed);
+        }
         for m in (0..n).filter(|&m| result.samples[m].is_some()) {
             if was_missing[m] {
                 revived_at[m] = Some(frame);
@@ -160,8 +210,86 @@ pub fn track_gym(input: TakeFrames, config: &GymTrackingConfig, progress: &mut d
             last_seen[m] = Some(frame - start);
         }
         pair.push_frame(&result.samples);
+        if frame == start {
+            pair.seed_segments(&result.samples, segments, config.carrier_min_frames);
+        }
     };
     track_frames_with(input, config.tracking, progress, &mut after_step)
+}
+
+/// The markers of each segment with three or more (`segments[m]`, empty for unknown).
+fn segment_groups(segments: &[String], markers: usize) -> Vec<Vec<usize>> {
+    let mut groups: Vec<(&str, Vec<usize>)> = Vec::new();
+    for (m, segment) in segments.iter().enumerate().take(markers).filter(|(_, s)| !s.is_empty()) {
+        match groups.iter_mut().find(|(s, _)| *s == segment.as_str()) {
+            Some((_, g)) => g.push(m),
+            None => groups.push((segment, vec![m])),
+        }
+    }
+    groups.into_iter().map(|(_, g)| g).filter(|g| g.len() >= 3).collect()
+}
+
+/// Step 4: segments whose markers were all lost, found again by their first-frame pattern.
+struct LostSegments<'s> {
+    /// The markers of each segment (three or more).
+    groups: &'s [Vec<usize>],
+    /// Each marker's first-frame position.
+    pattern: &'s [Option<DVec3>],
+    /// Each marker's last frame tracked (counted from the range's start).
+    last_seen: &'s [Option<usize>],
+    frame_rate: f64,
+}
+
+impl LostSegments<'_> {
+    fn find(
+        &self,
+        tracker: &mut Tracker,
+        result: &mut FrameResult,
+        so_far: &Trajectories,
+        now: usize,
+        config: &GymTrackingConfig,
+        claimed: &mut Vec<bool>,
+    ) {
+        if self.groups.is_empty() || result.samples.iter().all(Option::is_some) {
+            return;
+        }
+        claimed.clear();
+        claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
+        for group in self.groups {
+            let known: Vec<usize> = group.iter().copied().filter(|&m| self.pattern[m].is_some()).collect();
+            if known.len() < 3 || known.iter().any(|&m| result.samples[m].is_some()) {
+                continue;
+            }
+            // Where the segment was last seen, and how far it can have gone since.
+            let Some(seen) = known.iter().filter_map(|&m| self.last_seen[m]).max() else { continue };
+            let last: Vec<DVec3> = known.iter().filter_map(|&m| so_far.get(seen, m).map(|s| s.position)).collect();
+            if last.is_empty() {
+                continue;
+            }
+            let centre = last.iter().copied().sum::<DVec3>() / last.len() as f64;
+            let pattern_centre = known.iter().map(|&m| self.pattern[m].expect("known")).sum::<DVec3>() / known.len() as f64;
+            let extent = known.iter().map(|&m| self.pattern[m].expect("known").distance(pattern_centre)).fold(0.0, f64::max);
+            let reach =
+                extent + config.reattach_gate_mm + (now - seen) as f64 * config.max_marker_speed_mm_per_s / self.frame_rate.max(1.0);
+            let free: Vec<usize> = (0..result.points.len())
+                .filter(|&k| !claimed[k] && result.points[k].is_trinocular() && result.points[k].position.distance(centre) <= reach)
+                .collect();
+            let positions: Vec<DVec3> = free.iter().map(|&k| result.points[k].position).collect();
+            let pattern: Vec<Option<DVec3>> = known.iter().map(|&m| self.pattern[m]).collect();
+            // Four markers fix a handed placement; a segment of three can only be matched whole.
+            let min_matched = known.len().min(4);
+            let found = match_pattern(&pattern, &positions, config.reattach_gate_mm, min_matched, 2);
+            let Some(best) = found.first() else { continue };
+            if found.get(1).is_some_and(|second| second.matched == best.matched) {
+                continue; // two placements explain as many markers: no answer
+            }
+            for (i, point) in best.assignment.iter().enumerate() {
+                if let Some(j) = point {
+                    take_point(tracker, result, claimed, known[i], free[*j]);
+                }
+            }
+        }
+    }
 }
 
 /// How many of marker `m`'s rigid neighbours tracked in `samples` there are, and how many of
@@ -552,6 +680,7 @@ mod tests {
                 range: FrameRange { start: 0, end: frames },
                 frame_rate: 120.0,
             },
+            &[],
             &GymTrackingConfig::default(),
             &mut |_, _| true,
         );

@@ -302,9 +302,17 @@ pub fn locate_joints_in_body_parts(
     let frames = trajectories.frame_count();
     let markers = trajectories.marker_count();
     let tracks: Vec<Track> = (0..markers).map(|m| (0..frames).map(|f| trajectories.get(f, m).map(|s| s.position)).collect()).collect();
+    // The marker set's segments, merged where the motion shows them rigid together (a trunk
+    // whose sternum and acromion markers sit on three segments of one marker each); without a
+    // marker set, single markers clustered the same way.
     let groups = match body_parts {
-        Some(parts) => body_part_groups(parts, markers),
-        None => rigid_groups(&tracks, config),
+        Some(parts) => {
+            // Only segments of one key body: merging across a key joint would leave it with no
+            // group on one of its sides.
+            let same_body = |a: &[usize], b: &[usize]| key_body(&parts[a[0]]) == key_body(&parts[b[0]]);
+            rigid_groups(&tracks, body_part_groups(parts, markers), &same_body, config)
+        }
+        None => rigid_groups(&tracks, (0..markers).map(|m| vec![m]).collect(), &|_, _| true, config),
     };
     // Members of each group: real markers first, then virtual ones (located centres).
     let mut members: Vec<Vec<Member>> = groups.iter().map(|g| g.iter().map(|&m| Member::Marker(m)).collect()).collect();
@@ -500,6 +508,31 @@ fn side_groups(groups: &[Vec<usize>], marker_joints: &[String], sides: &JointSid
     Some((a, b))
 }
 
+/// The key body an H-Anim segment belongs to. The 13 key joints cut the body into 14 parts
+/// that each move rigidly enough for a joint's frame: the pelvis, each thigh, calf, foot, upper
+/// arm, forearm and hand, and the upper trunk (the vertebrae above the sacroiliac, the skull, the
+/// clavicles and scapulae), whose segments the key joints do not separate. A name this does not
+/// know is a body of its own.
+fn key_body(segment: &str) -> &str {
+    let limb = segment.strip_prefix("l_").or_else(|| segment.strip_prefix("r_"));
+    match limb {
+        Some("clavicle" | "scapula") => "upper_trunk",
+        // The foot's segments beyond the ankle move with it.
+        Some("hindfoot" | "middistal" | "forefoot" | "toes") => {
+            if segment.starts_with("l_") {
+                "l_foot"
+            } else {
+                "r_foot"
+            }
+        }
+        Some(_) => segment,
+        None if segment == "pelvis" => segment,
+        // The spine's segments (c1..c7, t1..t12, l1..l5) and the skull.
+        None if segment == "skull" || (2..=3).contains(&segment.len()) && segment[1..].chars().all(|c| c.is_ascii_digit()) => "upper_trunk",
+        None => segment,
+    }
+}
+
 /// One group per named body part (markers in index order), one per marker without a name.
 fn body_part_groups(parts: &[String], markers: usize) -> Vec<Vec<usize>> {
     let mut groups: Vec<(Option<&str>, Vec<usize>)> = Vec::new();
@@ -513,8 +546,15 @@ fn body_part_groups(parts: &[String], markers: usize) -> Vec<Vec<usize>> {
     groups.into_iter().map(|(_, g)| g).collect()
 }
 
-/// Complete-linkage clustering of markers by the constancy of their pairwise distances.
-fn rigid_groups(tracks: &[Track], config: &LocalisationConfig) -> Vec<Vec<usize>> {
+/// Complete-linkage clustering of marker groups by the constancy of their pairwise distances,
+/// starting from `groups` (single markers, or a marker set's segments, which are rigid by
+/// definition): two groups merge when every distance between their markers kept constant.
+fn rigid_groups(
+    tracks: &[Track],
+    mut groups: Vec<Vec<usize>>,
+    mergeable: &dyn Fn(&[usize], &[usize]) -> bool,
+    config: &LocalisationConfig,
+) -> Vec<Vec<usize>> {
     let n = tracks.len();
     let mut spread = vec![f64::INFINITY; n * n];
     for i in 0..n {
@@ -537,7 +577,6 @@ fn rigid_groups(tracks: &[Track], config: &LocalisationConfig) -> Vec<Vec<usize>
             }
         }
     }
-    let mut groups: Vec<Vec<usize>> = (0..n).map(|i| vec![i]).collect();
     loop {
         // Merge the two groups whose worst pair is the most rigid, while it is rigid enough.
         let mut best: Option<(f64, usize, usize)> = None;
@@ -548,6 +587,9 @@ fn rigid_groups(tracks: &[Track], config: &LocalisationConfig) -> Vec<Vec<usize>
                     .flat_map(|&i| groups[b].iter().map(move |&j| (i, j)))
                     .map(|(i, j)| spread[i * n + j])
                     .fold(0.0, f64::max);
+                if !mergeable(&groups[a], &groups[b]) {
+                    continue;
+                }
                 if worst <= config.rigid_std_mm && best.is_none_or(|(w, _, _)| worst < w) {
                     best = Some((worst, a, b));
                 }
@@ -573,39 +615,7 @@ struct CentreFit {
     range_of_motion_deg: f64,
 }
 
-/// The rigid motion (rotation, translation) taking `reference` points onto `current`, least
-/// squares (Arun, Huang and Blostein 1987); None with fewer than 3 points or a degenerate shape.
-pub(crate) fn register(reference: &[DVec3], current: &[DVec3]) -> Option<(DQuat, DVec3)> {
-    if reference.len() < 3 {
-        return None;
-    }
-    let n = reference.len() as f64;
-    let rc = reference.iter().copied().sum::<DVec3>() / n;
-    let cc = current.iter().copied().sum::<DVec3>() / n;
-    let mut h = Matrix3::<f64>::zeros();
-    for (r, c) in reference.iter().zip(current) {
-        let (r, c) = (*r - rc, *c - cc);
-        h += nalgebra::Vector3::new(r.x, r.y, r.z) * nalgebra::RowVector3::new(c.x, c.y, c.z);
-    }
-    let svd = h.svd(true, true);
-    let (u, v_t) = (svd.u?, svd.v_t?);
-    if svd.singular_values[1] < 1e-6 * svd.singular_values[0].max(1e-12) {
-        return None; // collinear: rotation about the line undetermined
-    }
-    let mut v = v_t.transpose();
-    let mut r = v * u.transpose();
-    if r.determinant() < 0.0 {
-        v.column_mut(2).neg_mut();
-        r = v * u.transpose();
-    }
-    let rotation = DMat3::from_cols(
-        DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
-        DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
-        DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
-    );
-    let q = DQuat::from_mat3(&rotation).normalize();
-    Some((q, cc - q * rc))
-}
+pub(crate) use crate::geometry::rigid_registration::register;
 
 /// Locate the fixed point about which `moving` tracks turn, in the frame defined by `frame` tracks.
 fn fit_centre(
@@ -799,6 +809,50 @@ fn solve_centre(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_key_joints_cut_the_marker_sets_segments_into_fourteen_bodies() {
+        let segments = [
+            "pelvis",
+            "l_thigh",
+            "l_calf",
+            "l_hindfoot",
+            "l_forefoot",
+            "t10",
+            "skull",
+            "c7",
+            "l5",
+            "l_clavicle",
+            "r_scapula",
+            "l_upperarm",
+            "l_forearm",
+            "l_hand",
+            "r_thigh",
+        ];
+        let bodies: Vec<&str> = segments.iter().map(|s| key_body(s)).collect();
+        assert_eq!(
+            bodies,
+            [
+                "pelvis",
+                "l_thigh",
+                "l_calf",
+                "l_foot",
+                "l_foot",
+                "upper_trunk",
+                "upper_trunk",
+                "upper_trunk",
+                "upper_trunk",
+                "upper_trunk",
+                "upper_trunk",
+                "l_upperarm",
+                "l_forearm",
+                "l_hand",
+                "r_thigh"
+            ]
+        );
+        assert_eq!(key_body(""), "");
+        assert_eq!(key_body("prop"), "prop");
+    }
     use crate::io::trajectories::{Ident, MarkerSample, Source};
 
     fn sample(p: DVec3) -> Option<MarkerSample> {

@@ -526,9 +526,7 @@ pub fn calibrate_with_body_parts(
     }
     let located = localisation.fits.iter().filter(|f| f.method.is_located()).count();
     if limbs.is_empty() {
-        let detail =
-            localisation.fits.iter().filter_map(|f| f.problem.as_ref().map(|p| format!("{}: {p}", f.joint))).collect::<Vec<_>>().join("; ");
-        return Err(CalibrationError::TooFewJoints { located, detail });
+        return Err(CalibrationError::TooFewJoints { located, detail: localisation_summary(&localisation.fits) });
     }
     let sides = side_widths(trajectories, marker_joints, &localisation, config.localisation.min_fit_frames);
     let mut measured = skeleton_measurements(template, &limbs, &sides);
@@ -567,13 +565,10 @@ pub fn calibrate_with_body_parts(
         initial[f] = Some(pose.clone());
     }
     if !started {
-        let detail = localisation
-            .fits
-            .iter()
-            .map(|f| format!("{} {}{}", f.joint, f.method, f.problem.as_deref().map(|p| format!(" ({p})")).unwrap_or_default()))
-            .collect::<Vec<_>>()
-            .join(", ");
-        return Err(CalibrationError::NoStartFrame { needed: config.min_joints_per_frame, detail });
+        return Err(CalibrationError::NoStartFrame {
+            needed: config.min_joints_per_frame,
+            detail: localisation_summary(&localisation.fits),
+        });
     }
 
     // §3.1.4: initial marker model (median distances to the label joints), then the global fit.
@@ -695,10 +690,41 @@ pub fn calibrate_with_body_parts(
             marker_rms_mm[f] = Some((sq / n as f64).sqrt());
         }
     }
+    // A marker never seen in a fitted frame (hidden throughout, or lost from the first frame on)
+    // has no measured model. It takes the median radius of the markers measured on its joint (of
+    // all measured markers when none is), with a spread as large as that radius, and an unknown
+    // offset (infinite spread): capture then looks for it loosely by its joint and never fits
+    // the skeleton to where it would sit.
+    let measured = |m: usize| final_radii[m].2 > 0 && final_radii[m].0.is_finite();
+    let unmeasured_radius = |j: usize| {
+        let mut on_joint: Vec<f64> =
+            (0..marker_joint_index.len()).filter(|&k| measured(k) && marker_joint_index[k] == j).map(|k| final_radii[k].0).collect();
+        if on_joint.is_empty() {
+            on_joint = (0..marker_joint_index.len()).filter(|&k| measured(k)).map(|k| final_radii[k].0).collect();
+        }
+        if on_joint.is_empty() {
+            0.0
+        } else {
+            median(&mut on_joint)
+        }
+    };
     let markers = marker_joint_index
         .iter()
         .enumerate()
         .map(|(m, &j)| {
+            if !measured(m) {
+                let radius = unmeasured_radius(j);
+                return MarkerModel {
+                    name: trajectories.marker_names[m].clone(),
+                    joint: marker_joints[m].clone(),
+                    sphere_radius_mm: radius,
+                    sphere_spread_mm: radius,
+                    segment_joint: skeleton.joints()[j].name.clone(),
+                    offset_in_segment_mm: [0.0; 3],
+                    offset_spread_mm: f64::INFINITY,
+                    frames: 0,
+                };
+            }
             let (own, own_spread) = median_offset(&offsets_own[m]);
             let (parent, parent_spread) = median_offset(&offsets_parent[m]);
             let parent_joint = skeleton.joints()[j].parent;
@@ -730,6 +756,24 @@ pub fn calibrate_with_body_parts(
         marker_pairs,
         placed_segments: placed,
     })
+}
+
+/// The key joints' localisation in a few words for an error message: the joints grouped by how
+/// they were located, or by why they were not (`located by sphere: l_hip, r_hip; not located
+/// (no rigid group with three points on either side of the joint): l_elbow, r_elbow`).
+fn localisation_summary(fits: &[JointFit]) -> String {
+    let mut groups: Vec<(String, Vec<&str>)> = Vec::new();
+    for fit in fits {
+        let key = match &fit.problem {
+            Some(problem) => format!("{} ({problem})", fit.method),
+            None => format!("{}", fit.method),
+        };
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, joints)) => joints.push(&fit.joint),
+            None => groups.push((key, vec![&fit.joint])),
+        }
+    }
+    groups.iter().map(|(key, joints)| format!("{key}: {}", joints.join(", "))).collect::<Vec<_>>().join("; ")
 }
 
 /// Rounds of the rigid-offset refinement after the global fit (each lowers the rigid residual;
@@ -770,9 +814,9 @@ pub struct TakeCalibration {
     pub calibration: Calibration,
     /// RMS marker residual of the global fit over the take, mm.
     pub marker_residual_rms_mm: f64,
-    /// The rigid groups were the body parts of the CMU 41-marker set (every marker is one of
-    /// its), rather than clustered from the motion.
-    pub body_parts_known: bool,
+    /// The marker set whose segments were the rigid groups (a built-in set's name, or `given`
+    /// for `--markerset FILE`); `None`: the groups were clustered from the motion.
+    pub marker_set: Option<String>,
     /// Tracking, localisation and fitting time, seconds.
     pub seconds: f64,
 }
@@ -782,16 +826,22 @@ pub struct TakeCalibration {
 pub enum TakeCalibrationError {
     #[error("no first-frame labels: label frame {frame} (labels.csv) before calibrating")]
     NoLabels { frame: usize },
+    // Not a `#[from]` source: the message already holds the cause, and a source would print it
+    // twice in an error chain (`calibration: X: X`).
     #[error("calibration: {0}")]
-    Calibration(#[from] CalibrationError),
+    Calibration(CalibrationError),
     #[error("rigid marker offsets: {0}")]
     RigidOffsets(FitError),
-    #[error("built-in marker set: {0}")]
-    MarkerSet(#[from] crate::skeleton::markerset::MarkerSetError),
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
     #[error("cancelled")]
     Cancelled,
+}
+
+impl From<CalibrationError> for TakeCalibrationError {
+    fn from(error: CalibrationError) -> Self {
+        Self::Calibration(error)
+    }
 }
 
 /// Calibrate a subject from frames `range` of a gym take whose first frame `labels` label
@@ -812,6 +862,19 @@ pub fn calibrate_take(
     config: &TakeCalibrationConfig,
     progress: &mut dyn FnMut(&str, usize, usize) -> bool,
 ) -> Result<TakeCalibration, TakeCalibrationError> {
+    calibrate_take_with_marker_set(take, labels, range, None, config, progress)
+}
+
+/// [`calibrate_take`] with the take's marker set named (`calibrate --markerset FILE`); `None`
+/// recognises it among the built-in sets ([`crate::skeleton::markerset::MarkerSet::recognise`]).
+pub fn calibrate_take_with_marker_set(
+    take: &crate::io::take::Take,
+    labels: &[crate::io::labels::Label],
+    range: crate::io::take::FrameRange,
+    marker_set: Option<&crate::skeleton::markerset::MarkerSet>,
+    config: &TakeCalibrationConfig,
+    progress: &mut dyn FnMut(&str, usize, usize) -> bool,
+) -> Result<TakeCalibration, TakeCalibrationError> {
     use crate::calibration::gym_tracking::track_gym;
     use crate::calibration::rigid_offsets::refine_rigid_offsets;
     use crate::skeleton::markerset::MarkerSet;
@@ -828,7 +891,22 @@ pub fn calibrate_take(
     let table = Anthropometry::default_table(&template)?;
     let mut cancelled = false;
     let clock = std::time::Instant::now();
-    let run = track_gym(take.frames(labels, range), &config.tracking, &mut |done, _| {
+    // The take's marker set: the set given, else the built-in set that holds every labeled
+    // marker. Its segments make same-segment markers rigid neighbours from the first frame
+    // (gym tracking) and are the rigid groups of the joint localisation.
+    let recognised = match marker_set {
+        Some(_) => None,
+        None => MarkerSet::recognise(&labels.iter().map(|l| l.marker.as_str()).collect::<Vec<_>>()),
+    };
+    let marker_set_name = match (marker_set, &recognised) {
+        (Some(_), _) => Some("given".to_string()),
+        (None, Some((name, _))) => Some(name.to_string()),
+        (None, None) => None,
+    };
+    let marker_set = marker_set.or(recognised.as_ref().map(|(_, set)| set));
+    let label_segments: Vec<String> =
+        labels.iter().map(|l| marker_set.and_then(|set| set.marker(&l.marker)).map(|m| m.segment.clone()).unwrap_or_default()).collect();
+    let run = track_gym(take.frames(labels, range), &label_segments, &config.tracking, &mut |done, _| {
         cancelled = !progress("tracking the gym", done, total);
         !cancelled
     });
@@ -841,11 +919,10 @@ pub fn calibrate_take(
         .iter()
         .map(|name| labels.iter().find(|l| &l.marker == name).map(|l| l.joint.clone()).unwrap_or_default())
         .collect();
-    // The body parts of the Vicon 41 set when every marker is one of its (§3.1.1's labels name a
-    // body part and a joint); else the localisation clusters rigid groups from the motion.
-    let marker_set = MarkerSet::cmu41()?;
+    // The body parts of the take's marker set (§3.1.1's labels name a body part and a joint);
+    // without one the localisation clusters rigid groups from the motion.
     let body_parts: Option<Vec<String>> =
-        run.trajectories.marker_names.iter().map(|name| marker_set.marker(name).map(|m| m.segment.clone())).collect();
+        marker_set.and_then(|set| run.trajectories.marker_names.iter().map(|name| set.marker(name).map(|m| m.segment.clone())).collect());
     let mut calibration = calibrate_with_body_parts(
         &run.trajectories,
         &marker_joints,
@@ -888,7 +965,7 @@ pub fn calibrate_take(
         run,
         calibration,
         marker_residual_rms_mm,
-        body_parts_known: body_parts.is_some(),
+        marker_set: marker_set_name.filter(|_| body_parts.is_some()),
         seconds: clock.elapsed().as_secs_f64(),
     })
 }

@@ -1,7 +1,9 @@
 //! Geometry the stages share: the capture cameras' models (OpenCV pinhole with distortion, or the
-//! paper's raw 3×4 projection, §3) and the closest points of segments behind the body solids.
+//! paper's raw 3×4 projection, §3), the closest points of segments behind the body solids, and
+//! rigid registration (a segment's marker pattern found among anonymous points, with handedness).
 
 pub mod camera;
+pub mod rigid_registration;
 pub mod segment_geometry;
 
 /// Whether `value > bound` fails, a NaN on either side included: the guards on determinants,

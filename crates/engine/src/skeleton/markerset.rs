@@ -6,7 +6,8 @@
 //! is the first-frame labels' (§3.1.1: "the user is asked to associate each marker to a joint"),
 //! restricted to the 20 H-Anim names of take-format.md; the segments feed the simulator's occlusion
 //! solids (§3.2.1 "Occlusion check": cylinders for limbs, a sphere for the head).
-//! The CMU / Vicon 41-marker set is built in ([`MarkerSet::cmu41`]).
+//! The sets of `assets/markersets/` are built in ([`MarkerSet::cmu41`], [`MarkerSet::builtin`]),
+//! and a take's set is recognised from its marker names ([`MarkerSet::recognise`]).
 
 use std::path::{Path, PathBuf};
 
@@ -14,6 +15,16 @@ use crate::io::labels::LABEL_JOINT_NAMES;
 
 /// The CMU / Vicon 41-marker set, compiled into the binary so a fresh install can simulate.
 const CMU41_TOML: &str = include_str!("../../../../assets/markersets/cmu41.toml");
+
+/// Every set of `assets/markersets/`, compiled in (name, text), so that a take of any of them is
+/// recognised without a file on the command line.
+const BUILTIN_TOML: [(&str, &str); 5] = [
+    ("cmu41", CMU41_TOML),
+    ("plug_in_gait", include_str!("../../../../assets/markersets/plug_in_gait.toml")),
+    ("delaware", include_str!("../../../../assets/markersets/delaware.toml")),
+    ("rajagopal", include_str!("../../../../assets/markersets/rajagopal.toml")),
+    ("qualisys_fullbody", include_str!("../../../../assets/markersets/qualisys_fullbody.toml")),
+];
 
 /// Errors in a marker-set file.
 #[derive(Debug, thiserror::Error)]
@@ -96,6 +107,23 @@ impl MarkerSet {
     /// The built-in CMU / Vicon 41-marker set (`assets/markersets/cmu41.toml`).
     pub fn cmu41() -> Result<Self, MarkerSetError> {
         Self::parse(Path::new("assets/markersets/cmu41.toml"), CMU41_TOML)
+    }
+
+    /// The built-in sets (`assets/markersets/NAME.toml`), by name.
+    pub fn builtin() -> Result<Vec<(&'static str, Self)>, MarkerSetError> {
+        BUILTIN_TOML
+            .iter()
+            .map(|(name, text)| Ok((*name, Self::parse(Path::new(&format!("assets/markersets/{name}.toml")), text)?)))
+            .collect()
+    }
+
+    /// The built-in set that holds every one of `names` (a take's labeled markers), the one with
+    /// the fewest markers beyond them when several do; `None` when no built-in set holds them all.
+    pub fn recognise<S: AsRef<str>>(names: &[S]) -> Option<(&'static str, Self)> {
+        let sets = Self::builtin().ok()?;
+        sets.into_iter()
+            .filter(|(_, set)| !names.is_empty() && names.iter().all(|n| set.marker(n.as_ref()).is_some()))
+            .min_by_key(|(_, set)| set.markers.len())
     }
 
     /// Read a marker-set file.
@@ -193,6 +221,20 @@ impl MarkerSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_built_in_set_parses_and_a_take_s_names_pick_their_own_set() {
+        let sets = MarkerSet::builtin().unwrap();
+        assert_eq!(sets.len(), 5);
+        for (name, set) in &sets {
+            // A take with all of a set's markers is recognised as that set (Plug-in Gait and
+            // CMU share most Vicon names, but neither holds all of the other's).
+            let all: Vec<&str> = set.markers.iter().map(|m| m.marker.as_str()).collect();
+            assert_eq!(MarkerSet::recognise(&all).map(|(n, _)| n), Some(*name));
+        }
+        assert!(MarkerSet::recognise(&["LFHD", "R.ASIS"]).is_none());
+        assert!(MarkerSet::recognise::<&str>(&[]).is_none());
+    }
 
     #[test]
     fn the_cmu_set_has_41_markers_on_13_key_joints_and_a_solid_for_every_segment() {
