@@ -402,3 +402,76 @@ fn markers_c3d_opens_in_py_c3d() {
 fn markers_c3d_opens_in_ezc3d() {
     check_written_file_with(PythonReader::Ezc3d);
 }
+
+/// A take past C3D's 16-bit frame numbers: 3 markers over `frames` frames from `first_frame`,
+/// every coordinate exact in f32 and different in every frame, with gaps.
+fn long_trajectories(first_frame: usize, frames: usize) -> Trajectories {
+    let mut t = Trajectories::new(vec!["LASI".into(), "RASI".into(), "C7".into()], first_frame, frames, 120.0);
+    for f in 0..frames {
+        for m in 0..3 {
+            if (f + 5 * m) % 13 == 0 || (f + 1 == frames && m == 1) {
+                continue;
+            }
+            let position = DVec3::new(f as f64 * 0.25, 100.0 * m as f64 + (f % 1000) as f64, 1000.5 + m as f64 - (f % 7) as f64);
+            t.set(f, m, Some(MarkerSample { position, source: Source::Trinocular, ident: Ident::Tracked, views: 3 }));
+        }
+    }
+    t
+}
+
+/// The long takes: 70,007 frames from frame 5 (LONG_FRAMES, and a last block of padding), and
+/// 10,000 frames from frame 60,000 (a count that fits 16 bits, a last frame number that does not).
+const LONG_TAKES: [(usize, usize); 2] = [(5, 70_007), (60_000, 10_000)];
+
+/// Our writer's long files, read back by ezc3d, py-c3d and our reader: the exact frame count,
+/// first frame, gaps, checksum and every sample of the last frame.
+fn check_long_take_with(reader: Option<PythonReader>) {
+    let dir = tempfile::tempdir().unwrap();
+    for (first_frame, frames) in LONG_TAKES {
+        let t = long_trajectories(first_frame, frames);
+        let points = C3dPoints::from_trajectories(&t, Units::Millimetres);
+        let path = dir.path().join(format!("long-{first_frame}.c3d"));
+        points.write(&path).unwrap();
+        let gaps = points.positions.iter().filter(|p| !p.is_finite()).count();
+        let written: f64 = points.positions.iter().filter(|p| p.is_finite()).map(|p| p.element_sum()).sum();
+        let last: Vec<Option<[f64; 3]>> = points.frame(frames - 1).iter().map(|p| p.is_finite().then(|| p.to_array())).collect();
+        assert!(last.iter().any(Option::is_none) && last.iter().any(Option::is_some), "the last frame has a gap and samples");
+        let name = match reader {
+            Some(reader) => {
+                let Some(report) = read_with(reader, &path) else { return };
+                assert_eq!((report.frames, report.first_frame, report.points), (frames, first_frame, 3), "{}", reader.module());
+                assert_eq!(report.invalid, gaps, "{}", reader.module());
+                assert_eq!(report.sum, written, "{}: the sum of every coordinate", reader.module());
+                assert_eq!(report.last_frame, last, "{}: the last frame", reader.module());
+                reader.module()
+            }
+            None => {
+                let (back, counts) = C3dPoints::read_with_gap_counts(&path).unwrap();
+                assert_eq!((back.frame_count, back.first_frame, back.labels.clone()), (frames, first_frame, t.marker_names.clone()));
+                assert_eq!(counts.invalid, gaps);
+                assert_eq!(back.positions.len(), points.positions.len());
+                let same = back.positions.iter().zip(&points.positions).all(|(a, b)| a == b || (!a.is_finite() && !b.is_finite()));
+                assert!(same, "our reader gives back every sample exactly");
+                "skelcap"
+            }
+        };
+        eprintln!(
+            "{name} reads the {frames}-frame C3D from frame {first_frame}: {frames} frames, {gaps} gaps, checksum {written} and the last frame exact"
+        );
+    }
+}
+
+#[test]
+fn a_long_take_reads_back_in_ezc3d() {
+    check_long_take_with(Some(PythonReader::Ezc3d));
+}
+
+#[test]
+fn a_long_take_reads_back_in_py_c3d() {
+    check_long_take_with(Some(PythonReader::PyC3d));
+}
+
+#[test]
+fn a_long_take_reads_back_in_our_reader() {
+    check_long_take_with(None);
+}

@@ -32,6 +32,8 @@ pub struct ReaderReport {
     pub invalid: usize,
     /// Sum of x + y + z over the valid samples.
     pub sum: f64,
+    /// The last frame's samples as the reader gives them (`None` for an invalid one).
+    pub last_frame: Vec<Option<[f64; 3]>>,
 }
 
 const PY_C3D_SCRIPT: &str = r#"
@@ -41,18 +43,19 @@ import c3d
 with open(sys.argv[1], "rb") as f:
     r = c3d.Reader(f)
     units = r.get("POINT:UNITS")
-    frames, invalid, total = 0, 0, 0.0
+    frames, invalid, total, last = 0, 0, 0.0, []
     for _, points, _ in r.read_frames():
         frames += 1
         valid = points[:, 3] >= 0
         invalid += int((~valid).sum())
         total += float(points[valid, :3].astype("float64").sum())
+        last = [[float(c) for c in p[:3]] if ok else None for p, ok in zip(points, valid)]
     print(json.dumps({
         "points": int(r.point_used), "frames": frames, "rate": float(r.point_rate),
         "first_frame": int(r.first_frame) - 1,
         "labels": [l.strip() for l in r.point_labels],
         "units": units.string_value.strip() if units is not None else "",
-        "invalid": invalid, "sum": total}))
+        "invalid": invalid, "sum": total, "last_frame": last}))
 "#;
 
 const EZC3D_SCRIPT: &str = r#"
@@ -70,7 +73,9 @@ print(json.dumps({
     "first_frame": int(c["header"]["points"]["first_frame"]),
     "labels": [l.strip() for l in point["LABELS"]["value"]],
     "units": units[0].strip() if len(units) else "",
-    "invalid": int((~valid).sum()), "sum": float(xyz[:, valid].sum())}))
+    "invalid": int((~valid).sum()), "sum": float(xyz[:, valid].sum()),
+    "last_frame": [None if np.any(np.isnan(p)) else [float(c) for c in p] for p in xyz[:, :, -1].T]
+        if xyz.shape[2] else []}))
 "#;
 
 impl PythonReader {
@@ -129,5 +134,11 @@ pub fn read_with(reader: PythonReader, path: &Path) -> Option<ReaderReport> {
         units: v["units"].as_str().unwrap_or("").to_string(),
         invalid: count("invalid"),
         sum: number("sum"),
+        last_frame: v["last_frame"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|p| p.as_array().map(|c| [0, 1, 2].map(|k| c[k].as_f64().expect("a coordinate"))))
+            .collect(),
     })
 }

@@ -3,7 +3,9 @@
 //! In: a C3D file (Intel, DEC or SGI/MIPS byte order, integer or float samples), or labeled
 //! [`Trajectories`]. Out: [`C3dPoints`] — labels without their subject prefix, POINT:RATE, the first
 //! frame (0-based), the frame count, the file's units and every position in millimetres with gaps
-//! as NaN — and `markers.c3d` (take-format.md, "Outputs").
+//! as NaN — and `markers.c3d` (take-format.md, "Outputs"), of any length: past 65,535 frames with
+//! `POINT:LONG_FRAMES` and the TRIAL frame fields, as Vicon writes it ([`C3dShape`] checks a
+//! take against the format's limits before the work that produces it).
 //!
 //! The format: a 512-byte header block; a parameter section (a chain of groups and typed
 //! parameters, each giving the offset of the next); a data section with, per frame, x, y, z and a
@@ -278,34 +280,92 @@ impl C3dPoints {
     }
 
     /// The bytes of a float C3D file (Intel byte order) holding these points in `units` (mm when
-    /// `None`): POINT:USED/LABELS/RATE/UNITS/FRAMES/SCALE(-1)/DATA_START, ANALOG:USED 0, and for
-    /// each gap (0, 0, 0) with residual -1. Present samples get residual 0 (no residual is known).
+    /// `None`): the header and parameters of [`C3dShape::header_and_parameters`], then for each
+    /// sample x, y, z and a residual: 0 for a present sample (no residual is known), (0, 0, 0)
+    /// with residual -1 for a gap.
     pub fn to_bytes(&self) -> Result<Vec<u8>, C3dError> {
         let point_count = self.labels.len();
         if self.positions.len() != self.frame_count * point_count {
             return Err(unwritable(format!("{} positions for {} frames of {point_count} points", self.positions.len(), self.frame_count)));
         }
-        let points_word = i16::try_from(point_count).map_err(|_| unwritable(format!("{point_count} points, more than C3D's 32767")))?;
-        // Header frame numbers are 16-bit and 1-based.
-        let first_word = u16::try_from(self.first_frame + 1).ok();
-        let last_word = u16::try_from(self.first_frame + self.frame_count).ok();
-        let (Some(first_word), Some(last_word)) = (first_word, last_word) else {
-            return Err(unwritable(format!(
-                "frames {}..{} do not fit C3D's 16-bit frame numbers",
-                self.first_frame,
-                self.first_frame + self.frame_count
-            )));
-        };
+        let mut bytes = self.shape().header_and_parameters()?;
+        let scale = self.units.unwrap_or(C3dUnit::Millimetres).mm_per_unit();
+        bytes.reserve(self.positions.len() * 16 + BLOCK);
+        for p in &self.positions {
+            let (xyz, residual) = if p.is_finite() { ((*p / scale).as_vec3(), 0.0f32) } else { (glam::Vec3::ZERO, -1.0) };
+            for v in [xyz.x, xyz.y, xyz.z, residual] {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        // The data section ends in a whole block, except past the header's 16-bit frame numbers:
+        // ezc3d then reads frames up to the end of the file, padding included.
+        if FrameNumbering::of(self.first_frame, self.frame_count)?.long.is_none() {
+            bytes.resize(bytes.len().div_ceil(BLOCK) * BLOCK, 0);
+        }
+        Ok(bytes)
+    }
+
+    /// What the file's header and parameters describe, without the samples.
+    pub fn shape(&self) -> C3dShape<'_> {
+        C3dShape {
+            labels: &self.labels,
+            first_frame: self.first_frame,
+            frame_count: self.frame_count,
+            frame_rate: self.frame_rate,
+            units: self.units,
+        }
+    }
+}
+
+/// The shape of a C3D file to be written: everything but the samples. A command checks it with
+/// [`C3dShape::check_writable`] before its work starts, so that a take the format cannot hold is
+/// refused before, not after, minutes of tracking; [`C3dPoints::to_bytes`] writes through the
+/// same code, so the check and the writer cannot disagree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct C3dShape<'a> {
+    /// Point labels, in order.
+    pub labels: &'a [String],
+    /// First frame (0-based).
+    pub first_frame: usize,
+    pub frame_count: usize,
+    /// Frames per second.
+    pub frame_rate: f64,
+    /// The unit of the samples (mm when `None`).
+    pub units: Option<C3dUnit>,
+}
+
+impl C3dShape<'_> {
+    /// `Ok` when a C3D file of this shape can be written; else the limit it breaks
+    /// ([`C3dError::Unwritable`]).
+    pub fn check_writable(&self) -> Result<(), C3dError> {
+        self.header_and_parameters().map(|_| ())
+    }
+
+    /// The header block and the parameter section (POINT:USED/LABELS/RATE/UNITS/FRAMES/
+    /// SCALE(-1)/DATA_START, ANALOG:USED 0, MANUFACTURER; for a long take POINT:LONG_FRAMES and
+    /// TRIAL:ACTUAL_START_FIELD/ACTUAL_END_FIELD, see [`FrameNumbering`]), padded to blocks: the
+    /// data section follows.
+    ///
+    /// The limits of the format: at most [`MAX_POINTS`] points, labels of ASCII of at most 255
+    /// characters, a parameter section of at most 255 blocks (about 500 labels of 255
+    /// characters), a positive frame rate, a first frame number that fits the header's 16 bits,
+    /// and at most [`MAX_LONG_FRAMES`] frames.
+    pub fn header_and_parameters(&self) -> Result<Vec<u8>, C3dError> {
+        let point_count = self.labels.len();
+        if point_count > MAX_POINTS {
+            return Err(unwritable(format!("{point_count} points, more than C3D's {MAX_POINTS}")));
+        }
+        let points_word = point_count as i16;
+        let numbering = FrameNumbering::of(self.first_frame, self.frame_count)?;
         if !(self.frame_rate.is_finite() && self.frame_rate > 0.0) {
             return Err(unwritable(format!("frame rate {} is not positive", self.frame_rate)));
         }
         let units = self.units.unwrap_or(C3dUnit::Millimetres);
-        let scale = units.mm_per_unit();
         if let Some(label) = self.labels.iter().find(|l| !l.is_ascii() || l.len() > 255) {
             return Err(unwritable(format!("label {label:?} is not ASCII of at most 255 characters")));
         }
 
-        let mut parameters = parameter_section(self, points_word, units.as_str())?;
+        let mut parameters = parameter_section(self, points_word, &numbering, units.as_str())?;
         let data_start = 2 + parameters.len() / BLOCK;
         let data_start_word = i16::try_from(data_start).map_err(|_| unwritable("parameter section too large"))?;
         parameters.patch_i16("POINT", "DATA_START", data_start_word);
@@ -315,8 +375,8 @@ impl C3dPoints {
         bytes[1] = 0x50; // C3D key
         put_u16(&mut bytes, 2, points_word as u16);
         put_u16(&mut bytes, 4, 0); // analog samples per frame
-        put_u16(&mut bytes, 6, first_word);
-        put_u16(&mut bytes, 8, last_word);
+        put_u16(&mut bytes, 6, numbering.header_first);
+        put_u16(&mut bytes, 8, numbering.header_last);
         put_u16(&mut bytes, 10, 0); // maximum interpolation gap: we interpolate nothing
         bytes[12..16].copy_from_slice(&POINT_SCALE.to_le_bytes());
         put_u16(&mut bytes, 16, data_start as u16);
@@ -324,14 +384,52 @@ impl C3dPoints {
         bytes[20..24].copy_from_slice(&(self.frame_rate as f32).to_le_bytes());
         put_u16(&mut bytes, 298, 12345); // key: event labels are 4 characters
         bytes.extend_from_slice(&parameters.bytes);
-        for p in &self.positions {
-            let (xyz, residual) = if p.is_finite() { ((*p / scale).as_vec3(), 0.0f32) } else { (glam::Vec3::ZERO, -1.0) };
-            for v in [xyz.x, xyz.y, xyz.z, residual] {
-                bytes.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        bytes.resize(bytes.len().div_ceil(BLOCK) * BLOCK, 0);
         Ok(bytes)
+    }
+}
+
+/// Most points a C3D file holds: POINT:USED is a signed 16-bit integer.
+pub const MAX_POINTS: usize = i16::MAX as usize;
+
+/// Most frames a C3D file of ours holds: POINT:LONG_FRAMES is a 32-bit float, exact for every
+/// integer up to 2^24 (38 hours at 120 Hz).
+pub const MAX_LONG_FRAMES: usize = 1 << 24;
+
+/// How the frames of a take are numbered in the header and the parameters.
+///
+/// A take whose last frame number (1-based) fits the header's 16-bit word is written as before:
+/// header words 4 and 5 give the first and last frame, POINT:FRAMES the count (a 16-bit integer up
+/// to 32767, a float beyond). A longer one is written as Vicon and py-c3d write it, and as
+/// c3d.org's "Maintaining C3D frame count compatibility" asks: the header's last frame saturates at
+/// 65535, POINT:FRAMES holds min(count, 65535) as an unsigned 16-bit word (ezc3d writes the same
+/// bits), POINT:LONG_FRAMES (a float) the count when the count reaches 65535, and
+/// TRIAL:ACTUAL_START_FIELD / ACTUAL_END_FIELD the first and last frame numbers as 32-bit values
+/// in two 16-bit words (low word first). py-c3d counts frames from the TRIAL fields, ezc3d from
+/// the data once the header saturates, our reader from the largest count the file gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct FrameNumbering {
+    header_first: u16,
+    header_last: u16,
+    /// `Some((first, last))`, 1-based, for a take past the header's 16 bits.
+    long: Option<(u32, u32)>,
+    frame_count: usize,
+}
+
+impl FrameNumbering {
+    fn of(first_frame: usize, frame_count: usize) -> Result<Self, C3dError> {
+        // Header frame numbers are 16-bit and 1-based.
+        let Some(header_first) = first_frame.checked_add(1).and_then(|f| u16::try_from(f).ok()) else {
+            return Err(unwritable(format!("first frame {first_frame} does not fit C3D's 16-bit header (at most 65534)")));
+        };
+        if frame_count > MAX_LONG_FRAMES {
+            return Err(unwritable(format!("{frame_count} frames, more than the {MAX_LONG_FRAMES} C3D's POINT:LONG_FRAMES can count")));
+        }
+        let last = first_frame + frame_count;
+        Ok(match u16::try_from(last) {
+            Ok(header_last) => Self { header_first, header_last, long: None, frame_count },
+            // Both fit: first < 65535 and last <= first + 2^24.
+            Err(_) => Self { header_first, header_last: u16::MAX, long: Some((first_frame as u32 + 1, last as u32)), frame_count },
+        })
     }
 }
 
@@ -728,6 +826,13 @@ impl ParameterSection {
         self.parameter(group, name, 2, &[], &value.to_le_bytes(), description);
     }
 
+    /// A 32-bit value as two 16-bit integers, the low word first (TRIAL's frame fields).
+    fn words(&mut self, group: i8, name: &str, value: u32, description: &str) {
+        let mut data = (value as u16).to_le_bytes().to_vec();
+        data.extend_from_slice(&((value >> 16) as u16).to_le_bytes());
+        self.parameter(group, name, 2, &[2], &data, description);
+    }
+
     fn float(&mut self, group: i8, name: &str, value: f32, description: &str) {
         self.parameter(group, name, 4, &[], &value.to_le_bytes(), description);
     }
@@ -767,29 +872,44 @@ impl ParameterSection {
     }
 }
 
-fn parameter_section(points: &C3dPoints, points_word: i16, units: &str) -> Result<ParameterSection, C3dError> {
+fn parameter_section(shape: &C3dShape, points_word: i16, numbering: &FrameNumbering, units: &str) -> Result<ParameterSection, C3dError> {
     let mut s = ParameterSection::new();
     let point = s.group("POINT", "3-D point parameters");
     s.integer(point, "USED", points_word, "number of points per frame");
-    // FRAMES is an integer up to 32767 frames, a float beyond (as the C3D manual allows).
-    match i16::try_from(points.frame_count) {
-        Ok(frames) => s.integer(point, "FRAMES", frames, "number of frames"),
-        Err(_) => s.float(point, "FRAMES", points.frame_count as f32, "number of frames"),
+    let frame_count = numbering.frame_count;
+    if numbering.long.is_some() {
+        // Saturated at 65535 as an unsigned word, as py-c3d and ezc3d write it.
+        let frames = frame_count.min(u16::MAX as usize) as u16;
+        s.integer(point, "FRAMES", frames as i16, "number of frames (65535: see LONG_FRAMES)");
+        if frame_count >= u16::MAX as usize {
+            s.float(point, "LONG_FRAMES", frame_count as f32, "number of frames");
+        }
+    } else {
+        // FRAMES is an integer up to 32767 frames, a float beyond (as the C3D manual allows).
+        match i16::try_from(frame_count) {
+            Ok(frames) => s.integer(point, "FRAMES", frames, "number of frames"),
+            Err(_) => s.float(point, "FRAMES", frame_count as f32, "number of frames"),
+        }
     }
     s.float(point, "SCALE", POINT_SCALE, "negative: float data");
-    s.float(point, "RATE", points.frame_rate as f32, "frames per second");
+    s.float(point, "RATE", shape.frame_rate as f32, "frames per second");
     s.integer(point, "DATA_START", 0, "first block of the data section"); // patched by the caller
     s.text(point, "UNITS", units, "length unit");
-    for (i, chunk) in points.labels.chunks(LABELS_PER_PARAMETER).enumerate() {
+    for (i, chunk) in shape.labels.chunks(LABELS_PER_PARAMETER).enumerate() {
         let name = if i == 0 { "LABELS".to_string() } else { format!("LABELS{}", i + 1) };
         s.strings(point, &name, chunk, "point labels");
     }
-    if points.labels.is_empty() {
+    if shape.labels.is_empty() {
         s.strings(point, "LABELS", &[], "point labels");
     }
     let analog = s.group("ANALOG", "analog channels");
     s.integer(analog, "USED", 0, "number of analog channels");
     s.float(analog, "RATE", 0.0, "analog samples per second");
+    if let Some((first, last)) = numbering.long {
+        let trial = s.group("TRIAL", "the frames of the take");
+        s.words(trial, "ACTUAL_START_FIELD", first, "first frame (low, high word)");
+        s.words(trial, "ACTUAL_END_FIELD", last, "last frame (low, high word)");
+    }
     let manufacturer = s.group("MANUFACTURER", "software that wrote this file");
     s.text(manufacturer, "COMPANY", "skelcap", "");
     s.text(manufacturer, "SOFTWARE", "skelcap", "");
@@ -858,6 +978,59 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let err = c.write(&dir.path().join("x.c3d")).unwrap_err().to_string();
         assert!(err.contains("x.c3d") && err.contains("frame rate"), "{err}");
+    }
+
+    /// Every limit of the format is found from the shape alone, before any sample exists.
+    #[test]
+    fn the_shape_alone_finds_every_limit() {
+        let names = |n: usize, len: usize| (0..n).map(|i| format!("{i:0len$}")).collect::<Vec<_>>();
+        let ok = names(40, 4);
+        let shape = C3dShape { labels: &ok, first_frame: 0, frame_count: 100_000, frame_rate: 120.0, units: None };
+        assert!(shape.check_writable().is_ok());
+        let too_many = names(MAX_POINTS + 1, 5);
+        let long_labels = names(600, 255);
+        let accented = vec!["Épaule".to_string()];
+        let cases: [(C3dShape, &str); 7] = [
+            (C3dShape { labels: &too_many, ..shape }, "32768 points, more than C3D's 32767"),
+            (C3dShape { labels: &long_labels, ..shape }, "more than 255 parameter blocks"),
+            (C3dShape { labels: &accented, ..shape }, "label \"Épaule\" is not ASCII of at most 255 characters"),
+            (C3dShape { frame_count: MAX_LONG_FRAMES + 1, ..shape }, "16777217 frames, more than the 16777216"),
+            (C3dShape { first_frame: 65_535, frame_count: 1, ..shape }, "first frame 65535 does not fit C3D's 16-bit header"),
+            (C3dShape { frame_rate: 0.0, ..shape }, "frame rate 0 is not positive"),
+            (C3dShape { frame_rate: f64::NAN, ..shape }, "frame rate NaN is not positive"),
+        ];
+        for (shape, expected) in cases {
+            let e = shape.check_writable().unwrap_err().to_string();
+            assert!(e.starts_with("cannot write C3D: ") && e.contains(expected), "{e}");
+        }
+        // The largest first frame the header numbers, with a long take after it.
+        assert!(C3dShape { first_frame: 65_534, ..shape }.check_writable().is_ok());
+    }
+
+    /// Past 65,535 frames: the header saturates, POINT:LONG_FRAMES and the TRIAL fields count.
+    #[test]
+    fn a_long_take_is_numbered_by_long_frames_and_trial_fields() {
+        let mut t = Trajectories::new(vec!["A".into()], 2, 70_000, 100.0);
+        t.set(69_999, 0, sample(1.0, 2.0, 3.0));
+        let bytes = C3dPoints::from_trajectories(&t, Units::Millimetres).to_bytes().unwrap();
+        assert_eq!(u16::from_le_bytes([bytes[6], bytes[7]]), 3);
+        assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), u16::MAX);
+        // A parameter's entry starts with its name's length, its group's id and its name.
+        let bytes_after = |group: u8, name: &[u8], skip: usize, len: usize| {
+            let entry = [&[name.len() as u8, group][..], name].concat();
+            let at = bytes.windows(entry.len()).position(|w| w == entry).unwrap() + entry.len() + skip;
+            bytes[at..at + len].to_vec()
+        };
+        // Offset (2), type, dimension count [, dimensions], data.
+        assert_eq!(bytes_after(1, b"LONG_FRAMES", 4, 4), 70_000f32.to_le_bytes());
+        assert_eq!(bytes_after(1, b"FRAMES", 4, 2), [0xff, 0xff], "POINT:FRAMES saturated");
+        assert_eq!(bytes_after(3, b"ACTUAL_START_FIELD", 5, 4), [3, 0, 0, 0]);
+        assert_eq!(bytes_after(3, b"ACTUAL_END_FIELD", 5, 4), [0x72, 0x11, 1, 0], "70002 = 0x11172");
+        let (back, _) = C3dPoints::from_bytes(&bytes, Path::new("long.c3d")).unwrap();
+        assert_eq!((back.first_frame, back.frame_count), (2, 70_000));
+        assert_eq!(back.position(69_999, 0), Some(DVec3::new(1.0, 2.0, 3.0)));
+        // The data section is not padded: ezc3d would read the padding as frames.
+        assert_eq!((bytes.len() - 16 * 70_000) % BLOCK, 0);
     }
 
     #[test]
