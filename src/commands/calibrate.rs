@@ -17,6 +17,8 @@ use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::io::trc::{self, UpAxis};
 
+use super::output_limits::PlannedOutputs;
+
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
     /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv).
@@ -46,6 +48,11 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             args.take.join("take.toml").display(),
             range.start
         );
+    }
+    if let Some(out_dir) = &args.out_dir {
+        let marker_names: Vec<String> = take.labels.iter().map(|l| l.marker.clone()).collect();
+        let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
+        PlannedOutputs { out_dir, marker_names: &marker_names, range, frame_rate, units, trc: true }.check()?;
     }
     let config = TakeCalibrationConfig::default();
     let calibrated =

@@ -25,6 +25,7 @@ use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
 use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
+use super::output_limits::PlannedOutputs;
 use super::points::{read_points, PointsFormat, UpArg};
 
 #[derive(Debug, clap::Args)]
@@ -155,6 +156,8 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
             range.start
         );
     }
+    let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
+    PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
     let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
         .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
@@ -196,6 +199,15 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
             range.start
         );
     }
+    let planned = PlannedOutputs {
+        out_dir: &args.out_dir,
+        marker_names: &subject.marker_names(),
+        range,
+        frame_rate: points.frame_rate,
+        units: Units::Millimetres,
+        trc: true,
+    };
+    planned.check()?;
     let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
     let run = capture_points(
         subject,

@@ -14,6 +14,7 @@ macro_rules! say {
 pub mod calibrate;
 pub mod capture;
 pub mod evaluate;
+pub mod output_limits;
 pub mod points;
 pub mod simulate;
 pub mod track;

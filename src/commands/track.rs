@@ -12,6 +12,8 @@ use skelcap_engine::io::output_dir::StagedOutput;
 use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
+use super::output_limits::PlannedOutputs;
+
 #[derive(Debug, clap::Args)]
 pub struct TrackArgs {
     /// The take folder (take.toml, calibration.toml, centroids.csv, labels.csv).
@@ -37,6 +39,9 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
             range.start
         );
     }
+    let marker_names: Vec<String> = take.labels.iter().map(|l| l.marker.clone()).collect();
+    let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
+    PlannedOutputs { out_dir: &args.out_dir, marker_names: &marker_names, range, frame_rate, units, trc: false }.check()?;
     let config = TrackingConfig::default();
     let run = track_frames(take.frames(&take.labels, range), config, &mut |_, _| true);
     let mm = take.manifest.units.mm_per_unit();
