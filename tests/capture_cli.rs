@@ -43,6 +43,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     assert_eq!(report["baseline"]["identified_percent"].as_array().unwrap().len(), frames, "baseline curve beside ours");
     let baseline = report["baseline"]["identified_percent_overall"].as_f64().unwrap();
     check_output_digest("fast_take", &dir.path().join("out"));
+    check_bvh_against_joints_csv(&dir.path().join("take/take.toml"), &dir.path().join("out"));
 
     skelcap(&["evaluate", &p("out"), "--truth", &p("truth")]);
     let e = read_json(&dir.path().join("out/evaluation.json"));
@@ -127,4 +128,35 @@ fn bad_subject_files_and_labels_exit_2_with_one_line() {
     assert_eq!(code, Some(2));
     assert!(err.contains("broken.json:1:"), "{err}");
     assert!(!dir.path().join("out").exists(), "no output on failure");
+}
+
+/// motion.bvh (Y up, cm: the default `--bvh-units`) read by bvhio reproduces joints.csv (Z up,
+/// take units) turned Y up and scaled to cm, and the root's Y channel is its height above the
+/// floor.
+fn check_bvh_against_joints_csv(manifest: &Path, out: &Path) {
+    let Some(read) = cli::bvh_reader::read_with_bvhio(&out.join("motion.bvh")) else { return };
+    let take_mm = if std::fs::read_to_string(manifest).unwrap().contains("units = \"m\"") { 1000.0 } else { 1.0 };
+    let csv = std::fs::read_to_string(out.join("joints.csv")).unwrap();
+    let first_frame: usize = csv.lines().nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    let (mut worst, mut compared, mut worst_height) = (0.0f64, 0usize, 0.0f64);
+    for line in csv.lines().skip(1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let frame = cells[0].parse::<usize>().unwrap() - first_frame;
+        let [x, y, z] = [2, 3, 4].map(|k| cells[k].parse::<f64>().unwrap() * take_mm);
+        let expected_cm = glam::DVec3::new(x, z, -y) / 10.0;
+        let joint = read.joints.iter().position(|n| n == cells[1]).unwrap_or_else(|| panic!("{} not in motion.bvh", cells[1]));
+        let theirs = read.positions[frame][joint];
+        worst = worst.max(theirs.distance(expected_cm) * 10.0);
+        if cells[1] == "humanoid_root" {
+            worst_height = worst_height.max((theirs.y * 10.0 - z).abs());
+        }
+        compared += 1;
+    }
+    eprintln!(
+        "motion.bvh in bvhio: {compared} joint-frames, worst {worst:.4} mm from joints.csv turned Y up in cm; root Y = height above the floor within {worst_height:.4} mm"
+    );
+    assert_eq!(compared, read.frames * read.joints.len(), "joints.csv has every joint in every frame");
+    // joints.csv holds 3 decimals of mm, the BVH 4 of cm (1 µm) and bvhio computes in f32.
+    assert!(worst < 0.01, "worst {worst} mm");
+    assert!(worst_height < 0.01, "root height off by {worst_height} mm");
 }

@@ -103,11 +103,12 @@ fn check_bvh_export(h: &mut Harness<'static, SkelcapApp>, exports: &Path) {
     assert_eq!(sorted, names, "the BVH's joints are the subject's");
     assert_eq!(frames, run.trajectories.frame_count());
     assert_eq!(motion.len(), frames);
-    // Root position channels are the fitted root's world position, mm (3 decimals).
+    // Root position channels are the fitted root's world position, Y up, in cm (4 decimals).
     for f in [0, frames / 2, frames - 1] {
         let root = fitted.poses[f].root_translation;
         let written = glam::DVec3::new(motion[f][0], motion[f][1], motion[f][2]);
-        assert!((written - root).length() < 0.002, "frame {f}: BVH root {written} vs fitted {root}");
+        let expected = glam::DVec3::new(root.x, root.z, -root.y) / 10.0;
+        assert!((written - expected).length() < 0.0002, "frame {f}: BVH root {written} vs fitted {expected} (cm, Y up)");
         assert_eq!(motion[f].len(), 6 + 3 * (joints.len() - 1));
     }
 }

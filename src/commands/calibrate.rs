@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
@@ -32,6 +32,9 @@ pub struct CalibrateArgs {
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
     #[arg(long, value_parser = FrameRange::parse)]
     pub frames: Option<(usize, Option<usize>)>,
+    /// Length unit of motion.bvh, which is Y up: m, cm (the default, as CMU's BVH) or mm.
+    #[arg(long, value_name = "m|cm|mm", default_value = "cm", value_parser = BvhUnits::parse)]
+    pub bvh_units: BvhUnits,
 }
 
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
@@ -98,7 +101,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         )?;
         let poses = result.filled_poses();
         if !poses.is_empty() {
-            let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;
+            let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, args.bvh_units, &BvhConfig::default())?;
             out.write("motion.bvh", bvh.as_bytes())?;
         }
         out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;

@@ -16,7 +16,7 @@ use glam::DVec3;
 
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
@@ -53,6 +53,9 @@ pub struct CaptureArgs {
     /// With a take folder: skip the skeleton-free baseline run that report.json compares with.
     #[arg(long)]
     pub no_baseline: bool,
+    /// Length unit of motion.bvh, which is Y up: m, cm (the default, as CMU's BVH) or mm.
+    #[arg(long, value_name = "m|cm|mm", default_value = "cm", value_parser = BvhUnits::parse)]
+    pub bvh_units: BvhUnits,
 }
 
 pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
@@ -110,7 +113,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
         });
     }
 
-    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, units, &BvhConfig::default())?;
+    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, args.bvh_units, &BvhConfig::default())?;
     let points = C3dPoints::from_trajectories(&run.trajectories, units);
     let c3d = points.to_bytes().context("markers.c3d")?;
     let trc = trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?;

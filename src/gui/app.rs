@@ -1104,7 +1104,7 @@ impl SkelcapApp {
                     &fitted.subject.skeleton,
                     &fitted.poses,
                     run.trajectories.frame_rate,
-                    session.take.manifest.units,
+                    skelcap_engine::export::bvh::BvhUnits::default(),
                     &skelcap_engine::export::bvh::BvhConfig::default(),
                 )
                 .map(String::into_bytes)

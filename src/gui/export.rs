@@ -3,13 +3,15 @@
 //! ([`skelcap_engine::export::bvh`]) instead.
 //!
 //! This BVH carries the drawn body (joint = mean of its markers, see [`crate::gui::body`]) as one
-//! translating joint per body joint under a fixed root: positions only, no rotations. BVH is Y-up, so world (x, y, z) is written as
-//! (x, z, -y); lengths stay in millimetres. A frame where a joint has no markers repeats its last
-//! known position (BVH has no gaps).
+//! translating joint per body joint under a fixed root: positions only, no rotations. Axes and
+//! unit are the fitted export's ([`skelcap_engine::export::bvh`]): Y up, world (x, y, z) written
+//! as (x, z, -y), in centimetres (the default `--bvh-units`). A frame where a joint has no markers
+//! repeats its last known position (BVH has no gaps).
 
 use std::fmt::Write;
 
 use crate::gui::body::{BodyModel, BodyPose};
+use skelcap_engine::export::bvh::{vector_in_bvh, BvhUnits};
 use skelcap_engine::io::trajectories::Trajectories;
 
 /// BVH text of the body joints over every frame of `trajectories`.
@@ -20,13 +22,14 @@ pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
     for (name, _) in &body.joints {
         let name: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
         let _ = writeln!(s, "\tJOINT {name}\n\t{{\n\t\tOFFSET 0.0 0.0 0.0\n\t\tCHANNELS 3 Xposition Yposition Zposition");
-        s.push_str("\t\tEnd Site\n\t\t{\n\t\t\tOFFSET 0.0 10.0 0.0\n\t\t}\n\t}\n");
+        s.push_str("\t\tEnd Site\n\t\t{\n\t\t\tOFFSET 0.0 1.0 0.0\n\t\t}\n\t}\n");
     }
     s.push_str("}\nMOTION\n");
     let _ = writeln!(s, "Frames: {}", trajectories.frame_count());
     let _ = writeln!(s, "Frame Time: {:.8}", 1.0 / trajectories.frame_rate.max(1e-9));
     let mut pose = BodyPose::default();
     let mut last = vec![glam::Vec3::ZERO; body.joints.len()];
+    let mm = BvhUnits::default().mm_per_unit();
     for f in 0..trajectories.frame_count() {
         body.pose(trajectories.frame(f), &mut pose);
         s.push_str("0.0 0.0 0.0 0.0 0.0 0.0");
@@ -34,8 +37,9 @@ pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
             if let Some(p) = p {
                 last[j] = *p;
             }
-            let p = last[j];
-            let _ = write!(s, " {:.3} {:.3} {:.3}", p.x, p.z, -p.y);
+            // A micrometre in cm; `+ 0.0` turns -0 into 0.
+            let p = vector_in_bvh(last[j].as_dvec3()) / mm + glam::DVec3::ZERO;
+            let _ = write!(s, " {:.4} {:.4} {:.4}", p.x, p.y, p.z);
         }
         s.push('\n');
     }
@@ -64,7 +68,7 @@ mod tests {
         assert!(text.contains("Frames: 2\nFrame Time: 0.01000000\n"), "{text}");
         let lines: Vec<&str> = text.lines().collect();
         // Frame 1: A is missing and keeps its frame-0 position.
-        assert_eq!(lines[lines.len() - 2], "0.0 0.0 0.0 0.0 0.0 0.0 1.000 3.000 -2.000 4.000 6.000 -5.000");
-        assert_eq!(lines[lines.len() - 1], "0.0 0.0 0.0 0.0 0.0 0.0 1.000 3.000 -2.000 7.000 9.000 -8.000");
+        assert_eq!(lines[lines.len() - 2], "0.0 0.0 0.0 0.0 0.0 0.0 0.1000 0.3000 -0.2000 0.4000 0.6000 -0.5000");
+        assert_eq!(lines[lines.len() - 1], "0.0 0.0 0.0 0.0 0.0 0.0 0.1000 0.3000 -0.2000 0.7000 0.9000 -0.8000");
     }
 }

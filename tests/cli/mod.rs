@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 #[path = "../common/bvh_reader.rs"]
-mod bvh_reader;
+pub mod bvh_reader;
 #[path = "../common/shared_data.rs"]
 mod shared_data;
 pub use shared_data::shared_data;

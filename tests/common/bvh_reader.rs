@@ -101,3 +101,56 @@ pub fn read_bvh(text: &str) -> Bvh {
     }
     Bvh { names, parents, frames }
 }
+
+/// Reads a BVH with bvhio and prints, as JSON, the joints in hierarchy order, the frame count,
+/// the frame time and every joint's world position in every frame after bvhio's own forward
+/// kinematics.
+const BVHIO_SCRIPT: &str = r#"
+import sys, json
+import bvhio
+root = bvhio.readAsHierarchy(sys.argv[1])
+joints = [j for j, _, _ in root.layout()]
+header = bvhio.readAsBvh(sys.argv[1], loadKeyFrames=False)
+positions = []
+for f in range(header.FrameCount):
+    root.loadPose(f)
+    positions.append([[float(c) for c in j.PositionWorld] for j in joints])
+print(json.dumps({"joints": [j.Name for j in joints], "frames": header.FrameCount,
+                  "frame_time": header.FrameTime, "positions": positions}))
+"#;
+
+/// A BVH as the third-party reader bvhio (PyPI `bvhio==1.5.4`) reads it.
+pub struct BvhioRead {
+    /// Joints in hierarchy order.
+    pub joints: Vec<String>,
+    pub frames: usize,
+    /// Seconds.
+    pub frame_time: f64,
+    /// Per frame, per joint: the world position by bvhio's forward kinematics, in the file's unit.
+    pub positions: Vec<Vec<DVec3>>,
+}
+
+/// Read `path` with bvhio; `None` after a "skipping" message when the module is missing, unless
+/// `SKELCAP_REQUIRE_PYTHON_READERS=1`, when that panics. Panics when bvhio rejects the file.
+pub fn read_with_bvhio(path: &std::path::Path) -> Option<BvhioRead> {
+    use std::process::Command;
+    let available = Command::new("python3").args(["-c", "import bvhio"]).output().map(|o| o.status.success()).unwrap_or(false);
+    if !available {
+        let message = "python3 module `bvhio` not importable (pip install bvhio==1.5.4)";
+        if std::env::var("SKELCAP_REQUIRE_PYTHON_READERS").as_deref() == Ok("1") {
+            panic!("SKELCAP_REQUIRE_PYTHON_READERS=1 but {message}");
+        }
+        eprintln!("skipping: {message}");
+        return None;
+    }
+    let output = Command::new("python3").arg("-c").arg(BVHIO_SCRIPT).arg(path).output().unwrap();
+    assert!(output.status.success(), "bvhio failed on {}: {}", path.display(), String::from_utf8_lossy(&output.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let vector = |p: &serde_json::Value| DVec3::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap());
+    Some(BvhioRead {
+        joints: json["joints"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect(),
+        frames: json["frames"].as_u64().unwrap() as usize,
+        frame_time: json["frame_time"].as_f64().unwrap(),
+        positions: json["positions"].as_array().unwrap().iter().map(|f| f.as_array().unwrap().iter().map(vector).collect()).collect(),
+    })
+}

@@ -1,15 +1,16 @@
 //! BVH (Biovision Hierarchy) export of a skeleton animation: `motion.bvh` of take-format.md's
 //! outputs (Herda et al. 2000, Figure 1(b): the skeleton's motion is the method's end product).
 //!
-//! In: a [`Skeleton`], one [`Pose`] per frame, the frame rate and the take's unit. Out: the text
-//! of a BVH file.
+//! In: a [`Skeleton`] and one [`Pose`] per frame in skelcap's world (Z up, mm), the frame rate
+//! and the file's unit ([`BvhUnits`]: m, cm or mm; cm by default, as CMU's BVH). Out: the text of
+//! a BVH file, Y up.
 //!
 //! What is written:
 //! - `HIERARCHY`: the joints depth first from the root, each `JOINT` named by its H-Anim name with
-//!   `OFFSET` = its rest offset from its parent in the take's unit (mm or m). The root
+//!   `OFFSET` = its rest offset from its parent, in the file's unit and axes. The root
 //!   (`humanoid_root`) has `OFFSET 0 0 0` and 6 channels `Xposition Yposition Zposition Zrotation
 //!   Xrotation Yrotation`, its position channels being its world position (absolute, not added to
-//!   the offset); every other joint has the 3 channels `Zrotation Xrotation Yrotation`, whatever
+//!   the offset: its `Yposition` is its height above the floor); every other joint has the 3 channels `Zrotation Xrotation Yrotation`, whatever
 //!   its number of degrees of freedom (the unused ones stay 0 up to rounding). A joint without
 //!   children ends in an `End Site` along its own bone, [`BvhConfig::end_site_fraction_of_stature`]
 //!   of the stature long (a nominal head top, hand or toe tip, for display only).
@@ -25,9 +26,12 @@
 //! converted exactly ([`euler_zxy_deg`]); at the order's singularity (`Xrotation` = ±90°) the
 //! split between the two other angles is arbitrary and `Yrotation` is set to 0.
 //!
-//! Axes: **Z up**, as the take format (right-handed, +Y forward, +X to the subject's right). BVH
-//! files are conventionally Y up; we keep positions identical to our world instead of rotating
-//! them, so tools that assume Y up show the subject lying on its back (most let the user pick Z up).
+//! Axes: **Y up**, as BVH readers assume. The whole animation is turned by [`bvh_from_world`],
+//! −90° about X: world (x, y, z) is written (x, z, −y), so up (Z) becomes Y, the take's forward
+//! (+Y) becomes −Z and its right (+X) stays +X (Blender's BVH import default: up Y, forward −Z).
+//! Offsets and root positions are turned by it; every local rotation q becomes `C q C⁻¹`
+//! ([`rotation_in_bvh`]), so the rest frames stay aligned with the (new) world and the file's
+//! forward kinematics are skelcap's turned by C and scaled to the unit.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -37,6 +41,95 @@ use glam::{DMat3, DQuat, DVec3};
 use crate::io::output_dir::{write_atomically, OutputError};
 use crate::io::take::Units;
 use crate::skeleton::{Pose, Skeleton};
+
+/// The length unit of a BVH file (`--bvh-units m|cm|mm`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum BvhUnits {
+    #[serde(rename = "m")]
+    Metres,
+    /// The default: CMU's motion capture library writes its BVH files in centimetres.
+    #[default]
+    #[serde(rename = "cm")]
+    Centimetres,
+    #[serde(rename = "mm")]
+    Millimetres,
+}
+
+/// A `--bvh-units` value that is not `m`, `cm` or `mm`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a BVH unit (m, cm or mm)")]
+pub struct UnknownBvhUnits(pub String);
+
+impl BvhUnits {
+    /// The unit named `m`, `cm` or `mm`.
+    pub fn parse(text: &str) -> Result<Self, UnknownBvhUnits> {
+        match text {
+            "m" => Ok(Self::Metres),
+            "cm" => Ok(Self::Centimetres),
+            "mm" => Ok(Self::Millimetres),
+            _ => Err(UnknownBvhUnits(text.to_string())),
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Metres => "m",
+            Self::Centimetres => "cm",
+            Self::Millimetres => "mm",
+        }
+    }
+
+    /// Millimetres per unit.
+    pub fn mm_per_unit(self) -> f64 {
+        match self {
+            Self::Metres => 1000.0,
+            Self::Centimetres => 10.0,
+            Self::Millimetres => 1.0,
+        }
+    }
+
+    /// Decimals of a length: a micrometre in every unit.
+    fn decimals(self) -> usize {
+        match self {
+            Self::Metres => 6,
+            Self::Centimetres => 4,
+            Self::Millimetres => 3,
+        }
+    }
+}
+
+impl From<Units> for BvhUnits {
+    fn from(units: Units) -> Self {
+        match units {
+            Units::Millimetres => Self::Millimetres,
+            Units::Metres => Self::Metres,
+        }
+    }
+}
+
+impl std::str::FromStr for BvhUnits {
+    type Err = UnknownBvhUnits;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        Self::parse(text)
+    }
+}
+
+/// `bvh_from_world`: the rotation from skelcap's Z-up world to the BVH's Y-up axes, −90° about X.
+pub fn bvh_from_world() -> DQuat {
+    DQuat::from_rotation_x(-std::f64::consts::FRAC_PI_2)
+}
+
+/// A world vector in the BVH's axes: [`bvh_from_world`] applied exactly, (x, y, z) → (x, z, −y).
+pub fn vector_in_bvh(v: DVec3) -> DVec3 {
+    DVec3::new(v.x, v.z, -v.y)
+}
+
+/// A local rotation in the BVH's axes, `C q C⁻¹` with C = [`bvh_from_world`], computed exactly:
+/// the rotation's axis turned by C, its angle kept.
+pub fn rotation_in_bvh(q: DQuat) -> DQuat {
+    let axis = vector_in_bvh(DVec3::new(q.x, q.y, q.z));
+    DQuat::from_xyzw(axis.x, axis.y, axis.z, q.w)
+}
 
 /// Settings of the BVH writer.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -112,7 +205,7 @@ fn depth_first(skeleton: &Skeleton) -> (Vec<usize>, Vec<Vec<usize>>) {
 }
 
 /// The BVH text of `poses` on `skeleton` (see the module doc).
-pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units, config: &BvhConfig) -> Result<String, BvhError> {
+pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: BvhUnits, config: &BvhConfig) -> Result<String, BvhError> {
     if !(frame_rate.is_finite() && frame_rate > 0.0) {
         return Err(BvhError::FrameRate(frame_rate));
     }
@@ -129,8 +222,7 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units
         }
     }
     let mm = units.mm_per_unit();
-    // Lengths to 1 µm in either unit.
-    let decimals = if units == Units::Metres { 6 } else { 3 };
+    let decimals = units.decimals();
     let (order, children) = depth_first(skeleton);
     let joints = skeleton.joints();
     let mut s = String::with_capacity(4096 + poses.len() * n * 3 * 12);
@@ -140,7 +232,11 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units
     for &j in &order {
         depth[j] = joints[j].parent.map_or(0, |p| depth[p] + 1);
     }
-    let vector = |v: DVec3| format!("{:.*} {:.*} {:.*}", decimals, v.x / mm, decimals, v.y / mm, decimals, v.z / mm);
+    // A world vector (mm) in the file's axes and unit; `+ 0.0` turns -0 into 0.
+    let vector = |v: DVec3| {
+        let v = vector_in_bvh(v) / mm + DVec3::ZERO;
+        format!("{:.*} {:.*} {:.*}", decimals, v.x, decimals, v.y, decimals, v.z)
+    };
     for (i, &j) in order.iter().enumerate() {
         let joint = &joints[j];
         let indent = "  ".repeat(depth[j]);
@@ -170,11 +266,10 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: Units
         let mut first = true;
         for &j in &order {
             if joints[j].parent.is_none() {
-                let p = pose.root_translation / mm;
-                let _ = write!(s, "{:.*} {:.*} {:.*}", decimals, p.x, decimals, p.y, decimals, p.z);
+                s.push_str(&vector(pose.root_translation));
                 first = false;
             }
-            let [z, x, y] = euler_zxy_deg(pose.rotations[j]);
+            let [z, x, y] = euler_zxy_deg(rotation_in_bvh(pose.rotations[j]));
             if !first {
                 s.push(' ');
             }
@@ -192,7 +287,7 @@ pub fn write_bvh(
     skeleton: &Skeleton,
     poses: &[Pose],
     frame_rate: f64,
-    units: Units,
+    units: BvhUnits,
     config: &BvhConfig,
 ) -> Result<(), BvhError> {
     let text = to_bvh(skeleton, poses, frame_rate, units, config)?;
@@ -229,19 +324,39 @@ mod tests {
         assert!((z - 20.0).abs() < 1e-10 && (x + 35.0).abs() < 1e-10 && (y - 70.0).abs() < 1e-10);
     }
 
+    /// The exact conjugation equals `C q C⁻¹` and turns vectors as [`vector_in_bvh`] does.
+    #[test]
+    fn rotations_and_vectors_turn_alike() {
+        let c = bvh_from_world();
+        assert!((c * DVec3::Z - DVec3::Y).length() < 1e-15 && (c * DVec3::Y + DVec3::Z).length() < 1e-15);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..100 {
+            let v = DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let q = DQuat::from_scaled_axis(v * 3.0);
+            let (ours, conjugated) = (rotation_in_bvh(q), c * q * c.inverse());
+            assert!((ours - conjugated).length().min((ours + conjugated).length()) < 1e-12);
+            assert!((rotation_in_bvh(q) * vector_in_bvh(v) - vector_in_bvh(q * v)).length() < 1e-12);
+        }
+        assert_eq!(BvhUnits::parse("cm"), Ok(BvhUnits::Centimetres));
+        assert_eq!(BvhUnits::parse("in").unwrap_err().to_string(), "`in` is not a BVH unit (m, cm or mm)");
+    }
+
     #[test]
     fn the_hierarchy_is_balanced_and_lists_every_joint_once() {
         let s = Skeleton::default_template().unwrap();
-        let text = to_bvh(&s, &[Pose::rest(&s)], 120.0, Units::Millimetres, &BvhConfig::default()).unwrap();
+        let text = to_bvh(&s, &[Pose::rest(&s)], 120.0, BvhUnits::Millimetres, &BvhConfig::default()).unwrap();
         assert_eq!(text.matches('{').count(), text.matches('}').count());
         assert_eq!(text.matches("JOINT ").count() + text.matches("ROOT ").count(), s.len());
         assert_eq!(text.matches("End Site").count(), 5, "skullbase, two wrists, two toes");
         let motion = text.lines().last().unwrap();
         assert_eq!(motion.split_whitespace().count(), 6 + 3 * (s.len() - 1));
-        assert!(motion.starts_with("0.000 0.000 980.000 "), "{motion}");
+        // The root 980 mm above the floor: its Y channel.
+        assert!(motion.starts_with("0.000 980.000 0.000 "), "{motion}");
+        let cm = to_bvh(&s, &[Pose::rest(&s)], 120.0, BvhUnits::default(), &BvhConfig::default()).unwrap();
+        assert!(cm.lines().last().unwrap().starts_with("0.0000 98.0000 0.0000 "), "cm by default");
         assert!(text.contains("Frame Time: 0.00833333\n"));
         let bad = Pose { root_translation: DVec3::ZERO, rotations: vec![DQuat::IDENTITY] };
-        let e = to_bvh(&s, &[Pose::rest(&s), bad], 120.0, Units::Millimetres, &BvhConfig::default()).unwrap_err();
+        let e = to_bvh(&s, &[Pose::rest(&s), bad], 120.0, BvhUnits::Millimetres, &BvhConfig::default()).unwrap_err();
         assert_eq!(e.to_string(), "BVH: frame 1: the pose has 1 joint rotations, the skeleton has 34 joints");
     }
 }

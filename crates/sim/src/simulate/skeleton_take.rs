@@ -238,7 +238,7 @@ impl SkeletonTruth {
 
     /// `motion.bvh`: the true animation.
     pub fn motion_bvh(&self, frame_rate: f64, units: Units) -> Result<String, BvhError> {
-        bvh::to_bvh(&self.skeleton, &self.poses, frame_rate, units, &BvhConfig::default())
+        bvh::to_bvh(&self.skeleton, &self.poses, frame_rate, units.into(), &BvhConfig::default())
     }
 
     /// The `skeleton` section of truth.json: what the three files are.
@@ -251,7 +251,7 @@ impl SkeletonTruth {
             "files": {
                 "joints.csv": "frame,joint,x,y,z: every skeleton joint's true centre per take frame, take units",
                 "skeleton.json": "true bone length (mm) and offset of every joint from its parent; markers' carrying joints and offsets (mm)",
-                "motion.bvh": "the true skeleton animation (Z up, take units, channels Zrotation Xrotation Yrotation)",
+                "motion.bvh": "the true skeleton animation (Y up as BVH readers expect, take units, channels Zrotation Xrotation Yrotation)",
             },
         })
     }
