@@ -18,6 +18,7 @@ use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::io::trc::{self, UpAxis};
 
 use super::output_limits::PlannedOutputs;
+use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
@@ -58,8 +59,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         PlannedOutputs { out_dir, marker_names: &marker_names, range, frame_rate, units, trc: true }.check()?;
     }
     let config = TakeCalibrationConfig::default();
+    let progress = Progress::on_stderr();
     let calibrated =
-        calibrate_take(&take, &take.labels, range, &config, &mut |_, _, _| true).with_context(|| args.take.display().to_string())?;
+        calibrate_take(&take, &take.labels, range, &config, &mut progress.staged()).with_context(|| args.take.display().to_string())?;
+    drop(progress);
     let (run, result, marker_residual_rms_mm, seconds) =
         (calibrated.run, calibrated.calibration, calibrated.marker_residual_rms_mm, calibrated.seconds);
     let tracking = config.tracking;

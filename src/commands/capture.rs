@@ -27,6 +27,7 @@ use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 use super::output_limits::PlannedOutputs;
 use super::points::{read_points, PointsFormat, UpArg};
+use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct CaptureArgs {
@@ -161,10 +162,11 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
     }
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
-    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
+    let progress = Progress::on_stderr();
+    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut progress.stage("capturing"))
         .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut |_, _| true);
+        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"));
         Report::new(
             ReportHeader {
                 command: "track",
@@ -212,13 +214,15 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
     };
     planned.check()?;
     let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+    let progress = Progress::on_stderr();
     let run = capture_points(
         subject,
         PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate },
         config.clone(),
-        &mut |_, _| true,
+        &mut progress.stage("capturing"),
     )
     .with_context(|| labels_source.clone())?;
+    drop(progress);
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok((run, name, Units::Millimetres, warnings, None))
 }

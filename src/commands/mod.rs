@@ -16,6 +16,7 @@ pub mod capture;
 pub mod evaluate;
 pub mod output_limits;
 pub mod points;
+pub mod progress;
 pub mod simulate;
 pub mod track;
 

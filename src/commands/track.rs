@@ -13,6 +13,7 @@ use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 use super::output_limits::PlannedOutputs;
+use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct TrackArgs {
@@ -43,7 +44,9 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &marker_names, range, frame_rate, units, trc: false }.check()?;
     let config = TrackingConfig::default();
-    let run = track_frames(take.frames(&take.labels, range), config, &mut |_, _| true);
+    let progress = Progress::on_stderr();
+    let run = track_frames(take.frames(&take.labels, range), config, &mut progress.stage("tracking"));
+    drop(progress);
     let mm = take.manifest.units.mm_per_unit();
     let report = Report::new(
         ReportHeader {
