@@ -53,7 +53,7 @@ fn capture_shows_progress_on_a_terminal_only_and_scales_the_bvh() {
             for expected in ["capturing", "tracking (the baseline)", "/748, ", " frames/s, ", " left"] {
                 assert!(screen.contains(expected), "`{expected}` not drawn on the terminal: {screen}");
             }
-            let last_bar = screen.split(['\r', '\n']).filter(|l| l.ends_with(" left")).last().unwrap_or_default();
+            let last_bar = screen.split(['\r', '\n']).rfind(|l| l.ends_with(" left")).unwrap_or_default();
             eprintln!("on a terminal, the last bar drawn: {}", last_bar.replace("\x1b[2K", "").trim());
         }
         other => eprintln!("skipping the terminal check: util-linux `script` did not run ({other:?})"),

@@ -7,6 +7,18 @@
 //! `POINT:LONG_FRAMES` and the TRIAL frame fields, as Vicon writes it ([`C3dShape`] checks a
 //! take against the format's limits before the work that produces it).
 //!
+//! Frame numbers: a take whose last frame number (1-based) fits the header's 16-bit word is
+//! written with header words 4 and 5 giving its first and last frame and POINT:FRAMES its count (a
+//! 16-bit integer up to 32767, a float beyond). A longer take is written as Vicon and py-c3d write
+//! it, and as c3d.org's "Maintaining C3D frame count compatibility" asks: the header's last frame
+//! saturates at 65535, POINT:FRAMES holds min(count, 65535) as an unsigned 16-bit word (ezc3d
+//! writes the same bits), POINT:LONG_FRAMES (a float) the count once it reaches 65535, and
+//! TRIAL:ACTUAL_START_FIELD / ACTUAL_END_FIELD the first and last frame numbers as 32-bit values
+//! in two 16-bit words, low word first. py-c3d counts the frames from the TRIAL fields, ezc3d
+//! from the data once the header saturates (so the data section is then not padded to a whole
+//! block: ezc3d would read the padding as frames), our reader from the largest count the file
+//! gives.
+//!
 //! The format: a 512-byte header block; a parameter section (a chain of groups and typed
 //! parameters, each giving the offset of the next); a data section with, per frame, x, y, z and a
 //! residual word per point (16-bit integers times POINT:SCALE, or 32-bit floats when the scale is
@@ -343,7 +355,7 @@ impl C3dShape<'_> {
 
     /// The header block and the parameter section (POINT:USED/LABELS/RATE/UNITS/FRAMES/
     /// SCALE(-1)/DATA_START, ANALOG:USED 0, MANUFACTURER; for a long take POINT:LONG_FRAMES and
-    /// TRIAL:ACTUAL_START_FIELD/ACTUAL_END_FIELD, see [`FrameNumbering`]), padded to blocks: the
+    /// TRIAL:ACTUAL_START_FIELD/ACTUAL_END_FIELD, as the module doc says), padded to blocks: the
     /// data section follows.
     ///
     /// The limits of the format: at most [`MAX_POINTS`] points, labels of ASCII of at most 255
