@@ -10,13 +10,16 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use skelcap_engine::calibration::{calibrate_take_with_marker_set, TakeCalibrationConfig};
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Take};
 use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::skeleton::markerset::MarkerSet;
+
+use super::output_limits::PlannedOutputs;
+use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
@@ -35,6 +38,9 @@ pub struct CalibrateArgs {
     /// the built-in set that holds every labeled marker, else rigid groups found in the motion.
     #[arg(long, value_name = "FILE")]
     pub markerset: Option<PathBuf>,
+    /// Length unit of motion.bvh, which is Y up: m, cm (the default, as CMU's BVH) or mm.
+    #[arg(long, value_name = "m|cm|mm", default_value = "cm", value_parser = BvhUnits::parse)]
+    pub bvh_units: BvhUnits,
 }
 
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
@@ -52,10 +58,17 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             range.start
         );
     }
+    if let Some(out_dir) = &args.out_dir {
+        let marker_names: Vec<String> = take.labels.iter().map(|l| l.marker.clone()).collect();
+        let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
+        PlannedOutputs { out_dir, marker_names: &marker_names, range, frame_rate, units, trc: true }.check()?;
+    }
     let marker_set = args.markerset.as_deref().map(MarkerSet::read).transpose()?;
     let config = TakeCalibrationConfig::default();
-    let calibrated = calibrate_take_with_marker_set(&take, &take.labels, range, marker_set.as_ref(), &config, &mut |_, _, _| true)
+    let progress = Progress::on_stderr();
+    let calibrated = calibrate_take_with_marker_set(&take, &take.labels, range, marker_set.as_ref(), &config, &mut progress.staged())
         .with_context(|| args.take.display().to_string())?;
+    drop(progress);
     let (run, result, marker_residual_rms_mm, seconds) =
         (calibrated.run, calibrated.calibration, calibrated.marker_residual_rms_mm, calibrated.seconds);
     let tracking = config.tracking;
@@ -99,7 +112,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         )?;
         let poses = result.filled_poses();
         if !poses.is_empty() {
-            let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;
+            let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, args.bvh_units, &BvhConfig::default())?;
             out.write("motion.bvh", bvh.as_bytes())?;
         }
         out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;

@@ -16,7 +16,7 @@ use glam::DVec3;
 
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
@@ -25,7 +25,9 @@ use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
 use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
+use super::output_limits::PlannedOutputs;
 use super::points::{read_points, PointsFormat, UpArg};
+use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct CaptureArgs {
@@ -52,6 +54,9 @@ pub struct CaptureArgs {
     /// With a take folder: skip the skeleton-free baseline run that report.json compares with.
     #[arg(long)]
     pub no_baseline: bool,
+    /// Length unit of motion.bvh, which is Y up: m, cm (the default, as CMU's BVH) or mm.
+    #[arg(long, value_name = "m|cm|mm", default_value = "cm", value_parser = BvhUnits::parse)]
+    pub bvh_units: BvhUnits,
 }
 
 pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
@@ -109,7 +114,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
         });
     }
 
-    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, units, &BvhConfig::default())?;
+    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, args.bvh_units, &BvhConfig::default())?;
     let points = C3dPoints::from_trajectories(&run.trajectories, units);
     let c3d = points.to_bytes().context("markers.c3d")?;
     let trc = trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?;
@@ -155,10 +160,13 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
             range.start
         );
     }
-    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
+    let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
+    PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
+    let progress = Progress::on_stderr();
+    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut progress.stage("capturing"))
         .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut |_, _| true);
+        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"));
         Report::new(
             ReportHeader {
                 command: "track",
@@ -196,14 +204,25 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
             range.start
         );
     }
+    let planned = PlannedOutputs {
+        out_dir: &args.out_dir,
+        marker_names: &subject.marker_names(),
+        range,
+        frame_rate: points.frame_rate,
+        units: Units::Millimetres,
+        trc: true,
+    };
+    planned.check()?;
     let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+    let progress = Progress::on_stderr();
     let run = capture_points(
         subject,
         PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate },
         config.clone(),
-        &mut |_, _| true,
+        &mut progress.stage("capturing"),
     )
     .with_context(|| labels_source.clone())?;
+    drop(progress);
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok((run, name, Units::Millimetres, warnings, None))
 }

@@ -14,7 +14,9 @@ macro_rules! say {
 pub mod calibrate;
 pub mod capture;
 pub mod evaluate;
+pub mod output_limits;
 pub mod points;
+pub mod progress;
 pub mod simulate;
 pub mod track;
 
