@@ -1,8 +1,11 @@
 //! Marker sets (`assets/markersets/*.toml`): which joint each marker is attached to, which body
 //! segment carries it, and the solids each segment is approximated by.
 //!
-//! In: the TOML text of a marker set (`[markers]` with `segment` and `joint` per marker,
-//! `[segments.NAME]` with `kind`, `from`, `to`). Out: a validated [`MarkerSet`]. The joint column
+//! In: the TOML text of a marker set (`[markers]` with `segment` and `joint` per marker, and
+//! optionally its anatomical `landmark` role, its `side` where the joint does not say it, and
+//! `static_only`; `[segments.NAME]` with `kind`, `from`, `to`). Out: a validated [`MarkerSet`].
+//! The landmark roles feed the static-trial calibration
+//! ([`crate::calibration::static_trial`]), which locates joint centres from them. The joint column
 //! is the first-frame labels' (§3.1.1: "the user is asked to associate each marker to a joint"),
 //! restricted to the 20 H-Anim names of take-format.md; the segments feed the simulator's occlusion
 //! solids (§3.2.1 "Occlusion check": cylinders for limbs, a sphere for the head).
@@ -14,6 +17,9 @@ use crate::io::labels::LABEL_JOINT_NAMES;
 
 /// The CMU / Vicon 41-marker set, compiled into the binary so a fresh install can simulate.
 const CMU41_TOML: &str = include_str!("../../../../assets/markersets/cmu41.toml");
+
+/// The keys a `[markers]` entry may have.
+const MARKER_KEYS: [&str; 5] = ["segment", "joint", "landmark", "side", "static_only"];
 
 /// Errors in a marker-set file.
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +69,123 @@ impl SolidKind {
     }
 }
 
+/// The anatomical landmark a marker is placed on (a marker set's optional `landmark = "..."`,
+/// the snake_case of the variant). The static-trial calibration locates joint centres from
+/// these with published regressions ([`crate::calibration::static_trial`]); a marker on no such
+/// landmark (a cluster marker, a head band) has none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Landmark {
+    /// Anterior superior iliac spine (needs a `side`).
+    Asis,
+    /// Posterior superior iliac spine (needs a `side`).
+    Psis,
+    /// A marker on the sacrum between the PSIS (Plug-in Gait's SACR, Delaware's V.Sacral):
+    /// stands for the PSIS midpoint where the PSIS are not marked.
+    Sacrum,
+    /// Lateral epicondyle of the femur.
+    LateralFemoralEpicondyle,
+    /// Medial epicondyle of the femur.
+    MedialFemoralEpicondyle,
+    /// Lateral malleolus (fibula).
+    LateralMalleolus,
+    /// Medial malleolus (tibia).
+    MedialMalleolus,
+    /// Acromion (the top of the shoulder).
+    Acromion,
+    /// Lateral epicondyle of the humerus.
+    LateralHumeralEpicondyle,
+    /// Medial epicondyle of the humerus.
+    MedialHumeralEpicondyle,
+    /// Radial styloid process (the wrist's thumb side).
+    RadialStyloid,
+    /// Ulnar styloid process (the wrist's little-finger side).
+    UlnarStyloid,
+}
+
+impl Landmark {
+    /// Every landmark with its name in a marker-set file.
+    pub const NAMES: [(&'static str, Landmark); 12] = [
+        ("asis", Landmark::Asis),
+        ("psis", Landmark::Psis),
+        ("sacrum", Landmark::Sacrum),
+        ("lateral_femoral_epicondyle", Landmark::LateralFemoralEpicondyle),
+        ("medial_femoral_epicondyle", Landmark::MedialFemoralEpicondyle),
+        ("lateral_malleolus", Landmark::LateralMalleolus),
+        ("medial_malleolus", Landmark::MedialMalleolus),
+        ("acromion", Landmark::Acromion),
+        ("lateral_humeral_epicondyle", Landmark::LateralHumeralEpicondyle),
+        ("medial_humeral_epicondyle", Landmark::MedialHumeralEpicondyle),
+        ("radial_styloid", Landmark::RadialStyloid),
+        ("ulnar_styloid", Landmark::UlnarStyloid),
+    ];
+
+    /// The landmark a marker-set file names `name`.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::NAMES.iter().find(|(n, _)| *n == name).map(|(_, l)| *l)
+    }
+
+    /// Its name in a marker-set file.
+    pub fn as_str(self) -> &'static str {
+        Self::NAMES.iter().find(|(_, l)| *l == self).map_or("", |(n, _)| n)
+    }
+
+    /// Whether the body has one on each side (all but the sacrum).
+    pub fn is_sided(self) -> bool {
+        self != Landmark::Sacrum
+    }
+}
+
+impl std::fmt::Display for Landmark {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
+
+/// A side of the body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    /// The side an H-Anim joint name says (`l_…`, `r_…`), if any.
+    pub fn of_joint(joint: &str) -> Option<Self> {
+        if joint.starts_with("l_") {
+            Some(Side::Left)
+        } else if joint.starts_with("r_") {
+            Some(Side::Right)
+        } else {
+            None
+        }
+    }
+
+    /// `left` or `right`, as a marker-set file names it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
+        }
+    }
+
+    /// The H-Anim joint-name prefix of the side (`l_`, `r_`).
+    pub fn prefix(self) -> &'static str {
+        match self {
+            Side::Left => "l_",
+            Side::Right => "r_",
+        }
+    }
+}
+
+/// A marker's landmark role: which landmark, on which side (None for a midline landmark).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LandmarkRole {
+    pub landmark: Landmark,
+    pub side: Option<Side>,
+}
+
 /// One marker of the set.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MarkerAttachment {
@@ -71,6 +194,13 @@ pub struct MarkerAttachment {
     pub segment: String,
     /// The H-Anim joint the marker is attached to (one of [`LABEL_JOINT_NAMES`]).
     pub joint: String,
+    /// The anatomical landmark the marker sits on, if the set says (`landmark = "..."`, with
+    /// `side = "left"|"right"` where the joint has no side, as on the pelvis).
+    pub landmark: Option<LandmarkRole>,
+    /// Worn in the static trial only and taken off before the motion (`static_only = true`: the
+    /// medial knee and ankle markers of most protocols): it locates joints but stays out of the
+    /// subject's marker model, since no capture take carries it.
+    pub static_only: bool,
 }
 
 /// The solid approximating one segment: a capsule between the means of two marker groups, or a
@@ -131,7 +261,49 @@ impl MarkerSet {
                     format!("`{joint}` is not one of the 20 H-Anim joint names of take-format.md"),
                 ));
             }
-            markers.push(MarkerAttachment { marker: name.clone(), segment, joint });
+            let landmark = match entry.get("landmark") {
+                None => None,
+                Some(toml::Value::String(s)) => {
+                    let landmark = Landmark::parse(s).ok_or_else(|| {
+                        let names: Vec<&str> = Landmark::NAMES.iter().map(|(n, _)| *n).collect();
+                        field(format!("markers.{name}.landmark"), format!("unknown landmark `{s}` (expected one of {})", names.join(", ")))
+                    })?;
+                    let side = match entry.get("side") {
+                        Some(toml::Value::String(s)) if s == "left" => Some(Side::Left),
+                        Some(toml::Value::String(s)) if s == "right" => Some(Side::Right),
+                        Some(_) => return Err(field(format!("markers.{name}.side"), "must be \"left\" or \"right\"".into())),
+                        None => Side::of_joint(&joint),
+                    };
+                    if landmark.is_sided() && side.is_none() {
+                        return Err(field(
+                            format!("markers.{name}.side"),
+                            format!("landmark `{landmark}` needs a side (the joint `{joint}` has none): add side = \"left\" or \"right\""),
+                        ));
+                    }
+                    if let (Some(given), Some(of_joint)) = (side, Side::of_joint(&joint)) {
+                        if given != of_joint {
+                            return Err(field(
+                                format!("markers.{name}.side"),
+                                format!("`{}` contradicts the joint `{joint}`", given.as_str()),
+                            ));
+                        }
+                    }
+                    Some(LandmarkRole { landmark, side: if landmark.is_sided() { side } else { None } })
+                }
+                Some(_) => return Err(field(format!("markers.{name}.landmark"), "must be a string".into())),
+            };
+            if landmark.is_none() && entry.contains_key("side") {
+                return Err(field(format!("markers.{name}.side"), "only a marker with a `landmark` has a side".into()));
+            }
+            let static_only = match entry.get("static_only") {
+                None => false,
+                Some(toml::Value::Boolean(b)) => *b,
+                Some(_) => return Err(field(format!("markers.{name}.static_only"), "must be true or false".into())),
+            };
+            if let Some(key) = entry.keys().find(|k| !MARKER_KEYS.contains(&k.as_str())) {
+                return Err(field(format!("markers.{name}.{key}"), format!("unknown key (expected {})", MARKER_KEYS.join(", "))));
+            }
+            markers.push(MarkerAttachment { marker: name.clone(), segment, joint, landmark, static_only });
         }
         let mut solids = Vec::new();
         if let Some(value) = table.get("segments") {
@@ -182,6 +354,11 @@ impl MarkerSet {
     /// The attachment of marker `name`, if the set has it.
     pub fn marker(&self, name: &str) -> Option<&MarkerAttachment> {
         self.markers.iter().find(|m| m.marker == name)
+    }
+
+    /// The markers of the set on `landmark` (on `side`, for a sided landmark), in file order.
+    pub fn landmark_markers(&self, landmark: Landmark, side: Option<Side>) -> Vec<&MarkerAttachment> {
+        self.markers.iter().filter(|m| m.landmark == Some(LandmarkRole { landmark, side })).collect()
     }
 
     /// Index into [`Self::solids`] of the solid of `segment`.

@@ -317,6 +317,8 @@ mod tests {
                     marker: n.clone(),
                     segment: if n == "FAR" { "other".into() } else { "limb".into() },
                     joint: "l_elbow".into(),
+                    landmark: None,
+                    static_only: false,
                 })
                 .collect(),
             solids: vec![SegmentSolid {
