@@ -22,7 +22,7 @@ enum Command {
         /// The take folder (take.toml, calibration.toml, centroids.csv).
         take_dir: std::path::PathBuf,
     },
-    /// Calibrate a subject (skeleton and marker model) from a gym take (§3.1).
+    /// Calibrate a subject (skeleton and marker model) from a gym take (§3.1), or from a static trial with landmarks (--static).
     Calibrate(commands::calibrate::CalibrateArgs),
     /// Skeleton-based capture of a take (or a C3D or TRC file of 3-D points) with a calibrated subject (§3.2).
     Capture(commands::capture::CaptureArgs),

@@ -4,6 +4,9 @@
 //! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
 //! `markers.csv`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim reads it) and `report.json`
 //! through a staging folder.
+//!
+//! With `--static` (or a `.trc`/`.c3d` input), the input is a static trial with anatomical
+//! landmarks instead ([`super::calibrate_static`]).
 
 use std::path::PathBuf;
 
@@ -19,8 +22,27 @@ use skelcap_engine::io::trc::{self, UpAxis};
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
-    /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv).
+    /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or with
+    /// --static a static trial (a TRC or C3D file of labelled markers).
     pub take: PathBuf,
+    /// The input is a static trial: joints from the marker set's anatomical landmarks
+    /// (implied by a .trc or .c3d input).
+    #[arg(long = "static")]
+    pub static_trial: bool,
+    /// With a static trial: the marker set (assets/markersets/*.toml) whose landmark roles locate the joints.
+    #[arg(long, value_name = "FILE")]
+    pub markerset: Option<PathBuf>,
+    /// With a TRC static trial: the axis that points up in the file (default y).
+    #[arg(long, value_name = "y|z")]
+    pub up: Option<super::points::UpArg>,
+    /// With a static trial: the hip centre's regression, harrington (Harrington et al. 2007,
+    /// default) or davis (Davis et al. 1991, with --leg-length-mm or the legs measured ASIS to
+    /// medial malleolus).
+    #[arg(long, value_name = "harrington|davis", default_value = "harrington")]
+    pub hip: HipArg,
+    /// With --hip davis: the leg length, mm.
+    #[arg(long, value_name = "MM")]
+    pub leg_length_mm: Option<f64>,
     /// The subject file to write (skeleton and marker model).
     #[arg(short = 'o', long = "output")]
     pub subject: PathBuf,
@@ -32,9 +54,19 @@ pub struct CalibrateArgs {
     pub frames: Option<(usize, Option<usize>)>,
 }
 
+/// `--hip`: the static trial's hip regression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HipArg {
+    Harrington,
+    Davis,
+}
+
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
+    if args.static_trial || super::points::PointsFormat::of(&args.take).is_some() {
+        return super::calibrate_static::run(args);
+    }
     let take = Take::load(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");

@@ -12,6 +12,7 @@ macro_rules! say {
 }
 
 pub mod calibrate;
+pub mod calibrate_static;
 pub mod capture;
 pub mod evaluate;
 pub mod points;

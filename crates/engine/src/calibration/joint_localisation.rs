@@ -199,15 +199,20 @@ impl Default for LocalisationConfig {
     }
 }
 
-/// How a key joint's centre was found (its name in report.json and subject.json is the
-/// snake_case of the variant).
+/// How a key joint's centre was found: the source that located it (its name in report.json and
+/// subject.json is the snake_case of the variant). A joint not located is placed by the skeleton
+/// the located ones scale, from the template's anthropometric table (§3.1.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LocationMethod {
-    /// The centre of the sphere the moving markers stay on (a ball joint).
+    /// From a gym's motion: the centre of the sphere the moving markers stay on (a ball joint).
     Sphere,
-    /// A point on the axis the moving markers turn about, placed by the hinge rule.
+    /// From a gym's motion: a point on the axis the moving markers turn about, placed by the
+    /// hinge rule.
     Hinge,
+    /// From a static trial's anatomical landmarks by the published rule
+    /// [`JointFit::regression`] names ([`crate::calibration::static_trial`]).
+    StaticLandmarks,
     /// Not located: [`JointFit::problem`] says why.
     NotLocated,
 }
@@ -217,6 +222,7 @@ impl LocationMethod {
         match self {
             Self::Sphere => "sphere",
             Self::Hinge => "hinge",
+            Self::StaticLandmarks => "static_landmarks",
             Self::NotLocated => "not_located",
         }
     }
@@ -249,6 +255,51 @@ pub struct JointFit {
     pub range_of_motion_deg: f64,
     /// Why it could not be located, when it was not.
     pub problem: Option<String>,
+    /// With [`LocationMethod::StaticLandmarks`], the published rule that placed the centre
+    /// (absent from the gym's fits, so their files are as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regression: Option<LandmarkRegression>,
+}
+
+/// A published rule placing a joint centre from anatomical landmarks
+/// ([`crate::calibration::static_trial`] cites each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LandmarkRegression {
+    /// Hip: Harrington et al. 2007, from pelvis width and depth (ASIS, PSIS or sacrum).
+    Harrington2007,
+    /// Hip: Davis et al. 1991 (Plug-in Gait's), from leg length and the inter-ASIS distance.
+    Davis1991,
+    /// Knee: midpoint of the femoral epicondyles.
+    EpicondyleMidpoint,
+    /// Ankle: midpoint of the malleoli.
+    MalleolusMidpoint,
+    /// Elbow: midpoint of the humeral epicondyles.
+    HumeralEpicondyleMidpoint,
+    /// Wrist: midpoint of the radial and ulnar styloids.
+    StyloidMidpoint,
+    /// Shoulder: Rab et al. 2002, below the acromion by a fraction of the upper arm's length.
+    Rab2002,
+}
+
+impl LandmarkRegression {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Harrington2007 => "harrington_2007",
+            Self::Davis1991 => "davis_1991",
+            Self::EpicondyleMidpoint => "epicondyle_midpoint",
+            Self::MalleolusMidpoint => "malleolus_midpoint",
+            Self::HumeralEpicondyleMidpoint => "humeral_epicondyle_midpoint",
+            Self::StyloidMidpoint => "styloid_midpoint",
+            Self::Rab2002 => "rab_2002",
+        }
+    }
+}
+
+impl std::fmt::Display for LandmarkRegression {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
 }
 
 /// Why a key joint's centre could not be located from one side (its [`JointFit::problem`]).
@@ -419,6 +470,7 @@ pub fn locate_joints_in_body_parts(
                 residual_rms_mm: 0.0,
                 range_of_motion_deg: 0.0,
                 problem: None,
+                regression: None,
             };
             match outcome {
                 Ok(result) => {
@@ -459,6 +511,7 @@ pub fn locate_joints_in_body_parts(
                 residual_rms_mm: 0.0,
                 range_of_motion_deg: 0.0,
                 problem: Some("no rigid group with three points on either side of the joint".into()),
+                regression: None,
             })
         })
         .collect();

@@ -31,6 +31,7 @@ pub mod joint_localisation;
 pub mod marker_model;
 pub mod marker_pairs;
 pub mod rigid_offsets;
+pub mod static_trial;
 pub mod statistics;
 pub mod subject;
 
@@ -489,8 +490,16 @@ pub fn calibrate_with_body_parts(
     config: &CalibrationConfig,
     progress: &mut dyn FnMut(&str, usize, usize) -> bool,
 ) -> Result<Calibration, CalibrationError> {
-    let frames = trajectories.frame_count();
-    let marker_joint_index: Vec<usize> = marker_joints
+    label_joint_indices(trajectories, marker_joints, template)?;
+    // §3.1.2
+    progress("locating joints", 0, trajectories.frame_count());
+    let localisation = locate_joints_in_body_parts(trajectories, marker_joints, body_parts, &config.localisation);
+    calibrate_located(trajectories, marker_joints, localisation, template, table, config, progress)
+}
+
+/// Each marker's label joint in `template`, or the error naming the first a template lacks.
+fn label_joint_indices(trajectories: &Trajectories, marker_joints: &[String], template: &Skeleton) -> Result<Vec<usize>, CalibrationError> {
+    marker_joints
         .iter()
         .enumerate()
         .map(|(m, j)| {
@@ -498,11 +507,23 @@ pub fn calibrate_with_body_parts(
                 .joint_index(j)
                 .ok_or_else(|| CalibrationError::UnknownJoint { marker: trajectories.marker_names[m].clone(), joint: j.clone() })
         })
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
 
-    // §3.1.2
-    progress("locating joints", 0, frames);
-    let localisation = locate_joints_in_body_parts(trajectories, marker_joints, body_parts, &config.localisation);
+/// §3.1.3-3.1.4 from key joints already located (`localisation`, by the gym's sphere and hinge
+/// fits or a static trial's landmarks): limb lengths and the scaled skeleton, the initial fit to
+/// the centres, the global fit to markers and centres, and the marker model.
+pub fn calibrate_located(
+    trajectories: &Trajectories,
+    marker_joints: &[String],
+    localisation: Localisation,
+    template: &Skeleton,
+    table: &Anthropometry,
+    config: &CalibrationConfig,
+    progress: &mut dyn FnMut(&str, usize, usize) -> bool,
+) -> Result<Calibration, CalibrationError> {
+    let frames = trajectories.frame_count();
+    let marker_joint_index = label_joint_indices(trajectories, marker_joints, template)?;
     let key_index = |name: &str| Localisation::key_index(name).expect("key joint");
 
     // §3.1.3: limb lengths and the scaled skeleton.
