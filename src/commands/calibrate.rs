@@ -25,24 +25,9 @@ pub struct CalibrateArgs {
     /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or with
     /// --static a static trial (a TRC or C3D file of labelled markers).
     pub take: PathBuf,
-    /// The input is a static trial: joints from the marker set's anatomical landmarks
-    /// (implied by a .trc or .c3d input).
-    #[arg(long = "static")]
-    pub static_trial: bool,
-    /// With a static trial: the marker set (assets/markersets/*.toml) whose landmark roles locate the joints.
-    #[arg(long, value_name = "FILE")]
-    pub markerset: Option<PathBuf>,
-    /// With a TRC static trial: the axis that points up in the file (default y).
-    #[arg(long, value_name = "y|z")]
-    pub up: Option<super::points::UpArg>,
-    /// With a static trial: the hip centre's regression, harrington (Harrington et al. 2007,
-    /// default) or davis (Davis et al. 1991, with --leg-length-mm or the legs measured ASIS to
-    /// medial malleolus).
-    #[arg(long, value_name = "harrington|davis", default_value = "harrington")]
-    pub hip: HipArg,
-    /// With --hip davis: the leg length, mm.
-    #[arg(long, value_name = "MM")]
-    pub leg_length_mm: Option<f64>,
+    /// With a static trial (--static, or a .trc/.c3d input): its settings.
+    #[command(flatten)]
+    pub static_trial: super::calibrate_static::StaticArgs,
     /// The subject file to write (skeleton and marker model).
     #[arg(short = 'o', long = "output")]
     pub subject: PathBuf,
@@ -54,18 +39,11 @@ pub struct CalibrateArgs {
     pub frames: Option<(usize, Option<usize>)>,
 }
 
-/// `--hip`: the static trial's hip regression.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum HipArg {
-    Harrington,
-    Davis,
-}
-
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
-    if args.static_trial || super::points::PointsFormat::of(&args.take).is_some() {
-        return super::calibrate_static::run(args);
+    if args.static_trial.is_static || super::points::PointsFormat::of(&args.take).is_some() {
+        return super::calibrate_static::run(&args.take, &args.subject, args.out_dir.as_deref(), args.frames, &args.static_trial);
     }
     let take = Take::load(&args.take)?;
     for warning in &take.warnings {

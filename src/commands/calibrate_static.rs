@@ -3,10 +3,10 @@
 //! ([`skelcap_engine::calibration::static_trial`]) instead of a gym. Reads the trial's labelled
 //! markers (a TRC file is Y-up unless `--up z`), keeps those the marker set knows, locates the
 //! joints from the set's landmark roles, and writes the subject file atomically; into DIR
-//! `joints.csv`, `motion.bvh`, `markers.csv` and `report.json` (per joint the source that located
-//! it) through a staging folder. The summary on stdout says the same per joint.
+//! `joints.csv`, `motion.bvh`, `markers.csv`, `markers.c3d`, `markers.trc` (Y-up) and
+//! `report.json` (per joint the source that located it) through a staging folder. The summary on stdout says the same per joint.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
@@ -15,16 +15,53 @@ use skelcap_engine::calibration::static_trial::{calibrate_static, trial_trajecto
 use skelcap_engine::calibration::subject::SubjectFile;
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
 use skelcap_engine::export::report::{Report, ReportHeader};
+use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
 use skelcap_engine::io::take::{FrameRange, Units};
+use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 
-use super::calibrate::{CalibrateArgs, HipArg};
-use super::points::{read_points, PointsFormat};
+use super::points::{read_points, PointsFormat, UpArg};
 
-/// Run the static-trial calibration of `args` (its `take` is the trial's file).
-pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
-    let path = &args.take;
+/// The options of `skelcap calibrate` for a static trial.
+#[derive(Debug, clap::Args)]
+pub struct StaticArgs {
+    /// The input is a static trial: joints from the marker set's anatomical landmarks
+    /// (implied by a .trc or .c3d input).
+    #[arg(long = "static")]
+    pub is_static: bool,
+    /// With a static trial: the marker set (assets/markersets/*.toml) whose landmark roles locate the joints.
+    #[arg(long, value_name = "FILE")]
+    pub markerset: Option<PathBuf>,
+    /// With a TRC static trial: the axis that points up in the file (default y).
+    #[arg(long, value_name = "y|z")]
+    pub up: Option<UpArg>,
+    /// With a static trial: the hip centre's regression, harrington (Harrington et al. 2007,
+    /// default) or davis (Davis et al. 1991, with --leg-length-mm or the legs measured ASIS to
+    /// medial malleolus).
+    #[arg(long, value_name = "harrington|davis", default_value = "harrington")]
+    pub hip: HipArg,
+    /// With --hip davis: the leg length, mm.
+    #[arg(long, value_name = "MM")]
+    pub leg_length_mm: Option<f64>,
+}
+
+/// `--hip`: the static trial's hip regression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HipArg {
+    Harrington,
+    Davis,
+}
+
+/// Calibrate from the static trial `path` (frames `frames` of it) and write the subject file
+/// `subject_path` (and with `out_dir`, the outputs there).
+pub fn run(
+    path: &Path,
+    subject_path: &Path,
+    out_dir: Option<&Path>,
+    frames: Option<(usize, Option<usize>)>,
+    args: &StaticArgs,
+) -> anyhow::Result<()> {
     let Some(format) = PointsFormat::of(path) else {
         anyhow::bail!("{}: --static needs a static trial as a .trc or .c3d file", path.display());
     };
@@ -36,7 +73,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     for warning in &warnings {
         eprintln!("skelcap: warning: {warning}");
     }
-    let range = FrameRange::resolve(args.frames, points.frame_count).map_err(anyhow::Error::msg)?;
+    let range = FrameRange::resolve(frames, points.frame_count).map_err(anyhow::Error::msg)?;
     let points = points.slice_frames(range.start..range.end);
     let (trajectories, unknown) = trial_trajectories(&points, &set);
     if trajectories.marker_count() == 0 {
@@ -61,7 +98,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let subject = SubjectFile::from_calibration(&name, path, [range.start, range.end], calibration, result.marker_residual_rms_mm);
     let subject_json = serde_json::to_string_pretty(&subject)?;
 
-    if let Some(out_dir) = &args.out_dir {
+    if let Some(out_dir) = out_dir {
         let report = Report::new(
             ReportHeader {
                 command: "calibrate",
@@ -105,11 +142,14 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             out.write("motion.bvh", bvh.as_bytes())?;
         }
         out.write("markers.csv", result.trajectories.to_csv(1.0).as_bytes())?;
+        let points = C3dPoints::from_trajectories(&result.trajectories, Units::Millimetres);
+        out.write("markers.c3d", &points.to_bytes().context("markers.c3d")?)?;
+        out.write("markers.trc", trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?.as_bytes())?;
         out.write("report.json", serde_json::to_string_pretty(&report_value)?.as_bytes())?;
-        write_atomically(&args.subject, subject_json.as_bytes())?;
+        write_atomically(subject_path, subject_json.as_bytes())?;
         out.commit()?;
     } else {
-        write_atomically(&args.subject, subject_json.as_bytes())?;
+        write_atomically(subject_path, subject_json.as_bytes())?;
     }
     summary(path, &result, range.len());
     Ok(())

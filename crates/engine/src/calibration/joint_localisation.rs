@@ -267,8 +267,10 @@ pub struct JointFit {
 #[serde(rename_all = "snake_case")]
 pub enum LandmarkRegression {
     /// Hip: Harrington et al. 2007, from pelvis width and depth (ASIS, PSIS or sacrum).
+    #[serde(rename = "harrington_2007")]
     Harrington2007,
     /// Hip: Davis et al. 1991 (Plug-in Gait's), from leg length and the inter-ASIS distance.
+    #[serde(rename = "davis_1991")]
     Davis1991,
     /// Knee: midpoint of the femoral epicondyles.
     EpicondyleMidpoint,
@@ -279,10 +281,12 @@ pub enum LandmarkRegression {
     /// Wrist: midpoint of the radial and ulnar styloids.
     StyloidMidpoint,
     /// Shoulder: Rab et al. 2002, below the acromion by a fraction of the upper arm's length.
+    #[serde(rename = "rab_2002")]
     Rab2002,
 }
 
 impl LandmarkRegression {
+    /// Its name in report.json and subject.json.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Harrington2007 => "harrington_2007",

@@ -98,8 +98,8 @@ impl Default for StaticTrialConfig {
 /// Errors of a static-trial calibration.
 #[derive(Debug, thiserror::Error)]
 pub enum StaticTrialError {
-    #[error("none of the trial's {found} markers is in the marker set")]
-    NoMarkersOfTheSet { found: usize },
+    #[error("the trial has no marker of the marker set")]
+    NoMarkersOfTheSet,
     /// Landmarks the marker set places but the trial does not carry (per joint: the markers).
     #[error("the static trial lacks landmark markers of the marker set: {}", describe_missing(.missing))]
     MissingLandmarks { missing: Vec<(String, Vec<String>)> },
@@ -156,7 +156,7 @@ pub fn calibrate_static(
 ) -> Result<StaticCalibration, StaticTrialError> {
     let clock = std::time::Instant::now();
     if trajectories.marker_count() == 0 {
-        return Err(StaticTrialError::NoMarkersOfTheSet { found: 0 });
+        return Err(StaticTrialError::NoMarkersOfTheSet);
     }
     let localisation = locate_from_landmarks(trajectories, set, config)?;
     let marker_joints: Vec<String> =
@@ -525,6 +525,19 @@ impl PelvisFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The files name each rule as `as_str` does.
+    #[test]
+    fn the_regressions_are_saved_by_their_names() {
+        for r in [
+            LandmarkRegression::Harrington2007,
+            LandmarkRegression::Davis1991,
+            LandmarkRegression::Rab2002,
+            LandmarkRegression::StyloidMidpoint,
+        ] {
+            assert_eq!(serde_json::to_value(r).unwrap(), r.as_str());
+        }
+    }
 
     /// A pelvis 250 mm wide and 150 mm deep, facing +x with z up: Harrington's hips sit 45.9 mm
     /// behind, 85.9 mm below and 89.8 mm either side of the ASIS midpoint.

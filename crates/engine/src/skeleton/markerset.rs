@@ -401,6 +401,36 @@ mod tests {
     }
 
     #[test]
+    fn landmark_roles_take_their_side_from_the_joint_or_the_side_key() {
+        let text = "[markers]\n\
+            RASI = { segment = \"pelvis\", joint = \"sacroiliac\", landmark = \"asis\", side = \"right\" }\n\
+            SACR = { segment = \"pelvis\", joint = \"sacroiliac\", landmark = \"sacrum\" }\n\
+            LMKN = { segment = \"l_thigh\", joint = \"l_knee\", landmark = \"medial_femoral_epicondyle\", static_only = true }\n\
+            LTHI = { segment = \"l_thigh\", joint = \"l_hip\" }\n";
+        let set = MarkerSet::parse(Path::new("m.toml"), text).unwrap();
+        let role = |m: &str| set.marker(m).unwrap().landmark;
+        assert_eq!(role("RASI"), Some(LandmarkRole { landmark: Landmark::Asis, side: Some(Side::Right) }));
+        assert_eq!(role("SACR"), Some(LandmarkRole { landmark: Landmark::Sacrum, side: None }));
+        assert_eq!(role("LMKN"), Some(LandmarkRole { landmark: Landmark::MedialFemoralEpicondyle, side: Some(Side::Left) }));
+        assert_eq!(role("LTHI"), None);
+        assert!(set.marker("LMKN").unwrap().static_only && !set.marker("LTHI").unwrap().static_only);
+        assert_eq!(set.landmark_markers(Landmark::Asis, Some(Side::Right)).len(), 1);
+        let bad = |entry: &str| MarkerSet::parse(Path::new("m.toml"), &format!("[markers]\nA = {{ {entry} }}\n")).unwrap_err().to_string();
+        assert!(bad("segment = \"pelvis\", joint = \"sacroiliac\", landmark = \"asis\"")
+            .contains("field `markers.A.side`: landmark `asis` needs a side"));
+        assert!(bad("segment = \"l_thigh\", joint = \"l_knee\", landmark = \"knee\"")
+            .contains("field `markers.A.landmark`: unknown landmark `knee`"));
+        assert!(bad("segment = \"l_thigh\", joint = \"l_knee\", landmark = \"lateral_malleolus\", side = \"right\"")
+            .contains("contradicts the joint `l_knee`"));
+        assert!(bad("segment = \"l_thigh\", joint = \"l_knee\", static_only = 1").contains("field `markers.A.static_only`"));
+        assert!(bad("segment = \"l_thigh\", joint = \"l_knee\", landmrk = \"asis\"").contains("field `markers.A.landmrk`: unknown key"));
+        for (name, landmark) in Landmark::NAMES {
+            assert_eq!(Landmark::parse(name), Some(landmark));
+            assert_eq!(serde_json::to_value(landmark).unwrap(), name);
+        }
+    }
+
+    #[test]
     fn bad_marker_sets_name_the_field() {
         let e = MarkerSet::parse(Path::new("m.toml"), "[markers]\nA = { segment = \"s\", joint = \"elbow\" }\n").unwrap_err();
         assert_eq!(e.to_string(), "m.toml: field `markers.A.joint`: `elbow` is not one of the 20 H-Anim joint names of take-format.md");
