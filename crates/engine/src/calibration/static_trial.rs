@@ -195,6 +195,9 @@ pub fn calibrate_static(
     })
 }
 
+/// A landmark a rule needs, on a side (None for the sacrum).
+type Need = (Landmark, Option<Side>);
+
 /// Where a joint's rule finds a landmark: the trial's marker, or why not.
 enum Found {
     Marker(usize),
@@ -234,7 +237,7 @@ pub fn locate_from_landmarks(
 
     // Resolves a rule's landmarks: Ok(markers) when all are in the trial; Err(problem) else, with
     // the absent markers recorded.
-    let resolve = |joint: &str, needs: &[(Landmark, Option<Side>)], missing: &mut Vec<(String, Vec<String>)>| {
+    let resolve = |joint: &str, needs: &[Need], missing: &mut Vec<(String, Vec<String>)>| {
         let found: Vec<Found> = needs.iter().map(|&(l, s)| find(l, s)).collect();
         let absent: Vec<String> = found
             .iter()
@@ -299,7 +302,7 @@ pub fn locate_from_landmarks(
 
     // Knees, ankles, elbows, wrists: midpoints.
     for side in [Side::Left, Side::Right] {
-        let rules: [(&str, [(Landmark, Option<Side>); 2], LandmarkRegression); 4] = [
+        let rules: [(&str, [Need; 2], LandmarkRegression); 4] = [
             ("knee", knee(side), LandmarkRegression::EpicondyleMidpoint),
             ("talocrural", ankle(side), LandmarkRegression::MalleolusMidpoint),
             ("elbow", elbow(side), LandmarkRegression::HumeralEpicondyleMidpoint),
@@ -367,7 +370,7 @@ pub fn locate_from_landmarks(
     for side in [Side::Left, Side::Right] {
         let joint = format!("{}shoulder", side.prefix());
         let elbow_centre = located.centres.iter().any(|c| c[key(&format!("{}elbow", side.prefix()))].is_some());
-        let needs: Vec<(Landmark, Option<Side>)> = if elbow_centre {
+        let needs: Vec<Need> = if elbow_centre {
             vec![(Landmark::Acromion, Some(side))]
         } else {
             vec![(Landmark::Acromion, Some(side)), (Landmark::LateralHumeralEpicondyle, Some(side))]
