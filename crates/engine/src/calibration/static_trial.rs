@@ -198,6 +198,23 @@ pub fn calibrate_static(
 /// A landmark a rule needs, on a side (None for the sacrum).
 type Need = (Landmark, Option<Side>);
 
+/// Why the static did not locate a key joint (its [`JointFit::problem`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum Unlocated {
+    /// The set has no marker on these landmarks (named with their side).
+    #[error("not located by the static: the marker set has no {} marker (placed by the scaled skeleton's anthropometric table)", .0.join(", "))]
+    NotInSet(Vec<String>),
+    /// The set has them, the trial lacks them ([`StaticTrialError::MissingLandmarks`] then stops).
+    #[error("the static lacks its landmark markers")]
+    AbsentFromTrial,
+    #[error("Davis's rule needs the leg length: give it, or mark the ASIS and medial malleolus in the static")]
+    NoLegLength,
+    #[error("no landmark rule for the lumbosacral joint (placed by the pelvis markers and the hips)")]
+    NoRule,
+    #[error("its landmark markers are never all seen in one frame")]
+    NeverTogether,
+}
+
 /// Where a joint's rule finds a landmark: the trial's marker, or why not.
 enum Found {
     Marker(usize),
@@ -259,18 +276,15 @@ pub fn locate_from_landmarks(
             })
             .collect();
         if !not_in_set.is_empty() {
-            return Err(format!(
-                "not located by the static: the marker set has no {} marker (placed by the scaled skeleton's anthropometric table)",
-                not_in_set.join(", ")
-            ));
+            return Err(Unlocated::NotInSet(not_in_set));
         }
         found
             .into_iter()
             .map(|f| match f {
                 Found::Marker(m) => Ok(m),
-                _ => Err("the static lacks its landmark markers".to_string()),
+                _ => Err(Unlocated::AbsentFromTrial),
             })
-            .collect::<Result<Vec<usize>, String>>()
+            .collect::<Result<Vec<usize>, Unlocated>>()
     };
 
     // Pelvis: the ASIS, and the PSIS or else the sacrum marker.
@@ -298,7 +312,7 @@ pub fn locate_from_landmarks(
     let wrist = midpoint_rule(Landmark::RadialStyloid, Landmark::UlnarStyloid);
 
     let names = |markers: &[usize]| -> Vec<String> { markers.iter().map(|&m| trajectories.marker_names[m].clone()).collect() };
-    let mut unlocated: Vec<(String, String)> = Vec::new();
+    let mut unlocated: Vec<(String, Unlocated)> = Vec::new();
 
     // Knees, ankles, elbows, wrists: midpoints.
     for side in [Side::Left, Side::Right] {
@@ -345,10 +359,7 @@ pub fn locate_from_landmarks(
             HipRegression::Davis1991 { .. } => match leg_length(side) {
                 Some(l) => (LandmarkRegression::Davis1991, Some(l)),
                 None => {
-                    unlocated.push((
-                        joint,
-                        "Davis's rule needs the leg length: give it, or mark the ASIS and medial malleolus in the static".into(),
-                    ));
+                    unlocated.push((joint, Unlocated::NoLegLength));
                     continue;
                 }
             },
@@ -407,7 +418,7 @@ pub fn locate_from_landmarks(
         missing.dedup();
         return Err(StaticTrialError::MissingLandmarks { missing });
     }
-    unlocated.push(("sacroiliac".into(), "no landmark rule for the lumbosacral joint (placed by the pelvis markers and the hips)".into()));
+    unlocated.push(("sacroiliac".into(), Unlocated::NoRule));
     for (joint, problem) in unlocated {
         let k = key(&joint);
         if located.fits[k].is_none() {
@@ -419,7 +430,7 @@ pub fn locate_from_landmarks(
                 frames_used: 0,
                 residual_rms_mm: 0.0,
                 range_of_motion_deg: 0.0,
-                problem: Some(problem),
+                problem: Some(problem.to_string()),
                 regression: None,
             });
         }
@@ -458,7 +469,7 @@ fn located_fit(joint: &str, regression: LandmarkRegression, markers: Vec<String>
         frames_used: points.len(),
         residual_rms_mm: if spread.is_finite() { spread } else { 0.0 },
         range_of_motion_deg: 0.0,
-        problem: points.is_empty().then(|| "its landmark markers are never all seen in one frame".to_string()),
+        problem: points.is_empty().then(|| Unlocated::NeverTogether.to_string()),
         regression: Some(regression),
     }
 }
