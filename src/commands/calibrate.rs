@@ -4,6 +4,9 @@
 //! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
 //! `markers.csv`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim reads it) and `report.json`
 //! through a staging folder.
+//!
+//! With `--static` (or a `.trc`/`.c3d` input), the input is a static trial with anatomical
+//! landmarks instead ([`super::calibrate_static`]).
 
 use std::path::PathBuf;
 
@@ -23,8 +26,12 @@ use super::progress::Progress;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
-    /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv).
+    /// The gym take folder (take.toml, calibration.toml, centroids.csv, labels.csv), or with
+    /// --static a static trial (a TRC or C3D file of labelled markers).
     pub take: PathBuf,
+    /// With a static trial (--static, or a .trc/.c3d input): its settings.
+    #[command(flatten)]
+    pub static_trial: super::calibrate_static::StaticArgs,
     /// The subject file to write (skeleton and marker model).
     #[arg(short = 'o', long = "output")]
     pub subject: PathBuf,
@@ -46,6 +53,17 @@ pub struct CalibrateArgs {
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
 
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
+    if args.static_trial.is_static || super::points::PointsFormat::of(&args.take).is_some() {
+        return super::calibrate_static::run(
+            &args.take,
+            &args.subject,
+            args.out_dir.as_deref(),
+            args.frames,
+            args.markerset.as_deref(),
+            args.bvh_units,
+            &args.static_trial,
+        );
+    }
     let take = Take::load(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
