@@ -21,7 +21,7 @@ use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, Labe
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
 };
-use crate::gui::session::{FrameStatus, Session};
+use crate::gui::session::{FrameStatus, RunResult, Session};
 use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
@@ -96,6 +96,14 @@ pub const LABELLED_COLOUR: Color32 = Color32::from_rgb(250, 250, 250);
 /// Points read from a C3D file (their source is unknown).
 pub const IMPORTED_COLOUR: Color32 = Color32::from_rgb(230, 200, 255);
 
+/// The result a run replaces and an undo restores: the job's raw run and the subject in use
+/// (a calibration replaces both).
+#[derive(Default)]
+pub struct ResultState {
+    raw_run: Option<RunResult>,
+    subject: Option<(Option<PathBuf>, std::sync::Arc<Subject>)>,
+}
+
 /// The markers of one frame as drawn, with what each one is.
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct FrameView {
@@ -107,7 +115,10 @@ pub struct SkelcapApp {
     session: Option<Session>,
     project_path: Option<PathBuf>,
     decisions: Decisions,
-    history: History,
+    history: History<ResultState>,
+    /// The labels when the labelling dialog opened (its Close writes and runs nothing unless
+    /// they changed).
+    labels_at_dialog_open: Vec<LabelDecision>,
     playback: Playback,
     eye: Eye,
     style: SceneStyle,
@@ -153,6 +164,7 @@ impl SkelcapApp {
             project_path: None,
             decisions: Decisions::default(),
             history: History::default(),
+            labels_at_dialog_open: Vec::new(),
             playback: Playback::default(),
             eye: Eye::default(),
             style: SceneStyle::default(),
@@ -418,6 +430,11 @@ impl SkelcapApp {
                 );
                 let calibrated = run.calibrated.then(|| run.skeleton.as_ref().map(|k| std::sync::Arc::clone(&k.subject))).flatten();
                 if let Some(session) = &mut self.session {
+                    // The run it replaces stays an undo step: no run loses a result for good.
+                    if let Some(previous) = session.raw_run.take() {
+                        let what = format!("{name} run (replaced the {} run)", previous.report.command);
+                        self.history.replaced(&what, ResultState { raw_run: Some(previous), subject: self.subject.clone() });
+                    }
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
@@ -490,6 +507,9 @@ impl SkelcapApp {
         let mut view = FrameView::default();
         let Some(session) = &self.session else { return view };
         let f = self.playback.frame;
+        if self.label_dialog.is_some() && f == 0 {
+            return self.first_frame_view();
+        }
         if let Some(run) = &session.run {
             if f < run.trajectories.frame_count() {
                 for (m, sample) in run.trajectories.frame(f).iter().enumerate() {
@@ -513,13 +533,21 @@ impl SkelcapApp {
             }
         }
         if f == 0 {
-            let labels = self.decisions.labels();
-            let unlabeled = session.unlabeled_first_frame_points(&labels);
-            for (i, p) in session.first_frame_points.frame(0).iter().enumerate() {
-                let colour = if unlabeled.contains(&i) { UNLABELED_COLOUR } else { LABELLED_COLOUR };
-                view.draws.push(MarkerDraw { position: p.position, colour, radius_mm: MARKER_RADIUS_MM });
-                view.items.push(Item::Point(i));
-            }
+            return self.first_frame_view();
+        }
+        view
+    }
+
+    /// The first-frame points, labelled ones white and the others grey (what labelling shows).
+    fn first_frame_view(&self) -> FrameView {
+        let mut view = FrameView::default();
+        let Some(session) = &self.session else { return view };
+        let labels = self.decisions.labels();
+        let unlabeled = session.unlabeled_first_frame_points(&labels);
+        for (i, p) in session.first_frame_points.frame(0).iter().enumerate() {
+            let colour = if unlabeled.contains(&i) { UNLABELED_COLOUR } else { LABELLED_COLOUR };
+            view.draws.push(MarkerDraw { position: p.position, colour, radius_mm: MARKER_RADIUS_MM });
+            view.items.push(Item::Point(i));
         }
         view
     }
@@ -545,10 +573,12 @@ impl SkelcapApp {
                 Some(support) => (support.views, support.position),
                 None => return (Vec::new(), None),
             },
-            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => match run.points.frame(f).get(i) {
-                Some(p) => (run.points.views(p), p.position),
-                None => return (Vec::new(), None),
-            },
+            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() && !(self.label_dialog.is_some() && f == 0) => {
+                match run.points.frame(f).get(i) {
+                    Some(p) => (run.points.views(p), p.position),
+                    None => return (Vec::new(), None),
+                }
+            }
             (Item::Point(i), _) => match session.first_frame_points.frame(0).get(i) {
                 Some(p) => (session.first_frame_points.views(p), p.position),
                 None => return (Vec::new(), None),
@@ -650,23 +680,8 @@ impl SkelcapApp {
             }
             Command::SaveProject => self.save_project(),
             Command::ExportCsv | Command::ExportBvh | Command::ExportC3d => self.export(command),
-            Command::Undo => {
-                let before = self.decisions.clone();
-                match self.history.undo(&mut self.decisions) {
-                    Some(what) => {
-                        self.info(format!("Undid: {what}"));
-                        self.after_decisions_changed(&before);
-                    }
-                    None => self.info("Nothing to undo"),
-                }
-            }
-            Command::Redo => {
-                let before = self.decisions.clone();
-                if let Some(what) = self.history.redo(&mut self.decisions) {
-                    self.info(format!("Redid: {what}"));
-                    self.after_decisions_changed(&before);
-                }
-            }
+            Command::Undo => self.undo_or_redo(false),
+            Command::Redo => self.undo_or_redo(true),
             Command::PlayPause => {
                 if self.playback.frame + 1 >= count {
                     self.playback.set_frame(0, count);
@@ -709,6 +724,39 @@ impl SkelcapApp {
         ctx.request_repaint();
     }
 
+    /// Undo (`redo`: false) or redo one step: decisions, or a result a run had replaced.
+    fn undo_or_redo(&mut self, redo: bool) {
+        if self.job.is_some() {
+            return self.error("a job is running: cancel it or wait before undoing");
+        }
+        let before = self.decisions.clone();
+        let restores_result = self.history.next_restores_result(redo);
+        let mut result = ResultState { raw_run: self.session.as_mut().and_then(|s| s.raw_run.take()), subject: self.subject.clone() };
+        let done =
+            if redo { self.history.redo(&mut self.decisions, &mut result) } else { self.history.undo(&mut self.decisions, &mut result) };
+        if let Some(session) = &mut self.session {
+            match result.raw_run {
+                Some(raw) if restores_result => session.set_run(raw, &self.decisions.verdicts, &self.decisions.labels()),
+                Some(raw) => session.raw_run = Some(raw),
+                None => {
+                    session.raw_run = None;
+                    session.run = None;
+                }
+            }
+        }
+        if restores_result {
+            self.subject = result.subject;
+            self.opinion = None;
+        }
+        match (done, redo) {
+            (Some(what), false) => self.info(format!("Undid: {what}")),
+            (Some(what), true) => self.info(format!("Redid: {what}")),
+            (None, false) => self.info("Nothing to undo"),
+            (None, true) => self.info("Nothing to redo"),
+        }
+        self.after_decisions_changed(&before);
+    }
+
     fn after_decisions_changed(&mut self, before: &Decisions) {
         self.dirty = true;
         if before.labels != self.decisions.labels {
@@ -725,13 +773,9 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return self.error("open a take first") };
         let queue = session.unlabeled_first_frame_points(&self.decisions.labels());
         self.playback.set_frame(0, self.frame_count());
-        // Before any run, frame 0 shows the first-frame points themselves.
-        if let Some(session) = &mut self.session {
-            if session.run.is_some() && !queue.is_empty() {
-                session.run = None;
-                session.raw_run = None;
-            }
-        }
+        // The run stays: while the dialog is open frame 0 shows the first-frame points instead
+        // (frame_view), and closing it gives the run back untouched.
+        self.labels_at_dialog_open = self.decisions.labels.clone();
         self.label_dialog = Some(LabelMarkersDialog::new(queue));
     }
 
@@ -824,10 +868,13 @@ impl SkelcapApp {
         }
     }
 
-    /// Write labels.csv into the take (naming it in take.toml when needed) and re-run tracking.
+    /// When the dialog changed the labels: write labels.csv into the take (naming it in take.toml
+    /// when needed) and, when there is no run yet, track from them (a run there is stays: the
+    /// side panel says it predates the labels, and re-running it is the user's call, undoable).
+    /// Unchanged labels write and run nothing.
     fn finish_labelling(&mut self) {
         let Some(session) = &self.session else { return };
-        if self.decisions.labels.is_empty() {
+        if self.decisions.labels.is_empty() || self.decisions.labels == self.labels_at_dialog_open {
             return;
         }
         let take = &session.take;
@@ -844,7 +891,7 @@ impl SkelcapApp {
             Ok(path) => path,
             Err(e) => {
                 self.error(format!("labels not written: {e}"));
-                return self.start_tracking();
+                return self.track_first_labels();
             }
         };
         let text = skelcap_engine::io::labels::to_csv(&self.decisions.labels(), mm);
@@ -866,7 +913,14 @@ impl SkelcapApp {
             Ok(()) => self.info(format!("Wrote {} ({} labels)", path.display(), self.decisions.labels.len())),
             Err(e) => self.error(format!("labels not written: {e}")),
         }
-        self.start_tracking();
+        self.track_first_labels();
+    }
+
+    /// Track from new labels when nothing was run yet (no result to replace).
+    fn track_first_labels(&mut self) {
+        if self.session.as_ref().is_some_and(|s| s.raw_run.is_none()) {
+            self.start_tracking();
+        }
     }
 
     fn binocular_dialog_ui(&mut self, ctx: &egui::Context) {
@@ -1304,10 +1358,10 @@ impl SkelcapApp {
         if self.playback.playing || self.job.is_some() {
             ctx.request_repaint();
         }
-        // While a dialog is open its keys (arrows, Enter, letters) are its own.
-        if self.label_dialog.is_none() && self.binocular_dialog.is_none() {
-            self.pending.extend(Command::from_shortcuts(&ctx));
-        }
+        // While a dialog is open its plain keys (arrows, Enter, letters) are its own; the
+        // modified ones (Ctrl+Z, Ctrl+Shift+Z, ...) still apply.
+        let dialog_open = self.label_dialog.is_some() || self.binocular_dialog.is_some();
+        self.pending.extend(Command::from_input(&ctx, dialog_open));
 
         let frame_view = self.frame_view();
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));

@@ -1,5 +1,7 @@
-//! Every action the user can take, as one enum with its label and keyboard shortcut. Menus,
-//! buttons and shortcuts all emit these; the application applies them after the frame is drawn.
+//! Every action the user can take, as one enum with its label and keyboard shortcut: the one
+//! table of shortcuts. Menus, buttons and shortcuts all emit these; the application applies them
+//! after the frame is drawn. A key press is matched to its command by key and exact modifiers
+//! ([`Command::of_key`]), and every press of the frame's input counts ([`Command::from_input`]).
 
 use egui::{Key, KeyboardShortcut, Modifiers};
 
@@ -120,20 +122,47 @@ impl Command {
         }
     }
 
-    /// Commands whose shortcut was pressed this frame. Plain-key shortcuts are skipped while a
-    /// text field has the keyboard (typing a filter must not scrub the take).
-    pub fn from_shortcuts(ctx: &egui::Context) -> Vec<Command> {
-        let typing = ctx.egui_wants_keyboard_input();
+    /// Whether holding the key down repeats the command (stepping and scrubbing do; a run, an
+    /// undo or a dialog does not fire again from a key held a little long).
+    pub fn repeats(self) -> bool {
+        matches!(self, Command::StepForward | Command::StepBackward | Command::Undo | Command::Redo)
+    }
+
+    /// The command a key press is the shortcut of: the key, and the modifiers exactly (Ctrl+Shift+Z
+    /// is Redo, never Undo; Ctrl+Alt+R is Calibrate, never Run tracking). On macOS ⌘ stands for
+    /// Ctrl, as egui's `COMMAND` does.
+    pub fn of_key(key: egui::Key, modifiers: Modifiers) -> Option<Command> {
+        Command::ALL.into_iter().find(|c| c.shortcut().is_some_and(|s| s.logical_key == key && modifiers.matches_exact(s.modifiers)))
+    }
+
+    /// Commands whose shortcuts were pressed this frame, one per key press and in the order
+    /// pressed (ten quick → presses between two repaints are ten steps), each press consumed.
+    /// Plain-key shortcuts are skipped while a text field has the keyboard (typing a filter must
+    /// not scrub the take), and so are they when `modified_only` (a dialog is open and the plain
+    /// keys are its own; Ctrl+Z still undoes).
+    pub fn from_input(ctx: &egui::Context, modified_only: bool) -> Vec<Command> {
+        let plain_allowed = !modified_only && !ctx.egui_wants_keyboard_input();
+        let mut commands = Vec::new();
         ctx.input_mut(|input| {
-            Command::ALL
-                .into_iter()
-                .filter(|c| match c.shortcut() {
-                    Some(s) if typing && s.modifiers.is_none() => false,
-                    Some(s) => input.consume_shortcut(&s),
-                    None => false,
-                })
-                .collect()
-        })
+            input.events.retain(|event| {
+                let egui::Event::Key { key, pressed: true, repeat, modifiers, .. } = event else { return true };
+                let Some(command) = Command::of_key(*key, *modifiers) else { return true };
+                let plain = command.shortcut().is_some_and(|s| s.modifiers.is_none());
+                if plain && !plain_allowed {
+                    return true;
+                }
+                if !*repeat || command.repeats() {
+                    commands.push(command);
+                }
+                false
+            });
+        });
+        commands
+    }
+
+    /// [`Command::from_input`] with every shortcut allowed (no dialog open).
+    pub fn from_shortcuts(ctx: &egui::Context) -> Vec<Command> {
+        Command::from_input(ctx, false)
     }
 }
 
@@ -152,5 +181,22 @@ mod tests {
         shortcuts.sort();
         shortcuts.dedup();
         assert_eq!(shortcuts.len(), n);
+    }
+
+    /// Every shortcut of the table names its own command, and no other modifier set does.
+    #[test]
+    fn each_key_press_is_exactly_one_command() {
+        for command in Command::ALL {
+            let Some(s) = command.shortcut() else { continue };
+            assert_eq!(Command::of_key(s.logical_key, s.modifiers), Some(command), "{}", command.label());
+        }
+        let ctrl_shift = Modifiers::COMMAND | Modifiers::SHIFT;
+        assert_eq!(Command::of_key(Key::Z, ctrl_shift), Some(Command::Redo));
+        assert_eq!(Command::of_key(Key::Z, Modifiers::COMMAND), Some(Command::Undo));
+        assert_eq!(Command::of_key(Key::R, ctrl_shift), Some(Command::RunCapture));
+        assert_eq!(Command::of_key(Key::R, Modifiers::COMMAND | Modifiers::ALT), Some(Command::RunCalibration));
+        assert_eq!(Command::of_key(Key::R, Modifiers::COMMAND), Some(Command::RunTracking));
+        assert_eq!(Command::of_key(Key::ArrowRight, Modifiers::SHIFT), None);
+        assert_eq!(Command::of_key(Key::Z, Modifiers::ALT), None);
     }
 }

@@ -1,8 +1,8 @@
 //! The user's decisions on a take, their undo history, and the project file.
 //!
 //! The reconstruction is a pure function of the take and these decisions (first-frame labels,
-//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them
-//! alone. The project file is versioned JSON written atomically; an autosave goes to a recovery
+//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them;
+//! a run that replaces a result keeps the result it replaced as an undo step too. The project file is versioned JSON written atomically; an autosave goes to a recovery
 //! file beside it.
 
 use std::path::{Path, PathBuf};
@@ -65,45 +65,83 @@ impl Decisions {
     }
 }
 
-/// Undo/redo over [`Decisions`] snapshots (they are small: tens of labels and verdicts).
-#[derive(Debug, Clone, Default)]
-pub struct History {
-    past: Vec<(String, Decisions)>,
-    future: Vec<(String, Decisions)>,
+/// What an undo step restores: the decisions before an edit, or the result before a run
+/// replaced it (`R`: the application's run state, the raw run and the subject it made).
+#[derive(Debug, Clone)]
+pub enum Snapshot<R> {
+    Decisions(Decisions),
+    Result(R),
 }
 
-impl History {
+/// Undo/redo over [`Decisions`] snapshots (they are small: tens of labels and verdicts) and over
+/// replaced results: a run that replaces the shown one (tracking after a capture) keeps the one
+/// it replaced as an undo step, so no action loses a result for good.
+#[derive(Debug, Clone)]
+pub struct History<R> {
+    past: Vec<(String, Snapshot<R>)>,
+    future: Vec<(String, Snapshot<R>)>,
+}
+
+impl<R> Default for History<R> {
+    fn default() -> Self {
+        Self { past: Vec::new(), future: Vec::new() }
+    }
+}
+
+impl<R> History<R> {
     /// Apply `edit` to `current`, remembering the state before it under `what`.
     pub fn edit(&mut self, current: &mut Decisions, what: &str, edit: impl FnOnce(&mut Decisions)) {
         let before = current.clone();
         edit(current);
         if *current != before {
-            self.past.push((what.to_string(), before));
+            self.past.push((what.to_string(), Snapshot::Decisions(before)));
             self.future.clear();
         }
     }
 
-    /// Undo the last edit; returns what it was.
-    pub fn undo(&mut self, current: &mut Decisions) -> Option<String> {
+    /// Remember `previous`, the result a run (`what`) has just replaced.
+    pub fn replaced(&mut self, what: &str, previous: R) {
+        self.past.push((what.to_string(), Snapshot::Result(previous)));
+        self.future.clear();
+    }
+
+    /// Undo the last step, swapping the state it kept with `decisions` or `result`; returns what
+    /// it was.
+    pub fn undo(&mut self, decisions: &mut Decisions, result: &mut R) -> Option<String> {
         let (what, before) = self.past.pop()?;
-        self.future.push((what.clone(), std::mem::replace(current, before)));
+        let after = swap(before, decisions, result);
+        self.future.push((what.clone(), after));
         Some(what)
     }
 
-    pub fn redo(&mut self, current: &mut Decisions) -> Option<String> {
+    pub fn redo(&mut self, decisions: &mut Decisions, result: &mut R) -> Option<String> {
         let (what, after) = self.future.pop()?;
-        self.past.push((what.clone(), std::mem::replace(current, after)));
+        let before = swap(after, decisions, result);
+        self.past.push((what.clone(), before));
         Some(what)
     }
 
     pub fn can_undo(&self) -> bool {
         !self.past.is_empty()
     }
+    /// The next undo (`redo`: false) or redo (true) restores a result, not decisions.
+    pub fn next_restores_result(&self, redo: bool) -> bool {
+        let stack = if redo { &self.future } else { &self.past };
+        matches!(stack.last(), Some((_, Snapshot::Result(_))))
+    }
     pub fn can_redo(&self) -> bool {
         !self.future.is_empty()
     }
     pub fn undo_label(&self) -> Option<&str> {
         self.past.last().map(|(w, _)| w.as_str())
+    }
+}
+
+/// Put `snapshot` in place and return what it replaced, of the same kind.
+fn swap<R>(snapshot: Snapshot<R>, decisions: &mut Decisions, result: &mut R) -> Snapshot<R> {
+    match snapshot {
+        Snapshot::Decisions(d) => Snapshot::Decisions(std::mem::replace(decisions, d)),
+        Snapshot::Result(r) => Snapshot::Result(std::mem::replace(result, r)),
     }
 }
 
@@ -178,25 +216,33 @@ mod tests {
     #[test]
     fn undo_and_redo_walk_the_decisions_and_a_new_edit_drops_the_redo() {
         let mut d = Decisions::default();
+        let mut run = "capture";
         let mut h = History::default();
         h.edit(&mut d, "label A", |d| d.labels.push(label("A")));
         h.edit(&mut d, "label B", |d| d.labels.push(label("B")));
         h.edit(&mut d, "nothing", |_| {});
         assert_eq!(h.undo_label(), Some("label B"));
-        assert_eq!(h.undo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(h.undo(&mut d, &mut run).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 1);
-        assert_eq!(h.redo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 2);
-        h.undo(&mut d);
+        // A run replaced the capture: undo brings it back, redo the run, decisions untouched.
+        h.replaced("tracking run", std::mem::replace(&mut run, "track"));
+        assert_eq!(h.undo(&mut d, &mut run).as_deref(), Some("tracking run"));
+        assert_eq!((run, d.labels.len()), ("capture", 2));
+        assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("tracking run"));
+        assert_eq!(run, "track");
+        h.undo(&mut d, &mut run);
+        h.undo(&mut d, &mut run);
         h.edit(&mut d, "reject", |d| {
             d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: DecisionKind::BinocularLabel, accepted: false })
         });
         assert!(!h.can_redo());
         assert_eq!(d.verdict(0, "A", DecisionKind::BinocularLabel), Some(false));
-        h.undo(&mut d);
-        h.undo(&mut d);
+        h.undo(&mut d, &mut run);
+        h.undo(&mut d, &mut run);
         assert_eq!(d, Decisions::default());
-        assert!(h.undo(&mut d).is_none());
+        assert!(h.undo(&mut d, &mut run).is_none());
     }
 
     #[test]

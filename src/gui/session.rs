@@ -382,8 +382,10 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
 }
 
 /// Apply the user's binocular verdicts: an accepted match stays and leaves the review queue; a
-/// rejected one un-identifies its marker from that frame on (the baseline tracker followed the
-/// marker from that match, so everything after it rests on it). Per-frame counts are recounted:
+/// rejected one un-identifies its marker in that frame and in the frames right after it while the
+/// marker rests on two views only (the refused match carried on); from the first frame that sees
+/// it in three views (or not at all) on, the marker is as the run found it. One reject refuses
+/// one match, never the marker for the rest of the take. Per-frame counts are recounted:
 /// `identified` counts observed markers (a capture's predicted ones are placed, not identified,
 /// as the engine counts them), and a capture's inventory is recounted in the frames a
 /// rejection changed.
@@ -416,8 +418,14 @@ pub fn apply_verdicts(
                     s.lost += 1;
                 }
             }
+            // The match refused is the frame's two-view point, and the frames right after it
+            // while the marker still rests on two views only (the same match carried on). A
+            // frame where three views see the marker again identifies it anew: it stays.
             for f in offset..trajectories.frame_count() {
-                trajectories.set(f, m, None);
+                match trajectories.get(f, m) {
+                    Some(s) if f == offset || s.source == Source::Binocular => trajectories.set(f, m, None),
+                    _ => break,
+                }
             }
             changed_from = Some(changed_from.map_or(offset, |c| c.min(offset)));
         }
