@@ -225,3 +225,97 @@ fn a_reject_refuses_that_match_only_and_the_marker_is_found_again_later() {
     h.run();
     h.get_by_label("Frame 60: 13/13 identified, all trinocular");
 }
+
+/// The demo take with its labels.csv moved aside (the reference) and take.toml naming none, in an
+/// app whose labelling dialog offers the CMU 41-marker set, as `skelcap` builds it.
+fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<skelcap_engine::io::labels::Label>, Harness<'static, SkelcapApp>) {
+    let (take, segments) = skelcap::gui::demo::demo_take(root).unwrap();
+    let manifest = std::fs::read_to_string(take.join("take.toml")).unwrap();
+    std::fs::write(take.join("take.toml"), manifest.replace("labels = \"labels.csv\"\n", "")).unwrap();
+    std::fs::rename(take.join("labels.csv"), root.join("reference_labels.csv")).unwrap();
+    let reference = skelcap_engine::io::labels::read_csv(&root.join("reference_labels.csv"), 1.0).unwrap();
+    let set = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().unwrap();
+    let dir = take.clone();
+    let model_markers = skelcap::gui::label_markers_dialog::marker_set_choices(&set);
+    let h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(dir.clone()),
+                body_segments: segments,
+                model_markers,
+                dialogs: Box::new(Dialogs { dir, open: None }),
+                autostart_tracking: false,
+            },
+        )
+    });
+    (take, reference, h)
+}
+
+/// The reference label nearest `p`.
+fn nearest_label(reference: &[skelcap_engine::io::labels::Label], p: glam::Vec3) -> (&skelcap_engine::io::labels::Label, f64) {
+    reference.iter().map(|l| (l, (l.position - p.as_dvec3()).length())).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap()
+}
+
+/// Typing a marker's name and Enter labels the point as that marker, never as another marker of
+/// the same joint (`t10` once picked STRN, whose joint is vt10); and the labels typed for the
+/// whole demo are the take's own labels.csv: the same marker on each point, attached to the same
+/// joint.
+#[test]
+fn labels_typed_by_marker_name_are_the_takes_own_labels() {
+    let root = tempfile::tempdir().unwrap();
+    let (take, reference, mut h) = unlabelled_demo(root.path());
+    h.run();
+    h.get_by_label("Label markers…").click();
+    h.run();
+    h.get_by_label_contains("matches marker names");
+    let mut labelled = 0;
+    while let Some(p) = h.state().labelling_position() {
+        let (label, distance) = nearest_label(&reference, p);
+        assert!(distance < 30.0, "point {p} is {distance:.1} mm from the nearest label {}", label.marker);
+        // Typed in lower case, as a user does; Enter in the same frame as the last letter.
+        let events = &mut h.input_mut().events;
+        events.push(egui::Event::Text(label.marker.to_lowercase()));
+        for pressed in [true, false] {
+            events.push(egui::Event::Key { key: Key::Enter, physical_key: None, pressed, repeat: false, modifiers: Modifiers::NONE });
+        }
+        h.run_steps(3);
+        labelled += 1;
+        assert!(labelled <= 45, "the dialog does not advance");
+    }
+    h.state_mut().wait_for_job();
+    h.run();
+    assert_eq!(labelled, 41);
+    let typed = skelcap_engine::io::labels::read_csv(&take.join("labels.csv"), 1.0).unwrap();
+    assert_eq!(typed.len(), reference.len());
+    for r in &reference {
+        let t = typed.iter().find(|t| t.marker == r.marker).unwrap_or_else(|| panic!("{} was not labelled", r.marker));
+        assert_eq!(t.joint, r.joint, "{}: typed labels attach it to {}, labels.csv to {}", r.marker, t.joint, r.joint);
+        let d = (t.position - r.position).length();
+        assert!(d < 30.0, "{} typed {d:.1} mm from labels.csv's position", r.marker);
+    }
+}
+
+/// Labels that disagree with the take's own labels.csv (two markers swapped) are not calibrated
+/// silently: the app asks first, naming the markers.
+#[test]
+fn calibrating_swapped_labels_asks_first() {
+    let root = tempfile::tempdir().unwrap();
+    let (take, segments) = skelcap::gui::demo::demo_take(root.path()).unwrap();
+    let mut h = harness(&take, segments, None, false);
+    h.run();
+    let mut swapped = h.state().decisions().labels.clone();
+    let (t10, strn) = (swapped.iter().position(|l| l.marker == "T10").unwrap(), swapped.iter().position(|l| l.marker == "STRN").unwrap());
+    let (a, b) = (swapped[t10].position, swapped[strn].position);
+    swapped[t10].position = b;
+    swapped[strn].position = a;
+    h.state_mut().set_labels(swapped);
+    h.run();
+    h.get_by_label("Calibrate subject").click();
+    h.run();
+    assert!(h.state().is_idle(), "swapped labels were calibrated without asking");
+    h.get_by_label_contains("T10 is where the take's labels.csv has STRN");
+    h.get_by_label("Cancel").click();
+    h.run();
+    assert!(h.state().is_idle());
+}

@@ -137,6 +137,10 @@ pub struct SkelcapApp {
     opinion: Option<((usize, String, skelcap_engine::tracking::DecisionKind), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
+    /// A command that asks first (why, in a line per reason) before it runs.
+    confirm: Option<(Command, Vec<String>)>,
+    /// The command the user has just confirmed: it runs without asking again.
+    confirmed: Option<Command>,
     gpu: bool,
     dialogs: Box<dyn FileDialogs>,
     model_markers: Vec<LabelChoice>,
@@ -178,6 +182,8 @@ impl SkelcapApp {
             opinion: None,
             messages: Vec::new(),
             pending: Vec::new(),
+            confirm: None,
+            confirmed: None,
             gpu,
             dialogs: options.dialogs,
             model_markers: options.model_markers,
@@ -344,6 +350,10 @@ impl SkelcapApp {
         if session.take.cameras.is_empty() {
             return self.error("calibration needs a take with cameras and centroids, not a C3D file");
         }
+        if !self.asked_first(Command::RunCalibration) {
+            return;
+        }
+        let Some(session) = &self.session else { return };
         let job = CalibrateJob {
             take: session.take.clone(),
             labels: self.decisions.labels(),
@@ -351,6 +361,89 @@ impl SkelcapApp {
             config: skelcap_engine::calibration::TakeCalibrationConfig::default(),
         };
         self.job = Some(RunningJob::start(Box::new(job)));
+    }
+
+    /// Whether `command` may run now: yes when the labels agree with the marker set and with the
+    /// take's own labels.csv, or when the user has confirmed; otherwise the confirm window asks
+    /// first, naming each disagreement, and the answer is no for now.
+    fn asked_first(&mut self, command: Command) -> bool {
+        if self.confirmed.take() == Some(command) {
+            return true;
+        }
+        let reasons = self.label_disagreements();
+        if reasons.is_empty() {
+            return true;
+        }
+        self.confirm = Some((command, reasons));
+        false
+    }
+
+    /// Why the first-frame labels look wrong: a marker attached to another joint than the marker
+    /// set attaches it to, or a marker on the point where the take's own labels.csv has another
+    /// one (two labels swapped). Calibration would accept either and build a wrong subject.
+    fn label_disagreements(&self) -> Vec<String> {
+        let Some(session) = &self.session else { return Vec::new() };
+        let gate = session.tracking.label_gate_mm;
+        let mut reasons = Vec::new();
+        for label in &self.decisions.labels {
+            if let Some(model) = self.model_markers.iter().find(|m| m.marker == label.marker) {
+                if model.joint != label.joint {
+                    reasons.push(format!(
+                        "{} is labelled on joint {}, but the marker set attaches it to {}",
+                        label.marker, label.joint, model.joint
+                    ));
+                }
+            }
+            let position = DVec3::from_array(label.position);
+            let nearest = session
+                .take
+                .labels
+                .iter()
+                .map(|l| (l, (l.position - position).length()))
+                .filter(|&(_, d)| d <= gate)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((reference, _)) = nearest {
+                if reference.marker != label.marker {
+                    reasons.push(format!("{} is where the take's labels.csv has {}", label.marker, reference.marker));
+                }
+            }
+        }
+        reasons
+    }
+
+    /// The confirm window of a command that asks first.
+    fn confirm_ui(&mut self, ctx: &egui::Context) {
+        let Some((command, reasons)) = &self.confirm else { return };
+        let command = *command;
+        let mut answer = None;
+        egui::Window::new("Check the labels").collapsible(false).default_width(420.0).show(ctx, |ui| {
+            ui.label(format!("{} would use labels that look wrong:", command.label()));
+            egui::ScrollArea::vertical().max_height(200.0).show(ui, |ui| {
+                for reason in reasons {
+                    ui.label(reason);
+                }
+            });
+            ui.horizontal(|ui| {
+                if ui.button(format!("{} anyway", command.label())).clicked() {
+                    answer = Some(true);
+                }
+                if ui.button("Cancel").clicked() {
+                    answer = Some(false);
+                }
+            });
+        });
+        match answer {
+            Some(true) => {
+                self.confirm = None;
+                self.confirmed = Some(command);
+                self.pending.push(command);
+            }
+            Some(false) => {
+                self.confirm = None;
+                self.info(format!("{} cancelled: fix the labels (Label markers…) first", command.label()));
+            }
+            None => {}
+        }
     }
 
     /// Write the subject (a calibrated one, or a copy of the loaded one) as `skelcap calibrate`
@@ -393,14 +486,18 @@ impl SkelcapApp {
         if self.job.is_some() {
             return self.error("a job is already running");
         }
-        let Some((_, subject)) = &self.subject else {
+        if self.subject.is_none() {
             return self.error(
                 "load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)",
             );
-        };
+        }
         if session.take.cameras.is_empty() {
             return self.error("capture needs a take with cameras and centroids, not a C3D file");
         }
+        if !self.asked_first(Command::RunCapture) {
+            return;
+        }
+        let (Some(session), Some((_, subject))) = (&self.session, &self.subject) else { return };
         let job = CaptureJob {
             take: session.take.clone(),
             subject: subject.clone(),
@@ -485,6 +582,13 @@ impl SkelcapApp {
 
     pub fn decisions(&self) -> &Decisions {
         &self.decisions
+    }
+
+    /// Replace the first-frame labels (an undoable edit, as the labelling dialog's are).
+    pub fn set_labels(&mut self, labels: Vec<LabelDecision>) {
+        let before = self.decisions.clone();
+        self.history.edit(&mut self.decisions, "set labels", |d| d.labels = labels);
+        self.after_decisions_changed(&before);
     }
 
     /// No job running.
@@ -807,7 +911,8 @@ impl SkelcapApp {
         let reference = session.take.labels.iter().filter(|l| (l.position.as_vec3() - p.position).length() < 45.0);
         reference
             .min_by(|a, b| (a.position.as_vec3() - p.position).length().total_cmp(&(b.position.as_vec3() - p.position).length()))
-            .and_then(|l| choices.iter().position(|c| c.marker == l.marker || c.joint == l.joint))
+            // By marker name only: another marker of the same joint is no suggestion.
+            .and_then(|l| choices.iter().position(|c| c.marker == l.marker))
             .unwrap_or(0)
     }
 
@@ -1360,7 +1465,7 @@ impl SkelcapApp {
         }
         // While a dialog is open its plain keys (arrows, Enter, letters) are its own; the
         // modified ones (Ctrl+Z, Ctrl+Shift+Z, ...) still apply.
-        let dialog_open = self.label_dialog.is_some() || self.binocular_dialog.is_some();
+        let dialog_open = self.label_dialog.is_some() || self.binocular_dialog.is_some() || self.confirm.is_some();
         self.pending.extend(Command::from_input(&ctx, dialog_open));
 
         let frame_view = self.frame_view();
@@ -1425,6 +1530,7 @@ impl SkelcapApp {
 
         self.label_dialog_ui(&ctx);
         self.binocular_dialog_ui(&ctx);
+        self.confirm_ui(&ctx);
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
         }

@@ -5,12 +5,14 @@
 //! the 3-D view and the camera views show it). The user picks what it is: a model marker (with its
 //! joint) when a marker model is known, otherwise one of the H-Anim joints of a calibration (gym)
 //! take, naming the marker after it. The model's suggestion is preselected. Keyboard: type to
-//! filter, Up/Down to move, Enter to accept, Tab to skip. The answers are [`LabelAction`]s the
+//! filter (on marker names only, whole names first), Up/Down to move, Enter to accept, Tab to
+//! skip; the keys of a frame apply after its typing. The answers are [`LabelAction`]s the
 //! application records as decisions and writes to `labels.csv`.
 
 use egui::{Key, TextEdit};
 
 use skelcap_engine::io::labels::LABEL_JOINT_NAMES;
+use skelcap_engine::skeleton::markerset::MarkerSet;
 
 /// One thing a point can be labelled as.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +29,13 @@ impl LabelChoice {
             format!("{} ({})", self.marker, self.joint)
         }
     }
+}
+
+/// A marker set's markers as the dialog offers them: each marker with the joint the set attaches
+/// it to (`assets/markersets/*.toml`), the attachment the simulator writes into a take's
+/// labels.csv and the commands read back, so a label typed here is the take's own.
+pub fn marker_set_choices(set: &MarkerSet) -> Vec<LabelChoice> {
+    set.markers.iter().map(|m| LabelChoice { marker: m.marker.clone(), joint: m.joint.clone() }).collect()
 }
 
 /// The choices for a take: the model's markers, or every label joint for a gym take.
@@ -84,9 +93,27 @@ impl LabelMarkersDialog {
     }
 }
 
-fn matches(choice: &LabelChoice, filter: &str) -> bool {
+/// How well `choice` matches the typed `filter`, on its marker name only (the joint is shown,
+/// not searched: `t10` must find T10, not STRN on joint vt10), ignoring case: 0 the whole name,
+/// 1 its start, 2 anywhere in it; None no match. An empty filter matches everything alike.
+fn match_rank(choice: &LabelChoice, filter: &str) -> Option<u8> {
     let f = filter.trim().to_lowercase();
-    f.is_empty() || choice.text().to_lowercase().contains(&f)
+    let name = choice.marker.to_lowercase();
+    if f.is_empty() || name == f {
+        Some(0)
+    } else if name.starts_with(&f) {
+        Some(1)
+    } else {
+        name.contains(&f).then_some(2)
+    }
+}
+
+/// The choices `filter` matches, best first (a whole name, then a start, then anywhere; ties
+/// in the model's order).
+fn filtered<'a>(available: &'a [LabelChoice], filter: &str) -> Vec<&'a LabelChoice> {
+    let mut hits: Vec<(u8, &LabelChoice)> = available.iter().filter_map(|c| Some((match_rank(c, filter)?, c))).collect();
+    hits.sort_by_key(|&(rank, _)| rank);
+    hits.into_iter().map(|(_, c)| c).collect()
 }
 
 /// Draw the dialog. `available` are the choices not yet used; `describe` tells where the point is.
@@ -97,8 +124,9 @@ pub fn label_markers_dialog(
     describe: &str,
 ) -> Option<LabelAction> {
     let mut action = None;
-    let filtered: Vec<&LabelChoice> = available.iter().filter(|c| matches(c, &dialog.filter)).collect();
-    dialog.cursor = dialog.cursor.min(filtered.len().saturating_sub(1));
+    // The keys are taken before the filter field sees them, and applied after it has taken this
+    // frame's typing: "t10" and Enter arriving in one frame accept what "t10" matches, not what
+    // the list showed before the letters.
     let (up, down, enter, tab) = ctx.input_mut(|i| {
         (
             i.consume_key(egui::Modifiers::NONE, Key::ArrowUp),
@@ -107,12 +135,6 @@ pub fn label_markers_dialog(
             i.consume_key(egui::Modifiers::NONE, Key::Tab),
         )
     });
-    if up {
-        dialog.cursor = dialog.cursor.saturating_sub(1);
-    }
-    if down && dialog.cursor + 1 < filtered.len() {
-        dialog.cursor += 1;
-    }
     egui::Window::new("Label markers").collapsible(false).default_width(300.0).show(ctx, |ui| {
         let Some(point) = dialog.current() else {
             ui.label("Every first-frame point is labelled.");
@@ -123,13 +145,22 @@ pub fn label_markers_dialog(
         };
         ui.label(format!("Point {} of {}", dialog.position + 1, dialog.queue.len()));
         ui.label(describe);
-        let filter = ui.add(TextEdit::singleline(&mut dialog.filter).hint_text("type to filter").id_salt("label filter"));
+        let filter = ui.add(TextEdit::singleline(&mut dialog.filter).hint_text("type a marker name").id_salt("label filter"));
+        ui.weak("The filter matches marker names (the joint in brackets is where the marker set attaches it).");
         if dialog.focus_pending {
             filter.request_focus();
             dialog.focus_pending = false;
         }
         if filter.changed() {
             dialog.cursor = 0;
+        }
+        let filtered = filtered(available, &dialog.filter);
+        dialog.cursor = dialog.cursor.min(filtered.len().saturating_sub(1));
+        if up {
+            dialog.cursor = dialog.cursor.saturating_sub(1);
+        }
+        if down && dialog.cursor + 1 < filtered.len() {
+            dialog.cursor += 1;
         }
         egui::ScrollArea::vertical().max_height(260.0).show(ui, |ui| {
             for (k, choice) in filtered.iter().enumerate() {
@@ -172,9 +203,26 @@ mod tests {
     fn gym_choices_are_the_label_joints_and_filtering_is_case_blind() {
         let choices = label_choices(&[]);
         assert_eq!(choices.len(), 20);
-        let hits: Vec<String> = choices.iter().filter(|c| matches(c, "L_KN")).map(|c| c.text()).collect();
+        let hits: Vec<String> = filtered(&choices, "L_KN").iter().map(|c| c.text()).collect();
         assert_eq!(hits, vec!["l_knee".to_string()]);
         let model = [LabelChoice { marker: "LKNE".into(), joint: "l_knee".into() }];
         assert_eq!(label_choices(&model)[0].text(), "LKNE (l_knee)");
+    }
+
+    /// Marker names only, the whole name first: `t10` is T10, never STRN or RBAC (joint vt10);
+    /// `c7` is C7, not CLAV (joint vc7).
+    #[test]
+    fn the_filter_matches_marker_names_whole_names_first() {
+        let set = MarkerSet::cmu41().unwrap();
+        let choices = marker_set_choices(&set);
+        let names = |f: &str| filtered(&choices, f).iter().map(|c| c.marker.clone()).collect::<Vec<_>>();
+        assert_eq!(names("t10"), vec!["T10"]);
+        assert_eq!(names("c7"), vec!["C7"]);
+        assert_eq!(names("vt10"), Vec::<String>::new());
+        let fin = names("fin");
+        assert_eq!(fin.len(), 2, "{fin:?}");
+        // A whole name beats a start: "LSHO" before "LSHN"-like longer names it begins.
+        let l = names("lsho");
+        assert_eq!(l[0], "LSHO", "{l:?}");
     }
 }

@@ -32,11 +32,7 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
     // joints), and its markers as the labelling dialog's model.
     let set = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().ok();
     let set_segments = set.as_ref().map(demo::segments_of).unwrap_or_default();
-    let model_markers: Vec<label_markers_dialog::LabelChoice> = set
-        .iter()
-        .flat_map(|s| &s.markers)
-        .map(|m| label_markers_dialog::LabelChoice { marker: m.marker.clone(), joint: m.joint.clone() })
-        .collect();
+    let model_markers = set.as_ref().map(label_markers_dialog::marker_set_choices).unwrap_or_default();
     let (take_dir, body_segments, subject) = match take_dir {
         Some(dir) => (Some(dir), set_segments, None),
         None => {
