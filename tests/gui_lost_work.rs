@@ -319,3 +319,91 @@ fn calibrating_swapped_labels_asks_first() {
     h.run();
     assert!(h.state().is_idle());
 }
+
+/// No native file dialog can be shown (no desktop portal, no zenity): rfd would answer "cancel"
+/// at once, as if the user had.
+struct NoNativeDialogs;
+
+impl FileDialogs for NoNativeDialogs {
+    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
+        None
+    }
+    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+    fn unavailable(&self) -> Option<String> {
+        Some("no desktop portal and no zenity".into())
+    }
+}
+
+/// Export C3D and Open C3D with no native dialog: the in-app chooser opens in the take folder
+/// with the suggested name; Save writes the file, which reads back with the run's markers; Open
+/// of that file in the chooser opens it. A write that fails says so in the messages.
+#[test]
+fn export_and_open_without_a_native_dialog_use_the_in_app_chooser() {
+    let dir = tempfile::tempdir().unwrap();
+    common::write_take(dir.path(), true);
+    let take = dir.path().to_path_buf();
+    let mut h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(take),
+                body_segments: common::segments(),
+                model_markers: Vec::new(),
+                dialogs: Box::new(NoNativeDialogs),
+                autostart_tracking: true,
+            },
+        )
+    });
+    h.state_mut().wait_for_job();
+    h.run();
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label("Export C3D…").click();
+    h.run();
+    h.get_by_label("Export C3D…: no desktop portal and no zenity; using the in-app file chooser");
+    h.get_by_label("The in-app file chooser (no native file dialog could be shown).");
+    h.get_by_label("Save").click();
+    h.run();
+    let written = dir.path().join("markers.c3d");
+    h.get_by_label(&format!("Exported {}", written.display()));
+    let c3d = skelcap_engine::io::c3d::C3dPoints::read(&written).unwrap();
+    assert_eq!((c3d.labels.len(), c3d.frame_count, c3d.frame_rate), (13, common::FRAMES, 120.0));
+    let wrist = c3d.labels.iter().position(|l| l == common::BINOCULAR_MARKER).unwrap();
+    let error = (c3d.positions[60 * 13 + wrist] - common::truth(60)[5]).length();
+    assert!(error < 1.0, "the exported wrist at frame 60 is {error} mm from the truth");
+
+    // Open C3D: the chooser lists the take folder; pick the file, Open.
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label("Open C3D…").click();
+    h.run();
+    h.get_by_label("markers.c3d").click();
+    h.run();
+    h.get_by_label("Open").click();
+    h.run();
+    h.get_by_label_contains(&format!("Opened {}: 13 markers, {} frames", written.display(), common::FRAMES));
+
+    // A cancelled chooser says so; nothing is silent.
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label("Export BVH…").click();
+    h.run();
+    h.get_by_label("Cancel").click();
+    h.run();
+    h.get_by_label_contains("Export BVH… cancelled");
+
+    // A write that fails is an error in the messages: a folder is in the way of motion.bvh.
+    std::fs::create_dir(dir.path().join("motion.bvh")).unwrap();
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label("Export BVH…").click();
+    h.run();
+    h.get_by_label("Save").click();
+    h.run();
+    h.get_by_label_contains("export failed: ");
+}

@@ -15,7 +15,7 @@ use crate::gui::body::{BodyPose, SegmentSpec};
 use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
-use crate::gui::files::FileDialogs;
+use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
 use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{
@@ -48,6 +48,31 @@ pub struct StartOptions {
     pub dialogs: Box<dyn FileDialogs>,
     /// Run tracking as soon as a take with labels is open.
     pub autostart_tracking: bool,
+}
+
+/// The file dialog a command asks with.
+struct FileSpec {
+    kind: ChooserKind,
+    title: &'static str,
+    default_name: &'static str,
+    extensions: &'static [&'static str],
+}
+
+impl FileSpec {
+    fn of(command: Command) -> Option<Self> {
+        let spec = |kind, title, default_name, extensions| Some(Self { kind, title, default_name, extensions });
+        match command {
+            Command::OpenTake => spec(ChooserKind::Folder, "Open a take folder", "", &[]),
+            Command::OpenC3d => spec(ChooserKind::Open, "Open a C3D file", "", &["c3d"]),
+            Command::OpenProject => spec(ChooserKind::Open, "Open a skelcap project", "", &["json"]),
+            Command::LoadSubject => spec(ChooserKind::Open, "Load a subject (skelcap calibrate's subject.json)", "", &["json"]),
+            Command::SaveSubject => spec(ChooserKind::Save, "Save the subject", "subject.json", &["json"]),
+            Command::ExportCsv => spec(ChooserKind::Save, "Export markers.csv", "markers.csv", &["csv"]),
+            Command::ExportBvh => spec(ChooserKind::Save, "Export BVH", "motion.bvh", &["bvh"]),
+            Command::ExportC3d => spec(ChooserKind::Save, "Export C3D", "markers.c3d", &["c3d"]),
+            _ => None,
+        }
+    }
 }
 
 /// How markers are coloured.
@@ -137,6 +162,8 @@ pub struct SkelcapApp {
     opinion: Option<((usize, String, skelcap_engine::tracking::DecisionKind), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
+    /// The in-app file chooser open for a command (no native dialog could be shown).
+    chooser: Option<(Command, InAppChooser)>,
     /// A command that asks first (why, in a line per reason) before it runs.
     confirm: Option<(Command, Vec<String>)>,
     /// The command the user has just confirmed: it runs without asking again.
@@ -182,6 +209,7 @@ impl SkelcapApp {
             opinion: None,
             messages: Vec::new(),
             pending: Vec::new(),
+            chooser: None,
             confirm: None,
             confirmed: None,
             gpu,
@@ -448,14 +476,13 @@ impl SkelcapApp {
 
     /// Write the subject (a calibrated one, or a copy of the loaded one) as `skelcap calibrate`
     /// writes it.
-    fn save_subject(&mut self) {
+    fn save_subject_to(&mut self, path: PathBuf) {
         let Some((_, subject)) = &self.subject else { return self.error("no subject to save: calibrate or load one first") };
         let subject = std::sync::Arc::clone(subject);
         let json = match serde_json::to_string_pretty(&subject.file) {
             Ok(json) => json,
             Err(e) => return self.error(format!("subject not saved: {e}")),
         };
-        let Some(path) = self.dialogs.save_file("Save the subject", "subject.json", &["json"]) else { return };
         if let Err(e) = self.check_take_write(&path) {
             return self.error(format!("subject not saved: {e}"));
         }
@@ -757,33 +784,15 @@ impl SkelcapApp {
     fn apply(&mut self, command: Command, ctx: &egui::Context) {
         let count = self.frame_count();
         match command {
-            Command::OpenTake => {
-                if let Some(dir) = self.dialogs.pick_folder("Open a take folder") {
-                    self.open_take(&dir);
-                }
-            }
-            Command::OpenC3d => {
-                if let Some(path) = self.dialogs.pick_file("Open a C3D file", &["c3d"]) {
-                    self.open_c3d(&path);
-                }
-            }
-            Command::OpenProject => {
-                if let Some(path) = self.dialogs.pick_file("Open a skelcap project", &["json"]) {
-                    match ProjectFile::load(&path) {
-                        Ok(project) => {
-                            self.open_take(&project.take_dir.clone());
-                            self.decisions = project.decisions;
-                            self.eye = project.eye.unwrap_or(self.eye);
-                            self.playback.set_frame(project.frame, self.frame_count());
-                            self.project_path = Some(path);
-                            self.labels_stale = true;
-                        }
-                        Err(e) => self.error(e.to_string()),
-                    }
-                }
-            }
+            Command::OpenTake
+            | Command::OpenC3d
+            | Command::OpenProject
+            | Command::LoadSubject
+            | Command::SaveSubject
+            | Command::ExportCsv
+            | Command::ExportBvh
+            | Command::ExportC3d => self.ask_path(command),
             Command::SaveProject => self.save_project(),
-            Command::ExportCsv | Command::ExportBvh | Command::ExportC3d => self.export(command),
             Command::Undo => self.undo_or_redo(false),
             Command::Redo => self.undo_or_redo(true),
             Command::PlayPause => {
@@ -811,14 +820,8 @@ impl SkelcapApp {
             Command::LabelMarkers => self.open_label_dialog(),
             Command::ConfirmBinocular => self.binocular_dialog = Some(0),
             Command::RunTracking => self.start_tracking(),
-            Command::LoadSubject => {
-                if let Some(path) = self.dialogs.pick_file("Load a subject (skelcap calibrate's subject.json)", &["json"]) {
-                    self.load_subject(&path);
-                }
-            }
             Command::RunCapture => self.start_capture(),
             Command::RunCalibration => self.start_calibration(),
-            Command::SaveSubject => self.save_subject(),
             Command::CancelJob => {
                 if let Some(job) = &self.job {
                     job.progress.cancel();
@@ -1241,19 +1244,22 @@ impl SkelcapApp {
         }
     }
 
-    fn export(&mut self, command: Command) {
-        let Some(session) = &self.session else { return self.error("open a take first") };
-        let Some(run) = &session.run else { return self.error("nothing to export: run tracking first") };
-        if let (Command::ExportCsv, true) = (command, run.imported) {
-            return self
-                .error("markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH");
+    /// Why `command` (an export) cannot run now, before a file is asked for.
+    fn export_refused(&self, command: Command) -> Option<String> {
+        let Some(session) = &self.session else { return Some("open a take first".into()) };
+        let Some(run) = &session.run else { return Some("nothing to export: run tracking first".into()) };
+        (command == Command::ExportCsv && run.imported)
+            .then(|| "markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH".into())
+    }
+
+    /// Write the export `command` names to `path`.
+    fn export_to(&mut self, command: Command, path: PathBuf) {
+        if let Some(refused) = self.export_refused(command) {
+            return self.error(refused);
         }
+        let Some(session) = &self.session else { return };
+        let Some(run) = &session.run else { return };
         let mm = session.take.manifest.units.mm_per_unit();
-        let (title, default_name, extension) = match command {
-            Command::ExportCsv => ("Export markers.csv", "markers.csv", "csv"),
-            Command::ExportBvh => ("Export BVH", "motion.bvh", "bvh"),
-            _ => ("Export C3D", "markers.c3d", "c3d"),
-        };
         let bytes: Result<Vec<u8>, String> = match command {
             Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
             // The fitted skeleton's motion when the run has one (capture, calibrate), written by
@@ -1279,13 +1285,100 @@ impl SkelcapApp {
             Ok(b) => b,
             Err(e) => return self.error(e),
         };
-        let Some(path) = self.dialogs.save_file(title, default_name, &[extension]) else { return };
         if let Err(e) = self.check_take_write(&path) {
             return self.error(format!("export failed: {e}"));
         }
         match write_atomically(&path, &bytes) {
             Ok(()) => self.info(format!("Exported {}", path.display())),
             Err(e) => self.error(format!("export failed: {e}")),
+        }
+    }
+
+    /// Ask for the file or folder `command` needs: the native dialog, or when none can be shown,
+    /// the in-app chooser (saying why). The answer goes to [`Self::path_chosen`].
+    fn ask_path(&mut self, command: Command) {
+        let Some(spec) = FileSpec::of(command) else { return };
+        if let Some(refused) = self.export_refused(command).filter(|_| spec.kind == ChooserKind::Save && command != Command::SaveSubject) {
+            return self.error(refused);
+        }
+        if command == Command::SaveSubject && self.subject.is_none() {
+            return self.error("no subject to save: calibrate or load one first");
+        }
+        let native = match self.dialogs.unavailable() {
+            Some(reason) => Err(reason),
+            None => {
+                let answer = match spec.kind {
+                    ChooserKind::Folder => self.dialogs.pick_folder(spec.title),
+                    ChooserKind::Open => self.dialogs.pick_file(spec.title, spec.extensions),
+                    ChooserKind::Save => self.dialogs.save_file(spec.title, spec.default_name, spec.extensions),
+                };
+                match (answer, self.dialogs.unavailable()) {
+                    (Some(path), _) => Ok(Some(path)),
+                    (None, Some(reason)) => Err(reason),
+                    (None, None) => Ok(None),
+                }
+            }
+        };
+        match native {
+            Ok(Some(path)) => self.path_chosen(command, path),
+            Ok(None) => self.info(format!("{} cancelled", command.label())),
+            Err(reason) => {
+                let folder = self.chooser_folder();
+                self.info(format!("{}: {reason}; using the in-app file chooser", command.label()));
+                self.chooser = Some((command, InAppChooser::open(spec.kind, spec.title, &folder, spec.default_name, spec.extensions)));
+            }
+        }
+    }
+
+    /// Where the in-app chooser starts: the open take's folder (a C3D's own), else the working one.
+    fn chooser_folder(&self) -> PathBuf {
+        match &self.session {
+            Some(s) if !s.take.dir.as_os_str().is_empty() => std::path::absolute(&s.take.dir).unwrap_or_else(|_| s.take.dir.clone()),
+            _ => std::env::current_dir().unwrap_or_default(),
+        }
+    }
+
+    /// The in-app chooser, while one is open.
+    fn chooser_ui(&mut self, ctx: &egui::Context) {
+        let Some((command, chooser)) = &mut self.chooser else { return };
+        let command = *command;
+        match chooser.show(ctx) {
+            Some(ChooserAnswer::Chosen(path)) => {
+                self.chooser = None;
+                self.path_chosen(command, path);
+            }
+            Some(ChooserAnswer::Cancelled) => {
+                self.chooser = None;
+                self.info(format!("{} cancelled", command.label()));
+            }
+            None => {}
+        }
+    }
+
+    /// Carry out `command` on the file or folder the user chose.
+    fn path_chosen(&mut self, command: Command, path: PathBuf) {
+        match command {
+            Command::OpenTake => self.open_take(&path),
+            Command::OpenC3d => self.open_c3d(&path),
+            Command::OpenProject => self.open_project(&path),
+            Command::LoadSubject => self.load_subject(&path),
+            Command::SaveSubject => self.save_subject_to(path),
+            Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => self.export_to(command, path),
+            other => self.error(format!("{} takes no file", other.label())),
+        }
+    }
+
+    fn open_project(&mut self, path: &Path) {
+        match ProjectFile::load(path) {
+            Ok(project) => {
+                self.open_take(&project.take_dir.clone());
+                self.decisions = project.decisions;
+                self.eye = project.eye.unwrap_or(self.eye);
+                self.playback.set_frame(project.frame, self.frame_count());
+                self.project_path = Some(path.to_path_buf());
+                self.labels_stale = true;
+            }
+            Err(e) => self.error(e.to_string()),
         }
     }
 
@@ -1465,7 +1558,8 @@ impl SkelcapApp {
         }
         // While a dialog is open its plain keys (arrows, Enter, letters) are its own; the
         // modified ones (Ctrl+Z, Ctrl+Shift+Z, ...) still apply.
-        let dialog_open = self.label_dialog.is_some() || self.binocular_dialog.is_some() || self.confirm.is_some();
+        let dialog_open =
+            self.label_dialog.is_some() || self.binocular_dialog.is_some() || self.confirm.is_some() || self.chooser.is_some();
         self.pending.extend(Command::from_input(&ctx, dialog_open));
 
         let frame_view = self.frame_view();
@@ -1531,6 +1625,7 @@ impl SkelcapApp {
         self.label_dialog_ui(&ctx);
         self.binocular_dialog_ui(&ctx);
         self.confirm_ui(&ctx);
+        self.chooser_ui(&ctx);
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
         }

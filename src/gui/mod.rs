@@ -60,7 +60,7 @@ pub fn run(take_dir: Option<PathBuf>) -> anyhow::Result<()> {
                     take_dir,
                     body_segments,
                     model_markers,
-                    dialogs: Box::new(files::RfdDialogs),
+                    dialogs: Box::new(files::RfdDialogs::new()),
                     // With a subject (the demo's) the take is captured at once instead, so a
                     // newcomer sees the fitted skeleton and its cylinders move.
                     autostart_tracking: subject.is_none(),
