@@ -407,3 +407,60 @@ fn export_and_open_without_a_native_dialog_use_the_in_app_chooser() {
     h.run();
     h.get_by_label_contains("export failed: ");
 }
+
+/// A C3D of 3-D points opened with File > Open C3D is a session like a take's: with a subject,
+/// Run capture is enabled and runs the command's 3-D path (`skelcap capture FILE.c3d`: the
+/// file's own labels that name subject markers, then `capture_points`), giving the same
+/// trajectories as that engine call; Run tracking says why it does not apply instead of
+/// claiming there are no labels.
+#[test]
+fn an_opened_c3d_captures_with_a_subject_as_the_command_does() {
+    let root = tempfile::tempdir().unwrap();
+    let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips/135_02_clip.c3d");
+    let subject_path = skelcap::gui::demo::demo_subject(root.path()).unwrap();
+    let (_, segments) = skelcap::gui::demo::demo_take(root.path()).unwrap();
+    let mut h = harness(root.path(), segments, Some(clip.clone()), false);
+    h.run();
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label("Open C3D…").click();
+    h.run();
+    h.get_by_label_contains("Opened ");
+    h.state_mut().load_subject(&subject_path);
+    h.run();
+    h.get_by_label("Run tracking").click();
+    h.run();
+    assert!(h.state().is_idle());
+    h.get_by_label_contains("tracking needs a take's 2-D centroids");
+    h.get_by_label("Run capture").click();
+    h.run_steps(1);
+    h.state_mut().wait_for_job();
+    h.run();
+    h.get_by_label_contains("Capture finished: ");
+    let run = h.state().session().unwrap().run.as_ref().unwrap();
+    assert_eq!(run.report.command, "capture");
+    assert!(run.skeleton.is_some(), "the capture of a C3D carries its fitted skeleton");
+
+    // The engine call `skelcap capture FILE.c3d --subject S` makes.
+    let points = skelcap_engine::io::c3d::C3dPoints::read(&clip).unwrap();
+    let subject = skelcap_engine::calibration::subject::Subject::load(&subject_path).unwrap();
+    let labels = skelcap::commands::capture::labels_from_c3d(&points, &subject, 0);
+    assert_eq!(labels.len(), 41);
+    let frame_points = |f: usize| -> Vec<glam::DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+    let range = skelcap_engine::io::take::FrameRange { start: 0, end: points.frame_count };
+    let cli = skelcap_engine::capture::capture_points(
+        &subject,
+        skelcap_engine::io::take::PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate },
+        skelcap_engine::capture::CaptureConfig::default(),
+        &mut |_, _| true,
+    )
+    .unwrap();
+    assert_eq!(run.trajectories.frame_count(), cli.trajectories.frame_count());
+    assert_eq!(run.trajectories.marker_names, cli.trajectories.marker_names);
+    for f in [0, cli.trajectories.frame_count() / 2, cli.trajectories.frame_count() - 1] {
+        assert_eq!(run.trajectories.frame(f), cli.trajectories.frame(f), "frame {f}");
+    }
+    let percent = run.report.identified_percent_overall;
+    assert!(percent > 95.0, "{percent:.1}% identified");
+    eprintln!("C3D capture in the GUI: {percent:.2}% of marker-frames identified, {} frames", cli.trajectories.frame_count());
+}

@@ -208,8 +208,9 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
     Ok((run, name, Units::Millimetres, warnings, None))
 }
 
-/// First-frame labels from the file's own point labels that name subject markers.
-fn labels_from_c3d(points: &C3dPoints, subject: &Subject, frame: usize) -> Vec<Label> {
+/// First-frame labels from the file's own point labels that name subject markers (also the
+/// GUI's, for a C3D opened there).
+pub fn labels_from_c3d(points: &C3dPoints, subject: &Subject, frame: usize) -> Vec<Label> {
     points
         .labels
         .iter()

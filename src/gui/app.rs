@@ -16,7 +16,7 @@ use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, V
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
 use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
-use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
+use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
@@ -308,9 +308,21 @@ impl SkelcapApp {
             points.frame_rate
         ));
         self.session = Some(session);
-        // A C3D is not a take: no project file beside it, no decisions.
+        // A C3D is not a take: no project file beside it. Its first-frame labels are its own
+        // point labels that name a marker of the marker set (with the set's joint), as the
+        // command takes the ones that name subject markers; capture with no labels takes those.
         self.project_path = None;
-        self.decisions = Decisions::default();
+        let labels = points
+            .labels
+            .iter()
+            .enumerate()
+            .filter_map(|(p, name)| {
+                let model = self.model_markers.iter().find(|m| &m.marker == name)?;
+                let position = points.position(0, p)?;
+                Some(LabelDecision { marker: name.clone(), joint: model.joint.clone(), position: position.to_array() })
+            })
+            .collect();
+        self.decisions = Decisions { labels, verdicts: Vec::new() };
         self.history = History::default();
         self.playback = Playback::default();
         self.selection = None;
@@ -325,6 +337,11 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return self.error("open a take first") };
         if self.job.is_some() {
             return self.error("a job is already running");
+        }
+        if session.points_input.is_some() {
+            return self.error(
+                "this is a file of 3-D points: tracking needs a take's 2-D centroids; Run capture (with a subject) identifies the points",
+            );
         }
         let job = TrackJob {
             take: session.take.clone(),
@@ -500,12 +517,14 @@ impl SkelcapApp {
         self.subject.as_ref().map(|(_, s)| s.as_ref())
     }
 
-    /// A take with first-frame labels and a subject are open, and no job is running.
+    /// A take with first-frame labels (or a file of 3-D points, whose own labels serve) and a
+    /// subject are open, and no job is running.
     fn can_capture(&self) -> bool {
-        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty())
-            && !self.decisions.labels.is_empty()
-            && self.subject.is_some()
-            && self.job.is_none()
+        let input = self
+            .session
+            .as_ref()
+            .is_some_and(|s| s.points_input.is_some() || (!s.take.cameras.is_empty() && !self.decisions.labels.is_empty()));
+        input && self.subject.is_some() && self.job.is_none()
     }
 
     fn start_capture(&mut self) {
@@ -518,8 +537,20 @@ impl SkelcapApp {
                 "load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)",
             );
         }
+        if let Some(points) = &session.points_input {
+            let Some((_, subject)) = &self.subject else { return };
+            let job = CapturePointsJob {
+                points: std::sync::Arc::clone(points),
+                name: session.take.manifest.name.clone(),
+                subject: std::sync::Arc::clone(subject),
+                labels: self.decisions.labels(),
+                config: skelcap_engine::capture::CaptureConfig::default(),
+            };
+            self.job = Some(RunningJob::start(Box::new(job)));
+            return;
+        }
         if session.take.cameras.is_empty() {
-            return self.error("capture needs a take with cameras and centroids, not a C3D file");
+            return self.error("capture needs a take with cameras and centroids, or a file of 3-D points");
         }
         if !self.asked_first(Command::RunCapture) {
             return;
@@ -985,6 +1016,10 @@ impl SkelcapApp {
         if self.decisions.labels.is_empty() || self.decisions.labels == self.labels_at_dialog_open {
             return;
         }
+        if session.points_input.is_some() {
+            // A file of 3-D points is no take folder: its labels stay decisions of the session.
+            return self.info(format!("{} first-frame labels set: Run capture uses them", self.decisions.labels.len()));
+        }
         let take = &session.take;
         let mm = take.manifest.units.mm_per_unit();
         let name = take.manifest.labels.clone().unwrap_or_else(|| "labels.csv".into());
@@ -1026,7 +1061,7 @@ impl SkelcapApp {
 
     /// Track from new labels when nothing was run yet (no result to replace).
     fn track_first_labels(&mut self) {
-        if self.session.as_ref().is_some_and(|s| s.raw_run.is_none()) {
+        if self.session.as_ref().is_some_and(|s| s.raw_run.is_none() && s.points_input.is_none()) {
             self.start_tracking();
         }
     }

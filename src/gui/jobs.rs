@@ -279,6 +279,84 @@ impl Job for CaptureJob {
     }
 }
 
+/// Skeleton-based capture of a file of 3-D points (`skelcap capture FILE.c3d`): the command's
+/// `capture_points` call on the file's finite points of each frame, from the first-frame labels
+/// (the user's, else the file's own that name subject markers, as the command takes them).
+pub struct CapturePointsJob {
+    pub points: Arc<skelcap_engine::io::c3d::C3dPoints>,
+    /// The file's name, for the report.
+    pub name: String,
+    pub subject: Arc<Subject>,
+    /// The user's labels (empty: the file's own, [`crate::commands::capture::labels_from_c3d`]).
+    pub labels: Vec<Label>,
+    pub config: CaptureConfig,
+}
+
+impl Job for CapturePointsJob {
+    fn name(&self) -> String {
+        "Capture".into()
+    }
+
+    fn run(self: Box<Self>, progress: &Progress) -> JobOutcome {
+        let (points, subject) = (&self.points, &self.subject);
+        let labels =
+            if self.labels.is_empty() { crate::commands::capture::labels_from_c3d(points, subject, 0) } else { self.labels.clone() };
+        if labels.is_empty() {
+            return JobOutcome::Failed(format!(
+                "{}: no first-frame labels: none of the file's point labels names a marker of subject `{}`; label frame 0 (Label markers…)",
+                self.name, subject.name
+            ));
+        }
+        let range = FrameRange { start: 0, end: points.frame_count };
+        let frame_points = |f: usize| -> Vec<glam::DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+        let mut report_progress = |done: usize, total: usize| {
+            progress.set(done, total);
+            !progress.cancelled()
+        };
+        let input = skelcap_engine::io::take::PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate };
+        let run = match skelcap_engine::capture::capture_points(subject, input, self.config.clone(), &mut report_progress) {
+            Ok(run) => run,
+            Err(e) => return JobOutcome::Failed(format!("{}: subject `{}`: {e}", self.name, subject.name)),
+        };
+        if progress.cancelled() {
+            return JobOutcome::Cancelled;
+        }
+        let run = SkeletonRun {
+            command: "capture",
+            subject: Arc::clone(subject),
+            trajectories: run.trajectories,
+            poses: run.poses,
+            stats: run.stats,
+            decisions: run.decisions,
+            seconds: run.seconds,
+            config: serde_json::to_value(&self.config).unwrap_or_default(),
+            inventory: Some(run.inventory),
+            views: Some(run.views),
+            calibrated: false,
+        };
+        let take = Take {
+            dir: std::path::PathBuf::new(),
+            manifest: skelcap_engine::io::take::TakeManifest {
+                name: self.name.clone(),
+                frame_rate: points.frame_rate,
+                units: skelcap_engine::io::take::Units::Millimetres,
+                marker_count: points.labels.len(),
+                calibration: String::new(),
+                centroids: String::new(),
+                labels: None,
+            },
+            cameras: Vec::new(),
+            centroids: Centroids::with_capacity(0, 0),
+            labels: Vec::new(),
+            warnings: Vec::new(),
+        };
+        match skeleton_run(&take, run) {
+            Ok(result) => JobOutcome::Done(Box::new(result)),
+            Err(e) => JobOutcome::Failed(e.to_string()),
+        }
+    }
+}
+
 /// Subject calibration (`skelcap calibrate`) on frames `0..frames` of the take (all of them when
 /// None) from its first-frame labels: [`calibrate_take`], the command's own computation. The
 /// result is a run of the gym tracking with the calibrated skeleton fitted in every frame, and

@@ -75,6 +75,16 @@ impl FramePoints {
         }
     }
 
+    /// Push a frame of points that rest on no camera view (a file of 3-D points).
+    pub fn push_positions(&mut self, positions: impl IntoIterator<Item = Vec3>) {
+        if self.frame_start.is_empty() {
+            self.frame_start.push(0);
+        }
+        let start = self.views.len() as u32;
+        self.points.extend(positions.into_iter().map(|position| StoredPoint { position, rms_px: 0.0, views: (start, start) }));
+        self.frame_start.push(self.points.len() as u32);
+    }
+
     pub fn views(&self, point: &StoredPoint) -> &[(u16, u32)] {
         &self.views[point.views.0 as usize..point.views.1 as usize]
     }
@@ -214,6 +224,9 @@ pub struct Session {
     /// baseline; `capture` adds the skeleton-based one), for the comparison plot.
     pub curves: Vec<(String, Vec<f64>)>,
     pub tracking: TrackingConfig,
+    /// The file of 3-D points this session is (a C3D opened alone; None: a take of cameras and
+    /// centroids). Capture runs on it as `skelcap capture FILE.c3d` does.
+    pub points_input: Option<Arc<skelcap_engine::io::c3d::C3dPoints>>,
 }
 
 impl Session {
@@ -239,6 +252,7 @@ impl Session {
             run: None,
             curves: Vec::new(),
             tracking,
+            points_input: None,
         }
     }
 
@@ -307,7 +321,8 @@ impl Session {
     }
 }
 
-/// A C3D file as a session: no cameras or centroids, its points as an imported run.
+/// A C3D file as a session: no cameras or centroids, its points as an imported run and as the
+/// 3-D input capture runs on.
 pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d::C3dPoints, body_segments: Vec<SegmentSpec>) -> Session {
     use skelcap_engine::io::take::{TakeManifest, Units};
     use skelcap_engine::io::trajectories::MarkerSample;
@@ -377,6 +392,10 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
         calibrated: false,
     };
     let mut session = Session::new(take, body_segments);
+    // Its first frame's points are what the labelling dialog offers, as a take's are.
+    session.first_frame_points = FramePoints::default();
+    session.first_frame_points.push_positions(points.frame(0).iter().filter(|p| p.is_finite()).map(|p| p.as_vec3()));
+    session.points_input = Some(Arc::new(points.clone()));
     session.set_run(run, &[], &[]);
     session
 }
