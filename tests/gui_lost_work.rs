@@ -464,3 +464,35 @@ fn an_opened_c3d_captures_with_a_subject_as_the_command_does() {
     assert!(percent > 95.0, "{percent:.1}% identified");
     eprintln!("C3D capture in the GUI: {percent:.2}% of marker-frames identified, {} frames", cli.trajectories.frame_count());
 }
+
+/// F frames the performer (markers and skeleton), not the capture cameras around it; and the
+/// skeleton's joints have a colour of their own, distinct from every marker colour.
+#[test]
+fn f_frames_the_performer_and_joints_have_their_own_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = tracked_fixture(dir.path());
+    h.state_mut().set_frame(30);
+    h.run();
+    h.key_press(Key::F);
+    h.run();
+    let eye = h.state().eye();
+    let truth = common::truth(30);
+    let (lo, hi) = truth.iter().fold((truth[0], truth[0]), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    let centre = (0.5 * (lo + hi)).as_vec3();
+    let radius = 0.5 * (hi - lo).length() as f32;
+    assert!((eye.target - centre).length() < 50.0, "the eye looks at {} , the performer is at {centre}", eye.target);
+    let fit = radius / (eye.fov_y * 0.5).sin();
+    assert!(eye.distance_mm < 1.3 * fit, "eye {:.0} mm away; the performer fills the view from {fit:.0} mm", eye.distance_mm);
+
+    use skelcap::gui::app::{ident_colour, source_colour, IMPORTED_COLOUR, LABELLED_COLOUR, UNLABELED_COLOUR};
+    use skelcap::gui::viewport::scene::JOINT_COLOUR;
+    use skelcap_engine::io::trajectories::{Ident, Source};
+    let mut markers = vec![IMPORTED_COLOUR, LABELLED_COLOUR, UNLABELED_COLOUR];
+    markers.extend([Source::Trinocular, Source::Binocular, Source::Bound, Source::Predicted].map(source_colour));
+    markers.extend([Ident::Label, Ident::Tracked, Ident::Joint, Ident::Predicted].map(ident_colour));
+    for c in markers {
+        let d = [c.r() as i32 - JOINT_COLOUR.r() as i32, c.g() as i32 - JOINT_COLOUR.g() as i32, c.b() as i32 - JOINT_COLOUR.b() as i32];
+        let distance = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+        assert!(distance > 80.0, "joint colour {JOINT_COLOUR:?} is {distance:.0} from the marker colour {c:?}");
+    }
+}

@@ -25,7 +25,7 @@ use crate::gui::session::{FrameStatus, RunResult, Session};
 use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
-use crate::gui::viewport::scene::{bounds, MarkerDraw, SceneInput, SceneStyle};
+use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::io::confine;
@@ -625,6 +625,11 @@ impl SkelcapApp {
 
     pub fn frame(&self) -> usize {
         self.playback.frame
+    }
+
+    /// The viewer's eye (what F and the mouse move).
+    pub fn eye(&self) -> Eye {
+        self.eye
     }
 
     /// Scrub to stored frame `frame` (as the timeline's slider does).
@@ -1644,7 +1649,7 @@ impl SkelcapApp {
             style: self.style,
         };
         if self.frame_all_pending {
-            if let Some((lo, hi)) = bounds(&input) {
+            if let Some((lo, hi)) = performer_bounds(&input).or_else(|| bounds(&input)) {
                 self.eye.frame_all(lo, hi);
             }
             self.frame_all_pending = false;

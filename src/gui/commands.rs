@@ -79,7 +79,7 @@ impl Command {
             Command::FirstFrame => "First frame",
             Command::LastFrame => "Last frame",
             Command::NextReview => "Next review",
-            Command::FrameAll => "Frame all",
+            Command::FrameAll => "Frame the performer",
             Command::LabelMarkers => "Label markers…",
             Command::ConfirmBinocular => "Confirm matches…",
             Command::RunTracking => "Run tracking",

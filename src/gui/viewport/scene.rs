@@ -162,7 +162,10 @@ const GRID_COLOUR: Color32 = Color32::from_gray(70);
 const FRUSTUM_COLOUR: Color32 = Color32::from_rgb(120, 180, 255);
 const RAY_COLOUR: Color32 = Color32::from_rgb(255, 230, 120);
 const BONE_COLOUR: Color32 = Color32::from_rgb(235, 235, 240);
-const JOINT_COLOUR: Color32 = Color32::from_rgb(255, 120, 60);
+/// Skeleton joints: magenta, apart from every marker colour (sources green, blue, yellow,
+/// orange; identifications purple; unlabeled grey, labelled white), so a joint is never read as a
+/// predicted marker.
+pub const JOINT_COLOUR: Color32 = Color32::from_rgb(235, 60, 200);
 const BODY_COLOUR: Color32 = Color32::from_rgb(120, 200, 255);
 
 /// Fill `out` with the instances of one frame (buffers are reused across frames).
@@ -243,6 +246,16 @@ fn floor_and_axes(style: &SceneStyle, out: &mut SceneInstances) {
     out.line(lift, lift + Vec3::X * l, linear(Color32::from_rgb(230, 60, 60)));
     out.line(lift, lift + Vec3::Y * l, linear(Color32::from_rgb(60, 210, 60)));
     out.line(lift, lift + Vec3::Z * l, linear(Color32::from_rgb(70, 110, 255)));
+}
+
+/// The box holding the performer: its markers and body joints, without the cameras around it
+/// (F frames the performer; None when there is neither: then [`bounds`]).
+pub fn performer_bounds(input: &SceneInput) -> Option<(Vec3, Vec3)> {
+    let points = input.markers.iter().map(|m| m.position).chain(input.body.into_iter().flat_map(|b| b.joints.iter().flatten().copied()));
+    points.fold(None, |acc, p| match acc {
+        None => Some((p, p)),
+        Some((lo, hi)) => Some((lo.min(p), hi.max(p))),
+    })
 }
 
 /// The box holding every marker, camera and body joint, for frame-all (None when empty).
