@@ -894,8 +894,8 @@ impl SkelcapApp {
         match (done, redo) {
             (Some(what), false) => self.info(format!("Undid: {what}")),
             (Some(what), true) => self.info(format!("Redid: {what}")),
-            (None, false) => self.info("Nothing to undo"),
-            (None, true) => self.info("Nothing to redo"),
+            (None, false) => return self.info("Nothing to undo"),
+            (None, true) => return self.info("Nothing to redo"),
         }
         self.after_decisions_changed(&before);
     }

@@ -67,6 +67,9 @@ pub fn timeline_ui(ui: &mut egui::Ui, playback: &mut Playback, frame_count: usiz
         }
         let last = frame_count.saturating_sub(1);
         let mut frame = playback.frame;
+        // The slider takes the row's remaining width (its default 100 points gave a 600-frame
+        // take six frames a pixel).
+        ui.spacing_mut().slider_width = (ui.available_width() - 120.0).max(100.0);
         let slider = egui::Slider::new(&mut frame, 0..=last).text("Frame").integer();
         if ui.add_enabled(frame_count > 0, slider).changed() {
             playback.set_frame(frame, frame_count);
