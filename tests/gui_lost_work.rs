@@ -169,7 +169,7 @@ fn modifier_shortcuts_run_their_own_command() {
     // Ctrl+Alt+R is Calibrate subject.
     h.key_press_modifiers(Modifiers::COMMAND | Modifiers::ALT, Key::R);
     h.run_steps(2);
-    assert!(!h.state().is_idle(), "Ctrl+Alt+R started no calibration");
+    // (The job may already have ended: its message tells what ran.)
     h.state_mut().wait_for_job();
     h.run();
     // The fixture is no gym: the calibration says why it cannot calibrate, and the tracking run

@@ -3,8 +3,10 @@
 //! Each frame: poll the running job, build the frame's view of the current frame (a few hundred
 //! array reads: scrubbing never reconstructs), draw the panels (which only emit [`Command`]s or
 //! small actions), then apply the commands. Decisions go through [`History`] so they can be
-//! undone; verdicts re-derive the shown run from the job's raw result at once, labels need a new
-//! tracking run (started automatically when the labelling dialog closes).
+//! undone, and so does every result a run replaces ([`ResultState`]): no action loses work.
+//! Verdicts re-derive the shown run from the job's raw result at once; changed labels ask for a
+//! new run (started by itself only when there is no run yet to replace). Every file the app reads
+//! or writes is asked for through [`FileDialogs`], falling back to the in-app chooser.
 
 use std::path::{Path, PathBuf};
 
@@ -33,6 +35,10 @@ use skelcap_engine::io::output_dir::write_atomically;
 use skelcap_engine::io::take::{take_file, Take};
 use skelcap_engine::io::trajectories::{Ident, Source};
 
+/// Replaced results kept for undo. A run of CMU's 5,202-frame karate take holds ~20 MB
+/// (trajectories and every frame's reconstructed points), so eight bound the history to ~160 MB;
+/// past them the oldest replaced result is let go (its decisions' steps stay).
+const RESULT_UNDO_DEPTH: usize = 8;
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
@@ -588,7 +594,11 @@ impl SkelcapApp {
                     // The run it replaces stays an undo step: no run loses a result for good.
                     if let Some(previous) = session.raw_run.take() {
                         let what = format!("{name} run (replaced the {} run)", previous.report.command);
-                        self.history.replaced(&what, ResultState { raw_run: Some(previous), subject: self.subject.clone() });
+                        self.history.replaced(
+                            &what,
+                            ResultState { raw_run: Some(previous), subject: self.subject.clone() },
+                            RESULT_UNDO_DEPTH,
+                        );
                     }
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
@@ -1300,7 +1310,7 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return };
         let Some(run) = &session.run else { return };
         let mm = session.take.manifest.units.mm_per_unit();
-        let bytes: Result<Vec<u8>, String> = match command {
+        let bytes: anyhow::Result<Vec<u8>> = match command {
             Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
             // The fitted skeleton's motion when the run has one (capture, calibrate), written by
             // the engine as the commands write motion.bvh; else the joints of the marker groups.
@@ -1313,17 +1323,17 @@ impl SkelcapApp {
                     &skelcap_engine::export::bvh::BvhConfig::default(),
                 )
                 .map(String::into_bytes)
-                .map_err(|e| format!("BVH export: {e}")),
+                .map_err(|e| anyhow::anyhow!("BVH export: {e}")),
                 (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
-                (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
+                (None, None) => Err(anyhow::anyhow!("no body to export: this take has no marker set segments and no fitted skeleton")),
             },
             _ => skelcap_engine::io::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
-                .map_err(|e| format!("C3D export: {e}")),
+                .map_err(|e| anyhow::anyhow!("C3D export: {e}")),
         };
         let bytes = match bytes {
             Ok(b) => b,
-            Err(e) => return self.error(e),
+            Err(e) => return self.error(e.to_string()),
         };
         if let Err(e) = self.check_take_write(&path) {
             return self.error(format!("export failed: {e}"));

@@ -99,10 +99,15 @@ impl<R> History<R> {
         }
     }
 
-    /// Remember `previous`, the result a run (`what`) has just replaced.
-    pub fn replaced(&mut self, what: &str, previous: R) {
+    /// Remember `previous`, the result a run (`what`) has just replaced, keeping at most
+    /// `max_results` replaced results (the oldest goes first: results are large, decisions small).
+    pub fn replaced(&mut self, what: &str, previous: R, max_results: usize) {
         self.past.push((what.to_string(), Snapshot::Result(previous)));
         self.future.clear();
+        while self.past.iter().filter(|(_, s)| matches!(s, Snapshot::Result(_))).count() > max_results {
+            let Some(oldest) = self.past.iter().position(|(_, s)| matches!(s, Snapshot::Result(_))) else { break };
+            self.past.remove(oldest);
+        }
     }
 
     /// Undo the last step, swapping the state it kept with `decisions` or `result`; returns what
@@ -227,7 +232,7 @@ mod tests {
         assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 2);
         // A run replaced the capture: undo brings it back, redo the run, decisions untouched.
-        h.replaced("tracking run", std::mem::replace(&mut run, "track"));
+        h.replaced("tracking run", std::mem::replace(&mut run, "track"), 8);
         assert_eq!(h.undo(&mut d, &mut run).as_deref(), Some("tracking run"));
         assert_eq!((run, d.labels.len()), ("capture", 2));
         assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("tracking run"));
@@ -262,6 +267,23 @@ mod tests {
         let e = ProjectFile::load(&path).unwrap_err().to_string();
         assert!(e.ends_with("field `format_version`: project format 9 is newer than this skelcap reads (1)"), "{e}");
         assert_eq!(recovery_path(&path).file_name().unwrap(), "p.skelcap.json.recovery");
+    }
+
+    /// Past `max_results` replaced results the oldest is let go; decision steps stay.
+    #[test]
+    fn only_the_latest_replaced_results_are_kept() {
+        let (mut d, mut run) = (Decisions::default(), 0);
+        let mut h = History::default();
+        for k in 1..=5 {
+            h.replaced(&format!("run {k}"), std::mem::replace(&mut run, k), 3);
+            h.edit(&mut d, &format!("label {k}"), |d| d.labels.push(label(&k.to_string())));
+        }
+        let mut undone = Vec::new();
+        while let Some(what) = h.undo(&mut d, &mut run) {
+            undone.push(what);
+        }
+        assert_eq!(undone, ["label 5", "run 5", "label 4", "run 4", "label 3", "run 3", "label 2", "label 1"]);
+        assert_eq!((run, d.labels.len()), (2, 0), "run 2 is the oldest result kept");
     }
 
     /// Verdicts were saved with the kind as a string before it was an enum; those files load, and
