@@ -3,8 +3,10 @@
 //! Each frame: poll the running job, build the frame's view of the current frame (a few hundred
 //! array reads: scrubbing never reconstructs), draw the panels (which only emit [`Command`]s or
 //! small actions), then apply the commands. Decisions go through [`History`] so they can be
-//! undone; verdicts re-derive the shown run from the job's raw result at once, labels need a new
-//! tracking run (started automatically when the labelling dialog closes).
+//! undone, and so does every result a run replaces ([`ResultState`]): no action loses work.
+//! Verdicts re-derive the shown run from the job's raw result at once; changed labels ask for a
+//! new run (started by itself only when there is no run yet to replace). Every file the app reads
+//! or writes is asked for through [`FileDialogs`], falling back to the in-app chooser.
 
 use std::path::{Path, PathBuf};
 
@@ -15,17 +17,17 @@ use crate::gui::body::{BodyPose, SegmentSpec};
 use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
-use crate::gui::files::FileDialogs;
-use crate::gui::jobs::{CalibrateJob, CaptureJob, JobOutcome, RunningJob, TrackJob};
+use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
+use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
 };
-use crate::gui::session::{FrameStatus, Session};
+use crate::gui::session::{FrameStatus, RunResult, Session};
 use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
-use crate::gui::viewport::scene::{bounds, MarkerDraw, SceneInput, SceneStyle};
+use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::io::confine;
@@ -33,6 +35,10 @@ use skelcap_engine::io::output_dir::write_atomically;
 use skelcap_engine::io::take::{take_file, Take};
 use skelcap_engine::io::trajectories::{Ident, Source};
 
+/// Replaced results kept for undo. A run of CMU's 5,202-frame karate take holds ~20 MB
+/// (trajectories and every frame's reconstructed points), so eight bound the history to ~160 MB;
+/// past them the oldest replaced result is let go (its decisions' steps stay).
+const RESULT_UNDO_DEPTH: usize = 8;
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
@@ -48,6 +54,31 @@ pub struct StartOptions {
     pub dialogs: Box<dyn FileDialogs>,
     /// Run tracking as soon as a take with labels is open.
     pub autostart_tracking: bool,
+}
+
+/// The file dialog a command asks with.
+struct FileSpec {
+    kind: ChooserKind,
+    title: &'static str,
+    default_name: &'static str,
+    extensions: &'static [&'static str],
+}
+
+impl FileSpec {
+    fn of(command: Command) -> Option<Self> {
+        let spec = |kind, title, default_name, extensions| Some(Self { kind, title, default_name, extensions });
+        match command {
+            Command::OpenTake => spec(ChooserKind::Folder, "Open a take folder", "", &[]),
+            Command::OpenC3d => spec(ChooserKind::Open, "Open a C3D file", "", &["c3d"]),
+            Command::OpenProject => spec(ChooserKind::Open, "Open a skelcap project", "", &["json"]),
+            Command::LoadSubject => spec(ChooserKind::Open, "Load a subject (skelcap calibrate's subject.json)", "", &["json"]),
+            Command::SaveSubject => spec(ChooserKind::Save, "Save the subject", "subject.json", &["json"]),
+            Command::ExportCsv => spec(ChooserKind::Save, "Export markers.csv", "markers.csv", &["csv"]),
+            Command::ExportBvh => spec(ChooserKind::Save, "Export BVH", "motion.bvh", &["bvh"]),
+            Command::ExportC3d => spec(ChooserKind::Save, "Export C3D", "markers.c3d", &["c3d"]),
+            _ => None,
+        }
+    }
 }
 
 /// How markers are coloured.
@@ -96,6 +127,14 @@ pub const LABELLED_COLOUR: Color32 = Color32::from_rgb(250, 250, 250);
 /// Points read from a C3D file (their source is unknown).
 pub const IMPORTED_COLOUR: Color32 = Color32::from_rgb(230, 200, 255);
 
+/// The result a run replaces and an undo restores: the job's raw run and the subject in use
+/// (a calibration replaces both).
+#[derive(Default)]
+pub struct ResultState {
+    raw_run: Option<RunResult>,
+    subject: Option<(Option<PathBuf>, std::sync::Arc<Subject>)>,
+}
+
 /// The markers of one frame as drawn, with what each one is.
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct FrameView {
@@ -107,7 +146,10 @@ pub struct SkelcapApp {
     session: Option<Session>,
     project_path: Option<PathBuf>,
     decisions: Decisions,
-    history: History,
+    history: History<ResultState>,
+    /// The labels when the labelling dialog opened (its Close writes and runs nothing unless
+    /// they changed).
+    labels_at_dialog_open: Vec<LabelDecision>,
     playback: Playback,
     eye: Eye,
     style: SceneStyle,
@@ -126,6 +168,12 @@ pub struct SkelcapApp {
     opinion: Option<((usize, String, skelcap_engine::tracking::DecisionKind), String)>,
     messages: Vec<Message>,
     pending: Vec<Command>,
+    /// The in-app file chooser open for a command (no native dialog could be shown).
+    chooser: Option<(Command, InAppChooser)>,
+    /// A command that asks first (why, in a line per reason) before it runs.
+    confirm: Option<(Command, Vec<String>)>,
+    /// The command the user has just confirmed: it runs without asking again.
+    confirmed: Option<Command>,
     gpu: bool,
     dialogs: Box<dyn FileDialogs>,
     model_markers: Vec<LabelChoice>,
@@ -153,6 +201,7 @@ impl SkelcapApp {
             project_path: None,
             decisions: Decisions::default(),
             history: History::default(),
+            labels_at_dialog_open: Vec::new(),
             playback: Playback::default(),
             eye: Eye::default(),
             style: SceneStyle::default(),
@@ -166,6 +215,9 @@ impl SkelcapApp {
             opinion: None,
             messages: Vec::new(),
             pending: Vec::new(),
+            chooser: None,
+            confirm: None,
+            confirmed: None,
             gpu,
             dialogs: options.dialogs,
             model_markers: options.model_markers,
@@ -262,9 +314,21 @@ impl SkelcapApp {
             points.frame_rate
         ));
         self.session = Some(session);
-        // A C3D is not a take: no project file beside it, no decisions.
+        // A C3D is not a take: no project file beside it. Its first-frame labels are its own
+        // point labels that name a marker of the marker set (with the set's joint), as the
+        // command takes the ones that name subject markers; capture with no labels takes those.
         self.project_path = None;
-        self.decisions = Decisions::default();
+        let labels = points
+            .labels
+            .iter()
+            .enumerate()
+            .filter_map(|(p, name)| {
+                let model = self.model_markers.iter().find(|m| &m.marker == name)?;
+                let position = points.position(0, p)?;
+                Some(LabelDecision { marker: name.clone(), joint: model.joint.clone(), position: position.to_array() })
+            })
+            .collect();
+        self.decisions = Decisions { labels, verdicts: Vec::new() };
         self.history = History::default();
         self.playback = Playback::default();
         self.selection = None;
@@ -279,6 +343,11 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return self.error("open a take first") };
         if self.job.is_some() {
             return self.error("a job is already running");
+        }
+        if session.points_input.is_some() {
+            return self.error(
+                "this is a file of 3-D points: tracking needs a take's 2-D centroids; Run capture (with a subject) identifies the points",
+            );
         }
         let job = TrackJob {
             take: session.take.clone(),
@@ -332,6 +401,10 @@ impl SkelcapApp {
         if session.take.cameras.is_empty() {
             return self.error("calibration needs a take with cameras and centroids, not a C3D file");
         }
+        if !self.asked_first(Command::RunCalibration) {
+            return;
+        }
+        let Some(session) = &self.session else { return };
         let job = CalibrateJob {
             take: session.take.clone(),
             labels: self.decisions.labels(),
@@ -341,16 +414,98 @@ impl SkelcapApp {
         self.job = Some(RunningJob::start(Box::new(job)));
     }
 
+    /// Whether `command` may run now: yes when the labels agree with the marker set and with the
+    /// take's own labels.csv, or when the user has confirmed; otherwise the confirm window asks
+    /// first, naming each disagreement, and the answer is no for now.
+    fn asked_first(&mut self, command: Command) -> bool {
+        if self.confirmed.take() == Some(command) {
+            return true;
+        }
+        let reasons = self.label_disagreements();
+        if reasons.is_empty() {
+            return true;
+        }
+        self.confirm = Some((command, reasons));
+        false
+    }
+
+    /// Why the first-frame labels look wrong: a marker attached to another joint than the marker
+    /// set attaches it to, or a marker on the point where the take's own labels.csv has another
+    /// one (two labels swapped). Calibration would accept either and build a wrong subject.
+    fn label_disagreements(&self) -> Vec<String> {
+        let Some(session) = &self.session else { return Vec::new() };
+        let gate = session.tracking.label_gate_mm;
+        let mut reasons = Vec::new();
+        for label in &self.decisions.labels {
+            if let Some(model) = self.model_markers.iter().find(|m| m.marker == label.marker) {
+                if model.joint != label.joint {
+                    reasons.push(format!(
+                        "{} is labelled on joint {}, but the marker set attaches it to {}",
+                        label.marker, label.joint, model.joint
+                    ));
+                }
+            }
+            let position = DVec3::from_array(label.position);
+            let nearest = session
+                .take
+                .labels
+                .iter()
+                .map(|l| (l, (l.position - position).length()))
+                .filter(|&(_, d)| d <= gate)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((reference, _)) = nearest {
+                if reference.marker != label.marker {
+                    reasons.push(format!("{} is where the take's labels.csv has {}", label.marker, reference.marker));
+                }
+            }
+        }
+        reasons
+    }
+
+    /// The confirm window of a command that asks first.
+    fn confirm_ui(&mut self, ctx: &egui::Context) {
+        let Some((command, reasons)) = &self.confirm else { return };
+        let command = *command;
+        let mut answer = None;
+        egui::Window::new("Check the labels").collapsible(false).default_width(420.0).show(ctx, |ui| {
+            ui.label(format!("{} would use labels that look wrong:", command.label()));
+            egui::ScrollArea::vertical().max_height(200.0).show(ui, |ui| {
+                for reason in reasons {
+                    ui.label(reason);
+                }
+            });
+            ui.horizontal(|ui| {
+                if ui.button(format!("{} anyway", command.label())).clicked() {
+                    answer = Some(true);
+                }
+                if ui.button("Cancel").clicked() {
+                    answer = Some(false);
+                }
+            });
+        });
+        match answer {
+            Some(true) => {
+                self.confirm = None;
+                self.confirmed = Some(command);
+                self.pending.push(command);
+            }
+            Some(false) => {
+                self.confirm = None;
+                self.info(format!("{} cancelled: fix the labels (Label markers…) first", command.label()));
+            }
+            None => {}
+        }
+    }
+
     /// Write the subject (a calibrated one, or a copy of the loaded one) as `skelcap calibrate`
     /// writes it.
-    fn save_subject(&mut self) {
+    fn save_subject_to(&mut self, path: PathBuf) {
         let Some((_, subject)) = &self.subject else { return self.error("no subject to save: calibrate or load one first") };
         let subject = std::sync::Arc::clone(subject);
         let json = match serde_json::to_string_pretty(&subject.file) {
             Ok(json) => json,
             Err(e) => return self.error(format!("subject not saved: {e}")),
         };
-        let Some(path) = self.dialogs.save_file("Save the subject", "subject.json", &["json"]) else { return };
         if let Err(e) = self.check_take_write(&path) {
             return self.error(format!("subject not saved: {e}"));
         }
@@ -368,12 +523,14 @@ impl SkelcapApp {
         self.subject.as_ref().map(|(_, s)| s.as_ref())
     }
 
-    /// A take with first-frame labels and a subject are open, and no job is running.
+    /// A take with first-frame labels (or a file of 3-D points, whose own labels serve) and a
+    /// subject are open, and no job is running.
     fn can_capture(&self) -> bool {
-        self.session.as_ref().is_some_and(|s| !s.take.cameras.is_empty())
-            && !self.decisions.labels.is_empty()
-            && self.subject.is_some()
-            && self.job.is_none()
+        let input = self
+            .session
+            .as_ref()
+            .is_some_and(|s| s.points_input.is_some() || (!s.take.cameras.is_empty() && !self.decisions.labels.is_empty()));
+        input && self.subject.is_some() && self.job.is_none()
     }
 
     fn start_capture(&mut self) {
@@ -381,14 +538,30 @@ impl SkelcapApp {
         if self.job.is_some() {
             return self.error("a job is already running");
         }
-        let Some((_, subject)) = &self.subject else {
+        if self.subject.is_none() {
             return self.error(
                 "load a subject first (Process > Subject…, the file skelcap calibrate writes) or calibrate one (Calibrate subject)",
             );
-        };
-        if session.take.cameras.is_empty() {
-            return self.error("capture needs a take with cameras and centroids, not a C3D file");
         }
+        if let Some(points) = &session.points_input {
+            let Some((_, subject)) = &self.subject else { return };
+            let job = CapturePointsJob {
+                points: std::sync::Arc::clone(points),
+                name: session.take.manifest.name.clone(),
+                subject: std::sync::Arc::clone(subject),
+                labels: self.decisions.labels(),
+                config: skelcap_engine::capture::CaptureConfig::default(),
+            };
+            self.job = Some(RunningJob::start(Box::new(job)));
+            return;
+        }
+        if session.take.cameras.is_empty() {
+            return self.error("capture needs a take with cameras and centroids, or a file of 3-D points");
+        }
+        if !self.asked_first(Command::RunCapture) {
+            return;
+        }
+        let (Some(session), Some((_, subject))) = (&self.session, &self.subject) else { return };
         let job = CaptureJob {
             take: session.take.clone(),
             subject: subject.clone(),
@@ -418,6 +591,15 @@ impl SkelcapApp {
                 );
                 let calibrated = run.calibrated.then(|| run.skeleton.as_ref().map(|k| std::sync::Arc::clone(&k.subject))).flatten();
                 if let Some(session) = &mut self.session {
+                    // The run it replaces stays an undo step: no run loses a result for good.
+                    if let Some(previous) = session.raw_run.take() {
+                        let what = format!("{name} run (replaced the {} run)", previous.report.command);
+                        self.history.replaced(
+                            &what,
+                            ResultState { raw_run: Some(previous), subject: self.subject.clone() },
+                            RESULT_UNDO_DEPTH,
+                        );
+                    }
                     session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
                 }
                 self.labels_stale = false;
@@ -455,6 +637,11 @@ impl SkelcapApp {
         self.playback.frame
     }
 
+    /// The viewer's eye (what F and the mouse move).
+    pub fn eye(&self) -> Eye {
+        self.eye
+    }
+
     /// Scrub to stored frame `frame` (as the timeline's slider does).
     pub fn set_frame(&mut self, frame: usize) {
         let count = self.frame_count();
@@ -468,6 +655,13 @@ impl SkelcapApp {
 
     pub fn decisions(&self) -> &Decisions {
         &self.decisions
+    }
+
+    /// Replace the first-frame labels (an undoable edit, as the labelling dialog's are).
+    pub fn set_labels(&mut self, labels: Vec<LabelDecision>) {
+        let before = self.decisions.clone();
+        self.history.edit(&mut self.decisions, "set labels", |d| d.labels = labels);
+        self.after_decisions_changed(&before);
     }
 
     /// No job running.
@@ -490,6 +684,9 @@ impl SkelcapApp {
         let mut view = FrameView::default();
         let Some(session) = &self.session else { return view };
         let f = self.playback.frame;
+        if self.label_dialog.is_some() && f == 0 {
+            return self.first_frame_view();
+        }
         if let Some(run) = &session.run {
             if f < run.trajectories.frame_count() {
                 for (m, sample) in run.trajectories.frame(f).iter().enumerate() {
@@ -513,13 +710,21 @@ impl SkelcapApp {
             }
         }
         if f == 0 {
-            let labels = self.decisions.labels();
-            let unlabeled = session.unlabeled_first_frame_points(&labels);
-            for (i, p) in session.first_frame_points.frame(0).iter().enumerate() {
-                let colour = if unlabeled.contains(&i) { UNLABELED_COLOUR } else { LABELLED_COLOUR };
-                view.draws.push(MarkerDraw { position: p.position, colour, radius_mm: MARKER_RADIUS_MM });
-                view.items.push(Item::Point(i));
-            }
+            return self.first_frame_view();
+        }
+        view
+    }
+
+    /// The first-frame points, labelled ones white and the others grey (what labelling shows).
+    fn first_frame_view(&self) -> FrameView {
+        let mut view = FrameView::default();
+        let Some(session) = &self.session else { return view };
+        let labels = self.decisions.labels();
+        let unlabeled = session.unlabeled_first_frame_points(&labels);
+        for (i, p) in session.first_frame_points.frame(0).iter().enumerate() {
+            let colour = if unlabeled.contains(&i) { UNLABELED_COLOUR } else { LABELLED_COLOUR };
+            view.draws.push(MarkerDraw { position: p.position, colour, radius_mm: MARKER_RADIUS_MM });
+            view.items.push(Item::Point(i));
         }
         view
     }
@@ -545,10 +750,12 @@ impl SkelcapApp {
                 Some(support) => (support.views, support.position),
                 None => return (Vec::new(), None),
             },
-            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() => match run.points.frame(f).get(i) {
-                Some(p) => (run.points.views(p), p.position),
-                None => return (Vec::new(), None),
-            },
+            (Item::Point(i), Some(run)) if f < run.trajectories.frame_count() && !(self.label_dialog.is_some() && f == 0) => {
+                match run.points.frame(f).get(i) {
+                    Some(p) => (run.points.views(p), p.position),
+                    None => return (Vec::new(), None),
+                }
+            }
             (Item::Point(i), _) => match session.first_frame_points.frame(0).get(i) {
                 Some(p) => (session.first_frame_points.views(p), p.position),
                 None => return (Vec::new(), None),
@@ -623,50 +830,17 @@ impl SkelcapApp {
     fn apply(&mut self, command: Command, ctx: &egui::Context) {
         let count = self.frame_count();
         match command {
-            Command::OpenTake => {
-                if let Some(dir) = self.dialogs.pick_folder("Open a take folder") {
-                    self.open_take(&dir);
-                }
-            }
-            Command::OpenC3d => {
-                if let Some(path) = self.dialogs.pick_file("Open a C3D file", &["c3d"]) {
-                    self.open_c3d(&path);
-                }
-            }
-            Command::OpenProject => {
-                if let Some(path) = self.dialogs.pick_file("Open a skelcap project", &["json"]) {
-                    match ProjectFile::load(&path) {
-                        Ok(project) => {
-                            self.open_take(&project.take_dir.clone());
-                            self.decisions = project.decisions;
-                            self.eye = project.eye.unwrap_or(self.eye);
-                            self.playback.set_frame(project.frame, self.frame_count());
-                            self.project_path = Some(path);
-                            self.labels_stale = true;
-                        }
-                        Err(e) => self.error(e.to_string()),
-                    }
-                }
-            }
+            Command::OpenTake
+            | Command::OpenC3d
+            | Command::OpenProject
+            | Command::LoadSubject
+            | Command::SaveSubject
+            | Command::ExportCsv
+            | Command::ExportBvh
+            | Command::ExportC3d => self.ask_path(command),
             Command::SaveProject => self.save_project(),
-            Command::ExportCsv | Command::ExportBvh | Command::ExportC3d => self.export(command),
-            Command::Undo => {
-                let before = self.decisions.clone();
-                match self.history.undo(&mut self.decisions) {
-                    Some(what) => {
-                        self.info(format!("Undid: {what}"));
-                        self.after_decisions_changed(&before);
-                    }
-                    None => self.info("Nothing to undo"),
-                }
-            }
-            Command::Redo => {
-                let before = self.decisions.clone();
-                if let Some(what) = self.history.redo(&mut self.decisions) {
-                    self.info(format!("Redid: {what}"));
-                    self.after_decisions_changed(&before);
-                }
-            }
+            Command::Undo => self.undo_or_redo(false),
+            Command::Redo => self.undo_or_redo(true),
             Command::PlayPause => {
                 if self.playback.frame + 1 >= count {
                     self.playback.set_frame(0, count);
@@ -692,14 +866,8 @@ impl SkelcapApp {
             Command::LabelMarkers => self.open_label_dialog(),
             Command::ConfirmBinocular => self.binocular_dialog = Some(0),
             Command::RunTracking => self.start_tracking(),
-            Command::LoadSubject => {
-                if let Some(path) = self.dialogs.pick_file("Load a subject (skelcap calibrate's subject.json)", &["json"]) {
-                    self.load_subject(&path);
-                }
-            }
             Command::RunCapture => self.start_capture(),
             Command::RunCalibration => self.start_calibration(),
-            Command::SaveSubject => self.save_subject(),
             Command::CancelJob => {
                 if let Some(job) = &self.job {
                     job.progress.cancel();
@@ -707,6 +875,39 @@ impl SkelcapApp {
             }
         }
         ctx.request_repaint();
+    }
+
+    /// Undo (`redo`: false) or redo one step: decisions, or a result a run had replaced.
+    fn undo_or_redo(&mut self, redo: bool) {
+        if self.job.is_some() {
+            return self.error("a job is running: cancel it or wait before undoing");
+        }
+        let before = self.decisions.clone();
+        let restores_result = self.history.next_restores_result(redo);
+        let mut result = ResultState { raw_run: self.session.as_mut().and_then(|s| s.raw_run.take()), subject: self.subject.clone() };
+        let done =
+            if redo { self.history.redo(&mut self.decisions, &mut result) } else { self.history.undo(&mut self.decisions, &mut result) };
+        if let Some(session) = &mut self.session {
+            match result.raw_run {
+                Some(raw) if restores_result => session.set_run(raw, &self.decisions.verdicts, &self.decisions.labels()),
+                Some(raw) => session.raw_run = Some(raw),
+                None => {
+                    session.raw_run = None;
+                    session.run = None;
+                }
+            }
+        }
+        if restores_result {
+            self.subject = result.subject;
+            self.opinion = None;
+        }
+        match (done, redo) {
+            (Some(what), false) => self.info(format!("Undid: {what}")),
+            (Some(what), true) => self.info(format!("Redid: {what}")),
+            (None, false) => return self.info("Nothing to undo"),
+            (None, true) => return self.info("Nothing to redo"),
+        }
+        self.after_decisions_changed(&before);
     }
 
     fn after_decisions_changed(&mut self, before: &Decisions) {
@@ -725,13 +926,9 @@ impl SkelcapApp {
         let Some(session) = &self.session else { return self.error("open a take first") };
         let queue = session.unlabeled_first_frame_points(&self.decisions.labels());
         self.playback.set_frame(0, self.frame_count());
-        // Before any run, frame 0 shows the first-frame points themselves.
-        if let Some(session) = &mut self.session {
-            if session.run.is_some() && !queue.is_empty() {
-                session.run = None;
-                session.raw_run = None;
-            }
-        }
+        // The run stays: while the dialog is open frame 0 shows the first-frame points instead
+        // (frame_view), and closing it gives the run back untouched.
+        self.labels_at_dialog_open = self.decisions.labels.clone();
         self.label_dialog = Some(LabelMarkersDialog::new(queue));
     }
 
@@ -763,7 +960,8 @@ impl SkelcapApp {
         let reference = session.take.labels.iter().filter(|l| (l.position.as_vec3() - p.position).length() < 45.0);
         reference
             .min_by(|a, b| (a.position.as_vec3() - p.position).length().total_cmp(&(b.position.as_vec3() - p.position).length()))
-            .and_then(|l| choices.iter().position(|c| c.marker == l.marker || c.joint == l.joint))
+            // By marker name only: another marker of the same joint is no suggestion.
+            .and_then(|l| choices.iter().position(|c| c.marker == l.marker))
             .unwrap_or(0)
     }
 
@@ -824,11 +1022,18 @@ impl SkelcapApp {
         }
     }
 
-    /// Write labels.csv into the take (naming it in take.toml when needed) and re-run tracking.
+    /// When the dialog changed the labels: write labels.csv into the take (naming it in take.toml
+    /// when needed) and, when there is no run yet, track from them (a run there is stays: the
+    /// side panel says it predates the labels, and re-running it is the user's call, undoable).
+    /// Unchanged labels write and run nothing.
     fn finish_labelling(&mut self) {
         let Some(session) = &self.session else { return };
-        if self.decisions.labels.is_empty() {
+        if self.decisions.labels.is_empty() || self.decisions.labels == self.labels_at_dialog_open {
             return;
+        }
+        if session.points_input.is_some() {
+            // A file of 3-D points is no take folder: its labels stay decisions of the session.
+            return self.info(format!("{} first-frame labels set: Run capture uses them", self.decisions.labels.len()));
         }
         let take = &session.take;
         let mm = take.manifest.units.mm_per_unit();
@@ -844,7 +1049,7 @@ impl SkelcapApp {
             Ok(path) => path,
             Err(e) => {
                 self.error(format!("labels not written: {e}"));
-                return self.start_tracking();
+                return self.track_first_labels();
             }
         };
         let text = skelcap_engine::io::labels::to_csv(&self.decisions.labels(), mm);
@@ -866,7 +1071,14 @@ impl SkelcapApp {
             Ok(()) => self.info(format!("Wrote {} ({} labels)", path.display(), self.decisions.labels.len())),
             Err(e) => self.error(format!("labels not written: {e}")),
         }
-        self.start_tracking();
+        self.track_first_labels();
+    }
+
+    /// Track from new labels when nothing was run yet (no result to replace).
+    fn track_first_labels(&mut self) {
+        if self.session.as_ref().is_some_and(|s| s.raw_run.is_none() && s.points_input.is_none()) {
+            self.start_tracking();
+        }
     }
 
     fn binocular_dialog_ui(&mut self, ctx: &egui::Context) {
@@ -1082,20 +1294,23 @@ impl SkelcapApp {
         }
     }
 
-    fn export(&mut self, command: Command) {
-        let Some(session) = &self.session else { return self.error("open a take first") };
-        let Some(run) = &session.run else { return self.error("nothing to export: run tracking first") };
-        if let (Command::ExportCsv, true) = (command, run.imported) {
-            return self
-                .error("markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH");
+    /// Why `command` (an export) cannot run now, before a file is asked for.
+    fn export_refused(&self, command: Command) -> Option<String> {
+        let Some(session) = &self.session else { return Some("open a take first".into()) };
+        let Some(run) = &session.run else { return Some("nothing to export: run tracking first".into()) };
+        (command == Command::ExportCsv && run.imported)
+            .then(|| "markers.csv needs each sample's source and identification, which a C3D file does not carry: export C3D or BVH".into())
+    }
+
+    /// Write the export `command` names to `path`.
+    fn export_to(&mut self, command: Command, path: PathBuf) {
+        if let Some(refused) = self.export_refused(command) {
+            return self.error(refused);
         }
+        let Some(session) = &self.session else { return };
+        let Some(run) = &session.run else { return };
         let mm = session.take.manifest.units.mm_per_unit();
-        let (title, default_name, extension) = match command {
-            Command::ExportCsv => ("Export markers.csv", "markers.csv", "csv"),
-            Command::ExportBvh => ("Export BVH", "motion.bvh", "bvh"),
-            _ => ("Export C3D", "markers.c3d", "c3d"),
-        };
-        let bytes: Result<Vec<u8>, String> = match command {
+        let bytes: anyhow::Result<Vec<u8>> = match command {
             Command::ExportCsv => Ok(run.trajectories.to_csv(mm).into_bytes()),
             // The fitted skeleton's motion when the run has one (capture, calibrate), written by
             // the engine as the commands write motion.bvh; else the joints of the marker groups.
@@ -1108,25 +1323,112 @@ impl SkelcapApp {
                     &skelcap_engine::export::bvh::BvhConfig::default(),
                 )
                 .map(String::into_bytes)
-                .map_err(|e| format!("BVH export: {e}")),
+                .map_err(|e| anyhow::anyhow!("BVH export: {e}")),
                 (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
-                (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
+                (None, None) => Err(anyhow::anyhow!("no body to export: this take has no marker set segments and no fitted skeleton")),
             },
             _ => skelcap_engine::io::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
-                .map_err(|e| format!("C3D export: {e}")),
+                .map_err(|e| anyhow::anyhow!("C3D export: {e}")),
         };
         let bytes = match bytes {
             Ok(b) => b,
-            Err(e) => return self.error(e),
+            Err(e) => return self.error(e.to_string()),
         };
-        let Some(path) = self.dialogs.save_file(title, default_name, &[extension]) else { return };
         if let Err(e) = self.check_take_write(&path) {
             return self.error(format!("export failed: {e}"));
         }
         match write_atomically(&path, &bytes) {
             Ok(()) => self.info(format!("Exported {}", path.display())),
             Err(e) => self.error(format!("export failed: {e}")),
+        }
+    }
+
+    /// Ask for the file or folder `command` needs: the native dialog, or when none can be shown,
+    /// the in-app chooser (saying why). The answer goes to [`Self::path_chosen`].
+    fn ask_path(&mut self, command: Command) {
+        let Some(spec) = FileSpec::of(command) else { return };
+        if let Some(refused) = self.export_refused(command).filter(|_| spec.kind == ChooserKind::Save && command != Command::SaveSubject) {
+            return self.error(refused);
+        }
+        if command == Command::SaveSubject && self.subject.is_none() {
+            return self.error("no subject to save: calibrate or load one first");
+        }
+        let native = match self.dialogs.unavailable() {
+            Some(reason) => Err(reason),
+            None => {
+                let answer = match spec.kind {
+                    ChooserKind::Folder => self.dialogs.pick_folder(spec.title),
+                    ChooserKind::Open => self.dialogs.pick_file(spec.title, spec.extensions),
+                    ChooserKind::Save => self.dialogs.save_file(spec.title, spec.default_name, spec.extensions),
+                };
+                match (answer, self.dialogs.unavailable()) {
+                    (Some(path), _) => Ok(Some(path)),
+                    (None, Some(reason)) => Err(reason),
+                    (None, None) => Ok(None),
+                }
+            }
+        };
+        match native {
+            Ok(Some(path)) => self.path_chosen(command, path),
+            Ok(None) => self.info(format!("{} cancelled", command.label())),
+            Err(reason) => {
+                let folder = self.chooser_folder();
+                self.info(format!("{}: {reason}; using the in-app file chooser", command.label()));
+                self.chooser = Some((command, InAppChooser::open(spec.kind, spec.title, &folder, spec.default_name, spec.extensions)));
+            }
+        }
+    }
+
+    /// Where the in-app chooser starts: the open take's folder (a C3D's own), else the working one.
+    fn chooser_folder(&self) -> PathBuf {
+        match &self.session {
+            Some(s) if !s.take.dir.as_os_str().is_empty() => std::path::absolute(&s.take.dir).unwrap_or_else(|_| s.take.dir.clone()),
+            _ => std::env::current_dir().unwrap_or_default(),
+        }
+    }
+
+    /// The in-app chooser, while one is open.
+    fn chooser_ui(&mut self, ctx: &egui::Context) {
+        let Some((command, chooser)) = &mut self.chooser else { return };
+        let command = *command;
+        match chooser.show(ctx) {
+            Some(ChooserAnswer::Chosen(path)) => {
+                self.chooser = None;
+                self.path_chosen(command, path);
+            }
+            Some(ChooserAnswer::Cancelled) => {
+                self.chooser = None;
+                self.info(format!("{} cancelled", command.label()));
+            }
+            None => {}
+        }
+    }
+
+    /// Carry out `command` on the file or folder the user chose.
+    fn path_chosen(&mut self, command: Command, path: PathBuf) {
+        match command {
+            Command::OpenTake => self.open_take(&path),
+            Command::OpenC3d => self.open_c3d(&path),
+            Command::OpenProject => self.open_project(&path),
+            Command::LoadSubject => self.load_subject(&path),
+            Command::SaveSubject => self.save_subject_to(path),
+            Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => self.export_to(command, path),
+            other => self.error(format!("{} takes no file", other.label())),
+        }
+    }
+
+    fn open_project(&mut self, path: &Path) {
+        match ProjectFile::load(path) {
+            Ok(project) => {
+                self.open_take(&project.take_dir.clone());
+                self.decisions = project.decisions;
+                self.eye = project.eye.unwrap_or(self.eye);
+                self.playback.set_frame(project.frame, self.frame_count());
+                self.project_path = Some(path.to_path_buf());
+                self.labels_stale = true;
+            }
+            Err(e) => self.error(e.to_string()),
         }
     }
 
@@ -1304,10 +1606,11 @@ impl SkelcapApp {
         if self.playback.playing || self.job.is_some() {
             ctx.request_repaint();
         }
-        // While a dialog is open its keys (arrows, Enter, letters) are its own.
-        if self.label_dialog.is_none() && self.binocular_dialog.is_none() {
-            self.pending.extend(Command::from_shortcuts(&ctx));
-        }
+        // While a dialog is open its plain keys (arrows, Enter, letters) are its own; the
+        // modified ones (Ctrl+Z, Ctrl+Shift+Z, ...) still apply.
+        let dialog_open =
+            self.label_dialog.is_some() || self.binocular_dialog.is_some() || self.confirm.is_some() || self.chooser.is_some();
+        self.pending.extend(Command::from_input(&ctx, dialog_open));
 
         let frame_view = self.frame_view();
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
@@ -1356,7 +1659,7 @@ impl SkelcapApp {
             style: self.style,
         };
         if self.frame_all_pending {
-            if let Some((lo, hi)) = bounds(&input) {
+            if let Some((lo, hi)) = performer_bounds(&input).or_else(|| bounds(&input)) {
                 self.eye.frame_all(lo, hi);
             }
             self.frame_all_pending = false;
@@ -1371,6 +1674,8 @@ impl SkelcapApp {
 
         self.label_dialog_ui(&ctx);
         self.binocular_dialog_ui(&ctx);
+        self.confirm_ui(&ctx);
+        self.chooser_ui(&ctx);
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
         }

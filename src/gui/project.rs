@@ -1,8 +1,8 @@
 //! The user's decisions on a take, their undo history, and the project file.
 //!
 //! The reconstruction is a pure function of the take and these decisions (first-frame labels,
-//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them
-//! alone. The project file is versioned JSON written atomically; an autosave goes to a recovery
+//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them;
+//! a run that replaces a result keeps the result it replaced as an undo step too. The project file is versioned JSON written atomically; an autosave goes to a recovery
 //! file beside it.
 
 use std::path::{Path, PathBuf};
@@ -65,45 +65,88 @@ impl Decisions {
     }
 }
 
-/// Undo/redo over [`Decisions`] snapshots (they are small: tens of labels and verdicts).
-#[derive(Debug, Clone, Default)]
-pub struct History {
-    past: Vec<(String, Decisions)>,
-    future: Vec<(String, Decisions)>,
+/// What an undo step restores: the decisions before an edit, or the result before a run
+/// replaced it (`R`: the application's run state, the raw run and the subject it made).
+#[derive(Debug, Clone)]
+pub enum Snapshot<R> {
+    Decisions(Decisions),
+    Result(R),
 }
 
-impl History {
+/// Undo/redo over [`Decisions`] snapshots (they are small: tens of labels and verdicts) and over
+/// replaced results: a run that replaces the shown one (tracking after a capture) keeps the one
+/// it replaced as an undo step, so no action loses a result for good.
+#[derive(Debug, Clone)]
+pub struct History<R> {
+    past: Vec<(String, Snapshot<R>)>,
+    future: Vec<(String, Snapshot<R>)>,
+}
+
+impl<R> Default for History<R> {
+    fn default() -> Self {
+        Self { past: Vec::new(), future: Vec::new() }
+    }
+}
+
+impl<R> History<R> {
     /// Apply `edit` to `current`, remembering the state before it under `what`.
     pub fn edit(&mut self, current: &mut Decisions, what: &str, edit: impl FnOnce(&mut Decisions)) {
         let before = current.clone();
         edit(current);
         if *current != before {
-            self.past.push((what.to_string(), before));
+            self.past.push((what.to_string(), Snapshot::Decisions(before)));
             self.future.clear();
         }
     }
 
-    /// Undo the last edit; returns what it was.
-    pub fn undo(&mut self, current: &mut Decisions) -> Option<String> {
+    /// Remember `previous`, the result a run (`what`) has just replaced, keeping at most
+    /// `max_results` replaced results (the oldest goes first: results are large, decisions small).
+    pub fn replaced(&mut self, what: &str, previous: R, max_results: usize) {
+        self.past.push((what.to_string(), Snapshot::Result(previous)));
+        self.future.clear();
+        while self.past.iter().filter(|(_, s)| matches!(s, Snapshot::Result(_))).count() > max_results {
+            let Some(oldest) = self.past.iter().position(|(_, s)| matches!(s, Snapshot::Result(_))) else { break };
+            self.past.remove(oldest);
+        }
+    }
+
+    /// Undo the last step, swapping the state it kept with `decisions` or `result`; returns what
+    /// it was.
+    pub fn undo(&mut self, decisions: &mut Decisions, result: &mut R) -> Option<String> {
         let (what, before) = self.past.pop()?;
-        self.future.push((what.clone(), std::mem::replace(current, before)));
+        let after = swap(before, decisions, result);
+        self.future.push((what.clone(), after));
         Some(what)
     }
 
-    pub fn redo(&mut self, current: &mut Decisions) -> Option<String> {
+    pub fn redo(&mut self, decisions: &mut Decisions, result: &mut R) -> Option<String> {
         let (what, after) = self.future.pop()?;
-        self.past.push((what.clone(), std::mem::replace(current, after)));
+        let before = swap(after, decisions, result);
+        self.past.push((what.clone(), before));
         Some(what)
     }
 
     pub fn can_undo(&self) -> bool {
         !self.past.is_empty()
     }
+    /// The next undo (`redo`: false) or redo (true) restores a result, not decisions.
+    pub fn next_restores_result(&self, redo: bool) -> bool {
+        let stack = if redo { &self.future } else { &self.past };
+        matches!(stack.last(), Some((_, Snapshot::Result(_))))
+    }
     pub fn can_redo(&self) -> bool {
         !self.future.is_empty()
     }
     pub fn undo_label(&self) -> Option<&str> {
         self.past.last().map(|(w, _)| w.as_str())
+    }
+}
+
+/// Put `snapshot` in place and return what it replaced, of the same kind.
+fn swap<R>(snapshot: Snapshot<R>, decisions: &mut Decisions, result: &mut R) -> Snapshot<R> {
+    match snapshot {
+        Snapshot::Decisions(d) => Snapshot::Decisions(std::mem::replace(decisions, d)),
+        Snapshot::Result(r) => Snapshot::Result(std::mem::replace(result, r)),
     }
 }
 
@@ -178,25 +221,33 @@ mod tests {
     #[test]
     fn undo_and_redo_walk_the_decisions_and_a_new_edit_drops_the_redo() {
         let mut d = Decisions::default();
+        let mut run = "capture";
         let mut h = History::default();
         h.edit(&mut d, "label A", |d| d.labels.push(label("A")));
         h.edit(&mut d, "label B", |d| d.labels.push(label("B")));
         h.edit(&mut d, "nothing", |_| {});
         assert_eq!(h.undo_label(), Some("label B"));
-        assert_eq!(h.undo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(h.undo(&mut d, &mut run).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 1);
-        assert_eq!(h.redo(&mut d).as_deref(), Some("label B"));
+        assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("label B"));
         assert_eq!(d.labels.len(), 2);
-        h.undo(&mut d);
+        // A run replaced the capture: undo brings it back, redo the run, decisions untouched.
+        h.replaced("tracking run", std::mem::replace(&mut run, "track"), 8);
+        assert_eq!(h.undo(&mut d, &mut run).as_deref(), Some("tracking run"));
+        assert_eq!((run, d.labels.len()), ("capture", 2));
+        assert_eq!(h.redo(&mut d, &mut run).as_deref(), Some("tracking run"));
+        assert_eq!(run, "track");
+        h.undo(&mut d, &mut run);
+        h.undo(&mut d, &mut run);
         h.edit(&mut d, "reject", |d| {
             d.set_verdict(Verdict { frame: 0, marker: "A".into(), kind: DecisionKind::BinocularLabel, accepted: false })
         });
         assert!(!h.can_redo());
         assert_eq!(d.verdict(0, "A", DecisionKind::BinocularLabel), Some(false));
-        h.undo(&mut d);
-        h.undo(&mut d);
+        h.undo(&mut d, &mut run);
+        h.undo(&mut d, &mut run);
         assert_eq!(d, Decisions::default());
-        assert!(h.undo(&mut d).is_none());
+        assert!(h.undo(&mut d, &mut run).is_none());
     }
 
     #[test]
@@ -216,6 +267,23 @@ mod tests {
         let e = ProjectFile::load(&path).unwrap_err().to_string();
         assert!(e.ends_with("field `format_version`: project format 9 is newer than this skelcap reads (1)"), "{e}");
         assert_eq!(recovery_path(&path).file_name().unwrap(), "p.skelcap.json.recovery");
+    }
+
+    /// Past `max_results` replaced results the oldest is let go; decision steps stay.
+    #[test]
+    fn only_the_latest_replaced_results_are_kept() {
+        let (mut d, mut run) = (Decisions::default(), 0);
+        let mut h = History::default();
+        for k in 1..=5 {
+            h.replaced(&format!("run {k}"), std::mem::replace(&mut run, k), 3);
+            h.edit(&mut d, &format!("label {k}"), |d| d.labels.push(label(&k.to_string())));
+        }
+        let mut undone = Vec::new();
+        while let Some(what) = h.undo(&mut d, &mut run) {
+            undone.push(what);
+        }
+        assert_eq!(undone, ["label 5", "run 5", "label 4", "run 4", "label 3", "run 3", "label 2", "label 1"]);
+        assert_eq!((run, d.labels.len()), (2, 0), "run 2 is the oldest result kept");
     }
 
     /// Verdicts were saved with the kind as a string before it was an enum; those files load, and
