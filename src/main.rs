@@ -30,6 +30,8 @@ enum Command {
     Track(commands::track::TrackArgs),
     /// Write a synthetic take, with ground truth, from real labeled motion (a C3D or TRC file) or a subject skeleton and a routine.
     Simulate(Box<commands::simulate::SimulateArgs>),
+    /// Process a whole shoot: calibrate each subject once, capture every take, on all cores; resumable.
+    Batch(commands::batch::BatchArgs),
     /// Score an output folder against a simulated take's ground truth.
     Evaluate(commands::evaluate::EvaluateArgs),
 }
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Some(Command::Track(args)) => commands::track::run(&args),
         Some(Command::Simulate(args)) => commands::simulate::run(&args),
         Some(Command::Evaluate(args)) => commands::evaluate::run(&args),
+        Some(Command::Batch(args)) => commands::batch::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
