@@ -39,8 +39,9 @@ pub struct BatchArgs {
     /// The shoot folder: one folder per take (take.toml, calibration.toml, centroids.csv,
     /// labels.csv) and optionally shoot.toml naming each subject's gym take.
     pub shoot: PathBuf,
-    /// Where to write each take's outputs (DIR/TAKE/), summary.json and summary.csv.
-    #[arg(long, required_unless_present = "list")]
+    /// Where to write each take's outputs (DIR/TAKE/), summary.json and summary.csv (required
+    /// but with --list).
+    #[arg(long)]
     pub out_dir: Option<PathBuf>,
     /// Takes processed at once (default: the cores available).
     #[arg(long, value_name = "N")]
@@ -71,7 +72,7 @@ pub fn run(args: &BatchArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let out = args.out_dir.clone().context("--out-dir is required")?;
+    let out = args.out_dir.clone().context("--out-dir DIR is required (where the takes' outputs and the summary go)")?;
     let jobs = args.jobs.map_or_else(|| std::thread::available_parallelism().map_or(1, NonZeroUsize::get), NonZeroUsize::get);
     let batch = Batch { shoot: &shoot, out: &out, finished: AtomicUsize::new(0) };
     let start = Instant::now();
