@@ -24,7 +24,7 @@ use std::ffi::OsString;
 use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Mutex, PoisonError};
+use std::sync::{Condvar, Mutex, PoisonError};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -60,6 +60,46 @@ pub struct BatchArgs {
 
 /// Folder of the takes' lock files, inside the output folder.
 const LOCKS: &str = ".locks";
+
+/// Captures whose subject-free part a worker may hold prepared while their subject is being
+/// calibrated, per worker. Each holds its take's centroids and baseline in memory (about 40 MB
+/// for 4,000 frames of 41 markers in 8 cameras); two per worker keep the second core of a
+/// one-subject shoot busy through a calibration as long as two captures' preparation (measured
+/// on the karate shoot of docs/batch.md).
+const PREPARED_PER_JOB: usize = 2;
+
+/// The work queue of [`Batch::run_all`].
+struct Queue {
+    /// The next take to start, in `--list` order.
+    next: usize,
+    /// The finished takes' rows, by take.
+    rows: Vec<Option<SummaryRow>>,
+    /// Captures taken from the queue before their subject was calibrated, with their
+    /// subject-free part (None: the take looked done).
+    prepared: Vec<(usize, Prepared)>,
+    /// Captures being prepared.
+    preparing: usize,
+}
+
+/// A capture's subject-free part done ahead ([`capture::prepare_take`]), or None.
+type Prepared = Option<Ahead>;
+
+/// A capture's subject-free part, done ahead.
+struct Ahead {
+    take: anyhow::Result<capture::PreparedTake>,
+    /// Wall time it took (counted in the take's time).
+    seconds: f64,
+}
+
+/// What a worker does next.
+enum Step {
+    /// Process a take (a capture maybe prepared already).
+    Run(usize, Prepared),
+    /// Prepare a capture whose subject is not calibrated yet.
+    Prepare(usize),
+    /// Nothing is left.
+    Stop,
+}
 
 pub fn run(args: &BatchArgs) -> anyhow::Result<()> {
     let shoot = Shoot::load(&args.shoot)?;
@@ -128,33 +168,91 @@ enum OnFailure {
 }
 
 impl Batch<'_> {
-    /// Every take: the calibrations, then the captures whose subject was calibrated.
+    /// Every take on `jobs` workers: the calibrations first, then the captures, each once its
+    /// subject is calibrated. A worker that would wait for a calibration prepares the next
+    /// captures' subject-free part instead ([`capture::prepare_take`]: the take read and the
+    /// skeleton-free baseline), at most [`PREPARED_PER_JOB`] per worker held at once.
     fn run_all(&self, jobs: usize) -> Vec<SummaryRow> {
         let total = self.shoot.takes.len();
-        let calibrations: Vec<usize> = (0..total).filter(|&i| self.shoot.takes[i].role == Role::Calibrate).collect();
-        let captures: Vec<usize> = (0..total).filter(|&i| self.shoot.takes[i].role == Role::Capture).collect();
-        let mut rows: Vec<Option<SummaryRow>> = vec![None; total];
-        for (i, row) in calibrations.iter().zip(in_parallel(calibrations.len(), jobs, |k| {
-            let row = self.process(calibrations[k], OnFailure::Retry, None);
-            self.tell(&row, Some(total));
-            row
-        })) {
-            rows[*i] = Some(row);
+        let queue = Mutex::new(Queue { next: 0, rows: vec![None; total], prepared: Vec::new(), preparing: 0 });
+        let changed = Condvar::new();
+        let lock = || queue.lock().unwrap_or_else(PoisonError::into_inner);
+        let calibrated = |q: &Queue, i: usize| q.rows[self.shoot.gym_of(i)].is_some();
+        std::thread::scope(|scope| {
+            for _ in 0..jobs.clamp(1, total.max(1)) {
+                scope.spawn(|| {
+                    silence_summaries();
+                    loop {
+                        let step = {
+                            let mut q = lock();
+                            loop {
+                                if let Some(k) = q.prepared.iter().position(|(i, _)| calibrated(&q, *i)) {
+                                    let (i, prepared) = q.prepared.remove(k);
+                                    break Step::Run(i, prepared);
+                                }
+                                if q.next < total {
+                                    let i = q.next;
+                                    if self.shoot.takes[i].role == Role::Calibrate || calibrated(&q, i) {
+                                        q.next += 1;
+                                        break Step::Run(i, None);
+                                    }
+                                    let held = q.preparing + q.prepared.iter().filter(|(_, p)| p.is_some()).count();
+                                    if held < PREPARED_PER_JOB * jobs {
+                                        q.next += 1;
+                                        q.preparing += 1;
+                                        break Step::Prepare(i);
+                                    }
+                                } else if q.prepared.is_empty() && q.preparing == 0 {
+                                    break Step::Stop;
+                                }
+                                q = changed.wait(q).unwrap_or_else(PoisonError::into_inner);
+                            }
+                        };
+                        match step {
+                            Step::Stop => break,
+                            Step::Prepare(i) => {
+                                let prepared = self.prepare(i);
+                                let mut q = lock();
+                                q.preparing -= 1;
+                                q.prepared.push((i, prepared));
+                                changed.notify_all();
+                            }
+                            Step::Run(i, prepared) => {
+                                let blocked = match self.shoot.takes[i].role {
+                                    Role::Calibrate => None,
+                                    Role::Capture => lock().rows[self.shoot.gym_of(i)]
+                                        .as_ref()
+                                        .filter(|gym| gym.result.status == Status::Failed)
+                                        .map(|gym| self.not_calibrated(i, &gym.result)),
+                                };
+                                let row = self.process(i, OnFailure::Retry, blocked, prepared);
+                                self.tell(&row, Some(total));
+                                lock().rows[i] = Some(row);
+                                changed.notify_all();
+                            }
+                        }
+                    }
+                });
+            }
+        });
+        queue.into_inner().unwrap_or_else(PoisonError::into_inner).rows.into_iter().flatten().collect()
+    }
+
+    /// The subject-free part of capture `i`, unless the take looks done (then nothing: it will
+    /// most likely be skipped).
+    fn prepare(&self, i: usize) -> Prepared {
+        let out_dir = self.out.join(&self.shoot.takes[i].name);
+        let done = TakeResult::read(&out_dir).is_some_and(|r| self.digest(i).is_ok_and(|d| r.is_done(&d, &out_dir)));
+        if done {
+            return None;
         }
-        let blocked = |i: usize| -> Option<String> {
-            let gym = self.shoot.gym_of(i);
-            let row = rows[gym].as_ref()?;
-            (row.result.status == Status::Failed).then(|| self.not_calibrated(i, &row.result))
+        let start = Instant::now();
+        let prepare = || capture::prepare_take(&parse_args("capture", self.capture_argv(i))?);
+        let take = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(prepare)) {
+            Ok(prepared) => prepared,
+            Err(panic) => Err(anyhow::anyhow!("internal error (panic): {}", panic_message(&*panic))),
         };
-        let blocked: Vec<Option<String>> = captures.iter().map(|&i| blocked(i)).collect();
-        for (i, row) in captures.iter().zip(in_parallel(captures.len(), jobs, |k| {
-            let row = self.process(captures[k], OnFailure::Retry, blocked[k].clone());
-            self.tell(&row, Some(total));
-            row
-        })) {
-            rows[*i] = Some(row);
-        }
-        rows.into_iter().flatten().collect()
+        Some(Ahead { take, seconds: start.elapsed().as_secs_f64() })
     }
 
     /// One take, its subject's calibration first when the take is a capture (`--take`).
@@ -162,14 +260,14 @@ impl Batch<'_> {
         let blocked = match self.shoot.takes[i].role {
             Role::Calibrate => None,
             Role::Capture => {
-                let gym = self.process(self.shoot.gym_of(i), OnFailure::Keep, None);
+                let gym = self.process(self.shoot.gym_of(i), OnFailure::Keep, None, None);
                 if !gym.skipped {
                     self.tell(&gym, None);
                 }
                 (gym.result.status == Status::Failed).then(|| self.not_calibrated(i, &gym.result))
             }
         };
-        self.process(i, OnFailure::Retry, blocked)
+        self.process(i, OnFailure::Retry, blocked, None)
     }
 
     /// The takes' results as they stand (`--merge`): a take without a result for its present
@@ -209,12 +307,13 @@ impl Batch<'_> {
     }
 
     /// Run take `i` unless it is done; record its result. `blocked` fails it at once (its
-    /// subject is not calibrated).
-    fn process(&self, i: usize, on_failure: OnFailure, blocked: Option<String>) -> SummaryRow {
+    /// subject is not calibrated); `prepared` is its subject-free part when done ahead.
+    fn process(&self, i: usize, on_failure: OnFailure, blocked: Option<String>, prepared: Prepared) -> SummaryRow {
         let take = &self.shoot.takes[i];
         let subject = &self.shoot.subjects[take.subject].name;
         let out_dir = self.out.join(&take.name);
         let start = Instant::now();
+        let ahead_seconds = prepared.as_ref().map_or(0.0, |p| p.seconds);
         let attempt = || -> anyhow::Result<SummaryRow> {
             let _lock = TakeLock::acquire(&self.out.join(LOCKS).join(format!("{}.lock", take.name)))?;
             let digest = self.digest(i)?;
@@ -229,13 +328,13 @@ impl Batch<'_> {
             clear_for_run(&out_dir)?;
             let outcome = match blocked {
                 Some(reason) => Err(reason),
-                None => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.run_command(i))) {
+                None => match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.run_command(i, prepared))) {
                     Ok(Ok(())) => Ok(()),
                     Ok(Err(e)) => Err(one_line(&e)),
                     Err(panic) => Err(format!("internal error (panic): {}", panic_message(&*panic))),
                 },
             };
-            let seconds = start.elapsed().as_secs_f64();
+            let seconds = ahead_seconds + start.elapsed().as_secs_f64();
             let result = match outcome {
                 Ok(()) => record::succeeded(&take.name, subject, take.role, &out_dir, digest.clone(), seconds)
                     .unwrap_or_else(|e| TakeResult::failed(&take.name, subject, take.role, one_line(&e), digest, seconds)),
@@ -251,24 +350,31 @@ impl Batch<'_> {
     }
 
     /// The command of take `i`, through the same argument parsing and function as on the
-    /// command line.
-    fn run_command(&self, i: usize) -> anyhow::Result<()> {
+    /// command line (a capture's subject-free part maybe `prepared` already).
+    fn run_command(&self, i: usize, prepared: Prepared) -> anyhow::Result<()> {
         let take = &self.shoot.takes[i];
-        let take_dir = OsString::from(self.shoot.take_dir(i));
-        let out_dir = OsString::from(self.out.join(&take.name));
         match take.role {
             Role::Calibrate => {
-                let mut argv = vec![take_dir, "-o".into(), self.subject_file(i).into(), "--out-dir".into(), out_dir];
+                let mut argv = vec![
+                    self.shoot.take_dir(i).into(),
+                    "-o".into(),
+                    self.subject_file(i).into(),
+                    "--out-dir".into(),
+                    self.out.join(&take.name).into(),
+                ];
                 if let Some(frames) = &self.shoot.subjects[take.subject].gym_frames {
                     argv.extend(["--frames".into(), frames.into()]);
                 }
                 calibrate::run(&parse_args("calibrate", argv)?)
             }
-            Role::Capture => {
-                let argv = vec![take_dir, "--subject".into(), self.subject_file(i).into(), "--out-dir".into(), out_dir];
-                capture::run(&parse_args("capture", argv)?)
-            }
+            Role::Capture => capture::run_prepared(&parse_args("capture", self.capture_argv(i))?, prepared.map(|p| p.take).transpose()?),
         }
+    }
+
+    /// The command line of capture `i`.
+    fn capture_argv(&self, i: usize) -> Vec<OsString> {
+        let out_dir = self.out.join(&self.shoot.takes[i].name);
+        vec![self.shoot.take_dir(i).into(), "--subject".into(), self.subject_file(i).into(), "--out-dir".into(), out_dir.into()]
     }
 
     /// The subject file take `i` writes (a calibration) or reads (a capture).
@@ -317,31 +423,6 @@ impl Batch<'_> {
         };
         eprintln!("skelcap batch: {count}{} ({command}, subject {}): {what}", r.take, r.subject);
     }
-}
-
-/// `work(0..count)` on `jobs` threads taking the next index from a shared counter; the results in
-/// index order. The workers print no command summaries ([`silence_summaries`]).
-fn in_parallel<R: Send>(count: usize, jobs: usize, work: impl Fn(usize) -> R + Sync) -> Vec<R> {
-    let next = AtomicUsize::new(0);
-    let done = Mutex::new(Vec::with_capacity(count));
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.clamp(1, count.max(1)) {
-            scope.spawn(|| {
-                silence_summaries();
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    if k >= count {
-                        break;
-                    }
-                    let result = work(k);
-                    done.lock().unwrap_or_else(PoisonError::into_inner).push((k, result));
-                }
-            });
-        }
-    });
-    let mut done = done.into_inner().unwrap_or_else(PoisonError::into_inner);
-    done.sort_by_key(|(k, _)| *k);
-    done.into_iter().map(|(_, result)| result).collect()
 }
 
 /// Parse `argv` as the arguments of the command `name` (`A` is its clap argument struct), so a

@@ -55,12 +55,18 @@ pub struct CaptureArgs {
 }
 
 pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
+    run_prepared(args, None)
+}
+
+/// [`run`] on a take folder whose subject-free part ([`prepare_take`]) is already done, as
+/// `skelcap batch` does while the subject is still being calibrated.
+pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyhow::Result<()> {
     let subject = Subject::load(&args.subject)?;
     let config = CaptureConfig::default();
     let (run, name, units, warnings, baseline) = match PointsFormat::of(&args.take) {
         Some(format) => capture_points_file(args, format, &subject, &config)?,
         None if args.up.is_some() => anyhow::bail!("--up applies to a TRC file only; {} is a take folder", args.take.display()),
-        None => capture_take(args, &subject, &config)?,
+        None => capture_take(args, prepared.map_or_else(|| prepare_take(args), Ok)?, &subject, &config)?,
     };
 
     let mm = units.mm_per_unit();
@@ -141,22 +147,28 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
 
 type Captured = (CaptureRun, String, Units, Vec<String>, Option<Report>);
 
-fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
+/// What capturing a take folder needs before the subject: the take read, its frame range and
+/// labels checked, and the skeleton-free baseline that report.json compares with.
+pub struct PreparedTake {
+    take: Take,
+    range: FrameRange,
+    baseline: Option<Report>,
+}
+
+/// The subject-free part of capturing the take folder `args.take`.
+pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
     let take = Take::load(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
     }
     let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
-    let labels_path = args.take.join("labels.csv");
     if take.labels.is_empty() {
         anyhow::bail!(
             "{}: the take has no first-frame labels; label frame {} in the GUI or write labels.csv",
-            labels_path.display(),
+            args.take.join("labels.csv").display(),
             range.start
         );
     }
-    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
-        .with_context(|| labels_path.display().to_string())?;
     let baseline = (!args.no_baseline).then(|| {
         let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut |_, _| true);
         Report::new(
@@ -174,6 +186,14 @@ fn capture_take(args: &CaptureArgs, subject: &Subject, config: &CaptureConfig) -
             serde_json::Value::Null,
         )
     });
+    Ok(PreparedTake { take, range, baseline })
+}
+
+fn capture_take(args: &CaptureArgs, prepared: PreparedTake, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
+    let PreparedTake { take, range, baseline } = prepared;
+    let labels_path = args.take.join("labels.csv");
+    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut |_, _| true)
+        .with_context(|| labels_path.display().to_string())?;
     Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
 }
 
