@@ -82,7 +82,7 @@ struct Queue {
 }
 
 /// A capture's subject-free part done ahead ([`capture::prepare_take`]), or None.
-type Prepared = Option<Ahead>;
+type Prepared = Option<Box<Ahead>>;
 
 /// A capture's subject-free part, done ahead.
 struct Ahead {
@@ -252,7 +252,7 @@ impl Batch<'_> {
             Ok(prepared) => prepared,
             Err(panic) => Err(anyhow::anyhow!("internal error (panic): {}", panic_message(&*panic))),
         };
-        Some(Ahead { take, seconds: start.elapsed().as_secs_f64() })
+        Some(Box::new(Ahead { take, seconds: start.elapsed().as_secs_f64() }))
     }
 
     /// One take, its subject's calibration first when the take is a capture (`--take`).
@@ -454,7 +454,7 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// An exclusive advisory lock on a file (released when dropped, or when the process dies, so a
-/// killed job leaves no stale lock).
+/// killed job leaves no stale lock; `flock` on Unix, `LockFileEx` on Windows, through fs4).
 struct TakeLock {
     _file: std::fs::File,
 }
@@ -470,7 +470,8 @@ impl TakeLock {
             .write(true)
             .open(path)
             .with_context(|| format!("{}: cannot open the lock file", path.display()))?;
-        file.lock().with_context(|| format!("{}: cannot lock", path.display()))?;
+        // Through the trait: std's inherent File::lock is past the workspace's rust-version.
+        fs4::FileExt::lock(&file).with_context(|| format!("{}: cannot lock", path.display()))?;
         Ok(Self { _file: file })
     }
 }
