@@ -6,11 +6,13 @@
 //! `subject.json`) or `skelcap capture`, each take's result file `batch.json` ([`record`], written
 //! last), and `summary.json` and `summary.csv` for the whole shoot.
 //!
-//! Algorithm: the subjects' calibration takes run first, then the captures, each phase on
-//! `--jobs` worker threads that take the next take from a shared counter. A take runs the very
-//! command functions of `skelcap calibrate` and `skelcap capture` ([`calibrate::run`],
-//! [`capture::run`]) with their command line. A take whose result says it is done for the same
-//! inputs is skipped, so a run that was killed goes on where it stopped; a failed take is
+//! Algorithm: `--jobs` worker threads take the next take from one queue, the subjects'
+//! calibration takes first, then the captures, each capture once its subject is calibrated; a
+//! worker that would wait for a calibration prepares the next captures' subject-free part
+//! instead (the take read and its skeleton-free baseline). A take runs the very command
+//! functions of `skelcap calibrate` and `skelcap capture` ([`calibrate::run`],
+//! [`capture::run_prepared`]) with their command line. A take whose result says it is done for
+//! the same inputs is skipped, so a run that was killed goes on where it stopped; a failed take is
 //! recorded and the others go on; the exit status is 2 when any take failed. `--take` runs one
 //! take (its subject's calibration first if that is not done): one job of a scheduler's job
 //! array, which `--merge` then gathers into the summary. Each take is processed under an advisory
@@ -61,11 +63,11 @@ pub struct BatchArgs {
 /// Folder of the takes' lock files, inside the output folder.
 const LOCKS: &str = ".locks";
 
-/// Captures whose subject-free part a worker may hold prepared while their subject is being
-/// calibrated, per worker. Each holds its take's centroids and baseline in memory (about 40 MB
-/// for 4,000 frames of 41 markers in 8 cameras); two per worker keep the second core of a
-/// one-subject shoot busy through a calibration as long as two captures' preparation (measured
-/// on the karate shoot of docs/batch.md).
+/// Captures a worker may hold prepared (their take in memory, with its baseline) while their
+/// subject is being calibrated. On the karate shoot of docs/batch.md the calibration takes 3.4 s
+/// of CPU and a 4,000-frame take's preparation about 1 s, so with 2 workers the second one
+/// prepares 3 captures meanwhile; the bound keeps a shoot of many short takes from reading them
+/// all into memory.
 const PREPARED_PER_JOB: usize = 2;
 
 /// The work queue of [`Batch::run_all`].
