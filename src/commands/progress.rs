@@ -21,7 +21,9 @@ pub struct Progress {
 impl Progress {
     /// A bar on stderr when stderr is a terminal, else one that draws nothing.
     pub fn on_stderr() -> Self {
-        let target = if std::io::stderr().is_terminal() { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
+        // Hidden on a batch worker thread too: parallel takes would draw over each other.
+        let shown = std::io::stderr().is_terminal() && !super::summaries_silenced();
+        let target = if shown { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() };
         let bar = ProgressBar::with_draw_target(None, target);
         let frames_per_second = |state: &ProgressState, w: &mut dyn std::fmt::Write| {
             let _ = write!(w, "{:.0} frames/s", state.per_sec());
