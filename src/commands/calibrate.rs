@@ -9,8 +9,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::calibration::{calibrate_take, TakeCalibrationConfig};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
@@ -93,6 +95,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         if !poses.is_empty() {
             let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, take.manifest.units, &BvhConfig::default())?;
             out.write("motion.bvh", bvh.as_bytes())?;
+            let fitted = Subject::from_file(&args.subject, subject.clone())?;
+            out.write("motion.glb", &subject_glb(&fitted, result.poses.iter().map(Option::as_ref), take.manifest.frame_rate)?)?;
         }
         out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
         let points = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units);

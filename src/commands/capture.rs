@@ -17,6 +17,7 @@ use glam::DVec3;
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig};
+use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
@@ -110,6 +111,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
     }
 
     let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, units, &BvhConfig::default())?;
+    let glb = subject_glb(&subject, run.poses.iter().map(Some), run.trajectories.frame_rate)?;
     let points = C3dPoints::from_trajectories(&run.trajectories, units);
     let c3d = points.to_bytes().context("markers.c3d")?;
     let trc = trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?;
@@ -121,6 +123,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
             .as_bytes(),
     )?;
     out.write("motion.bvh", bvh.as_bytes())?;
+    out.write("motion.glb", &glb)?;
     out.write("markers.c3d", &c3d)?;
     out.write("markers.trc", trc.as_bytes())?;
     out.write("report.json", serde_json::to_string_pretty(&value)?.as_bytes())?;
