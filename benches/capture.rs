@@ -10,6 +10,8 @@
 //! `skelcap calibrate` makes). These need `../shared/data` and are skipped with a message when it
 //! is absent.
 //!
+//! A third figure is the export of that capture's `motion.glb` (`export/`).
+//!
 //! `cargo bench --bench capture`; the README quotes the figures. The latency distribution of the
 //! streaming API (one frame in, one out) is printed before each run.
 
@@ -18,7 +20,8 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use skelcap_engine::calibration::subject::{Subject, SubjectFile};
 use skelcap_engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
-use skelcap_engine::capture::{capture_frames, CaptureConfig};
+use skelcap_engine::capture::{capture_frames, CaptureConfig, CaptureRun};
+use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::take::{FrameRange, Take, TakeFrames, Units};
 use skelcap_engine::skeleton::markerset::MarkerSet;
@@ -71,8 +74,9 @@ fn calibrate(take: &Take) -> TakeCalibration {
     calibrate_take(take, &take.labels, range, &TakeCalibrationConfig::default(), &mut |_, _, _| true).unwrap()
 }
 
-/// Capture `take` whole once for its latency distribution, then benchmark it as `name`.
-fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
+/// Capture `take` whole once for its latency distribution, then benchmark it as `name`; returns
+/// the run.
+fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) -> CaptureRun {
     let frames = take.frame_count();
     let run = || {
         capture_frames(
@@ -101,12 +105,21 @@ fn bench_take(c: &mut Criterion, name: &str, take: &Take, subject: &Subject) {
     group.throughput(Throughput::Elements(frames as u64));
     group.bench_function(name, |b| b.iter(run));
     group.finish();
+    once
 }
 
 fn karate(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     if let Some((calm, take, subject)) = karate_takes(dir.path()) {
-        bench_take(c, "real_karate_135_02_frames_1200_5202_calibrated_on_0_1200", &take, &subject);
+        let run = bench_take(c, "real_karate_135_02_frames_1200_5202_calibrated_on_0_1200", &take, &subject);
+        // motion.glb of that capture, as `skelcap capture` builds it (the write itself is a rename).
+        let glb = || subject_glb(&subject, run.poses.iter().map(Some), 120.0).unwrap();
+        eprintln!("real karate motion.glb: {} frames, {} bytes", run.poses.len(), glb().len());
+        let mut group = c.benchmark_group("export");
+        group.sample_size(10);
+        group.throughput(Throughput::Elements(run.poses.len() as u64));
+        group.bench_function("motion_glb_real_karate_135_02_frames_1200_5202", |b| b.iter(glb));
+        group.finish();
         let mut group = c.benchmark_group("calibrate");
         group.sample_size(10);
         group.throughput(Throughput::Elements(calm.frame_count() as u64));

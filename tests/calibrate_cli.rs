@@ -17,7 +17,7 @@ fn calibrate_a_skeleton_driven_gym() {
     skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "gym", "--out", &p("take"), "--truth", &p("truth")]);
     let summary = skelcap(&["calibrate", &p("take"), "-o", &p("subject.json"), "--out-dir", &p("cal")]);
     eprintln!("{summary}");
-    for file in ["joints.csv", "motion.bvh", "markers.csv", "markers.c3d", "markers.trc", "report.json"] {
+    for file in ["joints.csv", "motion.bvh", "motion.glb", "markers.csv", "markers.c3d", "markers.trc", "report.json"] {
         assert!(dir.path().join("cal").join(file).exists(), "{file} missing");
     }
     // markers.trc (Y-up, for OpenSim) holds what markers.c3d holds, gaps included, to within the

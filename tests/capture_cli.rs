@@ -34,7 +34,7 @@ fn capture_identifies_every_marker_of_a_fast_take() {
     ]);
     let summary = skelcap(&["capture", &p("take"), "--subject", &p("truth/subject.json"), "--out-dir", &p("out")]);
     eprintln!("{summary}");
-    for file in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d", "markers.trc", "report.json"] {
+    for file in ["markers.csv", "joints.csv", "motion.bvh", "motion.glb", "markers.c3d", "markers.trc", "report.json"] {
         assert!(dir.path().join("out").join(file).exists(), "{file} missing");
     }
     let report = read_json(&dir.path().join("out/report.json"));

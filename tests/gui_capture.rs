@@ -112,6 +112,22 @@ fn check_bvh_export(h: &mut Harness<'static, SkelcapApp>, exports: &Path) {
     }
 }
 
+/// Export glTF through the File menu: the engine's motion.glb of the run's fitted poses, with one
+/// animation key per frame.
+fn check_glb_export(h: &mut Harness<'static, SkelcapApp>, exports: &Path) {
+    file_menu(h, "Export glTF…");
+    let glb = std::fs::read(exports.join("motion.glb")).expect("motion.glb written");
+    let run = h.state().session().unwrap().run.as_ref().unwrap();
+    let fitted = run.skeleton.as_ref().unwrap();
+    let expected =
+        skelcap_engine::export::gltf::subject_glb(&fitted.subject, fitted.poses.iter().map(Some), run.trajectories.frame_rate).unwrap();
+    assert!(glb == expected, "the GUI's glTF is the engine's for the run's poses");
+    let json_length = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length]).unwrap();
+    let time = document["animations"][0]["samplers"][0]["input"].as_u64().unwrap() as usize;
+    assert_eq!(document["accessors"][time]["count"].as_u64(), Some(run.trajectories.frame_count() as u64));
+}
+
 #[test]
 fn the_demo_captures_with_its_subject_and_shows_the_fitted_skeleton() {
     let root = tempfile::tempdir().unwrap();
@@ -167,6 +183,7 @@ fn the_demo_captures_with_its_subject_and_shows_the_fitted_skeleton() {
     h.get_by_label_contains(&format!("Frame 599: {observed_last}/41 identified"));
 
     check_bvh_export(&mut h, exports.path());
+    check_glb_export(&mut h, exports.path());
 }
 
 #[test]

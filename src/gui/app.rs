@@ -649,7 +649,7 @@ impl SkelcapApp {
                 }
             }
             Command::SaveProject => self.save_project(),
-            Command::ExportCsv | Command::ExportBvh | Command::ExportC3d => self.export(command),
+            Command::ExportCsv | Command::ExportBvh | Command::ExportGlb | Command::ExportC3d => self.export(command),
             Command::Undo => {
                 let before = self.decisions.clone();
                 match self.history.undo(&mut self.decisions) {
@@ -1093,6 +1093,7 @@ impl SkelcapApp {
         let (title, default_name, extension) = match command {
             Command::ExportCsv => ("Export markers.csv", "markers.csv", "csv"),
             Command::ExportBvh => ("Export BVH", "motion.bvh", "bvh"),
+            Command::ExportGlb => ("Export glTF", "motion.glb", "glb"),
             _ => ("Export C3D", "markers.c3d", "c3d"),
         };
         let bytes: Result<Vec<u8>, String> = match command {
@@ -1111,6 +1112,10 @@ impl SkelcapApp {
                 .map_err(|e| format!("BVH export: {e}")),
                 (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
                 (None, None) => Err("no body to export: this take has no marker set segments and no fitted skeleton".into()),
+            },
+            Command::ExportGlb => match &run.skeleton {
+                Some(fitted) => crate::gui::export::glb(fitted, run.trajectories.frame_rate).map_err(|e| format!("glTF export: {e}")),
+                None => Err("glTF export needs a fitted skeleton: run capture or calibration first".into()),
             },
             _ => skelcap_engine::io::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
@@ -1156,6 +1161,7 @@ impl SkelcapApp {
                 ui.separator();
                 button(ui, pending, Command::ExportC3d, has_run);
                 button(ui, pending, Command::ExportBvh, has_run);
+                button(ui, pending, Command::ExportGlb, has_run);
                 button(ui, pending, Command::ExportCsv, has_run);
             });
             ui.menu_button("Edit", |ui| {

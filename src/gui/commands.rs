@@ -11,6 +11,7 @@ pub enum Command {
     SaveProject,
     ExportC3d,
     ExportBvh,
+    ExportGlb,
     ExportCsv,
     Undo,
     Redo,
@@ -32,13 +33,14 @@ pub enum Command {
 }
 
 impl Command {
-    pub const ALL: [Command; 24] = [
+    pub const ALL: [Command; 25] = [
         Command::OpenTake,
         Command::OpenC3d,
         Command::OpenProject,
         Command::SaveProject,
         Command::ExportC3d,
         Command::ExportBvh,
+        Command::ExportGlb,
         Command::ExportCsv,
         Command::Undo,
         Command::Redo,
@@ -68,6 +70,7 @@ impl Command {
             Command::SaveProject => "Save project",
             Command::ExportC3d => "Export C3D…",
             Command::ExportBvh => "Export BVH…",
+            Command::ExportGlb => "Export glTF…",
             Command::ExportCsv => "Export CSV…",
             Command::Undo => "Undo",
             Command::Redo => "Redo",
@@ -116,6 +119,7 @@ impl Command {
             | Command::OpenProject
             | Command::ExportC3d
             | Command::ExportBvh
+            | Command::ExportGlb
             | Command::ExportCsv => None,
         }
     }

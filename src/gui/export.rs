@@ -1,6 +1,7 @@
 //! The fallback BVH export of a run without a fitted skeleton (tracking, an imported C3D); a
 //! capture or calibration run exports its fitted skeleton with the engine's writer
-//! ([`skelcap_engine::export::bvh`]) instead.
+//! ([`skelcap_engine::export::bvh`]) instead. The glTF export ([`glb`]) needs a fitted skeleton:
+//! it is the engine's `motion.glb`, as `calibrate` and `capture` write it.
 //!
 //! This BVH carries the drawn body (joint = mean of its markers, see [`crate::gui::body`]) as one
 //! translating joint per body joint under a fixed root: positions only, no rotations. BVH is Y-up, so world (x, y, z) is written as
@@ -10,7 +11,15 @@
 use std::fmt::Write;
 
 use crate::gui::body::{BodyModel, BodyPose};
+use crate::gui::session::FittedSkeleton;
+use skelcap_engine::export::gltf::{subject_glb, GltfError};
 use skelcap_engine::io::trajectories::Trajectories;
+
+/// `motion.glb` of a run's fitted skeleton: the same bytes `capture` writes for the same poses
+/// ([`skelcap_engine::export::gltf::subject_glb`]).
+pub fn glb(fitted: &FittedSkeleton, frame_rate: f64) -> Result<Vec<u8>, GltfError> {
+    subject_glb(&fitted.subject, fitted.poses.iter().map(Some), frame_rate)
+}
 
 /// BVH text of the body joints over every frame of `trajectories`.
 pub fn bvh(body: &BodyModel, trajectories: &Trajectories) -> String {
