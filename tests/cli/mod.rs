@@ -128,7 +128,7 @@ fn unlabeled_points(truth_csv: &Path, gap_share: f64, seed: u64) -> (skelcap_eng
 }
 
 /// A digest of a command's outputs in `out_dir`: FNV-1a (64-bit) over `markers.csv`, `joints.csv`,
-/// `motion.bvh`, `markers.c3d`, `subject.json` (those present) and `report.json` with its timings
+/// `motion.bvh`, `motion.glb`, `markers.c3d`, `subject.json` (those present) and `report.json` with its timings
 /// removed and the checkout folder in its paths replaced by `<repo>`. Two runs
 /// of the same code on the same inputs give the same digest; a refactor that claims to leave the
 /// outputs unchanged is checked by it.
@@ -152,7 +152,7 @@ pub fn output_digest(out_dir: &Path) -> String {
         }
     }
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
-    for name in ["markers.csv", "joints.csv", "motion.bvh", "markers.c3d"] {
+    for name in ["markers.csv", "joints.csv", "motion.bvh", "motion.glb", "markers.c3d"] {
         if let Ok(bytes) = std::fs::read(out_dir.join(name)) {
             fnv1a(&mut hash, name.as_bytes());
             fnv1a(&mut hash, &bytes);

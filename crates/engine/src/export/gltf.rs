@@ -414,7 +414,8 @@ pub fn to_glb<'p>(
     }
     let Some(first) = poses.iter().flatten().next().copied() else { return Err(GltfError::NoFittedFrame) };
     let frames = poses.len();
-    // Animation data dominate: a time, a translation and a rotation per joint per frame.
+    // Refuse a take too long for GLB before building it: the animation dominates (a time, a
+    // translation and a rotation per joint per frame). The container checks the real size.
     let estimate = 4096 + frames as u64 * (4 + 12 + 16 * n as u64) + rig.solids.len() as u64 * 64 * 1024;
     if estimate > u64::from(u32::MAX) {
         return Err(GltfError::TooLarge { frames, bytes: estimate });
@@ -562,12 +563,12 @@ pub fn to_glb<'p>(
         document["meshes"] = json!([{ "name": "body", "primitives": primitives }]);
         document["materials"] = json!(materials);
     }
-    Ok(glb_container(&document, &binary.bytes))
+    glb_container(&document, &binary.bytes).ok_or(GltfError::TooLarge { frames, bytes: binary.bytes.len() as u64 })
 }
 
 /// The GLB container (glTF 2.0 §4.4): a 12-byte header, the JSON chunk padded with spaces and the
-/// binary chunk padded with zeros to 4 bytes.
-fn glb_container(document: &Value, binary: &[u8]) -> Vec<u8> {
+/// binary chunk padded with zeros to 4 bytes. None when it would pass GLB's 32-bit lengths.
+fn glb_container(document: &Value, binary: &[u8]) -> Option<Vec<u8>> {
     let mut json_bytes = document.to_string().into_bytes();
     while json_bytes.len() % 4 != 0 {
         json_bytes.push(b' ');
@@ -577,17 +578,17 @@ fn glb_container(document: &Value, binary: &[u8]) -> Vec<u8> {
         bin.push(0);
     }
     let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
+    let [total_u32, json_u32, bin_u32] = [total, json_bytes.len(), bin.len()].map(|n| u32::try_from(n).ok());
     let mut out = Vec::with_capacity(total);
-    // Lengths fit in 32 bits: `to_glb` refuses larger files before building them.
-    for word in [GLB_MAGIC, 2, total as u32, json_bytes.len() as u32, CHUNK_JSON] {
+    for word in [GLB_MAGIC, 2, total_u32?, json_u32?, CHUNK_JSON] {
         out.extend(word.to_le_bytes());
     }
     out.extend(&json_bytes);
-    for word in [bin.len() as u32, CHUNK_BIN] {
+    for word in [bin_u32?, CHUNK_BIN] {
         out.extend(word.to_le_bytes());
     }
     out.extend(&bin);
-    out
+    Some(out)
 }
 
 #[cfg(test)]
