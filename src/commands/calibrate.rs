@@ -12,8 +12,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::calibration::{calibrate_take_with_marker_set, TakeCalibrationConfig};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
+use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::{write_atomically, StagedOutput};
@@ -132,6 +134,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         if !poses.is_empty() {
             let bvh = to_bvh(&result.skeleton, &poses, take.manifest.frame_rate, args.bvh_units, &BvhConfig::default())?;
             out.write("motion.bvh", bvh.as_bytes())?;
+            let fitted = Subject::from_file(&args.subject, subject.clone())?;
+            out.write("motion.glb", &subject_glb(&fitted, result.poses.iter().map(Option::as_ref), take.manifest.frame_rate)?)?;
         }
         out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
         let points = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units);

@@ -76,6 +76,7 @@ impl FileSpec {
             Command::ExportCsv => spec(ChooserKind::Save, "Export markers.csv", "markers.csv", &["csv"]),
             Command::ExportBvh => spec(ChooserKind::Save, "Export BVH", "motion.bvh", &["bvh"]),
             Command::ExportC3d => spec(ChooserKind::Save, "Export C3D", "markers.c3d", &["c3d"]),
+            Command::ExportGlb => spec(ChooserKind::Save, "Export glTF", "motion.glb", &["glb"]),
             _ => None,
         }
     }
@@ -837,6 +838,7 @@ impl SkelcapApp {
             | Command::SaveSubject
             | Command::ExportCsv
             | Command::ExportBvh
+            | Command::ExportGlb
             | Command::ExportC3d => self.ask_path(command),
             Command::SaveProject => self.save_project(),
             Command::Undo => self.undo_or_redo(false),
@@ -1327,6 +1329,12 @@ impl SkelcapApp {
                 (None, Some(body)) => Ok(crate::gui::export::bvh(body, &run.trajectories).into_bytes()),
                 (None, None) => Err(anyhow::anyhow!("no body to export: this take has no marker set segments and no fitted skeleton")),
             },
+            Command::ExportGlb => match &run.skeleton {
+                Some(fitted) => {
+                    crate::gui::export::glb(fitted, run.trajectories.frame_rate).map_err(|e| anyhow::anyhow!("glTF export: {e}"))
+                }
+                None => Err(anyhow::anyhow!("glTF export needs a fitted skeleton: run capture or calibration first")),
+            },
             _ => skelcap_engine::io::c3d::C3dPoints::from_trajectories(&run.trajectories, session.take.manifest.units)
                 .to_bytes()
                 .map_err(|e| anyhow::anyhow!("C3D export: {e}")),
@@ -1413,7 +1421,7 @@ impl SkelcapApp {
             Command::OpenProject => self.open_project(&path),
             Command::LoadSubject => self.load_subject(&path),
             Command::SaveSubject => self.save_subject_to(path),
-            Command::ExportC3d | Command::ExportBvh | Command::ExportCsv => self.export_to(command, path),
+            Command::ExportC3d | Command::ExportBvh | Command::ExportGlb | Command::ExportCsv => self.export_to(command, path),
             other => self.error(format!("{} takes no file", other.label())),
         }
     }
@@ -1458,6 +1466,7 @@ impl SkelcapApp {
                 ui.separator();
                 button(ui, pending, Command::ExportC3d, has_run);
                 button(ui, pending, Command::ExportBvh, has_run);
+                button(ui, pending, Command::ExportGlb, has_run);
                 button(ui, pending, Command::ExportCsv, has_run);
             });
             ui.menu_button("Edit", |ui| {
