@@ -21,12 +21,13 @@
 //! from the first frame on (their first-frame distance counts as `carrier_min_frames`
 //! observations), so a marker lost in the first frames is reattached like any other instead of
 //! being lost for good for want of distances seen together; and
-//! 4. a segment whose markers were all lost (a running foot, gone in one frame, with no rigid
-//!    neighbour left to carry or anchor it) is looked for **by its pattern**: the first frame's
+//! 4. a segment of four or more markers that were all lost (a running foot, gone in one frame,
+//!    with no rigid neighbour left to carry or anchor it) is looked for **by its pattern**: the first frame's
 //!    configuration of its markers, registered with a proper rigid motion onto the free points
 //!    within reach of where it was last seen
 //!    ([`crate::geometry::rigid_registration::match_pattern`]), and taken when one placement
-//!    matches more of its markers than any other.
+//!    matches more of its markers than any other. Four markers at least: three fit their mirror
+//!    image, the other foot, as well.
 
 use glam::DVec3;
 
@@ -217,7 +218,7 @@ pub fn track_gym(
     track_frames_with(input, config.tracking, progress, &mut after_step)
 }
 
-/// The markers of each segment with three or more (`segments[m]`, empty for unknown).
+/// The markers of each segment with four or more (`segments[m]`, empty for unknown).
 fn segment_groups(segments: &[String], markers: usize) -> Vec<Vec<usize>> {
     let mut groups: Vec<(&str, Vec<usize>)> = Vec::new();
     for (m, segment) in segments.iter().enumerate().take(markers).filter(|(_, s)| !s.is_empty()) {
@@ -226,12 +227,12 @@ fn segment_groups(segments: &[String], markers: usize) -> Vec<Vec<usize>> {
             None => groups.push((segment, vec![m])),
         }
     }
-    groups.into_iter().map(|(_, g)| g).filter(|g| g.len() >= 3).collect()
+    groups.into_iter().map(|(_, g)| g).filter(|g| g.len() >= 4).collect()
 }
 
 /// Step 4: segments whose markers were all lost, found again by their first-frame pattern.
 struct LostSegments<'s> {
-    /// The markers of each segment (three or more).
+    /// The markers of each segment (four or more).
     groups: &'s [Vec<usize>],
     /// Each marker's first-frame position.
     pattern: &'s [Option<DVec3>],
@@ -257,7 +258,8 @@ impl LostSegments<'_> {
         claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
         for group in self.groups {
             let known: Vec<usize> = group.iter().copied().filter(|&m| self.pattern[m].is_some()).collect();
-            if known.len() < 3 || known.iter().any(|&m| result.samples[m].is_some()) {
+            // Four markers or more: three fit their mirror image (the other foot) as well.
+            if known.len() < 4 || known.iter().any(|&m| result.samples[m].is_some()) {
                 continue;
             }
             // Where the segment was last seen, and how far it can have gone since.
@@ -276,8 +278,8 @@ impl LostSegments<'_> {
                 .collect();
             let positions: Vec<DVec3> = free.iter().map(|&k| result.points[k].position).collect();
             let pattern: Vec<Option<DVec3>> = known.iter().map(|&m| self.pattern[m]).collect();
-            // Four markers fix a handed placement; a segment of three can only be matched whole.
-            let min_matched = known.len().min(4);
+            // Four markers fix a handed placement.
+            let min_matched = 4;
             let found = match_pattern(&pattern, &positions, config.reattach_gate_mm, min_matched, 2);
             let Some(best) = found.first() else { continue };
             if found.get(1).is_some_and(|second| second.matched == best.matched) {

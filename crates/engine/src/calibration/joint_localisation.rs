@@ -362,9 +362,10 @@ pub fn locate_joints_in_body_parts(
     // marker set, single markers clustered the same way.
     let groups = match body_parts {
         Some(parts) => {
-            // Only segments of one key body: merging across a key joint would leave it with no
-            // group on one of its sides.
-            let same_body = |a: &[usize], b: &[usize]| key_body(&parts[a[0]]) == key_body(&parts[b[0]]);
+            // Only a group too small to be a joint's frame (fewer than three markers), and only
+            // within one key body: merging across a key joint would leave it with no group on one
+            // of its sides.
+            let same_body = |a: &[usize], b: &[usize]| (a.len() < 3 || b.len() < 3) && key_body(&parts[a[0]]) == key_body(&parts[b[0]]);
             rigid_groups(&tracks, body_part_groups(parts, markers), &same_body, config)
         }
         None => rigid_groups(&tracks, (0..markers).map(|m| vec![m]).collect(), &|_, _| true, config),
