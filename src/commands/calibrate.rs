@@ -1,9 +1,10 @@
-//! `skelcap calibrate GYM_TAKE_DIR -o SUBJECT.json [--out-dir DIR] [--frames A..B]` (§3.1):
-//! track the gym take skeleton-free, locate the key joints (rigid groups: the Vicon 41 body parts
-//! when the markers carry its names), scale and fit the skeleton, derive the
-//! marker model. Writes the subject file atomically, and into DIR `joints.csv`, `motion.bvh`,
-//! `markers.csv`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim reads it) and `report.json`
-//! through a staging folder.
+//! `skelcap calibrate GYM_TAKE_DIR -o SUBJECT.json [--out-dir DIR] [--frames A..B] [--markerset FILE]`
+//! (§3.1): track the gym take skeleton-free, locate the key joints (rigid groups: the segments of
+//! the take's marker set, given or recognised from the marker names, else clustered from the
+//! motion), scale and fit the skeleton, derive the marker model. Writes the subject file
+//! atomically, and into DIR `joints.csv`, `motion.bvh` (Y-up), `motion.glb`, `markers.csv`,
+//! `markers.c3d`, `markers.trc` (Y-up, as OpenSim reads it) and `report.json` through a staging
+//! folder.
 //!
 //! With `--static` (or a `.trc`/`.c3d` input), the input is a static trial with anatomical
 //! landmarks instead ([`super::calibrate_static`]).
@@ -37,7 +38,7 @@ pub struct CalibrateArgs {
     /// The subject file to write (skeleton and marker model).
     #[arg(short = 'o', long = "output")]
     pub subject: PathBuf,
-    /// Where to write joints.csv, motion.bvh, markers.csv, markers.c3d, markers.trc and report.json.
+    /// Where to write joints.csv, motion.bvh, motion.glb, markers.csv, markers.c3d, markers.trc and report.json.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.

@@ -4,7 +4,7 @@
 //! gives the first frame's labels, else the file's own labels that name subject markers are used;
 //! a TRC file is Y-up unless `--up z` says otherwise).
 //!
-//! Writes `markers.csv`, `joints.csv`, `motion.bvh`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim
+//! Writes `markers.csv`, `joints.csv`, `motion.bvh` (Y-up), `motion.glb`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim
 //! reads it) and `report.json` (per-frame inventory counts — the paper's Figure 6 — and, for a take
 //! folder, the `track` baseline's survival curve beside the skeleton-based one, Figures 4-5)
 //! through a staging folder.
@@ -38,7 +38,7 @@ pub struct CaptureArgs {
     /// The subject file written by `skelcap calibrate`.
     #[arg(long)]
     pub subject: PathBuf,
-    /// Where to write markers.csv, joints.csv, motion.bvh, markers.c3d, markers.trc and report.json.
+    /// Where to write markers.csv, joints.csv, motion.bvh, motion.glb, markers.c3d, markers.trc and report.json.
     #[arg(long)]
     pub out_dir: PathBuf,
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
