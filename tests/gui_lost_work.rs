@@ -8,6 +8,7 @@
 //! - ten quick → presses in one frame step ten frames;
 //! - one Reject refuses that match only: the marker is identified again in the later frames.
 
+mod cli;
 mod common;
 
 use std::path::{Path, PathBuf};
@@ -495,4 +496,49 @@ fn f_frames_the_performer_and_joints_have_their_own_colour() {
         let distance = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
         assert!(distance > 80.0, "joint colour {JOINT_COLOUR:?} is {distance:.0} from the marker colour {c:?}");
     }
+}
+
+/// A take of another lab's marker set (the Delaware cluster set, simulated from its real TRC)
+/// opens with that set's markers as the labelling dialog's choices, not the CMU set the app
+/// starts with.
+#[test]
+fn a_take_of_another_marker_set_offers_its_own_markers_to_label() {
+    let Some(trc) = cli::shared_data("trc/delaware/subject01_walk1.trc") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (take, truth) = (dir.path().join("take"), dir.path().join("truth"));
+    let set = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/markersets/delaware.toml");
+    cli::skelcap(&[
+        "simulate",
+        "--trc",
+        trc.to_str().unwrap(),
+        "--markerset",
+        set.to_str().unwrap(),
+        "--frames",
+        "0..20",
+        "--out",
+        take.to_str().unwrap(),
+        "--truth",
+        truth.to_str().unwrap(),
+    ]);
+    let cmu = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().unwrap();
+    let model_markers = skelcap::gui::label_markers_dialog::marker_set_choices(&cmu);
+    let dir_for_app = take.clone();
+    let mut h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(dir_for_app.clone()),
+                body_segments: Vec::new(),
+                model_markers,
+                dialogs: Box::new(Dialogs { dir: dir_for_app, open: None }),
+                autostart_tracking: false,
+            },
+        )
+    });
+    h.run();
+    let names: Vec<&str> = h.state().label_model().iter().map(|c| c.marker.as_str()).collect();
+    assert_eq!(names.len(), 49, "{names:?}");
+    assert!(names.contains(&"R.Heel") && !names.contains(&"RHEE"), "{names:?}");
+    let heel = h.state().label_model().iter().find(|c| c.marker == "R.Heel").unwrap();
+    assert_eq!(heel.joint, "r_talocrural");
 }

@@ -253,6 +253,15 @@ impl SkelcapApp {
         for warning in &take.warnings {
             self.messages.push(Message { text: warning.clone(), error: false });
         }
+        // The take's own marker set, when its labels name one of the built-in sets: its segments
+        // are the body drawn and its markers the labelling dialog's choices (as calibrate
+        // recognises it). A take without labels keeps the sets the app started with.
+        let labelled: Vec<&str> = take.labels.iter().map(|l| l.marker.as_str()).collect();
+        if let Some((name, set)) = skelcap_engine::skeleton::markerset::MarkerSet::recognise(&labelled) {
+            self.body_segments = crate::gui::demo::segments_of(&set);
+            self.model_markers = crate::gui::label_markers_dialog::marker_set_choices(&set);
+            self.info(format!("Marker set: {name} (recognised from the take's labels)"));
+        }
         let project_path = default_project_path(dir);
         let mut decisions = Decisions {
             labels: take
@@ -520,6 +529,11 @@ impl SkelcapApp {
     }
 
     /// The loaded subject, if any.
+    /// The markers the labelling dialog offers (the take's marker set).
+    pub fn label_model(&self) -> &[LabelChoice] {
+        &self.model_markers
+    }
+
     pub fn subject(&self) -> Option<&Subject> {
         self.subject.as_ref().map(|(_, s)| s.as_ref())
     }
