@@ -31,7 +31,7 @@
 
 use glam::DVec3;
 
-use crate::calibration::joint_localisation::register;
+use crate::calibration::joint_localisation::{body_part_groups, register};
 use crate::geometry::rigid_registration::match_pattern;
 use crate::io::take::TakeFrames;
 use crate::io::trajectories::{Ident, MarkerSample, Trajectories};
@@ -220,14 +220,13 @@ pub fn track_gym(
 
 /// The markers of each segment with four or more (`segments[m]`, empty for unknown).
 fn segment_groups(segments: &[String], markers: usize) -> Vec<Vec<usize>> {
-    let mut groups: Vec<(&str, Vec<usize>)> = Vec::new();
-    for (m, segment) in segments.iter().enumerate().take(markers).filter(|(_, s)| !s.is_empty()) {
-        match groups.iter_mut().find(|(s, _)| *s == segment.as_str()) {
-            Some((_, g)) => g.push(m),
-            None => groups.push((segment, vec![m])),
-        }
-    }
-    groups.into_iter().map(|(_, g)| g).filter(|g| g.len() >= 4).collect()
+    body_part_groups(segments, markers).into_iter().filter(|g| g.len() >= 4).collect()
+}
+
+/// `claimed[k]`: whether point `k` of the frame is some tracked marker's.
+fn mark_claimed(result: &FrameResult, claimed: &mut Vec<bool>) {
+    claimed.clear();
+    claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
 }
 
 /// Step 4: segments whose markers were all lost, found again by their first-frame pattern.
@@ -254,8 +253,7 @@ impl LostSegments<'_> {
         if self.groups.is_empty() || result.samples.iter().all(Option::is_some) {
             return;
         }
-        claimed.clear();
-        claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
+        mark_claimed(result, claimed);
         for group in self.groups {
             let known: Vec<usize> = group.iter().copied().filter(|&m| self.pattern[m].is_some()).collect();
             // Four markers or more: three fit their mirror image (the other foot) as well.
@@ -365,8 +363,7 @@ fn reattach(
         return;
     }
     let n = result.samples.len();
-    claimed.clear();
-    claimed.extend(result.points.iter().map(|p| result.samples.iter().flatten().any(|s| s.position == p.position)));
+    mark_claimed(result, claimed);
     let floor = config.tracking.distance_floor_mm;
     for m in 0..n {
         if result.samples[m].is_some() {

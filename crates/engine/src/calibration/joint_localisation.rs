@@ -592,7 +592,7 @@ fn key_body(segment: &str) -> &str {
 }
 
 /// One group per named body part (markers in index order), one per marker without a name.
-fn body_part_groups(parts: &[String], markers: usize) -> Vec<Vec<usize>> {
+pub(crate) fn body_part_groups(parts: &[String], markers: usize) -> Vec<Vec<usize>> {
     let mut groups: Vec<(Option<&str>, Vec<usize>)> = Vec::new();
     for m in 0..markers {
         let part = parts.get(m).map(String::as_str).filter(|p| !p.is_empty());

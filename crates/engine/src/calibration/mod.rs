@@ -942,8 +942,8 @@ pub fn calibrate_take_with_marker_set(
         .collect();
     // The body parts of the take's marker set (§3.1.1's labels name a body part and a joint);
     // without one the localisation clusters rigid groups from the motion.
-    let body_parts: Option<Vec<String>> =
-        marker_set.and_then(|set| run.trajectories.marker_names.iter().map(|name| set.marker(name).map(|m| m.segment.clone())).collect());
+    // (The run's markers are the labels', in their order.)
+    let body_parts: Option<Vec<String>> = label_segments.iter().all(|s| !s.is_empty()).then_some(label_segments);
     let mut calibration = calibrate_with_body_parts(
         &run.trajectories,
         &marker_joints,
