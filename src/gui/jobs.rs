@@ -259,19 +259,7 @@ impl Job for CaptureJob {
         if progress.cancelled() {
             return JobOutcome::Cancelled;
         }
-        let run = SkeletonRun {
-            command: "capture",
-            subject: Arc::clone(subject),
-            trajectories: run.trajectories,
-            poses: run.poses,
-            stats: run.stats,
-            decisions: run.decisions,
-            seconds: run.seconds,
-            config: serde_json::to_value(&self.config).unwrap_or_default(),
-            inventory: Some(run.inventory),
-            views: Some(run.views),
-            calibrated: false,
-        };
+        let run = SkeletonRun::of_capture(subject, run, &self.config);
         match skeleton_run(take, run) {
             Ok(result) => JobOutcome::Done(Box::new(result)),
             Err(e) => JobOutcome::Failed(e.to_string()),
@@ -321,19 +309,7 @@ impl Job for CapturePointsJob {
         if progress.cancelled() {
             return JobOutcome::Cancelled;
         }
-        let run = SkeletonRun {
-            command: "capture",
-            subject: Arc::clone(subject),
-            trajectories: run.trajectories,
-            poses: run.poses,
-            stats: run.stats,
-            decisions: run.decisions,
-            seconds: run.seconds,
-            config: serde_json::to_value(&self.config).unwrap_or_default(),
-            inventory: Some(run.inventory),
-            views: Some(run.views),
-            calibrated: false,
-        };
+        let run = SkeletonRun::of_capture(subject, run, &self.config);
         let take = Take {
             dir: std::path::PathBuf::new(),
             manifest: skelcap_engine::io::take::TakeManifest {
@@ -445,6 +421,25 @@ pub struct SkeletonRun {
     pub views: Option<MarkerViews>,
     /// The run calibrated `subject`.
     pub calibrated: bool,
+}
+
+impl SkeletonRun {
+    /// What a capture of `subject` with `config` computed (2-D centroids or 3-D points alike).
+    fn of_capture(subject: &Arc<Subject>, run: skelcap_engine::capture::CaptureRun, config: &CaptureConfig) -> Self {
+        Self {
+            command: "capture",
+            subject: Arc::clone(subject),
+            trajectories: run.trajectories,
+            poses: run.poses,
+            stats: run.stats,
+            decisions: run.decisions,
+            seconds: run.seconds,
+            config: serde_json::to_value(config).unwrap_or_default(),
+            inventory: Some(run.inventory),
+            views: Some(run.views),
+            calibrated: false,
+        }
+    }
 }
 
 /// The report, the skeleton posed in every frame and the frame statuses of a skeleton job.
