@@ -9,29 +9,16 @@
 //! 2.41 mm and 7 swaps on 2026-12-13, before identification by rigid marker pairs).
 
 mod cli;
-use cli::{check_output_digest, read_json, shared_c3d, skelcap, write_unlabeled_c3d};
+use cli::{check_output_digest, read_json, simulate_fast_take, skelcap, write_unlabeled_c3d};
 
 use std::path::Path;
 use std::process::Command;
 
 #[test]
 fn capture_identifies_every_marker_of_a_fast_take() {
-    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
+    let Some(()) = simulate_fast_take(dir.path()) else { return };
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    skelcap(&[
-        "simulate",
-        "--skeleton",
-        asf.to_str().unwrap(),
-        "--routine",
-        "fast",
-        "--seed",
-        "2",
-        "--out",
-        &p("take"),
-        "--truth",
-        &p("truth"),
-    ]);
     let summary = skelcap(&["capture", &p("take"), "--subject", &p("truth/subject.json"), "--out-dir", &p("out")]);
     eprintln!("{summary}");
     for file in ["markers.csv", "joints.csv", "motion.bvh", "motion.glb", "markers.c3d", "markers.trc", "report.json"] {

@@ -4,28 +4,15 @@
 //! scales motion.bvh and nothing else.
 
 mod cli;
-use cli::{shared_c3d, skelcap};
+use cli::{simulate_fast_take, skelcap};
 
 use std::process::Command;
 
 #[test]
 fn capture_shows_progress_on_a_terminal_only_and_scales_the_bvh() {
-    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
+    let Some(()) = simulate_fast_take(dir.path()) else { return };
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    skelcap(&[
-        "simulate",
-        "--skeleton",
-        asf.to_str().unwrap(),
-        "--routine",
-        "fast",
-        "--seed",
-        "2",
-        "--out",
-        &p("take"),
-        "--truth",
-        &p("truth"),
-    ]);
     let bin = env!("CARGO_BIN_EXE_skelcap");
     let capture = |out: &str, units: &str| {
         vec![

@@ -4,7 +4,7 @@
 //! points, writing `markers.trc` beside `markers.c3d`.
 
 mod cli;
-use cli::{read_json, shared_c3d, shared_data, skelcap, write_unlabeled_trc};
+use cli::{read_json, shared_data, simulate_fast_take, skelcap, write_unlabeled_trc};
 
 use std::path::Path;
 use std::process::Command;
@@ -76,22 +76,9 @@ fn markers_csv(path: &Path) -> Vec<(usize, String, DVec3)> {
 
 #[test]
 fn capture_reads_an_unlabeled_trc_and_writes_markers_trc() {
-    let Some(asf) = shared_c3d("cmu/135.asf") else { return };
     let dir = tempfile::tempdir().unwrap();
+    let Some(()) = simulate_fast_take(dir.path()) else { return };
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    skelcap(&[
-        "simulate",
-        "--skeleton",
-        asf.to_str().unwrap(),
-        "--routine",
-        "fast",
-        "--seed",
-        "2",
-        "--out",
-        &p("take"),
-        "--truth",
-        &p("truth"),
-    ]);
     // The truth's markers as a Y-up TRC: labels stripped, shuffled in every frame, 10% gaps.
     let (gaps, present) = write_unlabeled_trc(&dir.path().join("truth/markers.csv"), &dir.path().join("unlabeled.trc"), 0.10, 7);
     let subject = p("truth/subject.json");

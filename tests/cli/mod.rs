@@ -28,6 +28,16 @@ pub fn shared_c3d(name: &str) -> Option<PathBuf> {
     shared_data(&format!("c3d/{name}"))
 }
 
+/// The fast routine (CMU 135's skeleton, noise seed 2) filmed into `dir/take`, its truth in
+/// `dir/truth`; None (the test skips, saying why) without ../shared/data.
+pub fn simulate_fast_take(dir: &Path) -> Option<()> {
+    let asf = shared_c3d("cmu/135.asf")?;
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let (take, truth) = (p("take"), p("truth"));
+    skelcap(&["simulate", "--skeleton", asf.to_str().unwrap(), "--routine", "fast", "--seed", "2", "--out", &take, "--truth", &truth]);
+    Some(())
+}
+
 /// The largest frame-to-frame turn of any joint in `ours` beyond the truth's turn of the same
 /// joint over the same frames (degrees), with the joint and frame: a gimbal flip or a spurious
 /// twist shows here; turning as fast as the truth does not.
