@@ -41,8 +41,18 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) if e.use_stderr() => {
             // clap explains usage errors over several lines; the contract wants one.
+            // Its first paragraph can span lines, as the names of missing required arguments do:
+            // join them (the bracketed list of possible values is added below).
             let rendered = e.render().to_string();
-            let first = rendered.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid command line");
+            let first = rendered
+                .lines()
+                .map(str::trim)
+                .skip_while(|l| l.is_empty())
+                .take_while(|l| !l.is_empty())
+                .filter(|l| !l.starts_with('['))
+                .collect::<Vec<_>>()
+                .join(" ");
+            let first = if first.is_empty() { "invalid command line".to_string() } else { first };
             // A value outside a closed set (--rig, --units, --routine): clap lists the values
             // on a line of their own.
             let values = match e.get(ContextKind::ValidValue) {

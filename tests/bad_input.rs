@@ -243,3 +243,16 @@ fn a_bad_rig_units_or_routine_is_a_one_line_error_listing_the_values() {
         assert!(!dir.path().join("take").exists() && !dir.path().join("truth").exists(), "{extra:?}: output written");
     }
 }
+
+/// A command without its required arguments names every missing one on the one line (clap spreads
+/// them over lines of their own).
+#[test]
+fn missing_required_arguments_are_named_on_one_line() {
+    let output = Command::new(env!("CARGO_BIN_EXE_skelcap")).arg("capture").output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert_eq!(
+        stderr.trim_end(),
+        "skelcap: error: the following required arguments were not provided: --subject <SUBJECT> --out-dir <OUT_DIR> <TAKE> (see skelcap --help)"
+    );
+}

@@ -157,14 +157,14 @@ fn marker_to_joint_errors(labels_csv: &std::path::Path, truth: &std::path::Path,
     let mut joints: std::collections::HashMap<(usize, String), glam::DVec3> = std::collections::HashMap::new();
     for r in rows(truth.join("joints.csv")) {
         let frame: usize = r[0].parse().unwrap();
-        if frame % 10 == 0 {
+        if frame.is_multiple_of(10) {
             joints.insert((frame, r[1].clone()), point(&r));
         }
     }
     let mut distances: std::collections::BTreeMap<String, Vec<f64>> = std::collections::BTreeMap::new();
     for r in rows(truth.join("markers.csv")) {
         let frame: usize = r[0].parse().unwrap();
-        if frame % 10 == 0 {
+        if frame.is_multiple_of(10) {
             let joint = &joints[&(frame, label_joint[&r[1]].clone())];
             distances.entry(r[1].clone()).or_default().push((point(&r) - *joint).length());
         }

@@ -456,7 +456,7 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// An exclusive advisory lock on a file (released when dropped, or when the process dies, so a
-/// killed job leaves no stale lock; `flock` on Unix, `LockFileEx` on Windows, through fs4).
+/// killed job leaves no stale lock; std's `File::lock`: `flock` on Unix, `LockFileEx` on Windows).
 struct TakeLock {
     _file: std::fs::File,
 }
@@ -472,8 +472,7 @@ impl TakeLock {
             .write(true)
             .open(path)
             .with_context(|| format!("{}: cannot open the lock file", path.display()))?;
-        // Through the trait: std's inherent File::lock is past the workspace's rust-version.
-        fs4::FileExt::lock(&file).with_context(|| format!("{}: cannot lock", path.display()))?;
+        file.lock().with_context(|| format!("{}: cannot lock", path.display()))?;
         Ok(Self { _file: file })
     }
 }

@@ -528,12 +528,12 @@ impl SkelcapApp {
         }
     }
 
-    /// The loaded subject, if any.
     /// The markers the labelling dialog offers (the take's marker set).
     pub fn label_model(&self) -> &[LabelChoice] {
         &self.model_markers
     }
 
+    /// The loaded subject, if any.
     pub fn subject(&self) -> Option<&Subject> {
         self.subject.as_ref().map(|(_, s)| s.as_ref())
     }

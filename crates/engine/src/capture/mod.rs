@@ -853,7 +853,7 @@ fn drive<'a>(
     let (mut capture, first) = start()?;
     run.record(first, clock.elapsed().as_secs_f64());
     for frame in frames.start + 1..frames.end {
-        if (frame - frames.start) % 64 == 0 && !progress(frame - frames.start, total) {
+        if (frame - frames.start).is_multiple_of(64) && !progress(frame - frames.start, total) {
             break;
         }
         let t = std::time::Instant::now();

@@ -248,7 +248,7 @@ impl Binary {
     fn push(&mut self, data: &[u8], layout: Layout, min_max: Option<(Vec<f64>, Vec<f64>)>) -> usize {
         let offset = self.bytes.len();
         self.bytes.extend_from_slice(data);
-        while self.bytes.len() % 4 != 0 {
+        while !self.bytes.len().is_multiple_of(4) {
             self.bytes.push(0);
         }
         let mut view = json!({ "buffer": 0, "byteOffset": offset, "byteLength": data.len() });
@@ -570,11 +570,11 @@ pub fn to_glb<'p>(
 /// binary chunk padded with zeros to 4 bytes. None when it would pass GLB's 32-bit lengths.
 fn glb_container(document: &Value, binary: &[u8]) -> Option<Vec<u8>> {
     let mut json_bytes = document.to_string().into_bytes();
-    while json_bytes.len() % 4 != 0 {
+    while !json_bytes.len().is_multiple_of(4) {
         json_bytes.push(b' ');
     }
     let mut bin = binary.to_vec();
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
