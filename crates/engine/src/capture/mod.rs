@@ -364,6 +364,25 @@ impl<'a> Capture<'a> {
         Ok(self.finish_frame(frame, samples, found, decisions, observations.len() - found_count))
     }
 
+    /// Exchange the tracks of markers `a` and `b` (subject indices): their last positions and
+    /// velocities, their image tracks and whether they are followed off the skeleton. Capture
+    /// goes on from the exchanged identities, as after a frame where a tracker let the two tracks
+    /// cross. What the skeleton learnt of each marker (where it sits in its segment) stays: the
+    /// fit of a crossed frame rejects both points, so nothing is learnt from them. Whether and
+    /// when the exchange is repaired is then the capture's own doing (`tests/forced_exchange.rs`).
+    pub fn exchange_tracks(&mut self, a: usize, b: usize) {
+        let memory = &mut self.memory;
+        let (offset_a, offset_b) = (memory.history[a].live_offset, memory.history[b].live_offset);
+        memory.history.swap(a, b);
+        memory.history[a].live_offset = offset_a;
+        memory.history[b].live_offset = offset_b;
+        memory.detached.swap(a, b);
+        let cameras = self.model.cameras.len();
+        for c in 0..cameras {
+            memory.image_tracks.swap(a * cameras + c, b * cameras + c);
+        }
+    }
+
     /// Capture frame `frame` of the 2-D centroid store `raw` (a live source may push a one-frame
     /// store each time, always `frame` 0 of it).
     pub fn push_frame(&mut self, raw: &Centroids, frame: usize) -> CaptureFrame {

@@ -217,7 +217,8 @@ impl Tracking<'_, '_> {
     /// and under a `swap_gain`-th of that exchanged. Tracks of neighbouring markers that crossed
     /// while one was in a gap (a wrist and a finger marker within 20 mm of each other) otherwise
     /// keep the crossed identities for hundreds of frames (seen in 3-D input; see
-    /// docs/experiments.md).
+    /// docs/experiments.md). The predicted skeleton must not prefer the tracks as they are by
+    /// more than the partners prefer them exchanged (`tests/forced_exchange.rs`).
     pub(super) fn swap_tracked_by_partners(&self, frame: usize, found: &mut [Option<(Observation, Ident)>], decisions: &mut Vec<Decision>) {
         let n = found.len();
         for a in 0..n {
@@ -235,6 +236,23 @@ impl Tracking<'_, '_> {
                 let (_, sa) = self.partner_excess(a, ob.position, found, skip);
                 let (_, sb) = self.partner_excess(b, oa.position, found, skip);
                 let (current, swapped) = (ea + eb, sa + sb);
+                // The predicted skeleton has a say too: partner distances cannot tell a segment
+                // from its mirror image (four head markers flipped left to right keep every
+                // distance), where the skeleton carries each marker to its own side. The exchange
+                // is refused when the skeleton prefers the tracks as they are by more than the
+                // partners prefer them exchanged.
+                // At the calibrated offsets: the offsets learnt while tracking follow a crossed
+                // track's identities.
+                let carried = |m: usize| {
+                    let marker = &self.model.subject.markers[m];
+                    self.scene.predicted_frames.point(marker.segment_joint, marker.offset_in_segment)
+                };
+                let (pa, pb) = (carried(a), carried(b));
+                let skeleton_current = oa.position.distance(pa) + ob.position.distance(pb);
+                let skeleton_swapped = ob.position.distance(pa) + oa.position.distance(pb);
+                if skeleton_swapped - skeleton_current > current - swapped {
+                    continue;
+                }
                 if current > self.model.config.swap_min_excess_mm && swapped * self.model.config.swap_gain < current {
                     found[a] = Some((ob, Ident::Tracked));
                     found[b] = Some((oa, Ident::Tracked));
