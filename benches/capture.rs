@@ -10,7 +10,10 @@
 //! `skelcap calibrate` makes). These need `../shared/data` and are skipped with a message when it
 //! is absent.
 //!
-//! A third figure is the export of that capture's `motion.glb` (`export/`).
+//! A third figure is the export of that capture's `motion.glb` (`export/`). A fourth run is
+//! another lab's marker set: the Qualisys full-body set of ezc3d's `Qualisys.c3d` (55 markers,
+//! the performer rolling on the floor), filmed by the ring, calibrated on frames 0..170 and
+//! frames 170..340 captured (issue 20's speed line for a large marker set).
 //!
 //! `cargo bench --bench capture`; the README quotes the figures. The latency distribution of the
 //! streaming API (one frame in, one out) is printed before each run.
@@ -19,7 +22,7 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use skelcap_engine::calibration::subject::{Subject, SubjectFile};
-use skelcap_engine::calibration::{calibrate_take, TakeCalibration, TakeCalibrationConfig};
+use skelcap_engine::calibration::{calibrate_take, calibrate_take_with_marker_set, TakeCalibration, TakeCalibrationConfig};
 use skelcap_engine::capture::{capture_frames, CaptureConfig, CaptureRun};
 use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::io::c3d::C3dPoints;
@@ -128,6 +131,41 @@ fn karate(c: &mut Criterion) {
     }
 }
 
+/// Qualisys.c3d's full-body set, calibrated on frames 0..170 and captured on 170..340.
+fn qualisys(c: &mut Criterion) {
+    let c3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/ezc3d_testfiles/Qualisys.c3d");
+    if !c3d.exists() {
+        eprintln!("skipping the Qualisys capture bench: {} not found (../shared/data is absent)", c3d.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let points = C3dPoints::read(&c3d).unwrap();
+    let set = MarkerSet::builtin().unwrap().into_iter().find(|(name, _)| *name == "qualisys_fullbody").unwrap().1;
+    for (name, start, end) in [("first", 0, 170), ("second", 170, points.frame_count)] {
+        let setup = SimulationSetup { rig: Rig::Ring8, frames: FrameRange { start, end }, seed: 1, projection_form: false };
+        let sim = simulate::simulate(&points, &set, &setup, &SimulationConfig::default()).unwrap();
+        let info = TakeInfo { name: "qualisys_ring8".into(), units: Units::Millimetres, source: c3d.display().to_string() };
+        sim.write(&dir.join(name), &dir.join(format!("{name}_truth")), &info).unwrap();
+    }
+    let first = Take::load(&dir.join("first")).unwrap();
+    let range = FrameRange { start: 0, end: first.frame_count() };
+    let calibrated =
+        calibrate_take_with_marker_set(&first, &first.labels, range, Some(&set), &TakeCalibrationConfig::default(), &mut |_, _, _| true)
+            .unwrap();
+    let file = SubjectFile::from_calibration(
+        "qualisys_ring8",
+        &dir.join("first"),
+        [0, first.frame_count()],
+        &calibrated.calibration,
+        calibrated.marker_residual_rms_mm,
+    );
+    let subject = Subject::from_file(&dir.join("subject.json"), file).unwrap();
+    let take = Take::load(&dir.join("second")).unwrap();
+    let name = format!("qualisys_full_body_{}_markers_frames_170_340", subject.markers.len());
+    bench_take(c, &name, &take, &subject);
+}
+
 fn benches(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     let (take, subject) = fast_take(dir.path());
@@ -135,5 +173,5 @@ fn benches(c: &mut Criterion) {
     bench_take(c, &name, &take, &subject);
 }
 
-criterion_group!(capture, benches, karate);
+criterion_group!(capture, benches, karate, qualisys);
 criterion_main!(capture);
