@@ -15,7 +15,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// The engine's stages, in the paper's order; a stage may use itself and those before it.
-const ENGINE_LAYERS: [&str; 8] = ["geometry", "io", "stereo", "tracking", "skeleton", "calibration", "capture", "export"];
+const ENGINE_LAYERS: [&str; 9] = ["geometry", "io", "stereo", "tracking", "skeleton", "calibration", "capture", "edit", "export"];
 
 /// The module path of each source file under `src` (`io/take.rs` → `io::take`, `io/mod.rs` → `io`,
 /// `lib.rs` → the crate root), with its code stripped of comments and tests.

@@ -15,12 +15,14 @@
 //! | [`skeleton`] | the H-Anim template, marker sets, kinematics, per-frame fitting | §3.1.3–3.1.4, §4.3.3 |
 //! | [`calibration`] | gym tracking, joint localisation, scaling, marker model, the subject file | §3.1.2–3.1.4, §4.3.5 |
 //! | [`capture`] | skeleton-based capture: visibility, occlusion, the marker inventory | §3.2 |
+//! | [`edit`] | the animator's edits on a frame range: unlabel, relabel, swap, delete, gap fill | issue 24 |
 //! | [`export`] | BVH, glTF, joints.csv, report.json | take-format.md |
 
 #![forbid(unsafe_code)]
 
 pub mod calibration;
 pub mod capture;
+pub mod edit;
 pub mod export;
 pub mod geometry;
 pub mod io;
