@@ -6,8 +6,11 @@
 //! in every missing frame of the range the method can place (`source`/`ident` `predicted`,
 //! 0 views), and the count of frames filled and left unfilled.
 //!
-//! A gap is a maximal run of frames without a sample; its *edges* are the samples just before and
-//! just after it, wherever they are (the range only says which missing frames to fill). Every
+//! A gap is a maximal run of frames where the marker is not observed: no sample, or a
+//! `predicted` one (a capture places every marker in every frame, extrapolating the ones no view
+//! sees; a fill replaces that guess, and a later fill its own). Its *edges* are the observed
+//! samples just before and just after it, wherever they are (the range only says which frames to
+//! fill). A donor or cluster marker may be used wherever it has a sample. Every
 //! method but the spline is a model of the marker's motion corrected to meet both edges: the
 //! marker's position in the model's own frame is measured at each edge and interpolated linearly
 //! across the gap, so the fill joins the real samples without a jump, and a gap with one edge
@@ -120,21 +123,26 @@ impl Gap {
     }
 }
 
+/// Marker `m`'s observed position in stored frame `f` (None: no sample, or a predicted one).
+fn observed(t: &Trajectories, f: usize, m: usize) -> Option<DVec3> {
+    t.get(f, m).filter(|s| s.source != Source::Predicted).map(|s| s.position)
+}
+
 /// The gaps of marker `m` that meet `frames`, each clipped to them (edges stay where they are).
 fn gaps(t: &Trajectories, m: usize, frames: std::ops::Range<usize>) -> Vec<Gap> {
     let mut out = Vec::new();
     let mut f = frames.start;
     while f < frames.end {
-        if t.get(f, m).is_some() {
+        if observed(t, f, m).is_some() {
             f += 1;
             continue;
         }
         let mut start = f;
-        while start > 0 && t.get(start - 1, m).is_none() {
+        while start > 0 && observed(t, start - 1, m).is_none() {
             start -= 1;
         }
         let mut end = f;
-        while end < t.frame_count() && t.get(end, m).is_none() {
+        while end < t.frame_count() && observed(t, end, m).is_none() {
             end += 1;
         }
         let before = start.checked_sub(1);
@@ -209,7 +217,7 @@ pub fn fill(
             for gap in &gaps {
                 let local = |edge: Option<usize>| {
                     let f = edge?;
-                    Some(joint_frames(f)?.offset_in_segment(joint, t.get(f, m)?.position))
+                    Some(joint_frames(f)?.offset_in_segment(joint, observed(t, f, m)?))
                 };
                 let (a, b) = (local(gap.before), local(gap.after));
                 for f in gap.start..gap.end {
@@ -238,7 +246,7 @@ pub fn fill(
 fn edge_velocity(t: &Trajectories, m: usize, f: usize, step: isize) -> Option<DVec3> {
     let at = |k: isize| {
         let g = f as isize + step * k;
-        (g >= 0).then(|| t.get(g as usize, m).map(|s| s.position)).flatten()
+        (g >= 0).then(|| observed(t, g as usize, m)).flatten()
     };
     let sign = -(step as f64);
     match (at(0), at(1), at(2)) {
@@ -252,7 +260,7 @@ fn edge_velocity(t: &Trajectories, m: usize, f: usize, step: isize) -> Option<DV
 /// velocity that cannot be measured (an edge sample alone).
 fn spline(t: &Trajectories, m: usize, gap: &Gap) -> Option<Vec<(usize, DVec3)>> {
     let (a, b) = (gap.before?, gap.after?);
-    let (pa, pb) = (t.get(a, m)?.position, t.get(b, m)?.position);
+    let (pa, pb) = (observed(t, a, m)?, observed(t, b, m)?);
     let h = (b - a) as f64;
     let secant = (pb - pa) / h;
     let va = edge_velocity(t, m, a, -1).unwrap_or(secant);
@@ -273,7 +281,7 @@ fn spline(t: &Trajectories, m: usize, gap: &Gap) -> Option<Vec<(usize, DVec3)>> 
 fn pattern(t: &Trajectories, m: usize, d: usize, gap: &Gap) -> Vec<(usize, DVec3)> {
     let offset = |edge: Option<usize>| {
         let f = edge?;
-        Some(t.get(f, m)?.position - t.get(f, d)?.position)
+        Some(observed(t, f, m)? - t.get(f, d)?.position)
     };
     let (a, b) = (offset(gap.before), offset(gap.after));
     (gap.start..gap.end)
@@ -311,7 +319,7 @@ fn rigid_body(t: &Trajectories, m: usize, members: &[usize], gap: &Gap) -> Vec<(
     // The marker in the reference frame's coordinates, as each edge's cluster motion puts it back.
     let local = |edge: Option<usize>| {
         let f = edge?;
-        let p = t.get(f, m)?.position;
+        let p = observed(t, f, m)?;
         let (q, shift) = cluster_motion(t, members, reference, f)?;
         Some(q.inverse() * (p - shift))
     };
@@ -372,6 +380,13 @@ mod tests {
         assert!(worst_error(&t, &truth, 10..30) < 1e-9, "{}", worst_error(&t, &truth, 10..30));
         let s = t.get(15, 3).unwrap();
         assert_eq!((s.source, s.ident, s.views), (Source::Predicted, Ident::Predicted, 0));
+        // A capture's predicted samples are a gap too: a fill replaces them.
+        let (mut guessed, _) = turning_square();
+        for f in 10..30 {
+            guessed.set(f, 3, Some(MarkerSample { position: DVec3::ZERO, source: Source::Predicted, ident: Ident::Predicted, views: 0 }));
+        }
+        assert_eq!(apply_edit(&mut guessed, &edit, &EditContext::default()).unwrap().filled, 20);
+        assert_eq!(guessed, t, "the fill of the predicted frames is the fill of the empty ones");
         assert_eq!(t.get(9, 3).unwrap().source, Source::Trinocular, "the edges are untouched");
     }
 

@@ -20,7 +20,8 @@
 //! - [`Edit::Relabel`]: `from`'s samples in the range become `to`'s; a sample `to` had in those
 //!   frames is unlabelled (handed back), never silently lost.
 //! - [`Edit::Swap`]: the two markers exchange their samples frame by frame.
-//! - [`Edit::Fill`]: every frame of the range where the marker has no sample, by one of the
+//! - [`Edit::Fill`]: every frame of the range where the marker is not observed (no sample, or a
+//!   capture's `predicted` one), by one of the
 //!   [`FillMethod`]s of [`gap_fill`] (spline, pattern from a neighbour, rigid body, skeleton).
 //!   A filled sample rests on no camera view: `source` and `ident` are `predicted`, `views` 0
 //!   (take-format.md's closed set; the outcome counts what the fill placed).
@@ -82,7 +83,8 @@ pub enum Edit {
     Swap { a: String, b: String, frames: FrameSpan },
     /// The marker's samples in `frames` are deleted.
     Delete { marker: String, frames: FrameSpan },
-    /// The frames of `frames` where the marker has no sample are filled by `method`.
+    /// The frames of `frames` where the marker is not observed (no sample, or a predicted one)
+    /// are filled by `method`.
     Fill { marker: String, frames: FrameSpan, method: FillMethod },
 }
 
