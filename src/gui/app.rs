@@ -17,6 +17,7 @@ use crate::gui::body::{BodyPose, SegmentSpec};
 use crate::gui::camera_views::{add_selection, camera_views_ui, empty_views_ui, ViewOverlay};
 use crate::gui::commands::Command;
 use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocular, BinocularAction, BinocularCandidate};
+use crate::gui::edit_panel::{build_edit, edit_markers_ui, EditPanel, EditRequest};
 use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
 use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
@@ -186,6 +187,8 @@ pub struct SkelcapApp {
     last_autosave: Option<f64>,
     frame_all_pending: bool,
     last_time: Option<f64>,
+    /// The Edit panel's marker, range and request.
+    edit_panel: EditPanel,
 }
 
 impl SkelcapApp {
@@ -229,6 +232,7 @@ impl SkelcapApp {
             last_autosave: None,
             frame_all_pending: false,
             last_time: None,
+            edit_panel: EditPanel::default(),
         };
         if let Some(dir) = options.take_dir {
             app.open_take(&dir);
@@ -269,7 +273,7 @@ impl SkelcapApp {
                 .iter()
                 .map(|l| LabelDecision { marker: l.marker.clone(), joint: l.joint.clone(), position: l.position.to_array() })
                 .collect(),
-            verdicts: Vec::new(),
+            ..Decisions::default()
         };
         let mut eye = None;
         if project_path.exists() {
@@ -338,7 +342,7 @@ impl SkelcapApp {
                 Some(LabelDecision { marker: name.clone(), joint: model.joint.clone(), position: position.to_array() })
             })
             .collect();
-        self.decisions = Decisions { labels, verdicts: Vec::new() };
+        self.decisions = Decisions { labels, ..Decisions::default() };
         self.history = History::default();
         self.playback = Playback::default();
         self.selection = None;
@@ -615,7 +619,14 @@ impl SkelcapApp {
                             RESULT_UNDO_DEPTH,
                         );
                     }
-                    session.set_run(*run, &self.decisions.verdicts, &self.decisions.labels());
+                    session.set_run(*run, &self.decisions);
+                    // An edit the new run cannot take (a marker it does not have) is said, not dropped.
+                    for (edit, outcome) in self.decisions.edits.iter().zip(&session.edit_outcomes) {
+                        if let Err(e) = outcome {
+                            self.messages
+                                .push(Message { text: format!("edit not applied to this run: {}: {e}", edit.describe()), error: true });
+                        }
+                    }
                 }
                 self.labels_stale = false;
                 self.opinion = None;
@@ -905,7 +916,7 @@ impl SkelcapApp {
             if redo { self.history.redo(&mut self.decisions, &mut result) } else { self.history.undo(&mut self.decisions, &mut result) };
         if let Some(session) = &mut self.session {
             match result.raw_run {
-                Some(raw) if restores_result => session.set_run(raw, &self.decisions.verdicts, &self.decisions.labels()),
+                Some(raw) if restores_result => session.set_run(raw, &self.decisions),
                 Some(raw) => session.raw_run = Some(raw),
                 None => {
                     session.raw_run = None;
@@ -926,14 +937,43 @@ impl SkelcapApp {
         self.after_decisions_changed(&before);
     }
 
+    /// Turn the Edit panel's request into an edit, try it on the shown run, and record it (an
+    /// undo step) only when it applies; the shown run is re-derived with it.
+    pub fn apply_edit_request(&mut self, request: EditRequest) {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else {
+            return self.error("nothing to edit: run tracking first");
+        };
+        let edit = match build_edit(request, &self.edit_panel, run) {
+            Ok(edit) => edit,
+            Err(e) => return self.error(format!("{}: {e}", request.label())),
+        };
+        let mut probe = run.trajectories.clone();
+        let skeleton = run.skeleton.as_deref().map(|k| skelcap_engine::edit::SkeletonMotion { subject: &k.subject, poses: &k.poses });
+        let what = edit.describe();
+        let outcome = match skelcap_engine::edit::apply_edit(&mut probe, &edit, &skelcap_engine::edit::EditContext { skeleton }) {
+            Ok(outcome) => outcome,
+            Err(e) => return self.error(format!("{what}: {e}")),
+        };
+        let before = self.decisions.clone();
+        self.history.edit(&mut self.decisions, &what, |d| d.edits.push(edit));
+        self.after_decisions_changed(&before);
+        let result = match request {
+            EditRequest::FillSpline | EditRequest::FillPattern | EditRequest::FillRigidBody | EditRequest::FillSkeleton => {
+                format!("{} frames filled, {} left unfilled", outcome.filled, outcome.unfilled)
+            }
+            _ => format!("{} samples changed, {} unlabelled", outcome.changed, outcome.unlabelled.len()),
+        };
+        self.info(format!("Edit: {what}: {result}"));
+    }
+
     fn after_decisions_changed(&mut self, before: &Decisions) {
         self.dirty = true;
         if before.labels != self.decisions.labels {
             self.labels_stale = true;
         }
-        if before.verdicts != self.decisions.verdicts {
+        if before.verdicts != self.decisions.verdicts || before.edits != self.decisions.edits {
             if let Some(session) = &mut self.session {
-                session.reapply(&self.decisions.verdicts);
+                session.reapply(&self.decisions);
             }
         }
     }
@@ -1578,6 +1618,14 @@ impl SkelcapApp {
             if ui.button(Command::NextReview.label()).clicked() {
                 self.pending.push(Command::NextReview);
             }
+            let selected = match self.selection {
+                Some(Item::Marker(m)) => Some(m),
+                _ => None,
+            };
+            let frame = run.trajectories.first_frame + self.playback.frame;
+            egui::CollapsingHeader::new("Edit markers")
+                .default_open(true)
+                .show(ui, |ui| edit_markers_ui(ui, &mut self.edit_panel, run, selected, frame));
             let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
             egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves));
         }
@@ -1701,6 +1749,9 @@ impl SkelcapApp {
         self.chooser_ui(&ctx);
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
+        }
+        if let Some(request) = self.edit_panel.take_request() {
+            self.apply_edit_request(request);
         }
         self.autosave(now);
     }

@@ -2,7 +2,8 @@
 //!
 //! [`app::SkelcapApp`] holds one take ([`session`]), the user's decisions ([`project`]) and the
 //! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue, and
-//! the two dialogs the method needs ([`label_markers_dialog`], [`confirm_binocular_dialog`]).
+//! the two dialogs the method needs ([`label_markers_dialog`], [`confirm_binocular_dialog`]), and the
+//! [`edit_panel`] of edits on a frame range.
 //! Engine commands run as background [`jobs`]. UI code emits [`commands::Command`]s that the app
 //! applies after the frame. The engine crate (`crates/engine`) cannot depend on this module.
 
@@ -12,6 +13,7 @@ pub mod camera_views;
 pub mod commands;
 pub mod confirm_binocular_dialog;
 pub mod demo;
+pub mod edit_panel;
 pub mod export;
 pub mod files;
 pub mod jobs;

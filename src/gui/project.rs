@@ -1,7 +1,8 @@
 //! The user's decisions on a take, their undo history, and the project file.
 //!
 //! The reconstruction is a pure function of the take and these decisions (first-frame labels,
-//! accepted or rejected binocular matches), so a re-run keeps them and undo/redo works on them;
+//! accepted or rejected binocular matches, and the edits on frame ranges of
+//! [`skelcap_engine::edit`]: unlabel, relabel, swap, delete, gap fill), so a re-run keeps them and undo/redo works on them;
 //! a run that replaces a result keeps the result it replaced as an undo step too. The project file is versioned JSON written atomically; an autosave goes to a recovery
 //! file beside it.
 
@@ -10,6 +11,7 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use crate::gui::viewport::eye::Eye;
+use skelcap_engine::edit::Edit;
 use skelcap_engine::io::labels::Label;
 use skelcap_engine::io::output_dir::write_atomically;
 use skelcap_engine::tracking::DecisionKind;
@@ -47,6 +49,10 @@ pub struct Verdict {
 pub struct Decisions {
     pub labels: Vec<LabelDecision>,
     pub verdicts: Vec<Verdict>,
+    /// The edits on the run's trajectories, in the order made; applied after the verdicts to
+    /// every run (a re-run gets them again). Missing in files saved before them.
+    #[serde(default)]
+    pub edits: Vec<Edit>,
 }
 
 impl Decisions {
@@ -257,7 +263,11 @@ mod tests {
         let project = ProjectFile {
             format_version: PROJECT_FORMAT_VERSION,
             take_dir: "take".into(),
-            decisions: Decisions { labels: vec![label("A")], verdicts: vec![] },
+            decisions: Decisions {
+                labels: vec![label("A")],
+                verdicts: vec![],
+                edits: vec![Edit::Swap { a: "A".into(), b: "B".into(), frames: skelcap_engine::edit::FrameSpan::new(3, 9) }],
+            },
             eye: Some(Eye::default()),
             frame: 17,
         };

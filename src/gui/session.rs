@@ -11,10 +11,11 @@ use std::sync::Arc;
 use glam::{DVec3, Vec3};
 
 use crate::gui::body::{BodyModel, BodyPose, SegmentSpec};
-use crate::gui::project::Verdict;
+use crate::gui::project::{Decisions, Verdict};
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{InventoryCounts, MarkerViews};
+use skelcap_engine::edit::{apply_edits, EditContext, EditError, EditOutcome, SkeletonMotion};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::centroids::Centroids;
 use skelcap_engine::io::labels::Label;
@@ -218,8 +219,11 @@ pub struct Session {
     pub body: Option<BodyModel>,
     /// The last job's result as it came (before the user's verdicts).
     pub raw_run: Option<RunResult>,
-    /// What the views show: `raw_run` with the verdicts applied.
+    /// What the views show: `raw_run` with the verdicts, then the edits, applied.
     pub run: Option<RunResult>,
+    /// What each of the user's edits did to the shown run (in their order), or why it did not
+    /// apply to it.
+    pub edit_outcomes: Vec<Result<EditOutcome, EditError>>,
     /// The identified-percentage curve of the latest run of each command (`track` is the
     /// baseline; `capture` adds the skeleton-based one), for the comparison plot.
     pub curves: Vec<(String, Vec<f64>)>,
@@ -250,6 +254,7 @@ impl Session {
             body: None,
             raw_run: None,
             run: None,
+            edit_outcomes: Vec::new(),
             curves: Vec::new(),
             tracking,
             points_input: None,
@@ -261,10 +266,11 @@ impl Session {
         self.take.frame_count().max(self.run.as_ref().map_or(0, |r| r.trajectories.frame_count()))
     }
 
-    /// Show a job's raw result with the user's verdicts applied.
+    /// Show a job's raw result with the user's verdicts and edits applied.
     /// When the marker-set segments name none of the run's markers the body comes from the
     /// labels' joints.
-    pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict], labels: &[Label]) {
+    pub fn set_run(&mut self, raw: RunResult, decisions: &Decisions) {
+        let labels = &decisions.labels();
         let names = &raw.trajectories.marker_names;
         let from_set = BodyModel::new(&self.body_segments, names);
         self.body = if !from_set.bones.is_empty() {
@@ -274,14 +280,28 @@ impl Session {
             (!segments.is_empty()).then(|| BodyModel::new(&segments, names))
         };
         self.raw_run = Some(raw);
-        self.reapply(verdicts);
+        self.reapply(decisions);
     }
 
-    /// Re-derive the shown run from the raw one (after a verdict, an undo or a redo).
-    pub fn reapply(&mut self, verdicts: &[Verdict]) {
+    /// Re-derive the shown run from the raw one (after a verdict, an edit, an undo or a redo):
+    /// the verdicts, then the edits in their order ([`skelcap_engine::edit`]; a skeleton fill
+    /// uses the run's fitted skeleton), then every count recounted. The fitted skeleton itself
+    /// stays as the run fitted it.
+    pub fn reapply(&mut self, decisions: &Decisions) {
         let Some(raw) = &self.raw_run else { return };
         let mut run = raw.clone();
-        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
+        apply_verdicts(&decisions.verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
+        self.edit_outcomes.clear();
+        if !decisions.edits.is_empty() {
+            let skeleton = run.skeleton.as_deref().map(|k| SkeletonMotion { subject: &k.subject, poses: &k.poses });
+            self.edit_outcomes = apply_edits(&mut run.trajectories, &decisions.edits, &EditContext { skeleton });
+            recount(&run.trajectories, &mut run.stats);
+            if let Some(inventory) = run.report.inventory.as_mut() {
+                for (f, counts) in inventory.iter_mut().enumerate().take(run.trajectories.frame_count()) {
+                    *counts = InventoryCounts::of(run.trajectories.frame(f).iter().flatten());
+                }
+            }
+        }
         run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
         run.status = frame_statuses(&run.trajectories);
         run.report.identified_percent =
@@ -396,7 +416,7 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
     session.first_frame_points = FramePoints::default();
     session.first_frame_points.push_positions(points.frame(0).iter().filter(|p| p.is_finite()).map(|p| p.as_vec3()));
     session.points_input = Some(Arc::new(points.clone()));
-    session.set_run(run, &[], &[]);
+    session.set_run(run, &Decisions::default());
     session
 }
 
@@ -454,6 +474,12 @@ pub fn apply_verdicts(
             *counts = InventoryCounts::of(trajectories.frame(f).iter().flatten());
         }
     }
+    recount(trajectories, stats);
+}
+
+/// Recount each frame's identified, trinocular, binocular and per-identification counts from
+/// the trajectories (after verdicts or edits changed them).
+fn recount(trajectories: &Trajectories, stats: &mut [FrameStats]) {
     for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
         let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
         let mut by_ident = skelcap_engine::tracking::IdentCounts::default();
