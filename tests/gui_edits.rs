@@ -2,8 +2,10 @@
 //! the demo clip (real CMU markers) opened as a C3D with a gap cut into LFHD,
 //! - a rigid-body fill of the gap (the headband's other three markers), undone and redone;
 //! - a delete over another range;
-//! - the C3D exported and re-read holds the filled samples and not the deleted ones;
-//! - a capture re-run on the file gets both edits again (the project's decisions, not the run's).
+//! - the C3D exported and re-read holds the filled samples and not the deleted ones, and the BVH
+//!   of the drawn body moves with the fill;
+//! - a capture re-run on the file gets both edits again (the project's decisions, not the run's),
+//!   and its markers.csv has them.
 
 use std::path::{Path, PathBuf};
 
@@ -51,6 +53,13 @@ fn worst_error(h: &Harness<'static, SkelcapApp>, clip: &C3dPoints, marker: &str,
         .zip(frames)
         .map(|(row, f)| row.unwrap().0.distance(clip.position(f, p).unwrap()))
         .fold(0.0, f64::max)
+}
+
+fn export(h: &mut Harness<'static, SkelcapApp>, item: &str) {
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label(item).click();
+    h.run();
 }
 
 fn set_range(h: &mut Harness<'static, SkelcapApp>, first: usize, last: usize) {
@@ -128,10 +137,7 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     assert_eq!(h.state().decisions().edits.len(), 2);
 
     // The exported C3D holds the edits.
-    h.get_by_label("File").click();
-    h.run();
-    h.get_by_label("Export C3D…").click();
-    h.run();
+    export(&mut h, "Export C3D…");
     let exported = C3dPoints::read(&dir.join("markers.c3d")).unwrap();
     let p = exported.point_index("LFHD").unwrap();
     for (f, row) in GAP.zip(&filled) {
@@ -140,6 +146,29 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     }
     assert!(DELETED.clone().all(|f| exported.position(f, p).is_none()), "the deleted frames were exported");
     assert!(exported.position(DELETED.end, p).is_some());
+
+    // The BVH of the drawn body (this run fitted no skeleton) moves the head with the filled
+    // LFHD: its gap frames differ from those of the same export with the fill undone, and the
+    // frames no edit touched are the same.
+    export(&mut h, "Export BVH…");
+    let with_fill = std::fs::read_to_string(dir.join("motion.bvh")).unwrap();
+    h.get_by_label("Undo").click();
+    h.run();
+    h.get_by_label("Undo").click();
+    h.run();
+    export(&mut h, "Export BVH…");
+    let without = std::fs::read_to_string(dir.join("motion.bvh")).unwrap();
+    let motion =
+        |text: &str| -> Vec<String> { text.lines().skip_while(|l| !l.starts_with("Frame Time")).skip(1).map(String::from).collect() };
+    let (a, b) = (motion(&with_fill), motion(&without));
+    assert_eq!(a.len(), clip.frame_count);
+    assert!(GAP.clone().all(|f| a[f] != b[f]), "the BVH does not carry the fill");
+    assert!((0..GAP.start).chain(GAP.end..DELETED.start).all(|f| a[f] == b[f]), "frames no edit touched changed");
+    h.key_press_modifiers(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    h.run();
+    h.key_press_modifiers(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    h.run();
+    assert_eq!(h.state().decisions().edits.len(), 2);
 
     // A capture re-run on the file (which has the gap) gets the edits again.
     h.state_mut().load_subject(&subject);
@@ -156,4 +185,18 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     assert!(rows(&h, "LFHD", GAP).iter().all(|r| r.is_some_and(|(_, predicted)| predicted)));
     let error = worst_error(&h, &clip, "LFHD", GAP);
     assert!(error < 2.0, "after the re-run the fill is {error:.2} mm from the real LFHD at worst");
+
+    // Its markers.csv has the filled rows (predicted, no view) and none in the deleted frames.
+    export(&mut h, "Export CSV…");
+    let csv = std::fs::read_to_string(dir.join("markers.csv")).unwrap();
+    let lfhd_rows: Vec<(usize, &str)> = csv
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f.get(1) == Some(&"LFHD")).then(|| (f[0].parse().unwrap(), f[5]))
+        })
+        .collect();
+    assert!(GAP.clone().all(|f| lfhd_rows.contains(&(f, "predicted"))), "markers.csv lacks a filled row");
+    assert!(!lfhd_rows.iter().any(|(f, _)| DELETED.contains(f)), "markers.csv has a deleted row");
+    assert_eq!(lfhd_rows.len(), clip.frame_count - DELETED.len());
 }
