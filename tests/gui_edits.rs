@@ -1,7 +1,7 @@
 //! The Edit panel driven through the real application by its labels (egui_kittest, no GPU): on
 //! the demo clip (real CMU markers) opened as a C3D with a gap cut into LFHD,
 //! - a rigid-body fill of the gap (the headband's other three markers), undone and redone;
-//! - a delete over another range;
+//! - a delete over another range, and an unlabel (its sample shown as an unlabelled point), undone;
 //! - the C3D exported and re-read holds the filled samples and not the deleted ones, and the BVH
 //!   of the drawn body moves with the fill;
 //! - a capture re-run on the file gets both edits again (the project's decisions, not the run's),
@@ -135,6 +135,20 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     h.get_by_label("Edit: delete LFHD over frames 200..210: 10 samples changed, 0 unlabelled");
     assert!(rows(&h, "LFHD", DELETED).iter().all(Option::is_none));
     assert_eq!(h.state().decisions().edits.len(), 2);
+
+    // Unlabel at frame 300: LFHD goes, its sample stays in view as an unlabelled point.
+    set_range(&mut h, 300, 300);
+    let sample = rows(&h, "LFHD", 300..301)[0].unwrap().0.as_vec3();
+    h.get_by_label("Unlabel").click();
+    h.run();
+    h.get_by_label("Edit: unlabel LFHD over frames 300..301: 1 samples changed, 1 unlabelled");
+    let view = h.state().frame_view();
+    assert!(!view.items.contains(&Item::Marker(m)));
+    let shown = view.items.iter().zip(&view.draws).any(|(item, draw)| matches!(item, Item::Point(_)) && draw.position == sample);
+    assert!(shown, "the unlabelled sample is not shown as an unlabelled point");
+    h.get_by_label("Undo").click();
+    h.run();
+    assert!(h.state().frame_view().items.contains(&Item::Marker(m)));
 
     // The exported C3D holds the edits.
     export(&mut h, "Export C3D…");

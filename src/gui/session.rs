@@ -86,6 +86,25 @@ impl FramePoints {
         self.frame_start.push(self.points.len() as u32);
     }
 
+    /// These points with `extra` (stored frame, position) added at the end of their frames, on no
+    /// camera view; an extra point already stored in its frame is not added twice.
+    pub fn with_extra(&self, extra: &[(usize, Vec3)]) -> FramePoints {
+        let mut out =
+            FramePoints { frame_start: vec![0], points: Vec::with_capacity(self.points.len() + extra.len()), views: self.views.clone() };
+        let end = self.views.len() as u32;
+        for f in 0..self.frame_count().max(extra.iter().map(|e| e.0 + 1).max().unwrap_or(0)) {
+            let own = self.frame(f);
+            out.points.extend_from_slice(own);
+            for &(_, position) in extra.iter().filter(|e| e.0 == f) {
+                if own.iter().all(|q| (q.position - position).length_squared() > 1e-4) {
+                    out.points.push(StoredPoint { position, rms_px: 0.0, views: (end, end) });
+                }
+            }
+            out.frame_start.push(out.points.len() as u32);
+        }
+        out
+    }
+
     pub fn views(&self, point: &StoredPoint) -> &[(u16, u32)] {
         &self.views[point.views.0 as usize..point.views.1 as usize]
     }
@@ -295,6 +314,16 @@ impl Session {
         if !decisions.edits.is_empty() {
             let skeleton = run.skeleton.as_deref().map(|k| SkeletonMotion { subject: &k.subject, poses: &k.poses });
             self.edit_outcomes = apply_edits(&mut run.trajectories, &decisions.edits, &EditContext { skeleton });
+            // An unlabelled sample stays in view as an unlabelled point (a deleted one does not).
+            let unlabelled: Vec<(usize, Vec3)> = self
+                .edit_outcomes
+                .iter()
+                .flatten()
+                .flat_map(|o| o.unlabelled.iter().map(|u| (u.frame, u.sample.position.as_vec3())))
+                .collect();
+            if !unlabelled.is_empty() {
+                run.points = run.points.with_extra(&unlabelled);
+            }
             recount(&run.trajectories, &mut run.stats);
             if let Some(inventory) = run.report.inventory.as_mut() {
                 for (f, counts) in inventory.iter_mut().enumerate().take(run.trajectories.frame_count()) {
@@ -500,5 +529,22 @@ fn recount(trajectories: &Trajectories, stats: &mut [FrameStats]) {
             }
         }
         (s.identified, s.trinocular, s.binocular, s.by_ident) = (identified, trinocular, binocular, by_ident);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extra_points_join_their_frames_once_after_the_stored_ones() {
+        let mut points = FramePoints::default();
+        points.push_positions([Vec3::X]);
+        points.push_positions([]);
+        let extra = [(0, Vec3::X), (0, Vec3::Y), (1, Vec3::Z), (2, Vec3::ONE)];
+        let out = points.with_extra(&extra);
+        let positions = |f: usize| out.frame(f).iter().map(|p| p.position).collect::<Vec<_>>();
+        assert_eq!((positions(0), positions(1), positions(2)), (vec![Vec3::X, Vec3::Y], vec![Vec3::Z], vec![Vec3::ONE]));
+        assert!(out.frame(1).iter().all(|p| out.views(p).is_empty()));
     }
 }
