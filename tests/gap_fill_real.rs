@@ -5,6 +5,8 @@
 //!   headband's other three markers are a rigid cluster; pattern donor RFHD) and the left wrist's
 //!   LWRA (the fastest markers of a kata; pattern donor LWRB across the wrist bar), each gap cut
 //!   at 20 places spread over the take.
+//! - Rajagopal's walk.trc (100 Hz, 238 frames): R.SH1 of the right shank's plate of four markers
+//!   (rigid cluster R.SH2-4, pattern donor R.SH2), each gap at 2 places.
 //! - The skeleton fill on the demo clip (the take's first 600 frames, `assets/clips`) with the
 //!   demo subject: the clip's points, the marker cut out, captured as 3-D input, so the pose of
 //!   each gap frame is fitted without the marker; the fill is that pose's point of the marker.
@@ -14,7 +16,9 @@
 //! 33.8 mm and the pattern of RFHD 3.7, 15.5, 34.5; the thorax's four other markers carry STRN
 //! within 2.6, 6.6, 9.5 mm (it breathes, and RBAC rides the scapula); the wrist, which no rigid
 //! cluster of three carries, is best by spline over 10 frames (6.0 mm) and by the pattern of
-//! LWRB over 30 and 60 (36.4, 62.7). The skeleton fill on the clip: LFHD 1.2-1.5 mm, STRN 4.8-5.3,
+//! LWRB over 30 and 60 (36.4, 62.7). The walking shank's plate carries R.SH1 within 1.4, 2.3,
+//! 2.3 mm (spline 2.7, 7.6, 36.0; the pattern of one plate marker 10.8, 29.7, 42.3: the shank
+//! turns in swing). The skeleton fill on the clip: LFHD 1.2-1.5 mm, STRN 4.8-5.3,
 //! LWRA 17-19 (the fitted wrist without its marker), at any gap length.
 
 mod cli;
@@ -39,12 +43,12 @@ fn trajectories_of(points: &C3dPoints) -> Trajectories {
     t
 }
 
-/// Gaps of `len` frames at `places` places spread over `frames` frames (100 frames kept clear at
-/// each end, and at least one frame between two gaps): their start frames.
-fn gap_starts(frames: usize, len: usize, places: usize) -> Vec<usize> {
-    let stride = (frames - 200) / places;
+/// Gaps of `len` frames at `places` places spread over `frames` frames (`margin` frames kept clear
+/// at each end, and at least one frame between two gaps): their start frames.
+fn gap_starts(frames: usize, len: usize, places: usize, margin: usize) -> Vec<usize> {
+    let stride = (frames - 2 * margin) / places;
     assert!(stride > len, "gaps of {len} frames at {places} places do not fit in {frames} frames");
-    (0..places).map(|k| 100 + k * stride).collect()
+    (0..places).map(|k| margin + k * stride).collect()
 }
 
 /// RMS (mm) of `method`'s fill of `marker` in `cut` (the trajectories with the gaps `starts` of
@@ -108,6 +112,9 @@ const CLIP_MEASURED: [[&[f64]; 3]; 3] = [
     [&[17.20, 1.04, 0.57], &[18.98, 3.59, 3.22], &[18.50, 5.63, 9.13]],
 ];
 
+/// The walk's shank plate (R.SH1), per gap length: spline, pattern, rigid body.
+const WALK_MEASURED: [&[f64]; 3] = [&[2.69, 10.81, 1.38], &[7.55, 29.70, 2.28], &[35.96, 42.28, 2.33]];
+
 fn check(what: &str, rms: &[f64], measured: &[f64]) {
     assert_eq!(rms.len(), measured.len());
     for (k, (value, was)) in rms.iter().zip(measured).enumerate() {
@@ -122,7 +129,7 @@ fn gap_fill_of_real_karate_markers_against_the_samples_cut() {
     let context = EditContext::default();
     for (target, (marker, donor, cluster)) in TARGETS.iter().enumerate() {
         for (g, len) in GAPS.into_iter().enumerate() {
-            let starts = gap_starts(truth.frame_count(), len, PLACES);
+            let starts = gap_starts(truth.frame_count(), len, PLACES, 100);
             let t = cut(&truth, marker, &starts, len);
             let mut methods = vec![FillMethod::Spline, FillMethod::Pattern { donor: donor.to_string() }];
             if !cluster.is_empty() {
@@ -148,7 +155,7 @@ fn skeleton_fill_of_the_demo_clip_against_the_samples_cut() {
     let labels = skelcap::commands::capture::labels_from_c3d(&points, &subject, 0);
     for (target, (marker, donor, cluster)) in TARGETS.into_iter().enumerate() {
         for (g, len) in GAPS.into_iter().enumerate() {
-            let starts = gap_starts(points.frame_count, len, 4);
+            let starts = gap_starts(points.frame_count, len, 4, 100);
             let p = points.point_index(marker).unwrap();
             let in_gap = |f: usize| starts.iter().any(|&s| (s..s + len).contains(&f));
             // The capture sees the clip's points without the marker in the gaps: each gap
@@ -181,5 +188,27 @@ fn skeleton_fill_of_the_demo_clip_against_the_samples_cut() {
             let all: Vec<f64> = std::iter::once(skeleton).chain(rms).collect();
             check(&format!("clip {marker} gap {len}"), &all, CLIP_MEASURED[target][g]);
         }
+    }
+}
+
+/// Walking (Rajagopal et al. 2016's walk.trc, 100 Hz, 238 frames): R.SH1 of the right shank's
+/// plate of four, its three mates the rigid cluster, R.SH2 the pattern donor; each gap length at
+/// 2 places.
+#[test]
+fn gap_fill_of_a_walking_shank_plate() {
+    let Some(path) = cli::shared_data("trc/rajagopal/walk.trc") else { return };
+    let truth = trajectories_of(&skelcap_engine::io::trc::read(&path, skelcap_engine::io::trc::UpAxis::Y).unwrap());
+    let context = EditContext::default();
+    let methods = [
+        FillMethod::Spline,
+        FillMethod::Pattern { donor: "R.SH2".into() },
+        FillMethod::RigidBody { cluster: names(&["R.SH2", "R.SH3", "R.SH4"]) },
+    ];
+    for (g, len) in GAPS.into_iter().enumerate() {
+        let starts = gap_starts(truth.frame_count(), len, 2, 20);
+        let t = cut(&truth, "R.SH1", &starts, len);
+        let rms: Vec<f64> = methods.iter().map(|method| fill_rms(&truth, &t, "R.SH1", &starts, len, method, &context)).collect();
+        eprintln!("walk R.SH1 gap {len:2} x 2 at {starts:?}: spline / pattern / rigid body {rms:.2?} mm RMS");
+        check(&format!("walk R.SH1 gap {len}"), &rms, WALK_MEASURED[g]);
     }
 }
