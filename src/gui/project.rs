@@ -312,6 +312,7 @@ mod tests {
         assert_eq!(d.verdict(0, "LELB", DecisionKind::BinocularLabel), Some(false));
         assert_eq!(d.verdict(41, "RKNE", DecisionKind::BinocularMatch), Some(true));
         assert_eq!(d.verdict(41, "RKNE", DecisionKind::BinocularLabel), None);
+        assert!(d.edits.is_empty(), "a file from before the edits has none");
         let saved = serde_json::to_string(&d.verdicts[0]).unwrap();
         assert_eq!(saved, r#"{"frame":0,"marker":"LELB","kind":"binocular_label","accepted":false}"#);
     }
