@@ -11,10 +11,11 @@ use std::sync::Arc;
 use glam::{DVec3, Vec3};
 
 use crate::gui::body::{BodyModel, BodyPose, SegmentSpec};
-use crate::gui::project::Verdict;
+use crate::gui::project::{Decisions, Verdict};
 use crate::gui::viewport::scene::{camera_glyphs, CameraGlyph};
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::capture::{InventoryCounts, MarkerViews};
+use skelcap_engine::edit::{apply_edits, EditContext, EditError, EditOutcome, SkeletonMotion};
 use skelcap_engine::export::report::{Report, ReportHeader};
 use skelcap_engine::io::centroids::Centroids;
 use skelcap_engine::io::labels::Label;
@@ -83,6 +84,25 @@ impl FramePoints {
         let start = self.views.len() as u32;
         self.points.extend(positions.into_iter().map(|position| StoredPoint { position, rms_px: 0.0, views: (start, start) }));
         self.frame_start.push(self.points.len() as u32);
+    }
+
+    /// These points with `extra` (stored frame, position) added at the end of their frames, on no
+    /// camera view; an extra point already stored in its frame is not added twice.
+    pub fn with_extra(&self, extra: &[(usize, Vec3)]) -> FramePoints {
+        let mut out =
+            FramePoints { frame_start: vec![0], points: Vec::with_capacity(self.points.len() + extra.len()), views: self.views.clone() };
+        let end = self.views.len() as u32;
+        for f in 0..self.frame_count().max(extra.iter().map(|e| e.0 + 1).max().unwrap_or(0)) {
+            let own = self.frame(f);
+            out.points.extend_from_slice(own);
+            for &(_, position) in extra.iter().filter(|e| e.0 == f) {
+                if own.iter().all(|q| (q.position - position).length_squared() > 1e-4) {
+                    out.points.push(StoredPoint { position, rms_px: 0.0, views: (end, end) });
+                }
+            }
+            out.frame_start.push(out.points.len() as u32);
+        }
+        out
     }
 
     pub fn views(&self, point: &StoredPoint) -> &[(u16, u32)] {
@@ -218,8 +238,11 @@ pub struct Session {
     pub body: Option<BodyModel>,
     /// The last job's result as it came (before the user's verdicts).
     pub raw_run: Option<RunResult>,
-    /// What the views show: `raw_run` with the verdicts applied.
+    /// What the views show: `raw_run` with the verdicts, then the edits, applied.
     pub run: Option<RunResult>,
+    /// What each of the user's edits did to the shown run (in their order), or why it did not
+    /// apply to it.
+    pub edit_outcomes: Vec<Result<EditOutcome, EditError>>,
     /// The identified-percentage curve of the latest run of each command (`track` is the
     /// baseline; `capture` adds the skeleton-based one), for the comparison plot.
     pub curves: Vec<(String, Vec<f64>)>,
@@ -250,6 +273,7 @@ impl Session {
             body: None,
             raw_run: None,
             run: None,
+            edit_outcomes: Vec::new(),
             curves: Vec::new(),
             tracking,
             points_input: None,
@@ -261,10 +285,11 @@ impl Session {
         self.take.frame_count().max(self.run.as_ref().map_or(0, |r| r.trajectories.frame_count()))
     }
 
-    /// Show a job's raw result with the user's verdicts applied.
+    /// Show a job's raw result with the user's verdicts and edits applied.
     /// When the marker-set segments name none of the run's markers the body comes from the
     /// labels' joints.
-    pub fn set_run(&mut self, raw: RunResult, verdicts: &[Verdict], labels: &[Label]) {
+    pub fn set_run(&mut self, raw: RunResult, decisions: &Decisions) {
+        let labels = &decisions.labels();
         let names = &raw.trajectories.marker_names;
         let from_set = BodyModel::new(&self.body_segments, names);
         self.body = if !from_set.bones.is_empty() {
@@ -274,14 +299,38 @@ impl Session {
             (!segments.is_empty()).then(|| BodyModel::new(&segments, names))
         };
         self.raw_run = Some(raw);
-        self.reapply(verdicts);
+        self.reapply(decisions);
     }
 
-    /// Re-derive the shown run from the raw one (after a verdict, an undo or a redo).
-    pub fn reapply(&mut self, verdicts: &[Verdict]) {
+    /// Re-derive the shown run from the raw one (after a verdict, an edit, an undo or a redo):
+    /// the verdicts, then the edits in their order ([`skelcap_engine::edit`]; a skeleton fill
+    /// uses the run's fitted skeleton), then every count recounted. The fitted skeleton itself
+    /// stays as the run fitted it.
+    pub fn reapply(&mut self, decisions: &Decisions) {
         let Some(raw) = &self.raw_run else { return };
         let mut run = raw.clone();
-        apply_verdicts(verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
+        apply_verdicts(&decisions.verdicts, &mut run.trajectories, &mut run.stats, &mut run.decisions, run.report.inventory.as_mut());
+        self.edit_outcomes.clear();
+        if !decisions.edits.is_empty() {
+            let skeleton = run.skeleton.as_deref().map(|k| SkeletonMotion { subject: &k.subject, poses: &k.poses });
+            self.edit_outcomes = apply_edits(&mut run.trajectories, &decisions.edits, &EditContext { skeleton });
+            // An unlabelled sample stays in view as an unlabelled point (a deleted one does not).
+            let unlabelled: Vec<(usize, Vec3)> = self
+                .edit_outcomes
+                .iter()
+                .flatten()
+                .flat_map(|o| o.unlabelled.iter().map(|u| (u.frame, u.sample.position.as_vec3())))
+                .collect();
+            if !unlabelled.is_empty() {
+                run.points = run.points.with_extra(&unlabelled);
+            }
+            recount(&run.trajectories, &mut run.stats);
+            if let Some(inventory) = run.report.inventory.as_mut() {
+                for (f, counts) in inventory.iter_mut().enumerate().take(run.trajectories.frame_count()) {
+                    *counts = InventoryCounts::of(run.trajectories.frame(f).iter().flatten());
+                }
+            }
+        }
         run.decisions.sort_by(|a, b| b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(a.marker.cmp(&b.marker)));
         run.status = frame_statuses(&run.trajectories);
         run.report.identified_percent =
@@ -396,7 +445,7 @@ pub fn session_from_c3d(path: &std::path::Path, points: &skelcap_engine::io::c3d
     session.first_frame_points = FramePoints::default();
     session.first_frame_points.push_positions(points.frame(0).iter().filter(|p| p.is_finite()).map(|p| p.as_vec3()));
     session.points_input = Some(Arc::new(points.clone()));
-    session.set_run(run, &[], &[]);
+    session.set_run(run, &Decisions::default());
     session
 }
 
@@ -454,6 +503,12 @@ pub fn apply_verdicts(
             *counts = InventoryCounts::of(trajectories.frame(f).iter().flatten());
         }
     }
+    recount(trajectories, stats);
+}
+
+/// Recount each frame's identified, trinocular, binocular and per-identification counts from
+/// the trajectories (after verdicts or edits changed them).
+fn recount(trajectories: &Trajectories, stats: &mut [FrameStats]) {
     for (f, s) in stats.iter_mut().enumerate().take(trajectories.frame_count()) {
         let (mut identified, mut trinocular, mut binocular) = (0, 0, 0);
         let mut by_ident = skelcap_engine::tracking::IdentCounts::default();
@@ -474,5 +529,22 @@ pub fn apply_verdicts(
             }
         }
         (s.identified, s.trinocular, s.binocular, s.by_ident) = (identified, trinocular, binocular, by_ident);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extra_points_join_their_frames_once_after_the_stored_ones() {
+        let mut points = FramePoints::default();
+        points.push_positions([Vec3::X]);
+        points.push_positions([]);
+        let extra = [(0, Vec3::X), (0, Vec3::Y), (1, Vec3::Z), (2, Vec3::ONE)];
+        let out = points.with_extra(&extra);
+        let positions = |f: usize| out.frame(f).iter().map(|p| p.position).collect::<Vec<_>>();
+        assert_eq!((positions(0), positions(1), positions(2)), (vec![Vec3::X, Vec3::Y], vec![Vec3::Z], vec![Vec3::ONE]));
+        assert!(out.frame(1).iter().all(|p| out.views(p).is_empty()));
     }
 }
