@@ -20,11 +20,13 @@ use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocula
 use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
 use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
+use crate::gui::opinion::skeleton_opinion;
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
 };
+use crate::gui::review_panel::{ReviewAction, ReviewPanel};
 use crate::gui::session::{FrameStatus, RunResult, Session};
-use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
+use crate::gui::timeline::{timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
@@ -39,6 +41,9 @@ use skelcap_engine::io::trajectories::{Ident, Source};
 /// (trajectories and every frame's reconstructed points), so eight bound the history to ~160 MB;
 /// past them the oldest replaced result is let go (its decisions' steps stay).
 const RESULT_UNDO_DEPTH: usize = 8;
+/// Half the side of the box the review frames around a marker, mm: the marker and the limb
+/// around it fill the view.
+const REVIEW_FRAME_MM: f32 = 400.0;
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
@@ -186,6 +191,9 @@ pub struct SkelcapApp {
     last_autosave: Option<f64>,
     frame_all_pending: bool,
     last_time: Option<f64>,
+    /// The review queue of episodes, and what was asked of it this frame.
+    review: ReviewPanel,
+    pending_review: Vec<ReviewAction>,
 }
 
 impl SkelcapApp {
@@ -229,6 +237,8 @@ impl SkelcapApp {
             last_autosave: None,
             frame_all_pending: false,
             last_time: None,
+            review: ReviewPanel::default(),
+            pending_review: Vec::new(),
         };
         if let Some(dir) = options.take_dir {
             app.open_take(&dir);
@@ -868,13 +878,9 @@ impl SkelcapApp {
             Command::FirstFrame => self.playback.set_frame(0, count),
             Command::LastFrame => self.playback.set_frame(count.saturating_sub(1), count),
             Command::NextReview => {
-                let target = self
-                    .session
-                    .as_ref()
-                    .and_then(|s| s.run.as_ref())
-                    .and_then(|run| next_review_frame(&run.decisions, self.playback.frame, run.trajectories.first_frame));
-                match target {
-                    Some(f) => self.playback.set_frame(f, count),
+                let next = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|run| self.review.next(run));
+                match next {
+                    Some(key) => self.review_action(ReviewAction::Show(key)),
                     None => self.info("Nothing left to review"),
                 }
             }
@@ -891,6 +897,48 @@ impl SkelcapApp {
             }
         }
         ctx.request_repaint();
+    }
+
+    /// Do what the review asked: show an episode (its most doubtful frame, its marker selected
+    /// and framed), or record verdicts as one undoable step and show the episode that followed.
+    pub fn review_action(&mut self, action: ReviewAction) {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return };
+        match action {
+            ReviewAction::Show(key) => {
+                let Some(episode) = self.review.find(run, &key) else { return };
+                let first = run.trajectories.first_frame;
+                let f = episode.peak_frame.saturating_sub(first);
+                self.playback.set_frame(f, run.trajectories.frame_count());
+                let marker = run.trajectories.marker_index(&episode.marker);
+                self.selection = marker.map(Item::Marker);
+                // Frame the marker where it is at that frame, else nearest in the episode.
+                let position = marker.and_then(|m| {
+                    let near = (episode.first_frame..=episode.last_frame).map(|g| g.saturating_sub(first));
+                    std::iter::once(f).chain(near).find_map(|g| run.trajectories.get(g, m)).map(|s| s.position.as_vec3())
+                });
+                match position {
+                    Some(p) => self.eye.frame_all(p - glam::Vec3::splat(REVIEW_FRAME_MM), p + glam::Vec3::splat(REVIEW_FRAME_MM)),
+                    None => self.frame_all_pending = true,
+                }
+                self.review.show(key);
+            }
+            ReviewAction::Apply { verdicts, what } => {
+                // The episode after the settled one (in the order shown) is shown next.
+                let next = self.review.next(run).filter(|k| Some(k) != self.review.current.as_ref());
+                let before = self.decisions.clone();
+                self.history.edit(&mut self.decisions, &what, |d| {
+                    for v in verdicts {
+                        d.set_verdict(v);
+                    }
+                });
+                self.after_decisions_changed(&before);
+                self.info(format!("Decision recorded: {what}"));
+                self.review.current = None;
+                if let Some(key) = next {
+                    self.review_action(ReviewAction::Show(key));
+                }
+            }
+        }
     }
 
     /// Undo (`redo`: false) or redo one step: decisions, or a result a run had replaced.
@@ -1189,65 +1237,11 @@ impl SkelcapApp {
         self.opinion = Some((key, text));
     }
 
-    /// What the skeleton says about a binocular candidate, for the user: the subject (the run's
-    /// fitted one, else the loaded or calibrated one) fitted to the frame's other observed
-    /// markers, the nearest model marker to the candidate, its distance, and whether the
-    /// candidate passes the claimed marker's search radius.
+    /// What the skeleton says about a binocular candidate, for the user ([`skeleton_opinion`]:
+    /// the run's fitted subject, else the loaded or calibrated one).
     fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &skelcap_engine::tracking::Decision) -> String {
-        let fitted = run.skeleton.as_deref();
-        let Some(subject) = fitted.map(|k| &k.subject).or(self.subject.as_ref().map(|(_, s)| s)) else {
-            return "no subject: load or calibrate one (Subject…, Calibrate subject) for the skeleton's opinion".into();
-        };
-        let Some(claimed) = subject.marker_index(&decision.marker) else {
-            return format!("subject {} has no marker {}: no opinion", subject.name, decision.marker);
-        };
-        let f = decision.frame.saturating_sub(run.trajectories.first_frame);
-        let Some(sample) = run.trajectories.marker_index(&decision.marker).and_then(|m| run.trajectories.get(f, m)) else {
-            return "the marker has no position in this frame: no opinion".into();
-        };
-        if sample.ident == Ident::Predicted {
-            return format!(
-                "capture withdrew this match in frame {} (the fitted skeleton or the joint sphere disowned it): {} is only predicted there",
-                decision.frame, decision.marker
-            );
-        }
-        // A point the capture bound onto its joint sphere is judged where its two views put it.
-        let mut candidate = sample.position;
-        let mut note = "";
-        if sample.source == Source::Bound {
-            let Some(session) = &self.session else { return String::new() };
-            let m = run.trajectories.marker_index(&decision.marker);
-            let observations: Vec<(usize, DVec2)> = m
-                .and_then(|m| run.support(f, m))
-                .map(|s| {
-                    s.views
-                        .iter()
-                        .filter(|&&(_, i)| (i as usize) < session.undistorted.len())
-                        .map(|&(c, i)| (c as usize, session.undistorted.point(i as usize)))
-                        .collect()
-                })
-                .unwrap_or_default();
-            let cameras = &session.take.cameras;
-            match skelcap_engine::stereo::triangulation::triangulate_linear(cameras, &observations)
-                .and_then(|x| skelcap_engine::stereo::triangulation::refine(cameras, &observations, x, 10))
-            {
-                Some(x) if observations.len() >= 2 => {
-                    candidate = x;
-                    note = "the point as its views place it, before capture bound it to its joint sphere: ";
-                }
-                _ => return "capture bound the point to its joint sphere and its views are not kept: no opinion".into(),
-            }
-        }
-        let frame = run.trajectories.frame(f);
-        let observed: Vec<(usize, skelcap_engine::io::trajectories::MarkerSample)> =
-            run.trajectories.marker_names.iter().zip(frame).filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?))).collect();
-        // A capture's own fitted posture of the frame is the best start; another subject's is none.
-        let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
-        let config = skelcap_engine::capture::CaptureConfig::default();
-        match skelcap_engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
-            Ok(o) => format!("{note}{}", describe_opinion(&o, subject, claimed)),
-            Err(e) => format!("no opinion: {e}"),
-        }
+        let Some(session) = &self.session else { return String::new() };
+        skeleton_opinion(session, self.subject.as_ref().map(|(_, s)| s.as_ref()), run, decision).text
     }
 
     fn save_project(&mut self) {
@@ -1570,14 +1564,13 @@ impl SkelcapApp {
             ui.label(self.describe(item));
         }
         ui.separator();
+        if let Some(session) = &self.session {
+            let loaded = self.subject.as_ref().map(|(_, s)| s.as_ref());
+            if let Some(action) = self.review.review_ui(ui, session, loaded, &self.decisions.verdicts) {
+                self.pending_review.push(action);
+            }
+        }
         if let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) {
-            if let Some(f) = review_queue_ui(ui, &run.decisions, run.trajectories.first_frame) {
-                let count = run.trajectories.frame_count();
-                self.playback.set_frame(f, count);
-            }
-            if ui.button(Command::NextReview.label()).clicked() {
-                self.pending.push(Command::NextReview);
-            }
             let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
             egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves));
         }
@@ -1702,6 +1695,9 @@ impl SkelcapApp {
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
         }
+        for action in std::mem::take(&mut self.pending_review) {
+            self.review_action(action);
+        }
         self.autosave(now);
     }
 }
@@ -1724,34 +1720,6 @@ fn confine_to_take(take_dir: &Path, path: &Path) -> anyhow::Result<()> {
     match path.strip_prefix(&dir) {
         Ok(name) => confine::resolve(&dir, name).map(|_| ()).map_err(|e| anyhow::anyhow!("{}: {e}", take_dir.display())),
         Err(_) => Ok(()),
-    }
-}
-
-/// The skeleton's opinion as the binocular dialog shows it.
-pub fn describe_opinion(o: &skelcap_engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
-    let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
-    let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
-    let gate = format!(
-        "search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)",
-        o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm
-    );
-    if o.nearest_marker == claimed {
-        format!(
-            "nearest model marker {} at {:.1} mm, {} its gates ({gate}); fitted to {} other markers: {verdict}",
-            name(claimed),
-            o.nearest_distance_mm,
-            if o.within_gate { "within" } else { "outside" },
-            o.fitted_markers
-        )
-    } else {
-        format!(
-            "nearest model marker {} at {:.1} mm, not {} (at {:.1} mm; {gate}); fitted to {} other markers: {verdict}",
-            name(o.nearest_marker),
-            o.nearest_distance_mm,
-            name(claimed),
-            o.claimed_distance_mm,
-            o.fitted_markers
-        )
     }
 }
 

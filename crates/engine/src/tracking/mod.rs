@@ -27,6 +27,7 @@
 //! (instead of scanning all pairs for each), so a frame costs about linear time in its markers.
 
 pub mod assignment;
+pub mod review;
 
 use glam::{DVec2, DVec3};
 
