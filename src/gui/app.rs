@@ -28,6 +28,7 @@ use crate::gui::review_panel::{ReviewAction, ReviewPanel};
 use crate::gui::session::{FrameStatus, RunResult, Session};
 use crate::gui::timeline::{timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
+use crate::gui::viewport::overlay::{overlay_ui, OverlayOptions, Trail, Trails, TRAIL_SECS};
 use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
@@ -194,6 +195,10 @@ pub struct SkelcapApp {
     /// The review queue of episodes, and what was asked of it this frame.
     review: ReviewPanel,
     pending_review: Vec<ReviewAction>,
+    /// Marker names and trails over the 3-D view (View menu).
+    overlay: OverlayOptions,
+    /// Where the 3-D view was drawn last frame.
+    viewport_rect: Option<egui::Rect>,
 }
 
 impl SkelcapApp {
@@ -239,6 +244,8 @@ impl SkelcapApp {
             last_time: None,
             review: ReviewPanel::default(),
             pending_review: Vec::new(),
+            overlay: OverlayOptions::default(),
+            viewport_rect: None,
         };
         if let Some(dir) = options.take_dir {
             app.open_take(&dir);
@@ -754,6 +761,50 @@ impl SkelcapApp {
         view
     }
 
+    /// The names and trails drawn over the 3-D view this frame (View ▸ Marker names, trails): the
+    /// run's markers by name, and while labelling the first-frame labels given so far.
+    fn overlay_items(&self, view: &FrameView) -> (Vec<(glam::Vec3, String, Color32)>, Vec<Trail>) {
+        let (mut names, mut trails) = (Vec::new(), Vec::new());
+        let Some(session) = &self.session else { return (names, trails) };
+        let f = self.playback.frame;
+        if self.label_dialog.is_some() && f == 0 {
+            // Labelling: every given label by its point, whatever the View menu says.
+            for label in &self.decisions.labels {
+                names.push((DVec3::from_array(label.position).as_vec3(), label.marker.clone(), LABELLED_COLOUR));
+            }
+            return (names, trails);
+        }
+        let Some(run) = &session.run else { return (names, trails) };
+        if self.overlay.names {
+            for (draw, item) in view.draws.iter().zip(&view.items) {
+                if let Item::Marker(m) = item {
+                    names.push((draw.position, run.trajectories.marker_names[*m].clone(), Color32::from_gray(220)));
+                }
+            }
+        }
+        let markers: Vec<usize> = match (self.overlay.trails, self.selection) {
+            (Trails::All, _) => (0..run.trajectories.marker_count()).collect(),
+            (Trails::Selected, Some(Item::Marker(m))) => vec![m],
+            _ => Vec::new(),
+        };
+        let half = (TRAIL_SECS * run.trajectories.frame_rate).round() as usize;
+        let (from, to) = (f.saturating_sub(half), (f + half + 1).min(run.trajectories.frame_count()));
+        for m in markers {
+            let positions = (from..to).map(|g| run.trajectories.get(g, m).map(|s| s.position.as_vec3())).collect();
+            trails.push(Trail { positions, now: f - from, colour: Color32::from_rgb(255, 230, 120) });
+        }
+        (names, trails)
+    }
+
+    /// Where world point `p` (mm) is drawn in the window, as of the last frame (None before the
+    /// 3-D view was drawn, or behind the eye): what a click there picks.
+    pub fn screen_position(&self, p: glam::Vec3) -> Option<egui::Pos2> {
+        let rect = self.viewport_rect?;
+        let size = glam::Vec2::new(rect.width(), rect.height());
+        let s = self.eye.screen_position(&self.eye.clip_from_world(size.x / size.y.max(1.0)), p, size)?;
+        Some(rect.min + egui::vec2(s.x, s.y))
+    }
+
     /// Select a drawn item, as a click in the 3-D view does (None: clear the selection).
     pub fn select(&mut self, item: Option<Item>) {
         self.selection = item;
@@ -1064,7 +1115,14 @@ impl SkelcapApp {
                     });
                     self.after_decisions_changed(&before);
                 }
-                self.advance_label_dialog(dialog);
+                // The point leaves the list of what is unlabelled; the highlight moves on.
+                dialog.labelled(point);
+                if dialog.current().is_some() {
+                    self.label_dialog = Some(dialog);
+                } else {
+                    self.selection = None;
+                    self.finish_labelling();
+                }
             }
             Some(LabelAction::Skip) => self.advance_label_dialog(dialog),
             Some(LabelAction::Close) => {
@@ -1499,6 +1557,11 @@ impl SkelcapApp {
                 ui.checkbox(&mut self.style.show_rays, "Rays to the selection");
                 ui.radio_value(&mut self.colour_by, ColourBy::Source, "Colour by source");
                 ui.radio_value(&mut self.colour_by, ColourBy::Ident, "Colour by ident");
+                ui.separator();
+                ui.checkbox(&mut self.overlay.names, "Marker names");
+                ui.radio_value(&mut self.overlay.trails, Trails::Off, "No trails");
+                ui.radio_value(&mut self.overlay.trails, Trails::Selected, "Trail of the selection");
+                ui.radio_value(&mut self.overlay.trails, Trails::All, "Trails of all markers");
             });
         });
     }
@@ -1682,10 +1745,23 @@ impl SkelcapApp {
         }
         let gpu = self.gpu;
         let mut eye = self.eye;
-        let response = egui::CentralPanel::no_frame().show(ui, |ui| viewport_ui(ui, &mut eye, &input, gpu)).inner;
+        let (names, trails) = self.overlay_items(&frame_view);
+        let (response, rect) = egui::CentralPanel::no_frame()
+            .show(ui, |ui| {
+                let rect = ui.available_rect_before_wrap();
+                let response = viewport_ui(ui, &mut eye, &input, gpu);
+                overlay_ui(&ui.painter_at(rect), rect, &eye, &names, &trails);
+                (response, rect)
+            })
+            .inner;
         self.eye = eye;
+        self.viewport_rect = Some(rect);
         if let Some(hit) = response.clicked {
             self.selection = hit.and_then(|i| frame_view.items.get(i).copied());
+            // Click-to-label: a first-frame point clicked while the labelling dialog is open.
+            if let (Some(dialog), Some(Item::Point(p)), 0) = (&mut self.label_dialog, self.selection, self.playback.frame) {
+                dialog.clicked(p);
+            }
         }
 
         self.label_dialog_ui(&ctx);

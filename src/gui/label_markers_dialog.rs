@@ -1,13 +1,17 @@
 //! The first-frame labelling dialog (§3.1.1: "the user is asked to associate each marker to a
 //! joint"; §3.2 for capture takes: to a marker of the subject model).
 //!
-//! Each unlabeled point of the first frame is highlighted in turn (it becomes the selection, so
-//! the 3-D view and the camera views show it). The user picks what it is: a model marker (with its
-//! joint) when a marker model is known, otherwise one of the H-Anim joints of a calibration (gym)
-//! take, naming the marker after it. The model's suggestion is preselected. Keyboard: type to
-//! filter (on marker names only, whole names first), Up/Down to move, Enter to accept, Tab to
-//! skip; the keys of a frame apply after its typing. The answers are [`LabelAction`]s the
-//! application records as decisions and writes to `labels.csv`.
+//! The dialog is the list of what is still unlabelled: the first frame's unlabelled points and the
+//! names not yet given. One point is highlighted (it becomes the selection, so the 3-D view and
+//! the camera views show it); any other is highlighted by clicking it in the list or in the 3-D
+//! view, in any order. The user picks what it is: a model marker (with its joint) when a marker
+//! model is known, otherwise one of the H-Anim joints of a calibration (gym) take, naming the
+//! marker after it. The model's suggestion is preselected. Click-to-label works both ways: click
+//! the point, then the name (double-click, Enter or Accept), or pick the name (click, type or
+//! arrow to it), then click the point in the 3-D view ([`LabelMarkersDialog::clicked`]).
+//! Keyboard: type to filter (on marker names only, whole names first), Up/Down to move, Enter to
+//! accept, Tab to skip to the next point; the keys of a frame apply after its typing. The answers
+//! are [`LabelAction`]s the application records as decisions and writes to `labels.csv`.
 
 use egui::{Key, TextEdit};
 
@@ -55,22 +59,56 @@ pub enum LabelAction {
     Close,
 }
 
-/// Dialog state: the points to label and the cursor in the filtered list.
+/// Dialog state: the points still to label, the one highlighted, and the cursor in the filtered
+/// list of names.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelMarkersDialog {
-    /// First-frame point indices, in the order they are offered.
+    /// The unlabelled first-frame point indices, in the order they are listed.
     pub queue: Vec<usize>,
+    /// The highlighted point's place in `queue`.
     pub position: usize,
     pub filter: String,
     /// Index into the filtered choices.
     pub cursor: usize,
+    /// The user picked a name (clicked, typed or arrowed to it): a click on a point in the 3-D
+    /// view then labels that point with it; otherwise the click only highlights the point.
+    pub picked: bool,
+    /// A point clicked in the 3-D view since the last frame of the dialog.
+    clicked: Option<usize>,
     /// Whether the filter still has to take the keyboard focus.
     focus_pending: bool,
 }
 
 impl LabelMarkersDialog {
     pub fn new(queue: Vec<usize>) -> Self {
-        Self { queue, position: 0, filter: String::new(), cursor: 0, focus_pending: true }
+        Self { queue, position: 0, filter: String::new(), cursor: 0, picked: false, clicked: None, focus_pending: true }
+    }
+
+    /// A first-frame point was clicked in the 3-D view: labelled with the picked name, or else
+    /// highlighted, in the dialog's next frame.
+    pub fn clicked(&mut self, point: usize) {
+        self.clicked = Some(point);
+    }
+
+    /// Point `point` got its label: it leaves the list; the highlight moves to the point listed
+    /// after it (or stays on the highlighted one when another point was labelled).
+    pub fn labelled(&mut self, point: usize) {
+        let Some(k) = self.queue.iter().position(|&q| q == point) else { return };
+        let highlighted = self.current();
+        self.queue.remove(k);
+        self.position = match highlighted {
+            Some(h) if h != point => self.queue.iter().position(|&q| q == h).unwrap_or(0),
+            _ if self.position >= self.queue.len() => 0,
+            _ => self.position,
+        };
+        self.reset_name();
+    }
+
+    fn reset_name(&mut self) {
+        self.filter.clear();
+        self.cursor = 0;
+        self.picked = false;
+        self.focus_pending = true;
     }
 
     /// The point highlighted now.
@@ -81,9 +119,7 @@ impl LabelMarkersDialog {
     /// Move to the next point, preselecting `suggestion` (an index into all choices).
     pub fn advance(&mut self) {
         self.position += 1;
-        self.filter.clear();
-        self.cursor = 0;
-        self.focus_pending = true;
+        self.reset_name();
     }
 
     pub fn preselect(&mut self, suggestion: usize) {
@@ -153,16 +189,19 @@ pub fn label_markers_dialog(
         }
         if filter.changed() {
             dialog.cursor = 0;
+            dialog.picked = !dialog.filter.is_empty();
         }
         let filtered = filtered(available, &dialog.filter);
         dialog.cursor = dialog.cursor.min(filtered.len().saturating_sub(1));
         if up {
             dialog.cursor = dialog.cursor.saturating_sub(1);
+            dialog.picked = true;
         }
         if down && dialog.cursor + 1 < filtered.len() {
             dialog.cursor += 1;
+            dialog.picked = true;
         }
-        egui::ScrollArea::vertical().max_height(260.0).show(ui, |ui| {
+        egui::ScrollArea::vertical().id_salt("label names").max_height(220.0).show(ui, |ui| {
             for (k, choice) in filtered.iter().enumerate() {
                 let selected = k == dialog.cursor;
                 let r = ui.selectable_label(selected, choice.text());
@@ -171,16 +210,33 @@ pub fn label_markers_dialog(
                 }
                 if r.clicked() {
                     dialog.cursor = k;
+                    dialog.picked = true;
                 }
                 if r.double_clicked() {
                     action = Some(LabelAction::Accept { point, choice: (*choice).clone() });
                 }
             }
         });
+        let chosen = filtered.get(dialog.cursor).map(|c| (*c).clone());
+        // A click in the 3-D view: the picked name goes to the clicked point, or the clicked
+        // point is highlighted to be named.
+        if let Some(c) = dialog.clicked.take() {
+            match (dialog.queue.iter().position(|&q| q == c), &chosen) {
+                (Some(_), Some(choice)) if dialog.picked => action = Some(LabelAction::Accept { point: c, choice: choice.clone() }),
+                (Some(k), _) => {
+                    dialog.position = k;
+                    dialog.reset_name();
+                }
+                (None, _) => {}
+            }
+        }
+        match (&chosen, dialog.picked) {
+            (Some(c), true) => ui.label(format!("Click a point in the 3-D view to label it {}, or Accept for point {point}", c.marker)),
+            _ => ui.weak("Click a point in the 3-D view to highlight it, or pick a name first and then click its point"),
+        };
         ui.horizontal(|ui| {
-            let chosen = filtered.get(dialog.cursor).map(|c| (*c).clone());
             if ui.add_enabled(chosen.is_some(), egui::Button::new("Accept label")).clicked() || (enter && chosen.is_some()) {
-                if let Some(choice) = chosen {
+                if let Some(choice) = chosen.clone() {
                     action = Some(LabelAction::Accept { point, choice });
                 }
             }
@@ -190,6 +246,19 @@ pub fn label_markers_dialog(
             if ui.button("Done").clicked() {
                 action = Some(LabelAction::Close);
             }
+        });
+        ui.separator();
+        ui.label(format!("Still unlabelled: {} points, {} names", dialog.queue.len(), available.len()));
+        egui::ScrollArea::vertical().id_salt("unlabelled points").max_height(120.0).show(ui, |ui| {
+            ui.horizontal_wrapped(|ui| {
+                for k in 0..dialog.queue.len() {
+                    let q = dialog.queue[k];
+                    if ui.selectable_label(k == dialog.position, format!("point {q}")).clicked() && k != dialog.position {
+                        dialog.position = k;
+                        dialog.reset_name();
+                    }
+                }
+            });
         });
     });
     action

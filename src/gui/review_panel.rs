@@ -255,7 +255,7 @@ impl ReviewPanel {
         };
         ui.label(format!("Review queue: {count} episodes to look at ({pending} decisions)"));
         ui.horizontal(|ui| {
-            if ui.add_enabled(count > 0, egui::Button::new("Next episode (N)")).clicked() {
+            if ui.add_enabled(count > 0, egui::Button::new("Next review")).clicked() {
                 action = self.next(run).map(ReviewAction::Show);
             }
             if ui.add_enabled(count > 0, egui::Button::new("Accept all recommended…")).clicked() {

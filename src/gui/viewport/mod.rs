@@ -2,10 +2,12 @@
 //! grid and axes, seen through the orbiting [`eye::Eye`].
 //!
 //! Drag with the primary button to orbit, with the secondary or middle button (or shift) to pan,
-//! scroll to zoom; a click picks the nearest marker under the pointer (CPU ray-vs-sphere).
+//! scroll to zoom; a click picks the marker nearest the ray under the pointer within a few points ([`pick`]).
 //! [`scene`] builds the frame's instance arrays, [`renderer`] draws them with wgpu.
 
 pub mod eye;
+pub mod overlay;
+pub mod pick;
 pub mod renderer;
 pub mod scene;
 
@@ -13,7 +15,7 @@ use eframe::egui_wgpu;
 use egui::{Align2, Color32, FontId, Sense};
 use glam::Vec2;
 
-use eye::{pick_sphere, Eye};
+use eye::Eye;
 use renderer::{ViewportCallback, ViewportFrame};
 use scene::{build_scene, SceneInput, SceneInstances};
 
@@ -52,9 +54,8 @@ pub fn viewport_ui(ui: &mut egui::Ui, eye: &mut Eye, input: &SceneInput, gpu: bo
     if response.clicked() {
         if let Some(pointer) = response.interact_pointer_pos() {
             let local = pointer - rect.min;
-            let (origin, direction) = eye.ray(Vec2::new(local.x, local.y), view_size);
-            let spheres = input.markers.iter().map(|m| (m.position, m.radius_mm.max(15.0)));
-            out.clicked = Some(pick_sphere(origin, direction, spheres));
+            let positions = input.markers.iter().map(|m| m.position);
+            out.clicked = Some(pick::pick_point(eye, Vec2::new(local.x, local.y), view_size, positions, pick::PICK_RADIUS_PX));
         }
     }
 

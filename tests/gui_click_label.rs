@@ -1,0 +1,168 @@
+//! Click-to-label in the 3-D view (issue 24), driven through the real application (egui_kittest,
+//! no GPU needed: clicks are picked on the CPU) on the demo take with its labels removed:
+//! - click a point where the view draws it, then type its name: that point gets the name;
+//! - type a name, then click its point: the same;
+//! - the dialog lists what is still unlabelled, in any order the user likes;
+//! - the labels written are what calibration reads back from the take (`Take::load`), marker,
+//!   joint and position, and they agree with the take's own labels.csv.
+
+use std::path::{Path, PathBuf};
+
+use egui::{Key, Modifiers};
+use egui_kittest::kittest::Queryable;
+use egui_kittest::Harness;
+use glam::Vec3;
+use skelcap::gui::files::FileDialogs;
+use skelcap::gui::{SkelcapApp, StartOptions};
+use skelcap_engine::io::labels::Label;
+
+struct NoDialogs;
+
+impl FileDialogs for NoDialogs {
+    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
+        None
+    }
+    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+}
+
+/// The demo take without labels (its labels.csv kept aside as the reference), with the CMU set's
+/// markers as the dialog's choices.
+fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<Label>, Harness<'static, SkelcapApp>) {
+    let (take, segments) = skelcap::gui::demo::demo_take(root).unwrap();
+    let manifest = std::fs::read_to_string(take.join("take.toml")).unwrap();
+    std::fs::write(take.join("take.toml"), manifest.replace("labels = \"labels.csv\"\n", "")).unwrap();
+    std::fs::rename(take.join("labels.csv"), root.join("reference_labels.csv")).unwrap();
+    let reference = skelcap_engine::io::labels::read_csv(&root.join("reference_labels.csv"), 1.0).unwrap();
+    let set = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().unwrap();
+    let model_markers = skelcap::gui::label_markers_dialog::marker_set_choices(&set);
+    let dir = take.clone();
+    let h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
+        SkelcapApp::new(
+            cc,
+            StartOptions {
+                take_dir: Some(dir),
+                body_segments: segments,
+                model_markers,
+                dialogs: Box::new(NoDialogs),
+                autostart_tracking: false,
+            },
+        )
+    });
+    (take, reference, h)
+}
+
+fn nearest_label(reference: &[Label], p: Vec3) -> (&Label, f64) {
+    reference.iter().map(|l| (l, (l.position - p.as_dvec3()).length())).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap()
+}
+
+/// A primary click at `pos`, as a mouse gives it (move, press, release).
+fn click_at(h: &mut Harness<'static, SkelcapApp>, pos: egui::Pos2) {
+    h.event(egui::Event::PointerMoved(pos));
+    h.run_steps(1);
+    for pressed in [true, false] {
+        h.event(egui::Event::PointerButton { pos, button: egui::PointerButton::Primary, pressed, modifiers: Modifiers::NONE });
+        h.run_steps(1);
+    }
+    h.run_steps(1);
+}
+
+/// The still unlabelled first-frame points, with where each is drawn, rightmost first (the
+/// dialog's window sits at the left of the view).
+fn unlabelled_on_screen(h: &Harness<'static, SkelcapApp>) -> Vec<(usize, Vec3, egui::Pos2)> {
+    let app = h.state();
+    let session = app.session().unwrap();
+    let labels = app.decisions().labels();
+    let points = session.first_frame_points.frame(0);
+    let mut out: Vec<(usize, Vec3, egui::Pos2)> = session
+        .unlabeled_first_frame_points(&labels)
+        .into_iter()
+        .filter_map(|i| Some((i, points[i].position, app.screen_position(points[i].position)?)))
+        .collect();
+    out.sort_by(|a, b| b.2.x.total_cmp(&a.2.x));
+    // No other point within the pick radius: the click is not a toss-up.
+    out.retain(|(i, _, s)| {
+        points.iter().enumerate().all(|(j, q)| j == *i || app.screen_position(q.position).is_none_or(|t| t.distance(*s) > 12.0))
+    });
+    out
+}
+
+fn type_and_enter(h: &mut Harness<'static, SkelcapApp>, text: &str) {
+    let events = &mut h.input_mut().events;
+    events.push(egui::Event::Text(text.to_string()));
+    for pressed in [true, false] {
+        events.push(egui::Event::Key { key: Key::Enter, physical_key: None, pressed, repeat: false, modifiers: Modifiers::NONE });
+    }
+    h.run_steps(3);
+}
+
+#[test]
+fn clicking_a_point_and_a_name_in_either_order_labels_that_point_and_calibration_reads_the_labels() {
+    let root = tempfile::tempdir().unwrap();
+    let (take, reference, mut h) = unlabelled_demo(root.path());
+    h.run();
+    h.get_by_label("Label markers…").click();
+    h.run();
+    h.get_by_label_contains("Still unlabelled: 41 points, 41 names");
+
+    // Point, then name: a click where the point is drawn highlights it; its name and Enter label it.
+    let (point, position, at) = unlabelled_on_screen(&h)[0];
+    assert_ne!(h.state().labelling_position(), Some(position), "pick a point that is not highlighted already");
+    click_at(&mut h, at);
+    assert_eq!(h.state().labelling_position(), Some(position), "the click at {at:?} did not highlight point {point}");
+    let (first, d) = nearest_label(&reference, position);
+    assert!(d < 30.0, "point {point} is {d:.1} mm from {}", first.marker);
+    let first = first.clone();
+    type_and_enter(&mut h, &first.marker.to_lowercase());
+    let given = h.state().decisions().labels.clone();
+    assert_eq!(given.len(), 1);
+    assert_eq!((given[0].marker.as_str(), given[0].position), (first.marker.as_str(), position.as_dvec3().to_array()));
+    h.get_by_label_contains("Still unlabelled: 40 points, 40 names");
+
+    // Name, then point: type a name (no Enter), then click the point it belongs to.
+    let (point, position, at) = unlabelled_on_screen(&h).into_iter().find(|(_, p, _)| Some(*p) != h.state().labelling_position()).unwrap();
+    let second = nearest_label(&reference, position).0.clone();
+    h.event(egui::Event::Text(second.marker.to_lowercase()));
+    h.run();
+    h.get_by_label_contains(&format!("Click a point in the 3-D view to label it {}", second.marker));
+    click_at(&mut h, at);
+    let given = h.state().decisions().labels.clone();
+    assert_eq!(given.len(), 2, "the click on point {point} did not label it {}", second.marker);
+    assert_eq!((given[1].marker.as_str(), given[1].joint.as_str()), (second.marker.as_str(), second.joint.as_str()));
+    assert_eq!(given[1].position, position.as_dvec3().to_array());
+    h.get_by_label_contains("Still unlabelled: 39 points, 39 names");
+
+    // The rest by keyboard, then the labels are written and tracking starts.
+    let mut labelled = 2;
+    while let Some(p) = h.state().labelling_position() {
+        type_and_enter(&mut h, &nearest_label(&reference, p).0.marker.to_lowercase());
+        labelled += 1;
+        assert!(labelled <= 45, "the dialog does not advance");
+    }
+    h.state_mut().wait_for_job();
+    h.run();
+    assert_eq!(labelled, 41);
+
+    // What calibration reads (the take's labels, as Take::load gives them to `skelcap calibrate`
+    // and the GUI's calibration job) is what was clicked and typed, and the take's own labels.
+    let loaded = skelcap_engine::io::take::Take::load(&take).unwrap().labels;
+    let decided = h.state().decisions().labels();
+    assert_eq!(loaded.len(), 41);
+    for l in &decided {
+        let r = loaded.iter().find(|r| r.marker == l.marker).unwrap_or_else(|| panic!("{} not written", l.marker));
+        assert_eq!(r.joint, l.joint);
+        assert!((r.position - l.position).length() < 1e-3, "{}: written {:?}, decided {:?}", l.marker, r.position, l.position);
+        let truth = reference.iter().find(|t| t.marker == l.marker).unwrap();
+        assert_eq!(truth.joint, l.joint, "{}", l.marker);
+        assert!(
+            (truth.position - l.position).length() < 30.0,
+            "{} labelled {:.1} mm off labels.csv",
+            l.marker,
+            (truth.position - l.position).length()
+        );
+    }
+}
