@@ -44,7 +44,7 @@ use skelcap_engine::io::trajectories::{Ident, Source};
 const RESULT_UNDO_DEPTH: usize = 8;
 /// Half the side of the box the review frames around a marker, mm: the marker and the limb
 /// around it fill the view.
-const REVIEW_FRAME_MM: f32 = 400.0;
+const REVIEW_FRAME_MM: f32 = 700.0;
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
