@@ -139,9 +139,12 @@ struct AcceptAllPlan {
     preview: VerdictPreview,
 }
 
-/// Fingerprint of a decision list as the queue depends on it (the list is replaced whenever a
-/// verdict, an undo or a run changes it, and its pending decisions are what the queue shows).
-fn fingerprint(decisions: &[Decision]) -> (usize, usize, usize, u64) {
+/// What the queue of a decision list depends on: the list's address and length (it is replaced
+/// whenever a verdict, an undo or a run changes it), its pending count and a hash of their frames.
+type Fingerprint = (usize, usize, usize, u64);
+
+/// The [`Fingerprint`] of a decision list.
+fn fingerprint(decisions: &[Decision]) -> Fingerprint {
     let pending = decisions.iter().filter(|d| d.doubt > 0.0);
     let (count, frames) = pending.fold((0usize, 0u64), |(c, s), d| (c + 1, s.wrapping_mul(31).wrapping_add(d.frame as u64)));
     (decisions.as_ptr() as usize, decisions.len(), count, frames)
@@ -152,11 +155,11 @@ fn fingerprint(decisions: &[Decision]) -> (usize, usize, usize, u64) {
 #[derive(Debug, Default)]
 pub struct ReviewPanel {
     pub config: EpisodeConfig,
-    cache: Option<((usize, usize, usize, u64), Vec<Episode>)>,
+    cache: Option<(Fingerprint, Vec<Episode>)>,
     /// The episode shown (selected in the list, by Next, or after a verdict).
     pub current: Option<EpisodeKey>,
     /// The shown episode's reject preview, for (episode, queue fingerprint).
-    preview: Option<((EpisodeKey, (usize, usize, usize, u64)), VerdictPreview)>,
+    preview: Option<((EpisodeKey, Fingerprint), VerdictPreview)>,
     /// Recommendations asked of the skeleton, per (marker, first frame, peak frame), for the raw
     /// run they were asked on (its decisions' address and length).
     recommended: HashMap<(String, usize, usize), Recommendation>,
