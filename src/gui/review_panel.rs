@@ -133,6 +133,8 @@ pub struct Recommendation {
 /// A pending "accept all recommended": the verdicts and what they change, shown before applying.
 #[derive(Debug, Clone, PartialEq)]
 struct AcceptAllPlan {
+    /// The queue it was planned on: a verdict, an undo or a run since drops the plan.
+    planned_on: Fingerprint,
     verdicts: Vec<Verdict>,
     episodes: usize,
     accepts: usize,
@@ -230,7 +232,13 @@ impl ReviewPanel {
     /// Every listed episode's recommended verdicts (an accept-all).
     fn plan_accept_all(&mut self, session: &Session, loaded: Option<&Subject>, run: &RunResult, verdicts: &[Verdict]) -> AcceptAllPlan {
         let list: Vec<Episode> = self.episodes(run).to_vec();
-        let mut plan = AcceptAllPlan { verdicts: Vec::new(), episodes: list.len(), accepts: 0, preview: VerdictPreview::default() };
+        let mut plan = AcceptAllPlan {
+            planned_on: fingerprint(&run.decisions),
+            verdicts: Vec::new(),
+            episodes: list.len(),
+            accepts: 0,
+            preview: VerdictPreview::default(),
+        };
         for e in &list {
             let r = self.recommendation(session, loaded, run, e);
             plan.accepts += usize::from(r.accept);
@@ -265,6 +273,9 @@ impl ReviewPanel {
                 self.accept_all = Some(self.plan_accept_all(session, loaded, run, verdicts));
             }
         });
+        if self.accept_all.as_ref().is_some_and(|p| p.planned_on != fingerprint(&run.decisions)) {
+            self.accept_all = None;
+        }
         if let Some(plan) = &self.accept_all {
             let mut close = false;
             egui::Frame::group(ui.style()).show(ui, |ui| {
