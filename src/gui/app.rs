@@ -21,12 +21,15 @@ use crate::gui::edit_panel::{build_edit, edit_markers_ui, EditPanel, EditRequest
 use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
 use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
+use crate::gui::opinion::skeleton_opinion;
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
 };
+use crate::gui::review_panel::{ReviewAction, ReviewPanel};
 use crate::gui::session::{FrameStatus, RunResult, Session};
-use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
+use crate::gui::timeline::{timeline_ui, Playback};
 use crate::gui::viewport::eye::Eye;
+use crate::gui::viewport::overlay::{overlay_ui, OverlayOptions, Trail, Trails, TRAIL_SECS};
 use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
 use crate::gui::viewport::viewport_ui;
@@ -40,6 +43,9 @@ use skelcap_engine::io::trajectories::{Ident, Source};
 /// (trajectories and every frame's reconstructed points), so eight bound the history to ~160 MB;
 /// past them the oldest replaced result is let go (its decisions' steps stay).
 const RESULT_UNDO_DEPTH: usize = 8;
+/// Half the side of the box the review frames around a marker, mm: the marker and the limb
+/// around it fill the view.
+const REVIEW_FRAME_MM: f32 = 700.0;
 /// Seconds between autosaves of a changed project to its recovery file.
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
@@ -189,6 +195,13 @@ pub struct SkelcapApp {
     last_time: Option<f64>,
     /// The Edit panel's marker, range and request.
     edit_panel: EditPanel,
+    /// The review queue of episodes, and what was asked of it this frame.
+    review: ReviewPanel,
+    pending_review: Vec<ReviewAction>,
+    /// Marker names and trails over the 3-D view (View menu).
+    overlay: OverlayOptions,
+    /// Where the 3-D view was drawn last frame.
+    viewport_rect: Option<egui::Rect>,
 }
 
 impl SkelcapApp {
@@ -233,6 +246,10 @@ impl SkelcapApp {
             frame_all_pending: false,
             last_time: None,
             edit_panel: EditPanel::default(),
+            review: ReviewPanel::default(),
+            pending_review: Vec::new(),
+            overlay: OverlayOptions::default(),
+            viewport_rect: None,
         };
         if let Some(dir) = options.take_dir {
             app.open_take(&dir);
@@ -755,6 +772,50 @@ impl SkelcapApp {
         view
     }
 
+    /// The names and trails drawn over the 3-D view this frame (View ▸ Marker names, trails): the
+    /// run's markers by name, and while labelling the first-frame labels given so far.
+    fn overlay_items(&self, view: &FrameView) -> (Vec<(glam::Vec3, String, Color32)>, Vec<Trail>) {
+        let (mut names, mut trails) = (Vec::new(), Vec::new());
+        let Some(session) = &self.session else { return (names, trails) };
+        let f = self.playback.frame;
+        if self.label_dialog.is_some() && f == 0 {
+            // Labelling: every given label by its point, whatever the View menu says.
+            for label in &self.decisions.labels {
+                names.push((DVec3::from_array(label.position).as_vec3(), label.marker.clone(), LABELLED_COLOUR));
+            }
+            return (names, trails);
+        }
+        let Some(run) = &session.run else { return (names, trails) };
+        if self.overlay.names {
+            for (draw, item) in view.draws.iter().zip(&view.items) {
+                if let Item::Marker(m) = item {
+                    names.push((draw.position, run.trajectories.marker_names[*m].clone(), Color32::from_gray(220)));
+                }
+            }
+        }
+        let markers: Vec<usize> = match (self.overlay.trails, self.selection) {
+            (Trails::All, _) => (0..run.trajectories.marker_count()).collect(),
+            (Trails::Selected, Some(Item::Marker(m))) => vec![m],
+            _ => Vec::new(),
+        };
+        let half = (TRAIL_SECS * run.trajectories.frame_rate).round() as usize;
+        let (from, to) = (f.saturating_sub(half), (f + half + 1).min(run.trajectories.frame_count()));
+        for m in markers {
+            let positions = (from..to).map(|g| run.trajectories.get(g, m).map(|s| s.position.as_vec3())).collect();
+            trails.push(Trail { positions, now: f - from, colour: Color32::from_rgb(255, 230, 120) });
+        }
+        (names, trails)
+    }
+
+    /// Where world point `p` (mm) is drawn in the window, as of the last frame (None before the
+    /// 3-D view was drawn, or behind the eye): what a click there picks.
+    pub fn screen_position(&self, p: glam::Vec3) -> Option<egui::Pos2> {
+        let rect = self.viewport_rect?;
+        let size = glam::Vec2::new(rect.width(), rect.height());
+        let s = self.eye.screen_position(&self.eye.clip_from_world(size.x / size.y.max(1.0)), p, size)?;
+        Some(rect.min + egui::vec2(s.x, s.y))
+    }
+
     /// Select a drawn item, as a click in the 3-D view does (None: clear the selection).
     pub fn select(&mut self, item: Option<Item>) {
         self.selection = item;
@@ -879,13 +940,9 @@ impl SkelcapApp {
             Command::FirstFrame => self.playback.set_frame(0, count),
             Command::LastFrame => self.playback.set_frame(count.saturating_sub(1), count),
             Command::NextReview => {
-                let target = self
-                    .session
-                    .as_ref()
-                    .and_then(|s| s.run.as_ref())
-                    .and_then(|run| next_review_frame(&run.decisions, self.playback.frame, run.trajectories.first_frame));
-                match target {
-                    Some(f) => self.playback.set_frame(f, count),
+                let next = self.session.as_ref().and_then(|s| s.run.as_ref()).and_then(|run| self.review.next(run));
+                match next {
+                    Some(key) => self.review_action(ReviewAction::Show(key)),
                     None => self.info("Nothing left to review"),
                 }
             }
@@ -902,6 +959,48 @@ impl SkelcapApp {
             }
         }
         ctx.request_repaint();
+    }
+
+    /// Do what the review asked: show an episode (its most doubtful frame, its marker selected
+    /// and framed), or record verdicts as one undoable step and show the episode that followed.
+    pub fn review_action(&mut self, action: ReviewAction) {
+        let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) else { return };
+        match action {
+            ReviewAction::Show(key) => {
+                let Some(episode) = self.review.find(run, &key) else { return };
+                let first = run.trajectories.first_frame;
+                let f = episode.peak_frame.saturating_sub(first);
+                self.playback.set_frame(f, run.trajectories.frame_count());
+                let marker = run.trajectories.marker_index(&episode.marker);
+                self.selection = marker.map(Item::Marker);
+                // Frame the marker where it is at that frame, else nearest in the episode.
+                let position = marker.and_then(|m| {
+                    let near = (episode.first_frame..=episode.last_frame).map(|g| g.saturating_sub(first));
+                    std::iter::once(f).chain(near).find_map(|g| run.trajectories.get(g, m)).map(|s| s.position.as_vec3())
+                });
+                match position {
+                    Some(p) => self.eye.frame_all(p - glam::Vec3::splat(REVIEW_FRAME_MM), p + glam::Vec3::splat(REVIEW_FRAME_MM)),
+                    None => self.frame_all_pending = true,
+                }
+                self.review.show(key);
+            }
+            ReviewAction::Apply { verdicts, what } => {
+                // The episode after the settled one (in the order shown) is shown next.
+                let next = self.review.next(run).filter(|k| Some(k) != self.review.current.as_ref());
+                let before = self.decisions.clone();
+                self.history.edit(&mut self.decisions, &what, |d| {
+                    for v in verdicts {
+                        d.set_verdict(v);
+                    }
+                });
+                self.after_decisions_changed(&before);
+                self.info(format!("Decision recorded: {what}"));
+                self.review.current = None;
+                if let Some(key) = next {
+                    self.review_action(ReviewAction::Show(key));
+                }
+            }
+        }
     }
 
     /// Undo (`redo`: false) or redo one step: decisions, or a result a run had replaced.
@@ -1056,7 +1155,14 @@ impl SkelcapApp {
                     });
                     self.after_decisions_changed(&before);
                 }
-                self.advance_label_dialog(dialog);
+                // The point leaves the list of what is unlabelled; the highlight moves on.
+                dialog.labelled(point);
+                if dialog.current().is_some() {
+                    self.label_dialog = Some(dialog);
+                } else {
+                    self.selection = None;
+                    self.finish_labelling();
+                }
             }
             Some(LabelAction::Skip) => self.advance_label_dialog(dialog),
             Some(LabelAction::Close) => {
@@ -1229,65 +1335,11 @@ impl SkelcapApp {
         self.opinion = Some((key, text));
     }
 
-    /// What the skeleton says about a binocular candidate, for the user: the subject (the run's
-    /// fitted one, else the loaded or calibrated one) fitted to the frame's other observed
-    /// markers, the nearest model marker to the candidate, its distance, and whether the
-    /// candidate passes the claimed marker's search radius.
+    /// What the skeleton says about a binocular candidate, for the user ([`skeleton_opinion`]:
+    /// the run's fitted subject, else the loaded or calibrated one).
     fn skeleton_opinion(&self, run: &crate::gui::session::RunResult, decision: &skelcap_engine::tracking::Decision) -> String {
-        let fitted = run.skeleton.as_deref();
-        let Some(subject) = fitted.map(|k| &k.subject).or(self.subject.as_ref().map(|(_, s)| s)) else {
-            return "no subject: load or calibrate one (Subject…, Calibrate subject) for the skeleton's opinion".into();
-        };
-        let Some(claimed) = subject.marker_index(&decision.marker) else {
-            return format!("subject {} has no marker {}: no opinion", subject.name, decision.marker);
-        };
-        let f = decision.frame.saturating_sub(run.trajectories.first_frame);
-        let Some(sample) = run.trajectories.marker_index(&decision.marker).and_then(|m| run.trajectories.get(f, m)) else {
-            return "the marker has no position in this frame: no opinion".into();
-        };
-        if sample.ident == Ident::Predicted {
-            return format!(
-                "capture withdrew this match in frame {} (the fitted skeleton or the joint sphere disowned it): {} is only predicted there",
-                decision.frame, decision.marker
-            );
-        }
-        // A point the capture bound onto its joint sphere is judged where its two views put it.
-        let mut candidate = sample.position;
-        let mut note = "";
-        if sample.source == Source::Bound {
-            let Some(session) = &self.session else { return String::new() };
-            let m = run.trajectories.marker_index(&decision.marker);
-            let observations: Vec<(usize, DVec2)> = m
-                .and_then(|m| run.support(f, m))
-                .map(|s| {
-                    s.views
-                        .iter()
-                        .filter(|&&(_, i)| (i as usize) < session.undistorted.len())
-                        .map(|&(c, i)| (c as usize, session.undistorted.point(i as usize)))
-                        .collect()
-                })
-                .unwrap_or_default();
-            let cameras = &session.take.cameras;
-            match skelcap_engine::stereo::triangulation::triangulate_linear(cameras, &observations)
-                .and_then(|x| skelcap_engine::stereo::triangulation::refine(cameras, &observations, x, 10))
-            {
-                Some(x) if observations.len() >= 2 => {
-                    candidate = x;
-                    note = "the point as its views place it, before capture bound it to its joint sphere: ";
-                }
-                _ => return "capture bound the point to its joint sphere and its views are not kept: no opinion".into(),
-            }
-        }
-        let frame = run.trajectories.frame(f);
-        let observed: Vec<(usize, skelcap_engine::io::trajectories::MarkerSample)> =
-            run.trajectories.marker_names.iter().zip(frame).filter_map(|(name, s)| Some((subject.marker_index(name)?, (*s)?))).collect();
-        // A capture's own fitted posture of the frame is the best start; another subject's is none.
-        let start = fitted.filter(|k| std::sync::Arc::ptr_eq(&k.subject, subject)).and_then(|k| k.poses.get(f));
-        let config = skelcap_engine::capture::CaptureConfig::default();
-        match skelcap_engine::capture::skeleton_opinion(subject, &config, &observed, start, claimed, candidate) {
-            Ok(o) => format!("{note}{}", describe_opinion(&o, subject, claimed)),
-            Err(e) => format!("no opinion: {e}"),
-        }
+        let Some(session) = &self.session else { return String::new() };
+        skeleton_opinion(session, self.subject.as_ref().map(|(_, s)| s.as_ref()), run, decision).text
     }
 
     fn save_project(&mut self) {
@@ -1545,6 +1597,11 @@ impl SkelcapApp {
                 ui.checkbox(&mut self.style.show_rays, "Rays to the selection");
                 ui.radio_value(&mut self.colour_by, ColourBy::Source, "Colour by source");
                 ui.radio_value(&mut self.colour_by, ColourBy::Ident, "Colour by ident");
+                ui.separator();
+                ui.checkbox(&mut self.overlay.names, "Marker names");
+                ui.radio_value(&mut self.overlay.trails, Trails::Off, "No trails");
+                ui.radio_value(&mut self.overlay.trails, Trails::Selected, "Trail of the selection");
+                ui.radio_value(&mut self.overlay.trails, Trails::All, "Trails of all markers");
             });
         });
     }
@@ -1610,14 +1667,13 @@ impl SkelcapApp {
             ui.label(self.describe(item));
         }
         ui.separator();
+        if let Some(session) = &self.session {
+            let loaded = self.subject.as_ref().map(|(_, s)| s.as_ref());
+            if let Some(action) = self.review.review_ui(ui, session, loaded, &self.decisions.verdicts) {
+                self.pending_review.push(action);
+            }
+        }
         if let Some(run) = self.session.as_ref().and_then(|s| s.run.as_ref()) {
-            if let Some(f) = review_queue_ui(ui, &run.decisions, run.trajectories.first_frame) {
-                let count = run.trajectories.frame_count();
-                self.playback.set_frame(f, count);
-            }
-            if ui.button(Command::NextReview.label()).clicked() {
-                self.pending.push(Command::NextReview);
-            }
             let selected = match self.selection {
                 Some(Item::Marker(m)) => Some(m),
                 _ => None,
@@ -1737,10 +1793,23 @@ impl SkelcapApp {
         }
         let gpu = self.gpu;
         let mut eye = self.eye;
-        let response = egui::CentralPanel::no_frame().show(ui, |ui| viewport_ui(ui, &mut eye, &input, gpu)).inner;
+        let (names, trails) = self.overlay_items(&frame_view);
+        let (response, rect) = egui::CentralPanel::no_frame()
+            .show(ui, |ui| {
+                let rect = ui.available_rect_before_wrap();
+                let response = viewport_ui(ui, &mut eye, &input, gpu);
+                overlay_ui(&ui.painter_at(rect), rect, &eye, &names, &trails);
+                (response, rect)
+            })
+            .inner;
         self.eye = eye;
+        self.viewport_rect = Some(rect);
         if let Some(hit) = response.clicked {
             self.selection = hit.and_then(|i| frame_view.items.get(i).copied());
+            // Click-to-label: a first-frame point clicked while the labelling dialog is open.
+            if let (Some(dialog), Some(Item::Point(p)), 0) = (&mut self.label_dialog, self.selection, self.playback.frame) {
+                dialog.clicked(p);
+            }
         }
 
         self.label_dialog_ui(&ctx);
@@ -1752,6 +1821,9 @@ impl SkelcapApp {
         }
         if let Some(request) = self.edit_panel.take_request() {
             self.apply_edit_request(request);
+        }
+        for action in std::mem::take(&mut self.pending_review) {
+            self.review_action(action);
         }
         self.autosave(now);
     }
@@ -1775,34 +1847,6 @@ fn confine_to_take(take_dir: &Path, path: &Path) -> anyhow::Result<()> {
     match path.strip_prefix(&dir) {
         Ok(name) => confine::resolve(&dir, name).map(|_| ()).map_err(|e| anyhow::anyhow!("{}: {e}", take_dir.display())),
         Err(_) => Ok(()),
-    }
-}
-
-/// The skeleton's opinion as the binocular dialog shows it.
-pub fn describe_opinion(o: &skelcap_engine::capture::SkeletonOpinion, subject: &Subject, claimed: usize) -> String {
-    let name = |m: usize| subject.markers.get(m).map_or("?", |k| k.name.as_str());
-    let verdict = if o.recommends_accepting(claimed) { "accept recommended" } else { "reject recommended" };
-    let gate = format!(
-        "search radius {:.1} mm, {:.1} mm off its joint sphere (gate {:.1} mm)",
-        o.search_radius_mm, o.off_sphere_mm, o.sphere_gate_mm
-    );
-    if o.nearest_marker == claimed {
-        format!(
-            "nearest model marker {} at {:.1} mm, {} its gates ({gate}); fitted to {} other markers: {verdict}",
-            name(claimed),
-            o.nearest_distance_mm,
-            if o.within_gate { "within" } else { "outside" },
-            o.fitted_markers
-        )
-    } else {
-        format!(
-            "nearest model marker {} at {:.1} mm, not {} (at {:.1} mm; {gate}); fitted to {} other markers: {verdict}",
-            name(o.nearest_marker),
-            o.nearest_distance_mm,
-            name(claimed),
-            o.claimed_distance_mm,
-            o.fitted_markers
-        )
     }
 }
 
