@@ -2,7 +2,9 @@
 //! capture of a take with a calibrated subject. TAKE is a take folder (2-D centroids) or a C3D or
 //! TRC file of already reconstructed, unlabeled or partly labeled 3-D points (then `--labels FILE`
 //! gives the first frame's labels, else the file's own labels that name subject markers are used;
-//! a TRC file is Y-up unless `--up z` says otherwise).
+//! a TRC file is Y-up unless `--up z` says otherwise). With no first-frame labels at all, the
+//! subject is labelled automatically (`capture::auto_label`; the capture then starts at the frame
+//! it labelled, and a subject not found is refused).
 //!
 //! Writes `markers.csv`, `joints.csv`, `motion.bvh` (Y-up), `motion.glb`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim
 //! reads it) and `report.json` (per-frame inventory counts — the paper's Figure 6 — and, for a take
@@ -15,6 +17,7 @@ use anyhow::Context;
 use glam::DVec3;
 
 use skelcap_engine::calibration::subject::Subject;
+use skelcap_engine::capture::auto_label::{auto_label, mark_first_frame_auto, triangulate_frame, AutoLabelConfig, AutoLabels, FramePoints};
 use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::gltf::subject_glb;
@@ -44,8 +47,8 @@ pub struct CaptureArgs {
     /// Frames A..B (A inclusive, B exclusive); the labels then refer to frame A.
     #[arg(long, value_parser = FrameRange::parse)]
     pub frames: Option<(usize, Option<usize>)>,
-    /// With a C3D or TRC input: first-frame labels (labels.csv form) instead of the file's own
-    /// labels.
+    /// First-frame labels (labels.csv form) instead of the take's labels.csv or the C3D or TRC
+    /// file's own labels (a take folder's in its units).
     #[arg(long)]
     pub labels: Option<PathBuf>,
     /// With a TRC input: the axis that points up in the file (default y, as OpenSim and Pose2Sim
@@ -69,7 +72,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
 pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyhow::Result<()> {
     let subject = Subject::load(&args.subject)?;
     let config = CaptureConfig::default();
-    let (run, name, units, warnings, baseline) = match PointsFormat::of(&args.take) {
+    let (run, name, units, warnings, baseline, auto) = match PointsFormat::of(&args.take) {
         Some(format) => capture_points_file(args, format, &subject, &config)?,
         None if args.up.is_some() => anyhow::bail!("--up applies to a TRC file only; {} is a take folder", args.take.display()),
         None => capture_take(args, prepared.map_or_else(|| prepare_take(args), Ok)?, &subject, &config)?,
@@ -113,6 +116,17 @@ pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyho
         "max": 1e3 * run.latency_quantile(1.0),
     });
     value["subject"] = serde_json::json!(subject.name);
+    if let Some(auto) = &auto {
+        value["auto_label"] = serde_json::json!({
+            "frame": auto.frame,
+            "labelled": auto.labelled,
+            "markers": auto.markers,
+            "normalised_rms": auto.normalised_rms,
+            "residual_rms_mm": auto.residual_rms_mm,
+            "point_sigma_mm": auto.point_sigma_mm,
+            "seconds": auto.seconds,
+        });
+    }
     if let Some(baseline) = &baseline {
         value["baseline"] = serde_json::json!({
             "command": "track",
@@ -153,7 +167,7 @@ pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyho
     Ok(())
 }
 
-type Captured = (CaptureRun, String, Units, Vec<String>, Option<Report>);
+type Captured = (CaptureRun, String, Units, Vec<String>, Option<Report>, Option<AutoLabels>);
 
 /// What capturing a take folder needs before the subject: the take read, its frame range and
 /// labels checked, and the skeleton-free baseline that report.json compares with.
@@ -169,45 +183,85 @@ pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
     }
+    let mut take = take;
     let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
-    if take.labels.is_empty() {
-        anyhow::bail!(
-            "{}: the take has no first-frame labels; label frame {} in the GUI or write labels.csv",
-            args.take.join("labels.csv").display(),
-            range.start
-        );
+    if let Some(path) = &args.labels {
+        take.labels = labels::read_csv(path, take.manifest.units.mm_per_unit())?;
     }
-    let progress = Progress::on_stderr();
-    let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"));
-        Report::new(
-            ReportHeader {
-                command: "track",
-                take: &take.manifest.name,
-                first_frame: range.start,
-                frame_rate: take.manifest.frame_rate,
-                marker_names: t.trajectories.marker_names.clone(),
-                seconds: t.seconds,
-            },
-            t.stats,
-            Vec::new(),
-            Vec::new(),
-            serde_json::Value::Null,
-        )
-    });
+    // Without labels the baseline waits for the automatic labelling, which needs the subject.
+    let baseline = (!args.no_baseline && !take.labels.is_empty()).then(|| baseline_report(&take, &take.labels, range));
     Ok(PreparedTake { take, range, baseline })
 }
 
+/// The skeleton-free `track` run that report.json compares with.
+fn baseline_report(take: &Take, labels: &[Label], range: FrameRange) -> Report {
+    let progress = Progress::on_stderr();
+    let t = track_frames(take.frames(labels, range), TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"));
+    Report::new(
+        ReportHeader {
+            command: "track",
+            take: &take.manifest.name,
+            first_frame: range.start,
+            frame_rate: take.manifest.frame_rate,
+            marker_names: t.trajectories.marker_names.clone(),
+            seconds: t.seconds,
+        },
+        t.stats,
+        Vec::new(),
+        Vec::new(),
+        serde_json::Value::Null,
+    )
+}
+
+/// Label `subject` automatically at the start of `range` (`points(f)`: frame f's points); the
+/// error names `source`.
+fn auto_label_start(
+    subject: &Subject,
+    range: FrameRange,
+    points: &mut dyn FnMut(usize) -> FramePoints,
+    config: &CaptureConfig,
+    source: &std::path::Path,
+) -> anyhow::Result<(AutoLabels, FrameRange)> {
+    let found = auto_label(subject, range.start..range.end, points, config, &AutoLabelConfig::default())
+        .with_context(|| format!("{}: no first-frame labels", source.display()))?;
+    say!(
+        "auto-labelled {} of {} markers at frame {} in {:.2} s (normalised residual {:.2}, {:.1} mm RMS)",
+        found.labelled,
+        found.markers,
+        found.frame,
+        found.seconds,
+        found.normalised_rms,
+        found.residual_rms_mm
+    );
+    let range = FrameRange { start: found.frame, end: range.end };
+    Ok((found, range))
+}
+
 fn capture_take(args: &CaptureArgs, prepared: PreparedTake, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
-    let PreparedTake { take, range, baseline } = prepared;
-    let labels_path = args.take.join("labels.csv");
+    let PreparedTake { mut take, mut range, mut baseline } = prepared;
+    let labels_path = args.labels.clone().unwrap_or_else(|| args.take.join("labels.csv"));
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
+    let mut auto = None;
+    if take.labels.is_empty() {
+        let (cameras, centroids) = (&take.cameras, &take.centroids);
+        let (found, from) =
+            auto_label_start(subject, range, &mut |f| triangulate_frame(cameras, centroids, f, config), config, &labels_path)?;
+        take.labels = found.labels.clone();
+        range = from;
+        auto = Some(found);
+        if !args.no_baseline {
+            baseline = Some(baseline_report(&take, &take.labels, range));
+        }
+    }
     let progress = Progress::on_stderr();
-    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut progress.stage("capturing"))
+    let mut run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut progress.stage("capturing"))
         .with_context(|| labels_path.display().to_string())?;
     drop(progress);
-    Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
+    if auto.is_some() {
+        mark_first_frame_auto(&mut run.trajectories);
+    }
+    Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline, auto))
 }
 
 /// Capture from a C3D or TRC file of 3-D points.
@@ -216,18 +270,20 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
     for warning in &warnings {
         eprintln!("skelcap: warning: {warning}");
     }
-    let range = FrameRange::resolve(args.frames, points.frame_count).map_err(anyhow::Error::msg)?;
-    let (labels, labels_source) = match &args.labels {
+    let mut range = FrameRange::resolve(args.frames, points.frame_count).map_err(anyhow::Error::msg)?;
+    let (mut labels, labels_source) = match &args.labels {
         Some(path) => (labels::read_csv(path, 1.0)?, path.display().to_string()),
         None => (labels_from_c3d(&points, subject, range.start), args.take.display().to_string()),
     };
+    let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
+    let mut auto = None;
     if labels.is_empty() {
-        anyhow::bail!(
-            "{}: no first-frame labels: none of the file's point labels names a marker of subject `{}` at frame {}; give --labels FILE",
-            args.take.display(),
-            subject.name,
-            range.start
-        );
+        // None of the file's point labels names a subject marker: label automatically.
+        let (found, from) =
+            auto_label_start(subject, range, &mut |f| FramePoints { points: frame_points(f), sigma_mm: 0.0 }, config, &args.take)?;
+        labels = found.labels.clone();
+        range = from;
+        auto = Some(found);
     }
     let planned = PlannedOutputs {
         out_dir: &args.out_dir,
@@ -238,9 +294,8 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
         trc: true,
     };
     planned.check()?;
-    let frame_points = |f: usize| -> Vec<DVec3> { points.frame(f).iter().copied().filter(|p| p.is_finite()).collect() };
     let progress = Progress::on_stderr();
-    let run = capture_points(
+    let mut run = capture_points(
         subject,
         PointFrames { points: &frame_points, labels: &labels, range, frame_rate: points.frame_rate },
         config.clone(),
@@ -248,8 +303,11 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
     )
     .with_context(|| labels_source.clone())?;
     drop(progress);
+    if auto.is_some() {
+        mark_first_frame_auto(&mut run.trajectories);
+    }
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    Ok((run, name, Units::Millimetres, warnings, None))
+    Ok((run, name, Units::Millimetres, warnings, None, auto))
 }
 
 /// First-frame labels from the file's own point labels that name subject markers (also the

@@ -116,7 +116,7 @@ pub fn source_colour(source: Source) -> Color32 {
 
 pub fn ident_colour(ident: Ident) -> Color32 {
     match ident {
-        Ident::Label => Color32::from_rgb(250, 250, 250),
+        Ident::Label | Ident::Auto => Color32::from_rgb(250, 250, 250),
         Ident::Tracked => Color32::from_rgb(80, 220, 110),
         Ident::Joint => Color32::from_rgb(200, 120, 255),
         Ident::Predicted => Color32::from_rgb(255, 140, 50),

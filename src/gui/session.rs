@@ -467,7 +467,7 @@ pub fn apply_verdicts(
                 _ => {}
             }
             match sample.ident {
-                Ident::Label => by_ident.label += 1,
+                Ident::Label | Ident::Auto => by_ident.label += 1,
                 Ident::Tracked => by_ident.tracked += 1,
                 Ident::Joint => by_ident.joint += 1,
                 Ident::Predicted => by_ident.predicted += 1,

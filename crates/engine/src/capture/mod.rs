@@ -74,6 +74,7 @@
 //! ([`Capture::push_frame`], [`Capture::push_points`]), the prediction and the per-frame
 //! bookkeeping.
 
+pub mod auto_label;
 pub mod body_solids;
 pub mod initial_pose;
 
@@ -138,7 +139,7 @@ impl InventoryCounts {
                 Ident::Tracked => counts.tracked += 1,
                 Ident::Joint => counts.joint += 1,
                 Ident::Predicted => counts.predicted += 1,
-                Ident::Label => {}
+                Ident::Label | Ident::Auto => {}
             }
             match s.source {
                 Source::Binocular => counts.binocular += 1,
@@ -527,7 +528,7 @@ impl<'a> Capture<'a> {
                 self.memory.history[m].live_offset = Some((local, self.memory.frames_seen));
             }
             match s.ident {
-                Ident::Label => by_ident.label += 1,
+                Ident::Label | Ident::Auto => by_ident.label += 1,
                 Ident::Tracked => by_ident.tracked += 1,
                 Ident::Joint => by_ident.joint += 1,
                 Ident::Predicted => by_ident.predicted += 1,

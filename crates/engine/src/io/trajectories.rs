@@ -32,6 +32,8 @@ pub enum Source {
 pub enum Ident {
     /// The first-frame labels.
     Label,
+    /// The first-frame labels the automatic labelling found (`capture::auto_label`).
+    Auto,
     /// 3-D tracking from the previous frame.
     Tracked,
     /// By its distance to its joint (§3.2.2 step 3).
@@ -56,10 +58,11 @@ impl Source {
 }
 
 impl Ident {
-    pub const ALL: [Ident; 4] = [Ident::Label, Ident::Tracked, Ident::Joint, Ident::Predicted];
+    pub const ALL: [Ident; 5] = [Ident::Label, Ident::Auto, Ident::Tracked, Ident::Joint, Ident::Predicted];
     pub fn as_str(self) -> &'static str {
         match self {
             Ident::Label => "label",
+            Ident::Auto => "auto",
             Ident::Tracked => "tracked",
             Ident::Joint => "joint",
             Ident::Predicted => "predicted",

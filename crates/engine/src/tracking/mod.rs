@@ -963,7 +963,7 @@ fn finish_stats(result: &mut FrameResult) {
         }
         let counts = &mut result.stats.by_ident;
         match s.ident {
-            Ident::Label => counts.label += 1,
+            Ident::Label | Ident::Auto => counts.label += 1,
             Ident::Tracked => counts.tracked += 1,
             Ident::Joint => counts.joint += 1,
             Ident::Predicted => counts.predicted += 1,
