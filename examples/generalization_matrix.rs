@@ -4,14 +4,17 @@
 //!
 //! ```text
 //! cargo run --release --example generalization_matrix -- [--motions a,b] [--rigs ring8,uneven6]
-//!     [--seeds 1,2,3] [--stress] [--jobs N] [--out DIR]
+//!     [--seeds 1,2,3] [--stress] [--autolabel] [--jobs N] [--out DIR]
 //! ```
 //!
 //! Per cell it runs `skelcap simulate` twice (the calibration part and the capture part),
 //! `skelcap calibrate` and `skelcap capture`, then scores the capture: % of marker-frames
 //! correct, swaps (runs of frames where a marker sits on another's trajectory) and rows present
 //! against the truth's marker-frames. `--stress` films with the stress realism (2 ghosts per view,
-//! 0.6 px, 3% dropouts). Writes `DIR/matrix.md` (the README table) and `DIR/matrix.json`.
+//! 0.6 px, 3% dropouts). `--autolabel` captures each take a second time without its labels file
+//! (issue 21's automatic labelling) and scores that run too, with the share of the automatic
+//! first-frame labels that sit on their own marker's true position (within 10 mm, nearer it than
+//! any other marker). Writes `DIR/matrix.md` (the README table) and `DIR/matrix.json`.
 //! A cell whose step fails is a row with the step's one-line error.
 
 use std::path::{Path, PathBuf};
@@ -83,6 +86,13 @@ struct Args {
     /// The stress realism: 2 ghosts per view, 0.6 px noise, 3% dropouts.
     #[arg(long)]
     stress: bool,
+    /// Also capture each take without its labels (automatic labelling) and score that run.
+    #[arg(long)]
+    autolabel: bool,
+    /// With `--autolabel`: also label each take automatically from this many random starting
+    /// frames (the take cut to start there) and score each labelling.
+    #[arg(long, default_value_t = 0)]
+    random_starts: usize,
     /// Cells run at once (default: the machine's cores).
     #[arg(long)]
     jobs: Option<usize>,
@@ -122,12 +132,67 @@ struct Cell {
     percent_rows: f64,
     truth_marker_frames: usize,
     capture_seconds: f64,
+    /// With `--autolabel`: the run without labels.
+    auto: Option<AutoCell>,
+    /// With `--random-starts`: the labellings from random starting frames.
+    starts: Vec<StartCell>,
+}
+
+/// A cell's capture without labels.
+#[derive(serde::Serialize)]
+struct AutoCell {
+    /// The step that failed (the labelling refused) and its one-line error.
+    failure: Option<String>,
+    /// The frame labelled (from the take's start), the labels found and the right ones.
+    frame: usize,
+    labels: usize,
+    labels_right: usize,
+    percent_correct: f64,
+    swaps: usize,
+    seconds: f64,
+}
+
+/// Frame-0 labels of an automatic run: (frame, labels, right ones), from its `markers.csv` (the
+/// `auto` rows of its first frame) against the truth at that frame.
+fn auto_labels_right(out: &Path, truth_dir: &Path) -> anyhow::Result<(usize, usize, usize)> {
+    let truth = evaluate::Truth::read(truth_dir)?;
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
+    let frame = report.pointer("/auto_label/frame").and_then(|f| f.as_u64()).unwrap_or(0) as usize;
+    let text = std::fs::read_to_string(out.join("markers.csv"))?;
+    let (mut labels, mut right) = (0, 0);
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 7 || f[6] != "auto" || f[0].parse::<usize>().ok() != Some(frame) {
+            continue;
+        }
+        let p = glam::DVec3::new(f[2].parse()?, f[3].parse()?, f[4].parse()?) * truth.units.mm_per_unit();
+        labels += 1;
+        let nearest = (0..truth.marker_names.len())
+            .filter_map(|m| truth.position(frame, m).map(|t| (m, (t * truth.units.mm_per_unit()).distance(p))))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((m, d)) = nearest {
+            right += (truth.marker_names[m] == f[1] && d <= 10.0) as usize;
+        }
+    }
+    Ok((frame, labels, right))
 }
 
 /// A step of a cell: a `skelcap` command run in-process.
 type CellStep<'a> = dyn Fn() -> anyhow::Result<()> + 'a;
 
-fn run_cell(data: &Path, assets: &Path, out: &Path, motion: &Motion, rig: &str, seed: u64, stress: bool) -> Cell {
+/// What every cell of a run does besides the labelled capture.
+#[derive(Clone, Copy)]
+struct CellOptions {
+    /// Film with the stress realism.
+    stress: bool,
+    /// Also capture without labels.
+    autolabel: bool,
+    /// Random starting frames to label from.
+    random_starts: usize,
+}
+
+fn run_cell(data: &Path, assets: &Path, out: &Path, motion: &Motion, rig: &str, seed: u64, options: CellOptions) -> Cell {
+    let CellOptions { stress, autolabel, random_starts } = options;
     let dir = out.join(format!("{}-{rig}-{seed}{}", motion.name, if stress { "-stress" } else { "" }));
     let mut cell = Cell {
         motion: motion.name.into(),
@@ -140,6 +205,8 @@ fn run_cell(data: &Path, assets: &Path, out: &Path, motion: &Motion, rig: &str, 
         percent_rows: 0.0,
         truth_marker_frames: 0,
         capture_seconds: 0.0,
+        auto: None,
+        starts: Vec::new(),
     };
     let _ = std::fs::remove_dir_all(&dir);
     let p = |name: &str| dir.join(name).display().to_string();
@@ -191,7 +258,101 @@ fn run_cell(data: &Path, assets: &Path, out: &Path, motion: &Motion, rig: &str, 
         }
         Err(e) => cell.failure = Some(format!("evaluate: {e}")),
     }
+    if autolabel {
+        cell.auto = Some(run_auto(&dir));
+        if random_starts > 0 {
+            match label_random_starts(&dir, random_starts, seed) {
+                Ok(starts) => cell.starts = starts,
+                Err(e) => cell.failure = Some(format!("random starts: {}", commands::one_line(&e))),
+            }
+        }
+    }
     cell
+}
+
+/// One automatic labelling from a random starting frame.
+#[derive(serde::Serialize)]
+struct StartCell {
+    start: usize,
+    /// Frames after the start where the subject was labelled (None: refused).
+    frames_to_label: Option<usize>,
+    labels: usize,
+    labels_right: usize,
+    seconds: f64,
+}
+
+/// Label the cell's take from `count` random starting frames (engine call, as `capture` makes it).
+fn label_random_starts(dir: &Path, count: usize, seed: u64) -> anyhow::Result<Vec<StartCell>> {
+    use rand::{Rng, SeedableRng};
+    use skelcap_engine::capture::auto_label::{auto_label, triangulate_frame, AutoLabelConfig};
+    use skelcap_engine::capture::CaptureConfig;
+    let take = skelcap_engine::io::take::Take::load(&dir.join("take"))?;
+    let subject = skelcap_engine::calibration::subject::Subject::load(&dir.join("subject.json"))?;
+    let truth = evaluate::Truth::read(&dir.join("take_truth"))?;
+    let mm = truth.units.mm_per_unit();
+    let config = CaptureConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let frames = take.frame_count();
+    let mut out = Vec::new();
+    for _ in 0..count {
+        let start = rng.random_range(0..frames.saturating_sub(20).max(1));
+        let clock = Instant::now();
+        let found = auto_label(
+            &subject,
+            start..frames,
+            &mut |f| triangulate_frame(&take.cameras, &take.centroids, f, &config),
+            &config,
+            &AutoLabelConfig::default(),
+        );
+        let seconds = clock.elapsed().as_secs_f64();
+        let mut cell = StartCell { start, frames_to_label: None, labels: 0, labels_right: 0, seconds };
+        if let Ok(found) = found {
+            cell.frames_to_label = Some(found.frame - start);
+            cell.labels = found.labels.len();
+            for label in &found.labels {
+                let nearest = (0..truth.marker_names.len())
+                    .filter_map(|m| truth.position(found.frame, m).map(|t| (m, (t * mm).distance(label.position))))
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                if let Some((m, d)) = nearest {
+                    cell.labels_right += (truth.marker_names[m] == label.marker && d <= 10.0) as usize;
+                }
+            }
+        }
+        out.push(cell);
+    }
+    Ok(out)
+}
+
+/// Capture the cell's take again with its labels file hidden, and score it.
+fn run_auto(dir: &Path) -> AutoCell {
+    let mut auto = AutoCell { failure: None, frame: 0, labels: 0, labels_right: 0, percent_correct: 0.0, swaps: 0, seconds: 0.0 };
+    let p = |name: &str| dir.join(name).display().to_string();
+    if let Err(e) = std::fs::rename(dir.join("take/labels.csv"), dir.join("take/labels_hidden.csv")) {
+        auto.failure = Some(format!("hide labels: {e}"));
+        return auto;
+    }
+    let args: Vec<String> =
+        ["capture", &p("take"), "--subject", &p("subject.json"), "--out-dir", &p("out_auto"), "--no-baseline"].map(String::from).to_vec();
+    let result = skelcap(&args);
+    let _ = std::fs::rename(dir.join("take/labels_hidden.csv"), dir.join("take/labels.csv"));
+    if let Err(e) = result {
+        auto.failure = Some(commands::one_line(&e));
+        return auto;
+    }
+    let seconds = std::fs::read_to_string(dir.join("out_auto/report.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.pointer("/auto_label/seconds").and_then(|s| s.as_f64()));
+    auto.seconds = seconds.unwrap_or(0.0);
+    match auto_labels_right(&dir.join("out_auto"), &dir.join("take_truth")) {
+        Ok((frame, labels, right)) => (auto.frame, auto.labels, auto.labels_right) = (frame, labels, right),
+        Err(e) => auto.failure = Some(format!("labels: {e}")),
+    }
+    match evaluate::evaluate(&dir.join("out_auto"), &dir.join("take_truth"), None, &EvaluateConfig::default()) {
+        Ok(e) => (auto.percent_correct, auto.swaps) = (e.percent_correct, e.swaps),
+        Err(e) => auto.failure = Some(format!("evaluate: {e}")),
+    }
+    auto
 }
 
 fn main() -> anyhow::Result<()> {
@@ -218,7 +379,15 @@ fn main() -> anyhow::Result<()> {
         for _ in 0..jobs {
             scope.spawn(|| loop {
                 let Some((index, (motion, rig, seed))) = queue.lock().unwrap().pop() else { break };
-                let cell = run_cell(&data, &root.join("assets"), &args.out, motion, &rig, seed, args.stress);
+                let cell = run_cell(
+                    &data,
+                    &root.join("assets"),
+                    &args.out,
+                    motion,
+                    &rig,
+                    seed,
+                    CellOptions { stress: args.stress, autolabel: args.autolabel, random_starts: args.random_starts },
+                );
                 eprintln!(
                     "matrix: {}/{total} {} {} seed {}: {}",
                     cells.lock().unwrap().len() + 1,
@@ -245,6 +414,61 @@ fn main() -> anyhow::Result<()> {
                 "| {} | {} | {} | {:.2}% | {} | {:.2}% | {:.2} |\n",
                 c.motion, c.rig, c.seed, c.percent_correct, c.swaps, c.percent_rows, c.capture_seconds
             )),
+        }
+    }
+    if args.autolabel {
+        table.push_str("\n| motion | rig | seed | labelled: correct / swaps | no labels: correct / swaps | frame-0 labels right | labelling s |\n|---|---|---|---|---|---|---|\n");
+        for c in &cells {
+            let Some(a) = &c.auto else { continue };
+            match &a.failure {
+                Some(f) => table.push_str(&format!(
+                    "| {} | {} | {} | {:.2}% / {} | failed: {} | | |\n",
+                    c.motion,
+                    c.rig,
+                    c.seed,
+                    c.percent_correct,
+                    c.swaps,
+                    f.replace('|', "/")
+                )),
+                None => table.push_str(&format!(
+                    "| {} | {} | {} | {:.2}% / {} | {:.2}% / {} | {}/{} (frame {}) | {:.2} |\n",
+                    c.motion,
+                    c.rig,
+                    c.seed,
+                    c.percent_correct,
+                    c.swaps,
+                    a.percent_correct,
+                    a.swaps,
+                    a.labels_right,
+                    a.labels,
+                    a.frame,
+                    a.seconds
+                )),
+            }
+        }
+    }
+    if args.random_starts > 0 {
+        table.push_str("\n| motion | rig | seed | starts labelled right within 10 frames | frames to label (max) | labelling s (median / max) |\n|---|---|---|---|---|---|\n");
+        for c in cells.iter().filter(|c| !c.starts.is_empty()) {
+            let right = c
+                .starts
+                .iter()
+                .filter(|s| s.frames_to_label.is_some_and(|f| f <= 10) && s.labels > 0 && s.labels_right == s.labels)
+                .count();
+            let worst = c.starts.iter().filter_map(|s| s.frames_to_label).max().unwrap_or(0);
+            let mut t: Vec<f64> = c.starts.iter().map(|s| s.seconds).collect();
+            t.sort_by(f64::total_cmp);
+            table.push_str(&format!(
+                "| {} | {} | {} | {}/{} | {} | {:.3} / {:.3} |\n",
+                c.motion,
+                c.rig,
+                c.seed,
+                right,
+                c.starts.len(),
+                worst,
+                t[t.len() / 2],
+                t[t.len() - 1]
+            ));
         }
     }
     std::fs::write(args.out.join("matrix.md"), &table)?;

@@ -14,7 +14,10 @@
 //!    the calibration measured their distance constant (a rigid pair, with its spread) or when
 //!    one segment carries both (their offsets' distance, the offsets' spreads). Each connected
 //!    group of three or more is a unit (a head with its neck markers, a forearm with its hand, a
-//!    shank with its foot); the rest are labelled in step 4.
+//!    shank with its foot); the rest are labelled in step 4. A gym that left a joint still
+//!    measures pairs across it rigid that a bent joint breaks, so the search runs twice: once
+//!    with every measured pair, once with only those the skeleton keeps rigid within its joint
+//!    limits, and the better labelling (lower score) is kept.
 //! 2. *Unit hypotheses (interpretation tree).* A unit's markers are taken in order, each next
 //!    marker linked to as many placed ones as possible; a marker takes a point only when every
 //!    link to a placed marker keeps its distance within `gate_sigmas` standard deviations
@@ -56,8 +59,8 @@ use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
 use crate::io::trajectories::{Ident, Source, Trajectories};
 use crate::skeleton::fitting::{target_error_mm, FitConfig, FitError, Fitter, Target};
-use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
-use crate::skeleton::Skeleton;
+use crate::skeleton::kinematics::{forward_kinematics, forward_kinematics_into, JointFrames};
+use crate::skeleton::{Pose, Skeleton};
 use crate::stereo::triangulation::{reconstruct_free, FrameIndex, StereoRig};
 use crate::tracking::assignment::assign;
 
@@ -80,7 +83,10 @@ pub struct AutoLabelConfig {
     pub fitted_assemblies: usize,
     /// A unit hypothesis may leave at most this fraction of the unit's markers missing (occluded).
     pub max_missing_fraction: f64,
-    /// The labelling is accepted when it labels at least this fraction of the subject's markers …
+    /// The labelling is accepted when it labels at least this fraction of the subject's markers
+    /// (capture identifies the others by the skeleton in the next frames, as it does markers
+    /// hidden in a labelled first frame; a breakdance start leaves about a quarter of the CMU
+    /// set's arm and trunk markers to it) …
     pub min_labelled_fraction: f64,
     /// … and the RMS of their normalised fit errors is at most this. For the right subject each
     /// normalised error has an RMS of about 1 (the spreads were measured on the subject); 2
@@ -89,6 +95,8 @@ pub struct AutoLabelConfig {
     pub max_normalised_rms: f64,
     /// Frames tried from the start before the subject is refused.
     pub frames: usize,
+    /// Rounds of labelling the remaining markers by the fitted skeleton and fitting again.
+    pub fit_rounds: usize,
     /// Nodes of one unit's interpretation tree visited at most (a bound on the time the search
     /// can take on a frame full of ghosts).
     pub max_tree_nodes: usize,
@@ -103,9 +111,10 @@ impl Default for AutoLabelConfig {
             beam_width: 64,
             fitted_assemblies: 24,
             max_missing_fraction: 0.34,
-            min_labelled_fraction: 0.8,
+            min_labelled_fraction: 0.7,
             max_normalised_rms: 2.0,
             frames: 10,
+            fit_rounds: 3,
             max_tree_nodes: 200_000,
         }
     }
@@ -185,14 +194,22 @@ pub fn auto_label(
     config: &AutoLabelConfig,
 ) -> Result<AutoLabels, AutoLabelError> {
     let clock = std::time::Instant::now();
-    let searcher = Searcher::new(subject, capture, config);
+    let searchers = [Links::Measured, Links::SkeletonRigid].map(|links| Searcher::new(subject, capture, config, links));
     let end = frames.end.min(frames.start + config.frames.max(1));
     let n = subject.markers.len();
     let needed = ((config.min_labelled_fraction * n as f64).ceil() as usize).max(3);
     let mut best: Option<FrameLabelling> = None;
     for frame in frames.start..end {
         let frame_points = points(frame);
-        let Some(found) = searcher.label_frame(&frame_points)? else { continue };
+        let mut found: Option<FrameLabelling> = None;
+        for searcher in &searchers {
+            if let Some(f) = searcher.label_frame(&frame_points)? {
+                if found.as_ref().is_none_or(|b| f.score < b.score) {
+                    found = Some(f);
+                }
+            }
+        }
+        let Some(found) = found else { continue };
         if found.labelled() >= needed && found.normalised_rms <= config.max_normalised_rms {
             let labels = found
                 .assignment
@@ -296,6 +313,17 @@ struct UnitHypothesis {
     score: f64,
 }
 
+/// Which of the calibration's rigid pairs link a unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Links {
+    /// Every pair the gym measured rigid: large units (a whole leg, a trunk with its head) that
+    /// place many markers at once, when the take bends no joint the gym left still.
+    Measured,
+    /// Only the pairs the skeleton keeps rigid within its joint limits ([`flex_mm`]): smaller
+    /// units that hold in any posture.
+    SkeletonRigid,
+}
+
 /// What the search derives from the subject once.
 struct Searcher<'s> {
     subject: &'s Subject,
@@ -307,14 +335,21 @@ struct Searcher<'s> {
 }
 
 impl<'s> Searcher<'s> {
-    fn new(subject: &'s Subject, capture: &'s CaptureConfig, config: &'s AutoLabelConfig) -> Self {
+    fn new(subject: &'s Subject, capture: &'s CaptureConfig, config: &'s AutoLabelConfig, links: Links) -> Self {
         let n = subject.markers.len();
         let markers = &subject.markers;
         // Links: measured rigid pairs, and segment-mates by their offsets.
         let mut pair: Vec<Option<(f64, f64)>> = vec![None; n * n];
         for a in 0..n {
             for p in subject.partners.of(a) {
-                pair[a * n + p.marker] = Some((p.distance_mm, p.spread_mm));
+                let sigma = p.spread_mm.max(config.min_sigma_mm);
+                let keep = match links {
+                    Links::Measured => true,
+                    Links::SkeletonRigid => flex_mm(&subject.skeleton, &markers[a], &markers[p.marker]) <= config.gate_sigmas * sigma,
+                };
+                if keep {
+                    pair[a * n + p.marker] = Some((p.distance_mm, p.spread_mm));
+                }
             }
         }
         for a in 0..n {
@@ -559,27 +594,34 @@ impl<'s> Searcher<'s> {
         fitter.fit_cold(&targets, &mut pose, &fit_config)?;
         let mut frames = JointFrames::default();
         forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
-        // The markers still unlabelled take free points near where the skeleton carries them.
-        let missing: Vec<usize> = (0..n).filter(|&m| assignment[m].is_none()).collect();
-        let mut used = vec![false; frame.points.len()];
-        for k in assignment.iter().flatten() {
-            used[*k] = true;
-        }
-        let free: Vec<usize> = (0..frame.points.len()).filter(|&k| !used[k]).collect();
-        let cost: Vec<f64> = missing
-            .iter()
-            .flat_map(|&m| free.iter().map(move |&k| (m, k)))
-            .map(|(m, k)| model_cost(&markers[m], self.capture, &frames, frame.points[k]))
-            .collect();
-        for (i, choice) in assign(missing.len(), free.len(), &cost).into_iter().enumerate() {
-            if let Some(c) = choice {
-                assignment[missing[i]] = Some(free[c]);
+        // The markers still unlabelled take free points near where the skeleton carries them,
+        // and the skeleton is fitted to them too; a limb the first fit left at rest comes nearer
+        // its markers with each round.
+        for _ in 0..self.config.fit_rounds.max(1) {
+            let missing: Vec<usize> = (0..n).filter(|&m| assignment[m].is_none()).collect();
+            let mut used = vec![false; frame.points.len()];
+            for k in assignment.iter().flatten() {
+                used[*k] = true;
+            }
+            let free: Vec<usize> = (0..frame.points.len()).filter(|&k| !used[k]).collect();
+            let cost: Vec<f64> = missing
+                .iter()
+                .flat_map(|&m| free.iter().map(move |&k| (m, k)))
+                .map(|(m, k)| model_cost(&markers[m], self.capture, &frames, frame.points[k]))
+                .collect();
+            for (i, choice) in assign(missing.len(), free.len(), &cost).into_iter().enumerate() {
+                if let Some(c) = choice {
+                    assignment[missing[i]] = Some(free[c]);
+                }
+            }
+            let plain: Vec<Target> = targets_of(&assignment).into_iter().map(|(_, t)| t).collect();
+            fitter.fit(&plain, &mut pose, &fit_config)?;
+            forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
+            if missing.is_empty() {
+                break;
             }
         }
         let targets: Vec<(usize, Target)> = targets_of(&assignment);
-        let plain: Vec<Target> = targets.iter().map(|(_, t)| *t).collect();
-        fitter.fit(&plain, &mut pose, &fit_config)?;
-        forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
         let g = self.config.gate_sigmas;
         let (mut score, mut sq_norm, mut sq_mm, mut count) = (0.0, 0.0, 0.0, 0usize);
         for (m, target) in &targets {
@@ -602,6 +644,39 @@ impl<'s> Searcher<'s> {
         let rms = |sq: f64| if count > 0 { (sq / count as f64).sqrt() } else { f64::INFINITY };
         Ok(Some(FrameLabelling { assignment, score, normalised_rms: rms(sq_norm), residual_rms_mm: rms(sq_mm) }))
     }
+}
+
+/// How much the distance between two markers can change as the joints between their segments
+/// turn within their limits, mm: the sum over those joints of the range of the distance with the
+/// joint at each corner and the middle of its limits (the others neutral). A pair the
+/// calibration measured rigid links a unit only when the skeleton keeps it so: a gym that left a
+/// knee straight measures a thigh marker rigid to a shin marker, which no bent knee keeps.
+fn flex_mm(skeleton: &Skeleton, a: &crate::calibration::subject::SubjectMarker, b: &crate::calibration::subject::SubjectMarker) -> f64 {
+    let (up, down) = skeleton.path(a.segment_joint, b.segment_joint);
+    let mut total = 0.0;
+    for &j in up.iter().chain(&down) {
+        let dofs = &skeleton.joints()[j].dofs;
+        let limits = dofs.limits_rad();
+        let count = dofs.count().min(limits.len());
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for corner in 0..3usize.pow(count as u32) {
+            let mut c = [0.0; 3];
+            for (d, value) in c.iter_mut().enumerate().take(count) {
+                let [l, h] = limits[d];
+                *value = [l, 0.5 * (l + h), h][(corner / 3usize.pow(d as u32)) % 3];
+            }
+            let mut pose = Pose::rest(skeleton);
+            pose.rotations[j] = dofs.from_coordinates(c);
+            let Ok(frames) = forward_kinematics(skeleton, &pose) else { return f64::INFINITY };
+            let d = frames.point(a.segment_joint, a.offset_in_segment).distance(frames.point(b.segment_joint, b.offset_in_segment));
+            (lo, hi) = (lo.min(d), hi.max(d));
+        }
+        if count == 0 && !up.is_empty() && j == 0 {
+            return f64::INFINITY;
+        }
+        total += (hi - lo).max(0.0);
+    }
+    total
 }
 
 /// A partial combination of unit hypotheses.
