@@ -7,7 +7,9 @@
 //! folder.
 //!
 //! With `--static` (or a `.trc`/`.c3d` input), the input is a static trial with anatomical
-//! landmarks instead ([`super::calibrate_static`]).
+//! landmarks instead ([`super::calibrate_static`]). With `--subject PRIOR` (a re-calibration) a
+//! take without labels.csv is labelled automatically from the prior subject, starting at the
+//! frame it labels.
 
 use std::path::PathBuf;
 
@@ -15,6 +17,8 @@ use anyhow::Context;
 
 use skelcap_engine::calibration::subject::Subject;
 use skelcap_engine::calibration::{calibrate_take_with_marker_set, TakeCalibrationConfig};
+use skelcap_engine::capture::auto_label::{auto_label, triangulate_frame, AutoLabelConfig};
+use skelcap_engine::capture::CaptureConfig;
 use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
 use skelcap_engine::export::gltf::subject_glb;
 use skelcap_engine::export::report::{Report, ReportHeader};
@@ -51,6 +55,10 @@ pub struct CalibrateArgs {
     /// Length unit of motion.bvh, which is Y up: m, cm (the default, as CMU's BVH) or mm.
     #[arg(long, value_name = "m|cm|mm", default_value = "cm", value_parser = BvhUnits::parse)]
     pub bvh_units: BvhUnits,
+    /// A re-calibration: a subject file of the same performer (and marker set) that labels a
+    /// take without labels.csv automatically (`capture::auto_label`).
+    #[arg(long = "subject", value_name = "PRIOR")]
+    pub prior: Option<PathBuf>,
 }
 
 pub use skelcap_engine::calibration::subject::{JointRecord, SkeletonRecord, SubjectFile, SUBJECT_FORMAT, SUBJECT_VERSION};
@@ -67,11 +75,27 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             &args.static_trial,
         );
     }
-    let take = Take::load(&args.take)?;
+    let mut take = Take::load(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
     }
-    let range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
+    let mut range = FrameRange::resolve(args.frames, take.frame_count()).map_err(anyhow::Error::msg)?;
+    if let (true, Some(prior)) = (take.labels.is_empty(), &args.prior) {
+        let prior_subject = Subject::load(prior)?;
+        let capture = CaptureConfig::default();
+        let (cameras, centroids) = (&take.cameras, &take.centroids);
+        let found = auto_label(
+            &prior_subject,
+            range.start..range.end,
+            &mut |f| triangulate_frame(cameras, centroids, f, &capture),
+            &capture,
+            &AutoLabelConfig::default(),
+        )
+        .with_context(|| format!("{}: no first-frame labels", args.take.join("labels.csv").display()))?;
+        say!("auto-labelled {} of {} markers at frame {} with {}", found.labelled, found.markers, found.frame, prior.display());
+        range.start = found.frame;
+        take.labels = found.labels;
+    }
     if take.labels.is_empty() {
         anyhow::bail!(
             "{}: the gym take has no first-frame labels (labels.csv); label frame {} in the GUI or write labels.csv",

@@ -34,17 +34,24 @@
 //!    markers at the gate.
 //! 4. *Skeleton check.* The best `fitted_assemblies` assemblies are each fitted by the skeleton
 //!    (the automatic initial posture of [`initial_pose`], then the limited Levenberg-Marquardt fit:
-//!    bone lengths and joint limits hold), the markers not yet labelled take the free points
-//!    near where the fitted skeleton carries them (capture's joint-model gates, Hungarian), the
-//!    skeleton is fitted again, and any marker the fit misses by more than its gate loses its
-//!    label. The assembly with the least total normalised error wins.
+//!    bone lengths and joint limits hold); then, for `fit_rounds` rounds, step 5 grows the
+//!    labelling, every marker takes the point nearest where the fitted skeleton carries it
+//!    (Hungarian on the normalised distance within the gate and capture's joint-model gates; a
+//!    marker keeps its own point unless the exchange lowers the total) and the skeleton is fitted
+//!    again. Any marker the fit misses by more than its gate loses its label. The best round of
+//!    the assembly with the least total normalised error wins.
+//! 5. *Growth.* In each round of step 4, a segment with markers still unlabelled is looked
+//!    for from its joint centre, where the fitted skeleton puts it from its parent's markers:
+//!    each marker lies at its offset's length from it, and the proper rigid motion of the
+//!    centre and the markers must fit (an arm whose segments carry two markers each is found
+//!    segment by segment down the chain).
 //!
 //! Acceptance: the winner is taken when it labels at least `min_labelled_fraction` of the
 //! subject's markers and the RMS of their normalised errors is at most `max_normalised_rms`.
 //! Each error is normalised by the marker's own spread as calibrated (and the noise), so for
 //! the right subject the RMS is about 1 whatever the marker set; another performer's subject
-//! (other offsets and bone lengths) or another marker set leaves several times that, or finds
-//! too few markers. A frame that fails is followed by the next, up to `frames` frames (the start
+//! (other offsets and bone lengths) or another marker set finds too few markers within its
+//! gates, or leaves a larger RMS. A frame that fails is followed by the next, up to `frames` frames (the start
 //! of a take may hide part of the body), and the whole is refused when none passes.
 
 use glam::DVec3;
@@ -85,17 +92,19 @@ pub struct AutoLabelConfig {
     pub max_missing_fraction: f64,
     /// The labelling is accepted when it labels at least this fraction of the subject's markers
     /// (capture identifies the others by the skeleton in the next frames, as it does markers
-    /// hidden in a labelled first frame; a breakdance start leaves about a quarter of the CMU
-    /// set's arm and trunk markers to it) …
+    /// hidden in a labelled first frame). Measured on the matrix's karate, HDM05 bd, Delaware
+    /// running and Qualisys takes (ring8, seed 1): the right subject labels 93-98% in frame 0,
+    /// another performer's (with the same or another marker set) at most 75%, a loosely calibrated
+    /// subject (Delaware's, 20 mm offset spreads) fitting a quarter of another set's points
+    /// within its wide gates; 0.85 lies between …
     pub min_labelled_fraction: f64,
     /// … and the RMS of their normalised fit errors is at most this. For the right subject each
-    /// normalised error has an RMS of about 1 (the spreads were measured on the subject); 2
-    /// allows a motion twice as loose as the calibration's, still under the 3-10 that another
-    /// performer's offsets leave (measured in README's automatic labelling table).
+    /// normalised error has an RMS of about 1 (the spreads were measured on the subject; 0.3-1.4
+    /// measured on the matrix takes); 2 allows a motion twice as loose as the calibration's.
     pub max_normalised_rms: f64,
     /// Frames tried from the start before the subject is refused.
     pub frames: usize,
-    /// Rounds of labelling the remaining markers by the fitted skeleton and fitting again.
+    /// Rounds of relabelling every marker by the fitted skeleton and fitting again.
     pub fit_rounds: usize,
     /// Nodes of one unit's interpretation tree visited at most (a bound on the time the search
     /// can take on a frame full of ghosts).
@@ -111,7 +120,7 @@ impl Default for AutoLabelConfig {
             beam_width: 64,
             fitted_assemblies: 24,
             max_missing_fraction: 0.34,
-            min_labelled_fraction: 0.7,
+            min_labelled_fraction: 0.85,
             max_normalised_rms: 2.0,
             frames: 10,
             fit_rounds: 3,
@@ -594,43 +603,213 @@ impl<'s> Searcher<'s> {
         fitter.fit_cold(&targets, &mut pose, &fit_config)?;
         let mut frames = JointFrames::default();
         forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
-        // The markers still unlabelled take free points near where the skeleton carries them,
-        // and the skeleton is fitted to them too; a limb the first fit left at rest comes nearer
-        // its markers with each round.
+        // Every marker then takes the point nearest where the fitted skeleton carries it
+        // (Hungarian on the normalised distance, within the gate; a marker keeps its own point
+        // at no more than the gate's cost, so it yields it only to a better assignment), and the
+        // skeleton is fitted again: a limb the units left unplaced comes nearer its markers, and
+        // two markers of one segment exchanged by their distances are told apart by where the
+        // joints on either side hold the segment. The best-scoring round is kept.
+        let g = self.config.gate_sigmas;
+        let mut best = self.score(&assignment, &targets_of(&assignment), &frames, frame);
         for _ in 0..self.config.fit_rounds.max(1) {
-            let missing: Vec<usize> = (0..n).filter(|&m| assignment[m].is_none()).collect();
-            let mut used = vec![false; frame.points.len()];
-            for k in assignment.iter().flatten() {
-                used[*k] = true;
+            if self.grow(&mut assignment, &frames, frame) {
+                let plain: Vec<Target> = targets_of(&assignment).into_iter().map(|(_, t)| t).collect();
+                fitter.fit(&plain, &mut pose, &fit_config)?;
+                forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
             }
-            let free: Vec<usize> = (0..frame.points.len()).filter(|&k| !used[k]).collect();
-            let cost: Vec<f64> = missing
-                .iter()
-                .flat_map(|&m| free.iter().map(move |&k| (m, k)))
-                .map(|(m, k)| model_cost(&markers[m], self.capture, &frames, frame.points[k]))
-                .collect();
-            for (i, choice) in assign(missing.len(), free.len(), &cost).into_iter().enumerate() {
-                if let Some(c) = choice {
-                    assignment[missing[i]] = Some(free[c]);
+            let points = frame.points.len();
+            let mut cost = vec![f64::INFINITY; n * points];
+            for m in 0..n {
+                let sigma = self.marker_sigma(m, frame);
+                let carried = frames.point(markers[m].segment_joint, markers[m].offset_in_segment);
+                for k in 0..points {
+                    let e = frame.points[k].distance(carried) / sigma;
+                    if assignment[m] == Some(k) {
+                        cost[m * points + k] = e.min(g);
+                    } else if e <= g && model_cost(&markers[m], self.capture, &frames, frame.points[k]).is_finite() {
+                        cost[m * points + k] = e;
+                    }
                 }
             }
-            let plain: Vec<Target> = targets_of(&assignment).into_iter().map(|(_, t)| t).collect();
-            fitter.fit(&plain, &mut pose, &fit_config)?;
-            forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
-            if missing.is_empty() {
+            let relabelled = assign(n, points, &cost);
+            if relabelled == assignment {
                 break;
             }
+            assignment = relabelled;
+            let plain: Vec<Target> = targets_of(&assignment).into_iter().map(|(_, t)| t).collect();
+            if plain.len() < self.capture.min_fit_markers.max(3) {
+                break;
+            }
+            fitter.fit(&plain, &mut pose, &fit_config)?;
+            forward_kinematics_into(skeleton, &pose, &mut frames).map_err(FitError::from)?;
+            let scored = self.score(&assignment, &targets_of(&assignment), &frames, frame);
+            if scored.score < best.score {
+                best = scored;
+            }
         }
-        let targets: Vec<(usize, Target)> = targets_of(&assignment);
+        Ok(Some(best))
+    }
+
+    /// Label the unlabelled markers of each segment from its joint centre, where the fitted
+    /// skeleton puts it (its parent's markers hold it; a segment's own markers are not needed):
+    /// each marker lies at its offset's length from that centre, and at its offsets' distances
+    /// from its labelled segment-mates. The combination of free points that the proper rigid
+    /// motion of {centre, markers} fits best is taken when it fits within the gates and no other
+    /// comes within one gate of it (a lone marker needs a lone candidate). Returns whether any
+    /// marker was labelled.
+    fn grow(&self, assignment: &mut [Option<usize>], frames: &JointFrames, frame: &FramePoints) -> bool {
+        let markers = &self.subject.markers;
         let g = self.config.gate_sigmas;
+        let mut used = vec![false; frame.points.len()];
+        for k in assignment.iter().flatten() {
+            used[*k] = true;
+        }
+        let mut segments: Vec<usize> = markers.iter().map(|m| m.segment_joint).collect();
+        segments.sort_unstable();
+        segments.dedup();
+        let centre_sigma = self.sigma(self.subject.file.marker_residual_rms_mm);
+        let mut changed = false;
+        for segment in segments {
+            let on: Vec<usize> = (0..markers.len()).filter(|&m| markers[m].segment_joint == segment).collect();
+            let open: Vec<usize> = on.iter().copied().filter(|&m| assignment[m].is_none()).collect();
+            if open.is_empty() {
+                continue;
+            }
+            let placed: Vec<usize> = on.iter().copied().filter(|&m| assignment[m].is_some()).collect();
+            let centre = frames.positions[segment];
+            let sigma = |m: usize| self.marker_sigma(m, frame);
+            let candidates: Vec<Vec<usize>> = open
+                .iter()
+                .map(|&m| {
+                    let o = markers[m].offset_in_segment;
+                    let mut c: Vec<(f64, usize)> = (0..frame.points.len())
+                        .filter(|&k| !used[k])
+                        .filter_map(|k| {
+                            let p = frame.points[k];
+                            let mut e2 = ((p.distance(centre) - o.length()) / (sigma(m).powi(2) + centre_sigma.powi(2)).sqrt()).powi(2);
+                            for &l in &placed {
+                                let pl = frame.points[assignment[l].expect("placed")];
+                                let s = (sigma(m).powi(2) + sigma(l).powi(2)).sqrt();
+                                e2 += ((p.distance(pl) - o.distance(markers[l].offset_in_segment)) / s).powi(2);
+                            }
+                            (e2 <= g * g * (1 + placed.len()) as f64).then_some((e2, k))
+                        })
+                        .collect();
+                    c.sort_by(|a, b| a.0.total_cmp(&b.0));
+                    c.truncate(6);
+                    c.into_iter().map(|(_, k)| k).collect()
+                })
+                .collect();
+            // Every combination (a marker may stay open), scored by the rigid fit.
+            let mut best: Option<(f64, Vec<Option<usize>>)> = None;
+            let mut second = f64::INFINITY;
+            let mut choice: Vec<Option<usize>> = vec![None; open.len()];
+            let mut count = 0usize;
+            loop {
+                // Next combination (odometer over candidates plus "open").
+                let mut i = 0;
+                loop {
+                    if i == open.len() {
+                        break;
+                    }
+                    let next = match choice[i] {
+                        None => candidates[i].first().copied(),
+                        Some(k) => candidates[i].iter().position(|&c| c == k).and_then(|x| candidates[i].get(x + 1).copied()),
+                    };
+                    choice[i] = next;
+                    if next.is_some() {
+                        break;
+                    }
+                    i += 1;
+                }
+                if i == open.len() || count > 4096 {
+                    break;
+                }
+                count += 1;
+                let new: Vec<(usize, usize)> = open.iter().zip(&choice).filter_map(|(&m, k)| k.map(|k| (m, k))).collect();
+                let mut points: Vec<usize> = new.iter().map(|&(_, k)| k).collect();
+                points.sort_unstable();
+                points.dedup();
+                if points.len() < new.len() {
+                    continue;
+                }
+                let all: Vec<(usize, usize)> =
+                    placed.iter().map(|&m| (m, assignment[m].expect("placed"))).chain(new.iter().copied()).collect();
+                let score = if all.len() >= 2 {
+                    let from: Vec<DVec3> =
+                        std::iter::once(DVec3::ZERO).chain(all.iter().map(|&(m, _)| markers[m].offset_in_segment)).collect();
+                    let to: Vec<DVec3> = std::iter::once(centre).chain(all.iter().map(|&(_, k)| frame.points[k])).collect();
+                    let Some((q, t)) = register(&from, &to) else { continue };
+                    let mut total = 0.0;
+                    let mut within = true;
+                    for (x, (f, p)) in from.iter().zip(&to).enumerate() {
+                        let s = if x == 0 { centre_sigma } else { sigma(all[x - 1].0) };
+                        let e = (q * *f + t).distance(*p) / s;
+                        within &= e <= g;
+                        total += e * e;
+                    }
+                    if !within {
+                        continue;
+                    }
+                    total
+                } else {
+                    // A lone marker: only its distance from the centre says anything.
+                    let x = choice.iter().position(Option::is_some).expect("one new marker");
+                    if candidates[x].len() != 1 {
+                        continue;
+                    }
+                    0.0
+                } + g * g * (open.len() - new.len()) as f64;
+                match &best {
+                    Some((b, _)) if score >= *b => second = second.min(score),
+                    _ => {
+                        if let Some((b, _)) = &best {
+                            second = second.min(*b);
+                        }
+                        best = Some((score, choice.clone()));
+                    }
+                }
+            }
+            if let Some((score, choice)) = best {
+                if second - score < g {
+                    continue;
+                }
+                for (&m, k) in open.iter().zip(&choice) {
+                    if let Some(k) = *k {
+                        assignment[m] = Some(k);
+                        used[k] = true;
+                        changed = true;
+                    }
+                }
+            }
+        }
+        changed
+    }
+
+    /// Standard deviation of marker m's fit error, mm: its calibrated spread (offset or sphere,
+    /// as capture models it), the point's noise and the calibration's own fit residual.
+    fn marker_sigma(&self, m: usize, frame: &FramePoints) -> f64 {
+        let marker = &self.subject.markers[m];
+        let spread = if is_rigid(marker, self.capture) { marker.offset_spread_mm } else { marker.sphere_spread_mm };
+        self.sigma((spread * spread + frame.sigma_mm * frame.sigma_mm + self.subject.file.marker_residual_rms_mm.powi(2)).sqrt())
+    }
+
+    /// Score an assignment under the skeleton posed in `frames`: a marker the fit misses by more
+    /// than its gate loses its label.
+    fn score(
+        &self,
+        assignment: &[Option<usize>],
+        targets: &[(usize, Target)],
+        frames: &JointFrames,
+        frame: &FramePoints,
+    ) -> FrameLabelling {
+        let n = self.subject.markers.len();
+        let g = self.config.gate_sigmas;
+        let mut assignment = assignment.to_vec();
         let (mut score, mut sq_norm, mut sq_mm, mut count) = (0.0, 0.0, 0.0, 0usize);
-        for (m, target) in &targets {
-            let marker = &markers[*m];
-            let spread = if is_rigid(marker, self.capture) { marker.offset_spread_mm } else { marker.sphere_spread_mm };
-            let sigma =
-                self.sigma((spread * spread + frame.sigma_mm * frame.sigma_mm + subject.file.marker_residual_rms_mm.powi(2)).sqrt());
-            let e_mm = target_error_mm(&frames, target);
-            let e = e_mm / sigma;
+        for (m, target) in targets {
+            let e_mm = target_error_mm(frames, target);
+            let e = e_mm / self.marker_sigma(*m, frame);
             if e > g {
                 assignment[*m] = None;
                 continue;
@@ -642,7 +821,7 @@ impl<'s> Searcher<'s> {
         }
         score += g * g * (n - count) as f64;
         let rms = |sq: f64| if count > 0 { (sq / count as f64).sqrt() } else { f64::INFINITY };
-        Ok(Some(FrameLabelling { assignment, score, normalised_rms: rms(sq_norm), residual_rms_mm: rms(sq_mm) }))
+        FrameLabelling { assignment, score, normalised_rms: rms(sq_norm), residual_rms_mm: rms(sq_mm) }
     }
 }
 
