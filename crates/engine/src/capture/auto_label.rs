@@ -94,7 +94,7 @@ pub struct AutoLabelConfig {
     /// (capture identifies the others by the skeleton in the next frames, as it does markers
     /// hidden in a labelled first frame). Measured on the matrix's karate, HDM05 bd, Delaware
     /// running and Qualisys takes (ring8, seed 1): the right subject labels 93-98% in frame 0,
-    /// another performer's (with the same or another marker set) at most 75%, a loosely calibrated
+    /// another performer's (with the same or another marker set) at most 70%, a loosely calibrated
     /// subject (Delaware's, 20 mm offset spreads) fitting a quarter of another set's points
     /// within its wide gates; 0.85 lies between …
     pub min_labelled_fraction: f64,
