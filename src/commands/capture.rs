@@ -7,7 +7,8 @@
 //! Writes `markers.csv`, `joints.csv`, `motion.bvh` (Y-up), `motion.glb`, `markers.c3d`, `markers.trc` (Y-up, as OpenSim
 //! reads it) and `report.json` (per-frame inventory counts — the paper's Figure 6 — and, for a take
 //! folder, the `track` baseline's survival curve beside the skeleton-based one, Figures 4-5)
-//! through a staging folder.
+//! through a staging folder. A take folder's centroids are read, captured and written a frame at
+//! a time ([`super::streamed_outputs`]), so memory does not grow with the take's length.
 
 use std::path::PathBuf;
 
@@ -15,20 +16,19 @@ use anyhow::Context;
 use glam::DVec3;
 
 use skelcap_engine::calibration::subject::Subject;
-use skelcap_engine::capture::{capture_frames, capture_points, CaptureConfig, CaptureRun};
-use skelcap_engine::export::bvh::{to_bvh, BvhConfig, BvhUnits};
-use skelcap_engine::export::gltf::subject_glb;
-use skelcap_engine::export::report::{Report, ReportHeader};
+use skelcap_engine::capture::{capture_points, capture_stream, CaptureConfig, CaptureError};
+use skelcap_engine::export::bvh::BvhUnits;
+use skelcap_engine::export::report::Report;
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::labels::{self, Label};
 use skelcap_engine::io::output_dir::StagedOutput;
-use skelcap_engine::io::take::{FrameRange, PointFrames, Take, Units};
-use skelcap_engine::io::trc::{self, UpAxis};
-use skelcap_engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::io::take::{FrameRange, PointFrames, PushedFrames, StreamedTake, Units};
+use skelcap_engine::tracking::{track_stream, TrackingConfig};
 
 use super::output_limits::PlannedOutputs;
 use super::points::{read_points, PointsFormat, UpArg};
 use super::progress::Progress;
+use super::streamed_outputs::{capture_solids, Baseline, CaptureOutputs, CaptureSummary, CapturedFrame};
 
 #[derive(Debug, clap::Args)]
 pub struct CaptureArgs {
@@ -69,76 +69,11 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<()> {
 pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyhow::Result<()> {
     let subject = Subject::load(&args.subject)?;
     let config = CaptureConfig::default();
-    let (run, name, units, warnings, baseline) = match PointsFormat::of(&args.take) {
+    let (report, p99, baseline) = match PointsFormat::of(&args.take) {
         Some(format) => capture_points_file(args, format, &subject, &config)?,
         None if args.up.is_some() => anyhow::bail!("--up applies to a TRC file only; {} is a take folder", args.take.display()),
         None => capture_take(args, prepared.map_or_else(|| prepare_take(args), Ok)?, &subject, &config)?,
     };
-
-    let mm = units.mm_per_unit();
-    let inventory_totals = run.inventory.iter().fold([0usize; 5], |mut t, c| {
-        for (k, v) in [c.binocular, c.tracked, c.joint, c.bound, c.predicted].into_iter().enumerate() {
-            t[k] += v;
-        }
-        t
-    });
-    let mut report = Report::new(
-        ReportHeader {
-            command: "capture",
-            take: &name,
-            first_frame: run.trajectories.first_frame,
-            frame_rate: run.trajectories.frame_rate,
-            marker_names: run.trajectories.marker_names.clone(),
-            seconds: run.seconds,
-        },
-        run.stats.clone(),
-        run.decisions.clone(),
-        warnings,
-        serde_json::to_value(&config).unwrap_or_default(),
-    );
-    report.inventory = Some(run.inventory.clone());
-    let mut value = serde_json::to_value(&report)?;
-    let marker_frames = (run.trajectories.marker_count() * run.poses.len()).max(1) as f64;
-    value["inventory_percent"] = serde_json::json!({
-        "binocular": 100.0 * inventory_totals[0] as f64 / marker_frames,
-        "tracked": 100.0 * inventory_totals[1] as f64 / marker_frames,
-        "joint": 100.0 * inventory_totals[2] as f64 / marker_frames,
-        "bound": 100.0 * inventory_totals[3] as f64 / marker_frames,
-        "predicted": 100.0 * inventory_totals[4] as f64 / marker_frames,
-    });
-    value["fit_rms_mm"] = serde_json::to_value(run.fit_rms_mm.iter().map(|v| if v.is_finite() { *v } else { -1.0 }).collect::<Vec<_>>())?;
-    value["latency_ms"] = serde_json::json!({
-        "p50": 1e3 * run.latency_quantile(0.5),
-        "p99": 1e3 * run.latency_quantile(0.99),
-        "max": 1e3 * run.latency_quantile(1.0),
-    });
-    value["subject"] = serde_json::json!(subject.name);
-    if let Some(baseline) = &baseline {
-        value["baseline"] = serde_json::json!({
-            "command": "track",
-            "identified_percent": baseline.identified_percent,
-            "identified_percent_overall": baseline.identified_percent_overall,
-        });
-    }
-
-    let bvh = to_bvh(&subject.skeleton, &run.poses, run.trajectories.frame_rate, args.bvh_units, &BvhConfig::default())?;
-    let glb = subject_glb(&subject, run.poses.iter().map(Some), run.trajectories.frame_rate)?;
-    let points = C3dPoints::from_trajectories(&run.trajectories, units);
-    let c3d = points.to_bytes().context("markers.c3d")?;
-    let trc = trc::to_text(&points, "markers.trc", UpAxis::Y).context("markers.trc")?;
-    let mut out = StagedOutput::new(&args.out_dir)?;
-    out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
-    out.write(
-        "joints.csv",
-        skelcap_engine::export::joints_csv::to_csv(&subject.skeleton, run.poses.iter().map(Some), run.trajectories.first_frame, mm)
-            .as_bytes(),
-    )?;
-    out.write("motion.bvh", bvh.as_bytes())?;
-    out.write("motion.glb", &glb)?;
-    out.write("markers.c3d", &c3d)?;
-    out.write("markers.trc", trc.as_bytes())?;
-    out.write("report.json", serde_json::to_string_pretty(&value)?.as_bytes())?;
-    out.commit()?;
     let observed = report.identified_percent_overall;
     say!(
         "captured {} markers over {} frames in {:.2} s ({:.0} frames/s, latency p99 {:.2} ms): every marker placed in every frame, {:.2}% from observations{}",
@@ -146,26 +81,28 @@ pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyho
         report.frames,
         report.seconds,
         report.frames_per_second,
-        1e3 * run.latency_quantile(0.99),
+        1e3 * p99,
         observed,
         baseline.map(|b| format!("; the skeleton-free baseline keeps {:.1}%", b.identified_percent_overall)).unwrap_or_default()
     );
     Ok(())
 }
 
-type Captured = (CaptureRun, String, Units, Vec<String>, Option<Report>);
+/// A capture's report (without its per-frame arrays), its latency p99 (s) and the baseline.
+type Captured = (Report, f64, Option<Baseline>);
 
-/// What capturing a take folder needs before the subject: the take read, its frame range and
-/// labels checked, and the skeleton-free baseline that report.json compares with.
+/// What capturing a take folder needs before the subject: the take opened (its centroids checked,
+/// to be read a frame at a time), its frame range and labels checked, and the skeleton-free
+/// baseline that report.json compares with.
 pub struct PreparedTake {
-    take: Take,
+    take: StreamedTake,
     range: FrameRange,
-    baseline: Option<Report>,
+    baseline: Option<Baseline>,
 }
 
 /// The subject-free part of capturing the take folder `args.take`.
 pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
-    let take = Take::load(&args.take)?;
+    let take = StreamedTake::open(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
     }
@@ -178,39 +115,78 @@ pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
         );
     }
     let progress = Progress::on_stderr();
-    let baseline = (!args.no_baseline).then(|| {
-        let t = track_frames(take.frames(&take.labels, range), TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"));
-        Report::new(
-            ReportHeader {
-                command: "track",
-                take: &take.manifest.name,
-                first_frame: range.start,
-                frame_rate: take.manifest.frame_rate,
-                marker_names: t.trajectories.marker_names.clone(),
-                seconds: t.seconds,
-            },
-            t.stats,
-            Vec::new(),
-            Vec::new(),
-            serde_json::Value::Null,
-        )
-    });
+    let baseline = if args.no_baseline {
+        None
+    } else {
+        // The baseline keeps its per-frame percentages only (8 bytes a frame).
+        let markers = take.labels.len().max(1);
+        let mut identified_percent = Vec::with_capacity(range.len());
+        let frames = PushedFrames {
+            cameras: &take.cameras,
+            labels: &take.labels,
+            frames: take.frames(range)?.map(|frame| frame.map_err(anyhow::Error::from)),
+            frame_count: range.len(),
+        };
+        track_stream(frames, TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"), &mut |_, result| {
+            identified_percent.push(100.0 * result.stats.identified as f64 / markers as f64);
+            Ok(())
+        })?;
+        let frames = identified_percent.len();
+        let overall = if frames == 0 { 0.0 } else { identified_percent.iter().sum::<f64>() / frames as f64 };
+        Some(Baseline { identified_percent, identified_percent_overall: overall })
+    };
     Ok(PreparedTake { take, range, baseline })
 }
 
+/// Capture a take folder frame by frame, each frame's outputs written as it is captured.
 fn capture_take(args: &CaptureArgs, prepared: PreparedTake, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
     let PreparedTake { take, range, baseline } = prepared;
     let labels_path = args.take.join("labels.csv");
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
+    let mut out = StagedOutput::new(&args.out_dir)?;
+    let solids = capture_solids(subject);
+    let mut outputs = CaptureOutputs::new(&mut out, subject, &solids, (range.start, range.len()), frame_rate, (units, args.bvh_units))?;
     let progress = Progress::on_stderr();
-    let run = capture_frames(subject, take.frames(&take.labels, range), config.clone(), &mut progress.stage("capturing"))
-        .with_context(|| labels_path.display().to_string())?;
+    let frames = PushedFrames {
+        cameras: &take.cameras,
+        labels: &take.labels,
+        frames: take.frames(range)?.map(|frame| frame.map_err(anyhow::Error::from)),
+        frame_count: range.len(),
+    };
+    let mut samples = Vec::new();
+    let end = capture_stream(subject, frames, config.clone(), &mut progress.stage("capturing"), &mut |frame, seconds| {
+        samples.clear();
+        samples.extend(frame.samples.iter().copied().map(Some));
+        let captured = CapturedFrame {
+            samples: &samples,
+            pose: &frame.pose,
+            stats: &frame.stats,
+            inventory: frame.inventory,
+            fit_rms_mm: frame.fit_rms_mm,
+            seconds,
+        };
+        outputs.push(captured, frame.decisions)
+    })
+    .map_err(|e| match e.downcast::<CaptureError>() {
+        Ok(e) => anyhow::Error::new(e).context(labels_path.display().to_string()),
+        Err(e) => e,
+    })?;
     drop(progress);
-    Ok((run, take.manifest.name.clone(), take.manifest.units, take.warnings.clone(), baseline))
+    let summary = CaptureSummary {
+        take: &take.manifest.name,
+        seconds: end.seconds,
+        warnings: take.warnings.clone(),
+        config: serde_json::to_value(config).unwrap_or_default(),
+        baseline: baseline.as_ref(),
+    };
+    let (report, p99) = outputs.finish(&mut out, summary)?;
+    out.commit()?;
+    Ok((report, p99, baseline))
 }
 
-/// Capture from a C3D or TRC file of 3-D points.
+/// Capture from a C3D or TRC file of 3-D points (read whole; the outputs written through the
+/// same frame-by-frame writers as a take folder's).
 fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
     let (points, warnings) = read_points(&args.take, format, args.up)?;
     for warning in &warnings {
@@ -249,7 +225,33 @@ fn capture_points_file(args: &CaptureArgs, format: PointsFormat, subject: &Subje
     .with_context(|| labels_source.clone())?;
     drop(progress);
     let name = args.take.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    Ok((run, name, Units::Millimetres, warnings, None))
+    let mut out = StagedOutput::new(&args.out_dir)?;
+    let solids = capture_solids(subject);
+    let span = (run.trajectories.first_frame, run.trajectories.frame_count());
+    let mut outputs =
+        CaptureOutputs::new(&mut out, subject, &solids, span, run.trajectories.frame_rate, (Units::Millimetres, args.bvh_units))?;
+    let mut decisions = Some(run.decisions);
+    for (k, pose) in run.poses.iter().enumerate() {
+        let frame = CapturedFrame {
+            samples: run.trajectories.frame(k),
+            pose,
+            stats: &run.stats[k],
+            inventory: run.inventory[k],
+            fit_rms_mm: run.fit_rms_mm[k],
+            seconds: run.frame_seconds[k],
+        };
+        outputs.push(frame, decisions.take().unwrap_or_default())?;
+    }
+    let summary = CaptureSummary {
+        take: &name,
+        seconds: run.seconds,
+        warnings,
+        config: serde_json::to_value(config).unwrap_or_default(),
+        baseline: None,
+    };
+    let (report, p99) = outputs.finish(&mut out, summary)?;
+    out.commit()?;
+    Ok((report, p99, None))
 }
 
 /// First-frame labels from the file's own point labels that name subject markers (also the

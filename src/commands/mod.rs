@@ -24,6 +24,7 @@ pub mod output_limits;
 pub mod points;
 pub mod progress;
 pub mod simulate;
+pub mod streamed_outputs;
 pub mod track;
 
 std::thread_local! {

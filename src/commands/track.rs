@@ -1,19 +1,18 @@
 //! `skelcap track TAKE_DIR --out-dir DIR [--frames A..B]`: the skeleton-free baseline (§3.1.1).
 //! Writes `markers.csv`, `markers.c3d` and `report.json` (with the survival curve of the paper's
-//! Figures 4-5) through a staging folder, so a failure leaves nothing behind.
+//! Figures 4-5) through a staging folder, so a failure leaves nothing behind. The centroids are
+//! read, tracked and written a frame at a time, so memory does not grow with the take's length.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-
 use skelcap_engine::export::report::{Report, ReportHeader};
-use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::output_dir::StagedOutput;
-use skelcap_engine::io::take::{FrameRange, Take};
-use skelcap_engine::tracking::{track_frames, TrackingConfig};
+use skelcap_engine::io::take::{FrameRange, PushedFrames, StreamedTake};
+use skelcap_engine::tracking::{track_stream, TrackingConfig};
 
 use super::output_limits::PlannedOutputs;
 use super::progress::Progress;
+use super::streamed_outputs::{write_track_report, MarkerFiles, SurvivalParts};
 
 #[derive(Debug, clap::Args)]
 pub struct TrackArgs {
@@ -28,7 +27,7 @@ pub struct TrackArgs {
 }
 
 pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
-    let take = Take::load(&args.take)?;
+    let take = StreamedTake::open(&args.take)?;
     for warning in &take.warnings {
         eprintln!("skelcap: warning: {warning}");
     }
@@ -44,29 +43,36 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &marker_names, range, frame_rate, units, trc: false }.check()?;
     let config = TrackingConfig::default();
+    // Every output is written as the frames are tracked (streamed_outputs), so memory does not
+    // grow with the take's length.
+    let mut out = StagedOutput::new(&args.out_dir)?;
+    let mut markers = MarkerFiles::new(&mut out, marker_names.clone(), (range.start, range.len()), frame_rate, units, false)?;
+    let mut survival = SurvivalParts::new(&out, marker_names.len(), false)?;
+    let mut decisions = Vec::new();
     let progress = Progress::on_stderr();
-    let run = track_frames(take.frames(&take.labels, range), config, &mut progress.stage("tracking"));
+    let frames = PushedFrames {
+        cameras: &take.cameras,
+        labels: &take.labels,
+        frames: take.frames(range)?.map(|frame| frame.map_err(anyhow::Error::from)),
+        frame_count: range.len(),
+    };
+    let (_, seconds) = track_stream(frames, config, &mut progress.stage("tracking"), &mut |_, result| {
+        markers.push(result.samples.iter().map(Option::as_ref))?;
+        survival.push(&result.stats)?;
+        decisions.extend(result.decisions);
+        Ok(())
+    })?;
     drop(progress);
-    let mm = take.manifest.units.mm_per_unit();
+    markers.finish()?;
     let report = Report::new(
-        ReportHeader {
-            command: "track",
-            take: &take.manifest.name,
-            first_frame: range.start,
-            frame_rate: take.manifest.frame_rate,
-            marker_names: run.trajectories.marker_names.clone(),
-            seconds: run.seconds,
-        },
-        run.stats,
-        run.decisions,
+        ReportHeader { command: "track", take: &take.manifest.name, first_frame: range.start, frame_rate, marker_names, seconds },
+        Vec::new(),
+        decisions,
         take.warnings.clone(),
         serde_json::to_value(config).unwrap_or_default(),
     );
-    let c3d = C3dPoints::from_trajectories(&run.trajectories, take.manifest.units).to_bytes().context("markers.c3d")?;
-    let mut out = StagedOutput::new(&args.out_dir)?;
-    out.write("markers.csv", run.trajectories.to_csv(mm).as_bytes())?;
-    out.write("markers.c3d", &c3d)?;
-    out.write("report.json", report.to_json().as_bytes())?;
+    let last = survival.last_percent().unwrap_or(0.0);
+    let report = write_track_report(&mut out, report, survival)?;
     out.commit()?;
     say!(
         "tracked {} markers over {} frames in {:.2} s ({:.0} frames/s); {:.1}% of marker-frames identified, {:.1}% still identified at the last frame",
@@ -75,7 +81,7 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
         report.seconds,
         report.frames_per_second,
         report.identified_percent_overall,
-        report.identified_percent.last().copied().unwrap_or(0.0)
+        last
     );
     Ok(())
 }

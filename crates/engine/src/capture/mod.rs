@@ -97,7 +97,7 @@ use crate::capture::initial_pose::initial_pose;
 use crate::geometry::camera::Camera;
 use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
-use crate::io::take::{PointFrames, TakeFrames};
+use crate::io::take::{PointFrames, PushedFrames, TakeFrames};
 use crate::io::trajectories::{Ident, MarkerSample, Source};
 use crate::skeleton::fitting::{FitConfig, FitError, Fitter, Target};
 use crate::skeleton::kinematics::{forward_kinematics_into, JointFrames};
@@ -237,11 +237,25 @@ impl<'a> Capture<'a> {
         frame: usize,
         config: CaptureConfig,
     ) -> Result<(Self, CaptureFrame), CaptureError> {
+        Self::start_stored(subject, cameras, labels, raw, frame, frame, config)
+    }
+
+    /// [`Capture::start`] on frame `stored` of `raw` as take frame `frame` (a stream of frames
+    /// pushes each one as the only frame, 0, of its store).
+    pub fn start_stored(
+        subject: &'a Subject,
+        cameras: &'a [Camera],
+        labels: &[Label],
+        raw: &Centroids,
+        stored: usize,
+        frame: usize,
+        config: CaptureConfig,
+    ) -> Result<(Self, CaptureFrame), CaptureError> {
         if raw.camera_count() != cameras.len() {
             return Err(CaptureError::CameraCount { take: cameras.len(), data: raw.camera_count() });
         }
         let mut capture = Self::new(subject, cameras, config)?;
-        capture.scene.load_frame(cameras, raw, frame);
+        capture.scene.load_frame(cameras, raw, stored);
         let points = reconstruct_free(
             cameras,
             &capture.model.rig,
@@ -367,7 +381,13 @@ impl<'a> Capture<'a> {
     /// Capture frame `frame` of the 2-D centroid store `raw` (a live source may push a one-frame
     /// store each time, always `frame` 0 of it).
     pub fn push_frame(&mut self, raw: &Centroids, frame: usize) -> CaptureFrame {
-        self.scene.load_frame(self.model.cameras, raw, frame);
+        self.push_stored(raw, frame, frame)
+    }
+
+    /// Capture frame `stored` of the store `raw` as take frame `frame` (a stream of frames
+    /// pushes each one as the only frame, 0, of its store).
+    pub fn push_stored(&mut self, raw: &Centroids, stored: usize, frame: usize) -> CaptureFrame {
+        self.scene.load_frame(self.model.cameras, raw, stored);
         let mut predicted = self.predict();
         let n = self.model.subject.markers.len();
         let mut decisions = Vec::new();
@@ -836,6 +856,49 @@ pub fn capture_points(
         |capture, frame| capture.push_points(&points(frame), frame),
         progress,
     )
+}
+
+/// The end of a streamed capture ([`capture_stream`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamEnd {
+    /// Frames captured (the range's, unless `progress` cancelled).
+    pub frames: usize,
+    /// Processing time, seconds (reading the frames included).
+    pub seconds: f64,
+}
+
+/// Capture frames that arrive one at a time, each its own one-frame store of raw centroids
+/// (`input.frames`, e.g. [`crate::io::take::StreamedTake::frames`]), and hand each result to
+/// `sink` with its processing time (s) as soon as it is made: nothing of a frame is kept after
+/// it, so a take of any length runs in the same memory. The results are those of
+/// [`capture_frames`] on the same frames. `progress(done, total)` may return false to cancel.
+pub fn capture_stream<E: From<CaptureError>>(
+    subject: &Subject,
+    input: PushedFrames<'_, impl Iterator<Item = Result<(usize, Centroids), E>>>,
+    config: CaptureConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+    sink: &mut dyn FnMut(CaptureFrame, f64) -> Result<(), E>,
+) -> Result<StreamEnd, E> {
+    let PushedFrames { cameras, labels, frames, frame_count } = input;
+    let clock = std::time::Instant::now();
+    let mut frames = frames;
+    let Some(first) = frames.next() else { return Ok(StreamEnd { frames: 0, seconds: 0.0 }) };
+    let (start, raw) = first?;
+    let (mut capture, result) = Capture::start_stored(subject, cameras, labels, &raw, 0, start, config)?;
+    sink(result, clock.elapsed().as_secs_f64())?;
+    let mut done = 1;
+    for next in frames {
+        let (frame, raw) = next?;
+        if (frame - start) % 64 == 0 && !progress(frame - start, frame_count) {
+            break;
+        }
+        let t = std::time::Instant::now();
+        let result = capture.push_stored(&raw, 0, frame);
+        sink(result, t.elapsed().as_secs_f64())?;
+        done += 1;
+    }
+    progress(frame_count, frame_count);
+    Ok(StreamEnd { frames: done, seconds: clock.elapsed().as_secs_f64() })
 }
 
 /// Start a capture and push frames `frames` through it one at a time, timing each.

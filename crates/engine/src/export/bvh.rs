@@ -206,37 +206,55 @@ fn depth_first(skeleton: &Skeleton) -> (Vec<usize>, Vec<Vec<usize>>) {
 
 /// The BVH text of `poses` on `skeleton` (see the module doc).
 pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: BvhUnits, config: &BvhConfig) -> Result<String, BvhError> {
+    let (mut s, motion) = bvh_header(skeleton, poses.len(), frame_rate, units, config)?;
+    // Every pose is checked before any is written, so the first bad frame is the one named.
+    for (frame, pose) in poses.iter().enumerate() {
+        motion.check(frame, pose)?;
+    }
+    s.reserve(poses.len() * skeleton.len() * 3 * 12);
+    for pose in poses {
+        motion.push_frame_unchecked(&mut s, pose);
+    }
+    Ok(s)
+}
+
+/// How [`BvhMotion::push_frame`] writes a frame's line of the MOTION section.
+#[derive(Debug, Clone)]
+pub struct BvhMotion<'s> {
+    skeleton: &'s Skeleton,
+    /// The joints in the file's (depth-first) order.
+    order: Vec<usize>,
+    mm: f64,
+    decimals: usize,
+    angle_decimals: usize,
+}
+
+/// The BVH text up to the MOTION section's `Frame Time` line for `frames` frames of `skeleton`,
+/// and how to write each frame's line: [`to_bvh`] writes the header and then every pose; a
+/// streamed run writes the header, then each pose as it comes.
+pub fn bvh_header<'s>(
+    skeleton: &'s Skeleton,
+    frames: usize,
+    frame_rate: f64,
+    units: BvhUnits,
+    config: &BvhConfig,
+) -> Result<(String, BvhMotion<'s>), BvhError> {
     if !(frame_rate.is_finite() && frame_rate > 0.0) {
         return Err(BvhError::FrameRate(frame_rate));
     }
     let n = skeleton.len();
-    for (frame, pose) in poses.iter().enumerate() {
-        if pose.rotations.len() != n {
-            return Err(BvhError::PoseMismatch { frame, expected: n, found: pose.rotations.len() });
-        }
-        if !pose.root_translation.is_finite() {
-            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[0].name.clone() });
-        }
-        if let Some(j) = pose.rotations.iter().position(|q| !q.is_finite()) {
-            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[j].name.clone() });
-        }
-    }
     let mm = units.mm_per_unit();
     let decimals = units.decimals();
     let (order, children) = depth_first(skeleton);
     let joints = skeleton.joints();
-    let mut s = String::with_capacity(4096 + poses.len() * n * 3 * 12);
+    let mut s = String::with_capacity(4096);
     s.push_str("HIERARCHY\n");
     // Depth of each joint, for the indentation and the closing braces.
     let mut depth = vec![0usize; n];
     for &j in &order {
         depth[j] = joints[j].parent.map_or(0, |p| depth[p] + 1);
     }
-    // A world vector (mm) in the file's axes and unit; `+ 0.0` turns -0 into 0.
-    let vector = |v: DVec3| {
-        let v = vector_in_bvh(v) / mm + DVec3::ZERO;
-        format!("{:.*} {:.*} {:.*}", decimals, v.x, decimals, v.y, decimals, v.z)
-    };
+    let vector = |v: DVec3| bvh_vector(v, mm, decimals);
     for (i, &j) in order.iter().enumerate() {
         let joint = &joints[j];
         let indent = "  ".repeat(depth[j]);
@@ -260,13 +278,47 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: BvhUn
             let _ = writeln!(s, "{}}}", "  ".repeat(d));
         }
     }
-    let _ = writeln!(s, "MOTION\nFrames: {}\nFrame Time: {:.8}", poses.len(), 1.0 / frame_rate);
-    let ad = config.angle_decimals;
-    for pose in poses {
+    let _ = writeln!(s, "MOTION\nFrames: {}\nFrame Time: {:.8}", frames, 1.0 / frame_rate);
+    Ok((s, BvhMotion { skeleton, order, mm, decimals, angle_decimals: config.angle_decimals }))
+}
+
+/// A world vector (mm) in the file's axes and unit; `+ 0.0` turns -0 into 0.
+fn bvh_vector(v: DVec3, mm: f64, decimals: usize) -> String {
+    let v = vector_in_bvh(v) / mm + DVec3::ZERO;
+    format!("{:.*} {:.*} {:.*}", decimals, v.x, decimals, v.y, decimals, v.z)
+}
+
+impl BvhMotion<'_> {
+    /// `Ok` when `pose`, frame `frame` (0-based), can be written: one rotation per joint, all
+    /// finite.
+    pub fn check(&self, frame: usize, pose: &Pose) -> Result<(), BvhError> {
+        let (skeleton, n) = (self.skeleton, self.skeleton.len());
+        if pose.rotations.len() != n {
+            return Err(BvhError::PoseMismatch { frame, expected: n, found: pose.rotations.len() });
+        }
+        if !pose.root_translation.is_finite() {
+            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[0].name.clone() });
+        }
+        if let Some(j) = pose.rotations.iter().position(|q| !q.is_finite()) {
+            return Err(BvhError::NonFinite { frame, joint: skeleton.joints()[j].name.clone() });
+        }
+        Ok(())
+    }
+
+    /// Check `pose`, frame `frame` (0-based), and append its line to `s`.
+    pub fn push_frame(&self, s: &mut String, frame: usize, pose: &Pose) -> Result<(), BvhError> {
+        self.check(frame, pose)?;
+        self.push_frame_unchecked(s, pose);
+        Ok(())
+    }
+
+    fn push_frame_unchecked(&self, s: &mut String, pose: &Pose) {
+        let joints = self.skeleton.joints();
+        let ad = self.angle_decimals;
         let mut first = true;
-        for &j in &order {
+        for &j in &self.order {
             if joints[j].parent.is_none() {
-                s.push_str(&vector(pose.root_translation));
+                s.push_str(&bvh_vector(pose.root_translation, self.mm, self.decimals));
                 first = false;
             }
             let [z, x, y] = euler_zxy_deg(rotation_in_bvh(pose.rotations[j]));
@@ -278,7 +330,6 @@ pub fn to_bvh(skeleton: &Skeleton, poses: &[Pose], frame_rate: f64, units: BvhUn
         }
         s.push('\n');
     }
-    Ok(s)
 }
 
 /// Write `poses` as a BVH file at `path` (atomically: a reader never sees half a file).

@@ -51,6 +51,7 @@ use serde_json::{json, Value};
 
 use crate::calibration::subject::Subject;
 use crate::capture::body_solids::{BodyConfig, BodyShape};
+use crate::io::output_dir::PartBuffer;
 use crate::skeleton::{Pose, Skeleton};
 
 /// Settings of the glTF writer (display only: the solids' tessellation).
@@ -72,6 +73,8 @@ impl Default for GltfConfig {
 /// Errors of the glTF writer.
 #[derive(Debug, thiserror::Error)]
 pub enum GltfError {
+    #[error("glTF: cannot write: {0}")]
+    Io(#[from] std::io::Error),
     #[error("glTF: frame rate {0} is not a positive number of Hz")]
     FrameRate(f64),
     #[error("glTF: no frame has a fitted pose, so there is no animation to write")]
@@ -226,10 +229,13 @@ const CHUNK_JSON: u32 = 0x4E4F_534A; // "JSON"
 const CHUNK_BIN: u32 = 0x004E_4942; // "BIN\0"
 
 /// The binary chunk under construction, with its buffer views and accessors: one view per
-/// accessor, each starting on a 4-byte boundary.
+/// accessor, each starting on a 4-byte boundary. The views [`Binary::reserve`]s come after
+/// `bytes`, their data written later.
 #[derive(Default)]
 struct Binary {
     bytes: Vec<u8>,
+    /// Bytes of the reserved views (each a multiple of 4).
+    reserved: usize,
     views: Vec<Value>,
     accessors: Vec<Value>,
 }
@@ -244,14 +250,33 @@ struct Layout {
 }
 
 impl Binary {
-    /// Append `data` as a new view and accessor; returns the accessor's index.
+    /// The chunk's length, reserved views included.
+    fn len(&self) -> usize {
+        self.bytes.len() + self.reserved
+    }
+
+    /// A new view and accessor of `length` bytes (a multiple of 4) whose data the caller writes
+    /// after the chunk's bytes, in the order of the reservations; returns the accessor's index.
+    fn reserve(&mut self, length: usize, layout: Layout, min_max: Option<(Vec<f64>, Vec<f64>)>) -> usize {
+        let offset = self.len();
+        self.reserved += length;
+        self.describe(offset, length, layout, min_max)
+    }
+
+    /// Append `data` as a new view and accessor (before any reservation); returns the accessor's
+    /// index.
     fn push(&mut self, data: &[u8], layout: Layout, min_max: Option<(Vec<f64>, Vec<f64>)>) -> usize {
         let offset = self.bytes.len();
         self.bytes.extend_from_slice(data);
         while self.bytes.len() % 4 != 0 {
             self.bytes.push(0);
         }
-        let mut view = json!({ "buffer": 0, "byteOffset": offset, "byteLength": data.len() });
+        self.describe(offset, data.len(), layout, min_max)
+    }
+
+    /// Record the view at `offset` of `length` bytes and its accessor.
+    fn describe(&mut self, offset: usize, length: usize, layout: Layout, min_max: Option<(Vec<f64>, Vec<f64>)>) -> usize {
+        let mut view = json!({ "buffer": 0, "byteOffset": offset, "byteLength": length });
         if let Some(target) = layout.target {
             view["target"] = json!(target);
         }
@@ -387,21 +412,82 @@ pub fn to_glb<'p>(
     frame_rate: f64,
     config: &GltfConfig,
 ) -> Result<Vec<u8>, GltfError> {
-    if !(frame_rate.is_finite() && frame_rate > 0.0) {
-        return Err(GltfError::FrameRate(frame_rate));
+    let mut writer = GlbWriter::new(*rig, frame_rate, config, |_| Ok(Vec::new()))?;
+    for pose in poses {
+        writer.push(pose)?;
     }
-    let skeleton = rig.skeleton;
-    let joints = skeleton.joints();
-    let n = skeleton.len();
-    if n > usize::from(u16::MAX) {
-        return Err(GltfError::TooManyJoints(n));
+    let mut out = Vec::new();
+    writer.finish(&mut out)?;
+    Ok(out)
+}
+
+/// The GLB of a take written frame by frame: [`GlbWriter::push`] takes each frame's pose as it
+/// comes and appends its keys to the channels' buffers (the root's translation, then each
+/// joint's rotation); [`GlbWriter::finish`] writes the file: the JSON (whose lengths follow from
+/// the frame count alone), the rig's bytes, the key times, then each channel's buffer. The bytes
+/// are those of [`to_glb`] (which writes through it with buffers in memory).
+pub struct GlbWriter<'r, B: PartBuffer> {
+    rig: Rig<'r>,
+    frame_rate: f64,
+    config: GltfConfig,
+    /// Channel 0: the root's translations; channel 1 + j: joint j's rotations.
+    channels: Vec<B>,
+    /// Per joint, the last key written (the next key's sign is chosen nearest it).
+    previous: Vec<DQuat>,
+    /// Frames pushed.
+    frames: usize,
+    /// The pose held (the last fitted one), and the frames before the first fitted one.
+    held: Option<Pose>,
+    leading: usize,
+}
+
+impl<'r, B: PartBuffer> GlbWriter<'r, B> {
+    /// A writer for `rig` at `frame_rate`; `buffer(channel)` opens the buffer of each channel.
+    pub fn new(
+        rig: Rig<'r>,
+        frame_rate: f64,
+        config: &GltfConfig,
+        mut buffer: impl FnMut(usize) -> std::io::Result<B>,
+    ) -> Result<Self, GltfError> {
+        if !(frame_rate.is_finite() && frame_rate > 0.0) {
+            return Err(GltfError::FrameRate(frame_rate));
+        }
+        let n = rig.skeleton.len();
+        if n > usize::from(u16::MAX) {
+            return Err(GltfError::TooManyJoints(n));
+        }
+        if let Some(solid) = rig.solids.iter().find(|s| s.joint >= n) {
+            return Err(GltfError::UnknownJoint { solid: solid.name.clone(), joint: solid.joint, joints: n });
+        }
+        let channels = (0..=n).map(&mut buffer).collect::<std::io::Result<Vec<B>>>()?;
+        Ok(Self {
+            rig,
+            frame_rate,
+            config: config.clone(),
+            channels,
+            previous: vec![DQuat::IDENTITY; n],
+            frames: 0,
+            held: None,
+            leading: 0,
+        })
     }
-    if let Some(solid) = rig.solids.iter().find(|s| s.joint >= n) {
-        return Err(GltfError::UnknownJoint { solid: solid.name.clone(), joint: solid.joint, joints: n });
-    }
-    let poses: Vec<Option<&Pose>> = poses.into_iter().collect();
-    for (frame, pose) in poses.iter().enumerate() {
-        let Some(pose) = pose else { continue };
+
+    /// The next frame's pose (None: no fit there; the previous pose is held, see the module doc).
+    pub fn push(&mut self, pose: Option<&Pose>) -> Result<(), GltfError> {
+        let frame = self.frames;
+        self.frames += 1;
+        let joints = self.rig.skeleton.joints();
+        let n = joints.len();
+        let Some(pose) = pose else {
+            match self.held.take() {
+                Some(held) => {
+                    self.write_keys(&held)?;
+                    self.held = Some(held);
+                }
+                None => self.leading += 1,
+            }
+            return Ok(());
+        };
         if pose.rotations.len() != n {
             return Err(GltfError::PoseMismatch { frame, expected: n, found: pose.rotations.len() });
         }
@@ -411,186 +497,213 @@ pub fn to_glb<'p>(
         if let Some(j) = pose.rotations.iter().position(|q| !q.is_finite() || q.length_squared() < 1e-12) {
             return Err(GltfError::NonFinite { frame, joint: joints[j].name.clone() });
         }
-    }
-    let Some(first) = poses.iter().flatten().next().copied() else { return Err(GltfError::NoFittedFrame) };
-    let frames = poses.len();
-    // Refuse a take too long for GLB before building it: the animation dominates (a time, a
-    // translation and a rotation per joint per frame). The container checks the real size.
-    let estimate = 4096 + frames as u64 * (4 + 12 + 16 * n as u64) + rig.solids.len() as u64 * 64 * 1024;
-    if estimate > u64::from(u32::MAX) {
-        return Err(GltfError::TooLarge { frames, bytes: estimate });
-    }
-
-    let mut binary = Binary::default();
-    let rest = skeleton.rest_positions();
-
-    // Nodes: joint j is node j.
-    let mut nodes: Vec<Value> = joints
-        .iter()
-        .map(|joint| {
-            let t = gltf_from_world_point(joint.offset).to_array().map(|v| f64::from(v as f32));
-            json!({ "name": joint.name, "translation": t })
-        })
-        .collect();
-    for (j, joint) in joints.iter().enumerate() {
-        if let Some(p) = joint.parent {
-            let children = nodes[p].as_object_mut().map(|o| o.entry("children").or_insert_with(|| json!([])));
-            if let Some(Value::Array(children)) = children {
-                children.push(json!(j));
-            }
+        // Frames before the first fitted one hold it.
+        for _ in 0..=std::mem::take(&mut self.leading) {
+            self.write_keys(pose)?;
         }
+        self.held = Some(pose.clone());
+        Ok(())
     }
 
-    // Skin: the neutral pose is the bind pose; its rotations are the identity.
-    let mut inverse_bind = Vec::with_capacity(16 * n);
-    for p in &rest {
-        let t = gltf_from_world_point(*p);
-        inverse_bind.extend([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -t.x, -t.y, -t.z, 1.0].map(|v| v as f32));
-    }
-    let inverse_bind = binary.floats(&inverse_bind, "MAT4", 16, None, false);
-    let skin = json!({ "name": "skeleton", "joints": (0..n).collect::<Vec<_>>(), "inverseBindMatrices": inverse_bind, "skeleton": 0 });
-
-    // Mesh: one primitive per solid, its vertices at the bind pose in glTF's world.
-    let mut primitives = Vec::new();
-    let mut materials = Vec::new();
-    for solid in rig.solids {
-        let tessellation = match solid.shape {
-            SolidShape::Cylinder { from, to, radius_mm } => Tessellation::cylinder(from, to, radius_mm, config.facets_around),
-            SolidShape::Sphere { centre, radius_mm } => Tessellation::sphere(centre, radius_mm, config.facets_around, config.sphere_bands),
-        };
-        if tessellation.triangles.is_empty() {
-            continue;
+    /// Append one key of every channel, posed `pose`.
+    fn write_keys(&mut self, pose: &Pose) -> Result<(), GltfError> {
+        let t = gltf_from_world_point(pose.root_translation).to_array().map(|v| v as f32);
+        for v in t {
+            self.channels[0].write_all(&v.to_le_bytes())?;
         }
-        let positions: Vec<f32> = tessellation
-            .positions
-            .iter()
-            .flat_map(|p| gltf_from_world_point(rest[solid.joint] + *p).to_array().map(|v| v as f32))
-            .collect();
-        let normals: Vec<f32> =
-            tessellation.normals.iter().flat_map(|d| gltf_from_world_direction(d.normalize()).to_array().map(|v| v as f32)).collect();
-        let count = tessellation.positions.len();
-        let joint_indices: Vec<u8> = (0..count).flat_map(|_| [solid.joint as u16, 0, 0, 0]).flat_map(u16::to_le_bytes).collect();
-        let weights: Vec<f32> = (0..count).flat_map(|_| [1.0, 0.0, 0.0, 0.0]).collect();
-        let position = binary.floats(&positions, "VEC3", 3, Some(ARRAY_BUFFER), true);
-        let normal = binary.floats(&normals, "VEC3", 3, Some(ARRAY_BUFFER), false);
-        let joint_accessor =
-            binary.push(&joint_indices, Layout { component_type: UNSIGNED_SHORT, kind: "VEC4", count, target: Some(ARRAY_BUFFER) }, None);
-        let weight = binary.floats(&weights, "VEC4", 4, Some(ARRAY_BUFFER), false);
-        let flat = tessellation.triangles.iter().flatten();
-        let (indices, component_type) = if count <= usize::from(u16::MAX) {
-            (flat.flat_map(|&i| (i as u16).to_le_bytes()).collect::<Vec<u8>>(), UNSIGNED_SHORT)
-        } else {
-            (flat.flat_map(|&i| i.to_le_bytes()).collect(), UNSIGNED_INT)
-        };
-        let index_count = 3 * tessellation.triangles.len();
-        let indices =
-            binary.push(&indices, Layout { component_type, kind: "SCALAR", count: index_count, target: Some(ELEMENT_ARRAY_BUFFER) }, None);
-        primitives.push(json!({
-            "attributes": { "POSITION": position, "NORMAL": normal, "JOINTS_0": joint_accessor, "WEIGHTS_0": weight },
-            "indices": indices,
-            "material": materials.len(),
-            "mode": 4,
-        }));
-        materials.push(json!({
-            "name": solid.name,
-            "pbrMetallicRoughness": { "baseColorFactor": solid.part.colour(), "metallicFactor": 0.0, "roughnessFactor": 0.8 },
-        }));
-    }
-
-    // Animation: a key per frame; a frame without a pose holds the previous one.
-    let times: Vec<f32> = (0..frames).map(|k| (k as f64 / frame_rate) as f32).collect();
-    let time_bounds = (f64::from(times[0]), f64::from(times[frames - 1]));
-    let time = binary.push(
-        &times.iter().flat_map(|t| t.to_le_bytes()).collect::<Vec<u8>>(),
-        Layout { component_type: FLOAT, kind: "SCALAR", count: frames, target: None },
-        Some((vec![time_bounds.0], vec![time_bounds.1])),
-    );
-    let mut held = first;
-    let filled: Vec<&Pose> = poses
-        .iter()
-        .map(|p| {
-            if let Some(p) = p {
-                held = p;
-            }
-            held
-        })
-        .collect();
-    let translations: Vec<f32> =
-        filled.iter().flat_map(|p| gltf_from_world_point(p.root_translation).to_array().map(|v| v as f32)).collect();
-    let mut samplers =
-        vec![json!({ "input": time, "output": binary.floats(&translations, "VEC3", 3, None, false), "interpolation": "LINEAR" })];
-    let mut channels = vec![json!({ "sampler": 0, "target": { "node": 0, "path": "translation" } })];
-    for j in 0..n {
-        let mut previous = DQuat::IDENTITY;
-        let mut rotations = Vec::with_capacity(4 * frames);
-        for pose in &filled {
+        for (j, previous) in self.previous.iter_mut().enumerate() {
             let mut q = gltf_from_world_rotation(pose.rotations[j].normalize());
-            if q.dot(previous) < 0.0 {
+            if q.dot(*previous) < 0.0 {
                 q = -q;
             }
-            previous = q;
-            rotations.extend(q.to_array().map(|v| v as f32));
+            *previous = q;
+            for v in q.to_array().map(|v| v as f32) {
+                self.channels[1 + j].write_all(&v.to_le_bytes())?;
+            }
         }
-        let output = binary.floats(&rotations, "VEC4", 4, None, false);
-        channels.push(json!({ "sampler": samplers.len(), "target": { "node": j, "path": "rotation" } }));
-        samplers.push(json!({ "input": time, "output": output, "interpolation": "LINEAR" }));
+        Ok(())
     }
 
-    let body_node = nodes.len();
-    nodes.push(json!({ "name": "body", "mesh": 0, "skin": 0 }));
-    let roots: Vec<usize> = (0..n).filter(|&j| joints[j].parent.is_none()).chain([body_node]).collect();
-    let mut document = json!({
-        "asset": { "version": "2.0", "generator": "skelcap" },
-        "scene": 0,
-        "scenes": [{ "name": "take", "nodes": roots }],
-        "nodes": nodes,
-        "skins": [skin],
-        "animations": [{ "name": "motion", "samplers": samplers, "channels": channels }],
-        "buffers": [{ "byteLength": binary.bytes.len() }],
-        "bufferViews": binary.views,
-        "accessors": binary.accessors,
-    });
-    if primitives.is_empty() {
-        // A skin needs a mesh to deform; without solids the rig is the joints alone.
-        if let Some(nodes) = document["nodes"].as_array_mut() {
-            nodes.pop();
+    /// Write the GLB file to `out`.
+    pub fn finish(mut self, out: &mut dyn std::io::Write) -> Result<(), GltfError> {
+        let (rig, config, frame_rate) = (self.rig, &self.config, self.frame_rate);
+        if self.held.is_none() {
+            return Err(GltfError::NoFittedFrame);
         }
-        document["scenes"][0]["nodes"] = json!((0..n).filter(|&j| joints[j].parent.is_none()).collect::<Vec<_>>());
-        if let Some(map) = document.as_object_mut() {
-            map.remove("skins");
+        let skeleton = rig.skeleton;
+        let joints = skeleton.joints();
+        let n = skeleton.len();
+        let frames = self.frames;
+        // Refuse a take too long for GLB before building it: the animation dominates (a time, a
+        // translation and a rotation per joint per frame). The container checks the real size.
+        let estimate = 4096 + frames as u64 * (4 + 12 + 16 * n as u64) + rig.solids.len() as u64 * 64 * 1024;
+        if estimate > u64::from(u32::MAX) {
+            return Err(GltfError::TooLarge { frames, bytes: estimate });
         }
-    } else {
-        document["meshes"] = json!([{ "name": "body", "primitives": primitives }]);
-        document["materials"] = json!(materials);
+
+        let mut binary = Binary::default();
+        let rest = skeleton.rest_positions();
+
+        // Nodes: joint j is node j.
+        let mut nodes: Vec<Value> = joints
+            .iter()
+            .map(|joint| {
+                let t = gltf_from_world_point(joint.offset).to_array().map(|v| f64::from(v as f32));
+                json!({ "name": joint.name, "translation": t })
+            })
+            .collect();
+        for (j, joint) in joints.iter().enumerate() {
+            if let Some(p) = joint.parent {
+                let children = nodes[p].as_object_mut().map(|o| o.entry("children").or_insert_with(|| json!([])));
+                if let Some(Value::Array(children)) = children {
+                    children.push(json!(j));
+                }
+            }
+        }
+
+        // Skin: the neutral pose is the bind pose; its rotations are the identity.
+        let mut inverse_bind = Vec::with_capacity(16 * n);
+        for p in &rest {
+            let t = gltf_from_world_point(*p);
+            inverse_bind.extend([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -t.x, -t.y, -t.z, 1.0].map(|v| v as f32));
+        }
+        let inverse_bind = binary.floats(&inverse_bind, "MAT4", 16, None, false);
+        let skin = json!({ "name": "skeleton", "joints": (0..n).collect::<Vec<_>>(), "inverseBindMatrices": inverse_bind, "skeleton": 0 });
+
+        // Mesh: one primitive per solid, its vertices at the bind pose in glTF's world.
+        let mut primitives = Vec::new();
+        let mut materials = Vec::new();
+        for solid in rig.solids {
+            let tessellation = match solid.shape {
+                SolidShape::Cylinder { from, to, radius_mm } => Tessellation::cylinder(from, to, radius_mm, config.facets_around),
+                SolidShape::Sphere { centre, radius_mm } => {
+                    Tessellation::sphere(centre, radius_mm, config.facets_around, config.sphere_bands)
+                }
+            };
+            if tessellation.triangles.is_empty() {
+                continue;
+            }
+            let positions: Vec<f32> = tessellation
+                .positions
+                .iter()
+                .flat_map(|p| gltf_from_world_point(rest[solid.joint] + *p).to_array().map(|v| v as f32))
+                .collect();
+            let normals: Vec<f32> =
+                tessellation.normals.iter().flat_map(|d| gltf_from_world_direction(d.normalize()).to_array().map(|v| v as f32)).collect();
+            let count = tessellation.positions.len();
+            let joint_indices: Vec<u8> = (0..count).flat_map(|_| [solid.joint as u16, 0, 0, 0]).flat_map(u16::to_le_bytes).collect();
+            let weights: Vec<f32> = (0..count).flat_map(|_| [1.0, 0.0, 0.0, 0.0]).collect();
+            let position = binary.floats(&positions, "VEC3", 3, Some(ARRAY_BUFFER), true);
+            let normal = binary.floats(&normals, "VEC3", 3, Some(ARRAY_BUFFER), false);
+            let joint_accessor = binary.push(
+                &joint_indices,
+                Layout { component_type: UNSIGNED_SHORT, kind: "VEC4", count, target: Some(ARRAY_BUFFER) },
+                None,
+            );
+            let weight = binary.floats(&weights, "VEC4", 4, Some(ARRAY_BUFFER), false);
+            let flat = tessellation.triangles.iter().flatten();
+            let (indices, component_type) = if count <= usize::from(u16::MAX) {
+                (flat.flat_map(|&i| (i as u16).to_le_bytes()).collect::<Vec<u8>>(), UNSIGNED_SHORT)
+            } else {
+                (flat.flat_map(|&i| i.to_le_bytes()).collect(), UNSIGNED_INT)
+            };
+            let index_count = 3 * tessellation.triangles.len();
+            let indices = binary.push(
+                &indices,
+                Layout { component_type, kind: "SCALAR", count: index_count, target: Some(ELEMENT_ARRAY_BUFFER) },
+                None,
+            );
+            primitives.push(json!({
+                "attributes": { "POSITION": position, "NORMAL": normal, "JOINTS_0": joint_accessor, "WEIGHTS_0": weight },
+                "indices": indices,
+                "material": materials.len(),
+                "mode": 4,
+            }));
+            materials.push(json!({
+                "name": solid.name,
+                "pbrMetallicRoughness": { "baseColorFactor": solid.part.colour(), "metallicFactor": 0.0, "roughnessFactor": 0.8 },
+            }));
+        }
+
+        // Animation: a key per frame (written after the rig's bytes, see `finish`'s end); a frame
+        // without a pose holds the previous one.
+        let time_bounds = (f64::from(0.0f32), f64::from(((frames - 1) as f64 / frame_rate) as f32));
+        let time = binary.reserve(
+            4 * frames,
+            Layout { component_type: FLOAT, kind: "SCALAR", count: frames, target: None },
+            Some((vec![time_bounds.0], vec![time_bounds.1])),
+        );
+        let translations = binary.reserve(12 * frames, Layout { component_type: FLOAT, kind: "VEC3", count: frames, target: None }, None);
+        let mut samplers = vec![json!({ "input": time, "output": translations, "interpolation": "LINEAR" })];
+        let mut channels = vec![json!({ "sampler": 0, "target": { "node": 0, "path": "translation" } })];
+        for j in 0..n {
+            let output = binary.reserve(16 * frames, Layout { component_type: FLOAT, kind: "VEC4", count: frames, target: None }, None);
+            channels.push(json!({ "sampler": samplers.len(), "target": { "node": j, "path": "rotation" } }));
+            samplers.push(json!({ "input": time, "output": output, "interpolation": "LINEAR" }));
+        }
+
+        let body_node = nodes.len();
+        nodes.push(json!({ "name": "body", "mesh": 0, "skin": 0 }));
+        let roots: Vec<usize> = (0..n).filter(|&j| joints[j].parent.is_none()).chain([body_node]).collect();
+        let mut document = json!({
+            "asset": { "version": "2.0", "generator": "skelcap" },
+            "scene": 0,
+            "scenes": [{ "name": "take", "nodes": roots }],
+            "nodes": nodes,
+            "skins": [skin],
+            "animations": [{ "name": "motion", "samplers": samplers, "channels": channels }],
+            "buffers": [{ "byteLength": binary.len() }],
+            "bufferViews": binary.views,
+            "accessors": binary.accessors,
+        });
+        if primitives.is_empty() {
+            // A skin needs a mesh to deform; without solids the rig is the joints alone.
+            if let Some(nodes) = document["nodes"].as_array_mut() {
+                nodes.pop();
+            }
+            document["scenes"][0]["nodes"] = json!((0..n).filter(|&j| joints[j].parent.is_none()).collect::<Vec<_>>());
+            if let Some(map) = document.as_object_mut() {
+                map.remove("skins");
+            }
+        } else {
+            document["meshes"] = json!([{ "name": "body", "primitives": primitives }]);
+            document["materials"] = json!(materials);
+        }
+        let mut json_bytes = document.to_string().into_bytes();
+        while json_bytes.len() % 4 != 0 {
+            json_bytes.push(b' ');
+        }
+        let bin_len = binary.len();
+        let total = 12 + 8 + json_bytes.len() + 8 + bin_len;
+        let too_large = GltfError::TooLarge { frames, bytes: bin_len as u64 };
+        let [Some(total_u32), Some(json_u32), Some(bin_u32)] = [total, json_bytes.len(), bin_len].map(|n| u32::try_from(n).ok()) else {
+            return Err(too_large);
+        };
+        let mut head = Vec::with_capacity(28 + json_bytes.len());
+        for word in [GLB_MAGIC, 2, total_u32, json_u32, CHUNK_JSON] {
+            head.extend(word.to_le_bytes());
+        }
+        head.extend(&json_bytes);
+        for word in [bin_u32, CHUNK_BIN] {
+            head.extend(word.to_le_bytes());
+        }
+        out.write_all(&head)?;
+        out.write_all(&binary.bytes)?;
+        let mut times = Vec::with_capacity(4 * 1024);
+        for k in 0..frames {
+            times.extend(((k as f64 / frame_rate) as f32).to_le_bytes());
+            if times.len() >= 4 * 1024 {
+                out.write_all(&times)?;
+                times.clear();
+            }
+        }
+        out.write_all(&times)?;
+        for channel in &mut self.channels {
+            channel.copy_into(out)?;
+        }
+        Ok(())
     }
-    glb_container(&document, &binary.bytes).ok_or(GltfError::TooLarge { frames, bytes: binary.bytes.len() as u64 })
 }
-
-/// The GLB container (glTF 2.0 §4.4): a 12-byte header, the JSON chunk padded with spaces and the
-/// binary chunk padded with zeros to 4 bytes. None when it would pass GLB's 32-bit lengths.
-fn glb_container(document: &Value, binary: &[u8]) -> Option<Vec<u8>> {
-    let mut json_bytes = document.to_string().into_bytes();
-    while json_bytes.len() % 4 != 0 {
-        json_bytes.push(b' ');
-    }
-    let mut bin = binary.to_vec();
-    while bin.len() % 4 != 0 {
-        bin.push(0);
-    }
-    let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
-    let [total_u32, json_u32, bin_u32] = [total, json_bytes.len(), bin.len()].map(|n| u32::try_from(n).ok());
-    let mut out = Vec::with_capacity(total);
-    for word in [GLB_MAGIC, 2, total_u32?, json_u32?, CHUNK_JSON] {
-        out.extend(word.to_le_bytes());
-    }
-    out.extend(&json_bytes);
-    for word in [bin_u32?, CHUNK_BIN] {
-        out.extend(word.to_le_bytes());
-    }
-    out.extend(&bin);
-    Some(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

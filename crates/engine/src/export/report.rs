@@ -6,6 +6,7 @@
 //! curve (the percentage of markers still identified, the paper's Figures 4-5) and the decisions
 //! ranked by doubt.
 
+use crate::io::output_dir::PartBuffer;
 use crate::tracking::{Decision, FrameStats};
 
 /// The report of one command run.
@@ -98,4 +99,60 @@ impl Report {
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
     }
+}
+
+/// A JSON array of a report written element by element into a [`PartBuffer`], laid out as
+/// `serde_json`'s pretty printer lays out an array at nesting `depth` (the report's top-level keys
+/// are at depth 1), so that a streamed run keeps no per-frame list in memory: the report is
+/// printed with the array empty and [`splice`] puts the part in its place.
+pub struct JsonArrayPart<B: PartBuffer> {
+    buffer: B,
+    depth: usize,
+    count: usize,
+}
+
+impl<B: PartBuffer> JsonArrayPart<B> {
+    pub fn new(buffer: B, depth: usize) -> Self {
+        Self { buffer, depth, count: 0 }
+    }
+
+    /// Append one element.
+    pub fn push(&mut self, element: &impl serde::Serialize) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(element).map_err(std::io::Error::other)?;
+        let indent = "  ".repeat(self.depth + 1);
+        self.buffer.write_all(if self.count == 0 { b"\n" } else { b",\n" })?;
+        self.buffer.write_all(indent.as_bytes())?;
+        // A JSON text holds no raw line break but between its tokens: every line of the element
+        // moves right by the array's indent.
+        self.buffer.write_all(text.replace('\n', &format!("\n{indent}")).as_bytes())?;
+        self.count += 1;
+        Ok(())
+    }
+}
+
+/// Write `pretty` (a report printed by `serde_json`'s pretty printer, with each array of `parts`
+/// empty) to `out` with each part's array in place of the empty array of its key: `parts` holds
+/// (key, part); a part's key is found at its depth's indent, each once, in order of appearance.
+pub fn splice<B: PartBuffer>(pretty: &str, parts: &mut [(&str, JsonArrayPart<B>)], out: &mut dyn std::io::Write) -> std::io::Result<()> {
+    let mut places: Vec<(usize, usize)> = Vec::new();
+    for (k, (key, part)) in parts.iter().enumerate() {
+        let needle = format!("\n{}\"{key}\": []", "  ".repeat(part.depth));
+        let at = pretty.find(&needle).ok_or_else(|| std::io::Error::other(format!("report: no empty `{key}` to fill")))?;
+        places.push((at + needle.len() - 2, k));
+    }
+    places.sort_unstable();
+    let mut written = 0;
+    for (at, k) in places {
+        out.write_all(pretty[written..at].as_bytes())?;
+        let part = &mut parts[k].1;
+        if part.count == 0 {
+            out.write_all(b"[]")?;
+        } else {
+            out.write_all(b"[")?;
+            part.buffer.copy_into(out)?;
+            out.write_all(format!("\n{}]", "  ".repeat(part.depth)).as_bytes())?;
+        }
+        written = at + 2;
+    }
+    out.write_all(pretty[written..].as_bytes())
 }

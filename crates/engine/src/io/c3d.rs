@@ -300,20 +300,12 @@ impl C3dPoints {
         if self.positions.len() != self.frame_count * point_count {
             return Err(unwritable(format!("{} positions for {} frames of {point_count} points", self.positions.len(), self.frame_count)));
         }
-        let mut bytes = self.shape().header_and_parameters()?;
-        let scale = self.units.unwrap_or(C3dUnit::Millimetres).mm_per_unit();
+        let shape = self.shape();
+        let mut bytes = shape.header_and_parameters()?;
         bytes.reserve(self.positions.len() * 16 + BLOCK);
-        for p in &self.positions {
-            let (xyz, residual) = if p.is_finite() { ((*p / scale).as_vec3(), 0.0f32) } else { (glam::Vec3::ZERO, -1.0) };
-            for v in [xyz.x, xyz.y, xyz.z, residual] {
-                bytes.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        // The data section ends in a whole block, except past the header's 16-bit frame numbers:
-        // ezc3d then reads frames up to the end of the file, padding included.
-        if FrameNumbering::of(self.first_frame, self.frame_count)?.long.is_none() {
-            bytes.resize(bytes.len().div_ceil(BLOCK) * BLOCK, 0);
-        }
+        shape.push_samples(&mut bytes, self.positions.iter().copied());
+        let padding = shape.padding(bytes.len())?;
+        bytes.resize(bytes.len() + padding, 0);
         Ok(bytes)
     }
 
@@ -347,6 +339,31 @@ pub struct C3dShape<'a> {
 }
 
 impl C3dShape<'_> {
+    /// Append the data-section bytes of `positions` (mm; NaN for a gap) to `bytes`: x, y, z and a
+    /// residual per sample, in this shape's unit. A file is [`Self::header_and_parameters`], the
+    /// samples of every frame in order, then [`Self::padding`] zeros: [`C3dPoints::to_bytes`]
+    /// writes it so in memory, a streamed run frame by frame.
+    pub fn push_samples(&self, bytes: &mut Vec<u8>, positions: impl IntoIterator<Item = DVec3>) {
+        let scale = self.units.unwrap_or(C3dUnit::Millimetres).mm_per_unit();
+        for p in positions {
+            let (xyz, residual) = if p.is_finite() { ((p / scale).as_vec3(), 0.0f32) } else { (glam::Vec3::ZERO, -1.0) };
+            for v in [xyz.x, xyz.y, xyz.z, residual] {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+
+    /// The zeros that end a file of `written` bytes (header, parameters and every sample): the
+    /// data section ends in a whole block, except past the header's 16-bit frame numbers (ezc3d
+    /// then reads frames up to the end of the file, padding included).
+    pub fn padding(&self, written: usize) -> Result<usize, C3dError> {
+        Ok(if FrameNumbering::of(self.first_frame, self.frame_count)?.long.is_none() {
+            written.div_ceil(BLOCK) * BLOCK - written
+        } else {
+            0
+        })
+    }
+
     /// `Ok` when a C3D file of this shape can be written; else the limit it breaks
     /// ([`C3dError::Unwritable`]).
     pub fn check_writable(&self) -> Result<(), C3dError> {

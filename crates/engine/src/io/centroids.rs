@@ -188,74 +188,16 @@ impl Centroids {
                 None => return Err(TakeError::syntax(path, None, "empty file (expected a header frame,camera,x,y)")),
             }
         };
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
-        let column = |name: &str| {
-            names
-                .iter()
-                .position(|n| *n == name)
-                .ok_or_else(|| TakeError::field(path, Some(1), name, format!("column missing from header `{header}`")))
-        };
-        let (fc, cc, xc, yc) = (column("frame")?, column("camera")?, column("x")?, column("y")?);
-        let width = names.len();
-        let needed = fc.max(cc).max(xc).max(yc) + 1;
+        let columns = Columns::of_header(path, header)?;
         let estimate = bytes.len() / 24;
         let (mut frames, mut cameras) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
         let (mut xs, mut ys) = (Vec::with_capacity(estimate), Vec::with_capacity(estimate));
-        // Byte-level scan of the rows: a row is split at commas once, and only the four columns we
-        // need are parsed (the header fixed their positions).
-        let mut fields: [&[u8]; 16] = [&[]; 16];
-        if needed > fields.len() {
-            return Err(TakeError::syntax(path, Some(1), format!("the needed columns lie beyond column {}", fields.len())));
-        }
         for (index, line) in lines {
-            let line = line.as_bytes();
-            let line = line.strip_suffix(b"\r").unwrap_or(line);
-            if line.is_empty() {
-                continue;
-            }
-            let mut count = 0;
-            let mut field_start = 0;
-            for (i, &b) in line.iter().enumerate() {
-                if b == b',' {
-                    if count < needed {
-                        fields[count] = &line[field_start..i];
-                    }
-                    count += 1;
-                    field_start = i + 1;
-                }
-            }
-            if count < needed {
-                fields[count] = &line[field_start..];
-            }
-            count += 1;
-            let line_no = Some(index + 1);
-            if count < needed {
-                return Err(TakeError::syntax(path, line_no, format!("expected {width} fields, found {count}")));
-            }
-            let shown = |f: &[u8]| String::from_utf8_lossy(f).into_owned();
-            let frame = parse_index(fields[fc]).filter(|&v| v <= u32::MAX as u64).ok_or_else(|| {
-                TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", shown(fields[fc])))
-            })? as u32;
-            let camera = parse_index(fields[cc])
-                .filter(|&v| v <= u16::MAX as u64)
-                .ok_or_else(|| TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", shown(fields[cc]))))?
-                as u16;
-            if camera as usize >= camera_count {
-                return Err(TakeError::field(
-                    path,
-                    line_no,
-                    "camera",
-                    format!("camera {camera} is not in the calibration ({camera_count} cameras: 0..{})", camera_count.saturating_sub(1)),
-                ));
-            }
-            let x = parse_coordinate(fields[xc])
-                .ok_or_else(|| TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", shown(fields[xc]))))?;
-            let y = parse_coordinate(fields[yc])
-                .ok_or_else(|| TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", shown(fields[yc]))))?;
-            frames.push(frame);
-            cameras.push(camera);
-            xs.push(x);
-            ys.push(y);
+            let Some(row) = columns.row(path, index + 1, line.as_bytes(), camera_count)? else { continue };
+            frames.push(row.frame);
+            cameras.push(row.camera);
+            xs.push(row.x);
+            ys.push(row.y);
         }
         Ok(Self::from_rows(camera_count, &frames, &cameras, &xs, &ys))
     }
@@ -273,6 +215,106 @@ impl Centroids {
             }
         }
         s
+    }
+}
+
+/// One row of `centroids.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Row {
+    pub(crate) frame: u32,
+    pub(crate) camera: u16,
+    pub(crate) x: f64,
+    pub(crate) y: f64,
+}
+
+/// Where the four needed columns of `centroids.csv` are, from its header: what both the whole-file
+/// reader and the frame-by-frame one ([`crate::io::centroid_stream`]) parse rows with, so that
+/// they accept and refuse the same rows with the same messages.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Columns {
+    frame: usize,
+    camera: usize,
+    x: usize,
+    y: usize,
+    /// Fields in the header.
+    width: usize,
+    /// One past the last needed column.
+    needed: usize,
+}
+
+/// Most fields a row is split into (the needed columns must lie within them).
+const MAX_FIELDS: usize = 16;
+
+impl Columns {
+    /// The columns of the header line `header` (without its line end).
+    pub(crate) fn of_header(path: &Path, header: &str) -> Result<Self, TakeError> {
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let column = |name: &str| {
+            names
+                .iter()
+                .position(|n| *n == name)
+                .ok_or_else(|| TakeError::field(path, Some(1), name, format!("column missing from header `{header}`")))
+        };
+        let (frame, camera, x, y) = (column("frame")?, column("camera")?, column("x")?, column("y")?);
+        let needed = frame.max(camera).max(x).max(y) + 1;
+        if needed > MAX_FIELDS {
+            return Err(TakeError::syntax(path, Some(1), format!("the needed columns lie beyond column {MAX_FIELDS}")));
+        }
+        Ok(Self { frame, camera, x, y, width: names.len(), needed })
+    }
+
+    /// Parse line `line_no` (1-based) `line` (its `\n` removed; a `\r` is stripped here): `None`
+    /// for an empty line. A byte-level scan: the row is split at commas once, and only the four
+    /// needed columns are parsed.
+    #[inline]
+    pub(crate) fn row(&self, path: &Path, line_no: usize, line: &[u8], camera_count: usize) -> Result<Option<Row>, TakeError> {
+        let line = line.strip_suffix(b"\r").unwrap_or(line);
+        if line.is_empty() {
+            return Ok(None);
+        }
+        let needed = self.needed;
+        let mut fields: [&[u8]; MAX_FIELDS] = [&[]; MAX_FIELDS];
+        let mut count = 0;
+        let mut field_start = 0;
+        for (i, &b) in line.iter().enumerate() {
+            if b == b',' {
+                if count < needed {
+                    fields[count] = &line[field_start..i];
+                }
+                count += 1;
+                field_start = i + 1;
+            }
+        }
+        if count < needed {
+            fields[count] = &line[field_start..];
+        }
+        count += 1;
+        let line_no = Some(line_no);
+        if count < needed {
+            return Err(TakeError::syntax(path, line_no, format!("expected {} fields, found {count}", self.width)));
+        }
+        let shown = |f: &[u8]| String::from_utf8_lossy(f).into_owned();
+        let (fc, cc, xc, yc) = (self.frame, self.camera, self.x, self.y);
+        let frame = parse_index(fields[fc]).filter(|&v| v <= u32::MAX as u64).ok_or_else(|| {
+            TakeError::field(path, line_no, "frame", format!("`{}` is not a frame number (0, 1, 2, ...)", shown(fields[fc])))
+        })? as u32;
+        let camera = parse_index(fields[cc])
+            .filter(|&v| v <= u16::MAX as u64)
+            .ok_or_else(|| TakeError::field(path, line_no, "camera", format!("`{}` is not a camera index", shown(fields[cc]))))?
+            as u16;
+        if camera as usize >= camera_count {
+            return Err(TakeError::field(
+                path,
+                line_no,
+                "camera",
+                format!("camera {camera} is not in the calibration ({camera_count} cameras: 0..{})", camera_count.saturating_sub(1)),
+            ));
+        }
+        let x = parse_coordinate(fields[xc])
+            .ok_or_else(|| TakeError::field(path, line_no, "x", format!("`{}` is not a finite pixel coordinate", shown(fields[xc]))))?;
+        let y = parse_coordinate(fields[yc])
+            .ok_or_else(|| TakeError::field(path, line_no, "y", format!("`{}` is not a finite pixel coordinate", shown(fields[yc]))))?;
+        Ok(Some(Row { frame, camera, x, y }))
     }
 }
 

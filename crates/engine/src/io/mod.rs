@@ -7,6 +7,7 @@
 
 pub mod c3d;
 pub mod calibration_file;
+pub mod centroid_stream;
 pub mod centroids;
 pub mod confine;
 pub mod error;

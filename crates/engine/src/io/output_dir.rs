@@ -25,18 +25,22 @@ pub struct StagedOutput {
     stage: PathBuf,
     files: Vec<String>,
     committed: bool,
+    /// Whether `new` created the output folder (then a stage dropped uncommitted removes it too,
+    /// when it is empty: a failed command leaves no trace).
+    created_out_dir: bool,
 }
 
 impl StagedOutput {
     /// Start staging outputs for `out_dir` (created if missing).
     pub fn new(out_dir: &Path) -> Result<Self, OutputError> {
+        let created_out_dir = !out_dir.exists();
         std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
         let stage = out_dir.join(format!(".skelcap-staging-{}", std::process::id()));
         if stage.exists() {
             let _ = std::fs::remove_dir_all(&stage);
         }
         std::fs::create_dir(&stage).map_err(io(&stage))?;
-        Ok(Self { out_dir: out_dir.to_path_buf(), stage, files: Vec::new(), committed: false })
+        Ok(Self { out_dir: out_dir.to_path_buf(), stage, files: Vec::new(), committed: false, created_out_dir })
     }
 
     /// Stage one file's bytes under `name` (a plain file name or relative path).
@@ -48,6 +52,25 @@ impl StagedOutput {
         std::fs::write(&path, bytes).map_err(io(&path))?;
         self.files.push(name.to_string());
         Ok(())
+    }
+
+    /// Create the staged file `name`, to be written as the command goes (a streamed run appends
+    /// each frame's rows); it is committed with the others.
+    pub fn create(&mut self, name: &str) -> Result<std::io::BufWriter<std::fs::File>, OutputError> {
+        let path = self.stage.join(name);
+        let file = std::fs::File::create(&path).map_err(io(&path))?;
+        self.files.push(name.to_string());
+        Ok(std::io::BufWriter::with_capacity(1 << 16, file))
+    }
+
+    /// A scratch file `name` in the staging folder, readable after writing (a part of an output
+    /// assembled at the end, [`PartBuffer`]); never committed, removed with the stage.
+    pub fn part(&self, name: &str) -> Result<std::io::BufWriter<std::fs::File>, OutputError> {
+        let dir = self.stage.join(".parts");
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let path = dir.join(name);
+        let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).map_err(io(&path))?;
+        Ok(std::io::BufWriter::with_capacity(1 << 13, file))
     }
 
     /// Path a file will have in the staging folder (for writers that want a path, e.g. C3D).
@@ -78,7 +101,36 @@ impl Drop for StagedOutput {
     fn drop(&mut self) {
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.stage);
+            if self.created_out_dir {
+                // Fails, leaving it, unless it is empty.
+                let _ = std::fs::remove_dir(&self.out_dir);
+            }
         }
+    }
+}
+
+/// Where a streamed writer keeps a part of a file until the file is assembled (a GLB's animation
+/// channel, a report's per-frame array): in memory (`Vec<u8>`) or in a file of the staging folder
+/// ([`StagedOutput::part`]), so that a take of any length is written in bounded memory.
+pub trait PartBuffer: std::io::Write {
+    /// Copy everything written so far into `out`.
+    fn copy_into(&mut self, out: &mut dyn std::io::Write) -> std::io::Result<()>;
+}
+
+impl PartBuffer for Vec<u8> {
+    fn copy_into(&mut self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        out.write_all(self)
+    }
+}
+
+impl PartBuffer for std::io::BufWriter<std::fs::File> {
+    fn copy_into(&mut self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        use std::io::{Seek, Write};
+        self.flush()?;
+        let file = self.get_mut();
+        file.seek(std::io::SeekFrom::Start(0))?;
+        std::io::copy(file, out)?;
+        Ok(())
     }
 }
 
@@ -109,6 +161,9 @@ mod tests {
             stage.write("a.csv", b"x").unwrap();
             assert!(!out.join("a.csv").exists());
         }
+        assert!(!out.exists(), "the output folder the stage created is removed with it");
+        std::fs::create_dir(&out).unwrap();
+        drop(StagedOutput::new(&out).unwrap());
         assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
         let mut stage = StagedOutput::new(&out).unwrap();
         stage.write("a.csv", b"x").unwrap();

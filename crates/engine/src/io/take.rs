@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use crate::geometry::camera::Camera;
 use crate::io::calibration_file;
+use crate::io::centroid_stream::{CentroidFile, CentroidFrames};
 use crate::io::centroids::Centroids;
 use crate::io::confine;
 use crate::io::error::{read_text, toml_line, TakeError};
@@ -156,38 +157,88 @@ pub struct Take {
     pub warnings: Vec<String>,
 }
 
+/// What a take folder holds, with its centroids in the form `C` (all in memory for a [`Take`], a
+/// checked file to be read frame by frame for a [`StreamedTake`]).
+struct TakeParts<C> {
+    manifest: TakeManifest,
+    cameras: Vec<Camera>,
+    centroids: C,
+    labels: Vec<Label>,
+    warnings: Vec<String>,
+}
+
+/// Load and validate a take folder, its centroids by `read_centroids(path, camera_count)`.
+fn load_parts<C>(dir: &Path, read_centroids: impl FnOnce(&Path, usize) -> Result<C, TakeError>) -> Result<TakeParts<C>, TakeError> {
+    let manifest_path = dir.join("take.toml");
+    let text = read_text(&manifest_path)?;
+    let (manifest, mut warnings) = TakeManifest::parse(&manifest_path, &text)?;
+    let mm = manifest.units.mm_per_unit();
+    // Every named file is resolved before anything is read, so a take that escapes its folder
+    // is refused without opening a file outside it.
+    let calibration_path = take_file(dir, "calibration", &manifest.calibration)?;
+    let centroids_path = take_file(dir, "centroids", &manifest.centroids)?;
+    let labels_path = manifest.labels.as_deref().map(|name| take_file(dir, "labels", name)).transpose()?;
+    let (cameras, calibration_warnings) = calibration_file::read(&calibration_path, mm)?;
+    warnings.extend(calibration_warnings);
+    let centroids = read_centroids(&centroids_path, cameras.len())?;
+    let labels = match labels_path {
+        Some(path) => {
+            if path.exists() {
+                crate::io::labels::read_csv(&path, mm)?
+            } else {
+                warnings.push(format!("{}: labels file named in take.toml does not exist; take is unlabeled", path.display()));
+                Vec::new()
+            }
+        }
+        None => Vec::new(),
+    };
+    Ok(TakeParts { manifest, cameras, centroids, labels, warnings })
+}
+
 impl Take {
     /// Load and validate a take folder.
     pub fn load(dir: &Path) -> Result<Self, TakeError> {
-        let manifest_path = dir.join("take.toml");
-        let text = read_text(&manifest_path)?;
-        let (manifest, mut warnings) = TakeManifest::parse(&manifest_path, &text)?;
-        let mm = manifest.units.mm_per_unit();
-        // Every named file is resolved before anything is read, so a take that escapes its folder
-        // is refused without opening a file outside it.
-        let calibration_path = take_file(dir, "calibration", &manifest.calibration)?;
-        let centroids_path = take_file(dir, "centroids", &manifest.centroids)?;
-        let labels_path = manifest.labels.as_deref().map(|name| take_file(dir, "labels", name)).transpose()?;
-        let (cameras, calibration_warnings) = calibration_file::read(&calibration_path, mm)?;
-        warnings.extend(calibration_warnings);
-        let centroids = Centroids::read_csv(&centroids_path, cameras.len())?;
-        let labels = match labels_path {
-            Some(path) => {
-                if path.exists() {
-                    crate::io::labels::read_csv(&path, mm)?
-                } else {
-                    warnings.push(format!("{}: labels file named in take.toml does not exist; take is unlabeled", path.display()));
-                    Vec::new()
-                }
-            }
-            None => Vec::new(),
-        };
+        let TakeParts { manifest, cameras, centroids, labels, warnings } = load_parts(dir, Centroids::read_csv)?;
         Ok(Self { dir: dir.to_path_buf(), manifest, cameras, centroids, labels, warnings })
     }
 
     /// Frame count of the take (from the centroids).
     pub fn frame_count(&self) -> usize {
         self.centroids.frame_count()
+    }
+}
+
+/// A take opened to be read frame by frame: what [`Take::load`] reads, but the centroids checked
+/// and counted ([`CentroidFile::scan`]: a bad row is refused here, before any work) and read a
+/// frame at a time when a run asks for them ([`StreamedTake::frames`]). All lengths in
+/// millimetres.
+#[derive(Debug, Clone)]
+pub struct StreamedTake {
+    pub dir: PathBuf,
+    pub manifest: TakeManifest,
+    pub cameras: Vec<Camera>,
+    pub centroids: CentroidFile,
+    /// First-frame labels (positions in mm), empty when the take has none.
+    pub labels: Vec<Label>,
+    /// Non-fatal remarks (unknown keys and the like), to be shown to the user.
+    pub warnings: Vec<String>,
+}
+
+impl StreamedTake {
+    /// Open and validate a take folder (the same checks, in the same order, as [`Take::load`]).
+    pub fn open(dir: &Path) -> Result<Self, TakeError> {
+        let TakeParts { manifest, cameras, centroids, labels, warnings } = load_parts(dir, CentroidFile::scan)?;
+        Ok(Self { dir: dir.to_path_buf(), manifest, cameras, centroids, labels, warnings })
+    }
+
+    /// Frame count of the take (from the centroids).
+    pub fn frame_count(&self) -> usize {
+        self.centroids.frame_count()
+    }
+
+    /// The take's raw (distorted) centroids of `range`, one frame at a time.
+    pub fn frames(&self, range: FrameRange) -> Result<CentroidFrames, TakeError> {
+        self.centroids.frames(range.start..range.end)
     }
 }
 
@@ -259,6 +310,20 @@ pub struct TakeFrames<'a> {
     pub range: FrameRange,
     /// Frames per second.
     pub frame_rate: f64,
+}
+
+/// A take's 2-D input arriving one frame at a time: what the streamed runs
+/// ([`crate::tracking::track_stream`], [`crate::capture::capture_stream`]) take. Lengths in
+/// millimetres.
+pub struct PushedFrames<'a, I> {
+    pub cameras: &'a [Camera],
+    /// The first-frame labels: they name the markers at the first frame `frames` yields.
+    pub labels: &'a [Label],
+    /// (take frame, that frame's raw centroids as the only frame, 0, of a store), in order, from
+    /// the labeled frame on.
+    pub frames: I,
+    /// How many frames `frames` yields (for progress).
+    pub frame_count: usize,
 }
 
 /// 3-D input over a range of frames: the anonymous points of each frame (a C3D of reconstructed

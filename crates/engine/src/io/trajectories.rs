@@ -81,6 +81,44 @@ pub struct MarkerSample {
     pub views: u8,
 }
 
+/// The header line of `markers.csv`.
+pub const MARKERS_CSV_HEADER: &str = "frame,marker,x,y,z,source,ident,views\n";
+
+/// Append the `markers.csv` rows of take frame `frame` to `s`: one per marker with a sample
+/// (`samples` in the order of `marker_names`), positions divided by `mm_per_unit` (what
+/// [`Trajectories::to_csv`] writes for each frame; a streamed run writes them as it goes).
+pub fn push_csv_frame<'s>(
+    s: &mut String,
+    frame: usize,
+    marker_names: &[String],
+    samples: impl IntoIterator<Item = Option<&'s MarkerSample>>,
+    mm_per_unit: f64,
+) {
+    use std::fmt::Write;
+    // A micrometre in either unit.
+    let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
+    for (m, sample) in samples.into_iter().enumerate() {
+        if let Some(sample) = sample {
+            let p = sample.position / mm_per_unit;
+            let _ = writeln!(
+                s,
+                "{},{},{:.*},{:.*},{:.*},{},{},{}",
+                frame,
+                marker_names[m],
+                decimals,
+                p.x,
+                decimals,
+                p.y,
+                decimals,
+                p.z,
+                sample.source.as_str(),
+                sample.ident.as_str(),
+                sample.views
+            );
+        }
+    }
+}
+
 /// Labeled trajectories of `marker_names` over frames `first_frame .. first_frame + frame_count`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectories {
@@ -130,32 +168,10 @@ impl Trajectories {
 
     /// `markers.csv` text; positions divided by `mm_per_unit`.
     pub fn to_csv(&self, mm_per_unit: f64) -> String {
-        use std::fmt::Write;
         let mut s = String::with_capacity(self.samples.len() * 48 + 64);
-        s.push_str("frame,marker,x,y,z,source,ident,views\n");
-        // A micrometre in either unit.
-        let decimals = if mm_per_unit > 1.0 { 6 } else { 3 };
+        s.push_str(MARKERS_CSV_HEADER);
         for f in 0..self.frame_count {
-            for (m, sample) in self.frame(f).iter().enumerate() {
-                if let Some(sample) = sample {
-                    let p = sample.position / mm_per_unit;
-                    let _ = writeln!(
-                        s,
-                        "{},{},{:.*},{:.*},{:.*},{},{},{}",
-                        self.first_frame + f,
-                        self.marker_names[m],
-                        decimals,
-                        p.x,
-                        decimals,
-                        p.y,
-                        decimals,
-                        p.z,
-                        sample.source.as_str(),
-                        sample.ident.as_str(),
-                        sample.views
-                    );
-                }
-            }
+            push_csv_frame(&mut s, self.first_frame + f, &self.marker_names, self.frame(f).iter().map(Option::as_ref), mm_per_unit);
         }
         s
     }

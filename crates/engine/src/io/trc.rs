@@ -343,11 +343,37 @@ fn shorten(text: &str) -> String {
 /// OrigDataStartFrame is `first_frame + 1`) and Time counts from 0 at the first row, as OpenSim
 /// reads them: t = (Frame# − OrigDataStartFrame) / DataRate.
 pub fn to_text(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<String, TrcError> {
-    use std::fmt::Write;
     let (frames, markers) = (points.frame_count, points.labels.len());
     if points.positions.len() != frames * markers {
         return Err(TrcError::Unwritable(TrcUnwritable::PositionCount { positions: points.positions.len(), frames, markers }));
     }
+    let (mut s, rows) = text_header(points, file_name, up)?;
+    s.reserve(frames * (24 + markers * 30));
+    for f in 0..frames {
+        rows.push_frame(&mut s, f, points.frame(f));
+    }
+    Ok(s)
+}
+
+/// How [`TrcRows::push_frame`] writes a frame's row.
+#[derive(Debug, Clone, Copy)]
+pub struct TrcRows {
+    /// 1-based frame number of the first row.
+    first: usize,
+    rate: f64,
+    /// Millimetres per file unit, and decimals.
+    mm: f64,
+    decimals: usize,
+    up: UpAxis,
+}
+
+/// The header lines of [`to_text`] for `points`' labels, rate, first frame, frame count and unit
+/// (its positions are not read), and how to write each frame's row: a streamed run writes the
+/// header, then each frame's row as it comes. The same checks as [`to_text`] but the count of
+/// positions.
+pub fn text_header(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<(String, TrcRows), TrcError> {
+    use std::fmt::Write;
+    let (frames, markers) = (points.frame_count, points.labels.len());
     let rate = points.frame_rate;
     if !(rate.is_finite() && rate > 0.0) {
         return Err(TrcError::Unwritable(TrcUnwritable::FrameRate { rate }));
@@ -362,7 +388,7 @@ pub fn to_text(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<String
     let first = points.first_frame.checked_add(1).filter(|f| f.checked_add(frames).is_some());
     let first = first.ok_or(TrcError::Unwritable(TrcUnwritable::FrameNumbers { first: points.first_frame }))?;
 
-    let mut s = String::with_capacity(64 + markers * 24 + frames * (24 + markers * 30));
+    let mut s = String::with_capacity(64 + markers * 24);
     // Writing into a String cannot fail.
     let _ = writeln!(s, "PathFileType\t4\t(X/Y/Z)\t{file_name}");
     s.push_str("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n");
@@ -376,9 +402,17 @@ pub fn to_text(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<String
         let _ = write!(s, "X{m}\tY{m}\tZ{m}\t");
     }
     s.push_str("\n\n");
-    for f in 0..frames {
+    Ok((s, TrcRows { first, rate, mm, decimals, up }))
+}
+
+impl TrcRows {
+    /// Append the row of stored frame `f` (0-based from the first), its points `positions` (mm,
+    /// world axes; NaN for a gap), to `s`.
+    pub fn push_frame(&self, s: &mut String, f: usize, positions: &[DVec3]) {
+        use std::fmt::Write;
+        let Self { first, rate, mm, decimals, up } = *self;
         let _ = write!(s, "{}\t{}\t", first + f, f as f64 / rate);
-        for p in points.frame(f) {
+        for p in positions {
             if p.is_finite() {
                 let q = up.file_from_world(*p) / mm;
                 let _ = write!(s, "{:.*}\t{:.*}\t{:.*}\t", decimals, q.x, decimals, q.y, decimals, q.z);
@@ -388,7 +422,6 @@ pub fn to_text(points: &C3dPoints, file_name: &str, up: UpAxis) -> Result<String
         }
         s.push('\n');
     }
-    Ok(s)
 }
 
 /// The world axis (0 = X, 1 = Y, 2 = Z) along which the markers spread the most: per frame with

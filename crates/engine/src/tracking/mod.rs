@@ -33,7 +33,7 @@ use glam::{DVec2, DVec3};
 use crate::geometry::camera::{epipolar_distance, Camera};
 use crate::io::centroids::Centroids;
 use crate::io::labels::Label;
-use crate::io::take::{FrameRange, TakeFrames};
+use crate::io::take::{FrameRange, PushedFrames, TakeFrames};
 use crate::io::trajectories::{Ident, MarkerSample, Source};
 use crate::stereo::triangulation::{
     accept_best_first, collect_support_with, reconstruct_free, solve_robust_from, sort_small_by, FrameIndex, Point3, StereoRig,
@@ -292,7 +292,7 @@ impl MarkerState {
 /// each following frame in order.
 pub struct Tracker<'a> {
     cameras: &'a [Camera],
-    undistorted: &'a Centroids,
+    undistorted: FrameStore<'a>,
     rig: StereoRig,
     config: TrackingConfig,
     names: Vec<String>,
@@ -305,6 +305,34 @@ pub struct Tracker<'a> {
     /// Markers that have a `lost` frame and may still compete as lost rivals, ascending.
     recently_lost: Vec<usize>,
     scratch: Scratch,
+}
+
+/// Where a [`Tracker`] finds the undistorted centroids of the frame it is on.
+#[derive(Debug, Clone)]
+enum FrameStore<'a> {
+    /// Every frame of the take (frame f is the store's frame f): [`Tracker::start`], [`Tracker::step`].
+    Take(&'a Centroids),
+    /// The frame being tracked alone, as its store's frame 0, the frames pushed one at a time
+    /// ([`Tracker::start_pushed`], [`Tracker::step_pushed`]); shared with the driver, which holds
+    /// it and the next frame (the look-ahead), nothing more.
+    Pushed(std::rc::Rc<Centroids>),
+}
+
+impl FrameStore<'_> {
+    fn centroids(&self) -> &Centroids {
+        match self {
+            FrameStore::Take(all) => all,
+            FrameStore::Pushed(one) => one,
+        }
+    }
+
+    /// The store's frame number of take frame `frame`.
+    fn frame_in_store(&self, frame: usize) -> usize {
+        match self {
+            FrameStore::Take(_) => frame,
+            FrameStore::Pushed(_) => 0,
+        }
+    }
 }
 
 /// Per-frame working memory of [`Tracker::step`], kept between frames so that a step allocates
@@ -449,6 +477,32 @@ impl<'a> Tracker<'a> {
         end_frame: usize,
         config: TrackingConfig,
     ) -> (Self, FrameResult) {
+        Self::start_in(cameras, FrameStore::Take(undistorted), labels, frame, end_frame, config)
+    }
+
+    /// [`Tracker::start`] on frames pushed one at a time: `undistorted` holds the labeled frame
+    /// `frame` alone (as its frame 0, undistorted); [`Tracker::step_pushed`] then takes each
+    /// following frame with the one after it.
+    pub fn start_pushed(
+        cameras: &'a [Camera],
+        undistorted: std::rc::Rc<Centroids>,
+        labels: &[Label],
+        frame: usize,
+        config: TrackingConfig,
+    ) -> (Self, FrameResult) {
+        Self::start_in(cameras, FrameStore::Pushed(undistorted), labels, frame, usize::MAX, config)
+    }
+
+    fn start_in(
+        cameras: &'a [Camera],
+        undistorted: FrameStore<'a>,
+        labels: &[Label],
+        frame: usize,
+        end_frame: usize,
+        config: TrackingConfig,
+    ) -> (Self, FrameResult) {
+        let store = undistorted.clone();
+        let (undistorted_now, store_frame) = (store.centroids(), store.frame_in_store(frame));
         let mut tracker = Self {
             cameras,
             undistorted,
@@ -463,8 +517,8 @@ impl<'a> Tracker<'a> {
             recently_lost: Vec::new(),
             scratch: Scratch::default(),
         };
-        tracker.now.build(cameras, undistorted, frame);
-        let points = reconstruct_free(cameras, &tracker.rig, undistorted, &mut tracker.now, &config.triangulation);
+        tracker.now.build(cameras, undistorted_now, store_frame);
+        let points = reconstruct_free(cameras, &tracker.rig, undistorted_now, &mut tracker.now, &config.triangulation);
         let mut result = FrameResult { samples: vec![None; labels.len()], ..Default::default() };
         result.stats.frame = frame;
         let mut taken = vec![false; points.len()];
@@ -581,7 +635,10 @@ impl<'a> Tracker<'a> {
 
     /// Track every live marker into `frame` (the frame after the previous call).
     pub fn step(&mut self, frame: usize) -> FrameResult {
-        let (cameras, undistorted, config) = (self.cameras, self.undistorted, self.config);
+        let FrameStore::Take(undistorted) = self.undistorted else {
+            panic!("Tracker::step on a tracker of pushed frames: use step_pushed");
+        };
+        let cameras = self.cameras;
         if self.next_built && self.next.frame() == frame {
             std::mem::swap(&mut self.now, &mut self.next);
         } else {
@@ -591,6 +648,31 @@ impl<'a> Tracker<'a> {
         if self.next_built {
             self.next.build(cameras, undistorted, frame + 1);
         }
+        self.track_built(frame)
+    }
+
+    /// [`Tracker::step`] on pushed frames: `undistorted` holds frame `frame` alone (the `next`
+    /// of the previous call when there was one: it is that call's `next`) and `next` frame
+    /// `frame + 1` (None at the end of the take), each undistorted as its store's frame 0.
+    pub fn step_pushed(&mut self, frame: usize, undistorted: std::rc::Rc<Centroids>, next: Option<std::rc::Rc<Centroids>>) -> FrameResult {
+        let cameras = self.cameras;
+        if self.next_built {
+            std::mem::swap(&mut self.now, &mut self.next);
+        } else {
+            self.now.build(cameras, &undistorted, 0);
+        }
+        self.undistorted = FrameStore::Pushed(undistorted);
+        self.next_built = next.is_some();
+        if let Some(next) = &next {
+            self.next.build(cameras, next, 0);
+        }
+        self.track_built(frame)
+    }
+
+    /// Steps 1-4 on frame `frame`, whose index (and the next frame's) is built.
+    fn track_built(&mut self, frame: usize) -> FrameResult {
+        let store = self.undistorted.clone();
+        let (cameras, undistorted, config) = (self.cameras, store.centroids(), self.config);
         // Markers lost longer ago than `lost_rival_frames` never compete again.
         let markers = &self.markers;
         self.recently_lost.retain(|&r| markers[r].lost.is_some_and(|(at, _)| frame.saturating_sub(at) <= config.lost_rival_frames));
@@ -816,10 +898,10 @@ impl<'a> Tracker<'a> {
             let Some(centre) = camera.project_undistorted(prediction) else { return false };
             let radius_px = radius * camera.intrinsics.col(0).x / camera.camera_from_world(prediction).z + self.config.link_margin_px;
             let f = &self.rig.fundamentals[here][there];
-            let partner_uv = self.undistorted.point(partner);
+            let partner_uv = self.undistorted.centroids().point(partner);
             let mut on_line = 0;
             self.now.for_each_near(there, centre, radius_px, |j, _| {
-                if epipolar_distance(f, partner_uv, self.undistorted.point(j)) <= tolerance {
+                if epipolar_distance(f, partner_uv, self.undistorted.centroids().point(j)) <= tolerance {
                     on_line += 1;
                 }
             });
@@ -898,7 +980,7 @@ impl<'a> Tracker<'a> {
         let config = &self.config;
         let previous_uv = self.cameras[c].project_undistorted(marker.history[0]).unwrap_or(uv);
         let cost = |(i, d): (usize, f64)| {
-            let here = self.undistorted.point(i);
+            let here = self.undistorted.centroids().point(i);
             let ahead = here + (here - previous_uv);
             d + self.nearest_next_px(c, ahead, radius_px)
         };
@@ -1024,6 +1106,45 @@ pub fn track_frames_with(
     }
     progress(end - start, end - start);
     TrackRun { trajectories, stats, decisions, seconds: clock.elapsed().as_secs_f64() }
+}
+
+/// Track frames that arrive one at a time (`input.frames`, raw centroids, each the only frame of
+/// its store, e.g. [`crate::io::take::StreamedTake::frames`]), handing each frame's result to
+/// `sink` (with the frame's offset from the first) as soon as it is made. The tracker looks one
+/// frame ahead (the f+1 confirmation), so this holds two frames' centroids, whatever the take's
+/// length. The results are those of [`track_frames`] on the same frames. Returns the frames
+/// tracked and the processing time, s (reading included). `progress(done, total)` may return false
+/// to cancel.
+pub fn track_stream<E>(
+    input: PushedFrames<'_, impl Iterator<Item = Result<(usize, Centroids), E>>>,
+    config: TrackingConfig,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+    sink: &mut dyn FnMut(usize, FrameResult) -> Result<(), E>,
+) -> Result<(usize, f64), E> {
+    let PushedFrames { cameras, labels, frames, frame_count } = input;
+    let clock = std::time::Instant::now();
+    let plain = cameras.iter().all(|c| !c.has_distortion());
+    let undistort =
+        |raw: Centroids| std::rc::Rc::new(if plain { raw } else { raw.map_points(|camera, p| cameras[camera].undistort_pixel(p)) });
+    let mut frames = frames.map(|item| item.map(|(frame, raw)| (frame, undistort(raw))));
+    let Some(first) = frames.next() else { return Ok((0, 0.0)) };
+    let (start, undistorted) = first?;
+    let (mut tracker, result) = Tracker::start_pushed(cameras, undistorted, labels, start, config);
+    sink(0, result)?;
+    let mut done = 1;
+    let mut current = frames.next().transpose()?;
+    while let Some((frame, undistorted)) = current {
+        if (frame - start) % 64 == 0 && !progress(frame - start, frame_count) {
+            break;
+        }
+        let next = frames.next().transpose()?;
+        let result = tracker.step_pushed(frame, undistorted, next.as_ref().map(|(_, n)| n.clone()));
+        sink(frame - start, result)?;
+        done += 1;
+        current = next;
+    }
+    progress(frame_count, frame_count);
+    Ok((done, clock.elapsed().as_secs_f64()))
 }
 
 #[cfg(test)]
@@ -1193,5 +1314,32 @@ mod tests {
         assert_eq!(wrong, 0, "wrong labels");
         assert!(rms < 1.0, "rms {rms}");
         assert!(survival > 0.97, "survival {survival}: {:?}", run.decisions.iter().take(5).collect::<Vec<_>>());
+
+        // The same frames pushed one at a time give the same results, from frame 0 and from a
+        // later labeled frame.
+        for start in [0, 37] {
+            let range = FrameRange { start, end: frames };
+            let whole = track_frames(
+                TakeFrames { cameras: &cameras, centroids: &centroids, labels: &labels, range, frame_rate: 120.0 },
+                TrackingConfig::default(),
+                &mut |_, _| true,
+            );
+            let one_at_a_time = (start..frames).map(|f| Ok::<_, ()>((f, centroids.slice_frames(f..f + 1))));
+            let (mut samples, mut stats, mut decisions) = (Vec::new(), Vec::new(), Vec::new());
+            let input = PushedFrames { cameras: &cameras, labels: &labels, frames: one_at_a_time, frame_count: range.len() };
+            let (done, _) = track_stream(input, TrackingConfig::default(), &mut |_, _| true, &mut |offset, result| {
+                assert_eq!(offset, stats.len());
+                samples.extend(result.samples);
+                stats.push(result.stats);
+                decisions.extend(result.decisions);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(done, range.len());
+            assert_eq!(stats, whole.stats, "from frame {start}");
+            assert_eq!(decisions, whole.decisions, "from frame {start}");
+            let expected: Vec<Option<MarkerSample>> = (0..range.len()).flat_map(|f| whole.trajectories.frame(f).to_vec()).collect();
+            assert_eq!(samples, expected, "from frame {start}");
+        }
     }
 }
