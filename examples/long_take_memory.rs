@@ -11,7 +11,7 @@
 //!
 //! `cargo build --release --offline && cargo run --release --offline --example long_take_memory --
 //! TAKE SUBJECT WORK [N ...]`; the `skelcap` binary is the one beside the example's folder
-//! (`target/release/skelcap`). Not a test: it takes minutes and its figures are the machine's.
+//! (`target/release/skelcap`), or `$SKELCAP_BIN` (to measure another build). Not a test: it takes minutes and its figures are the machine's.
 
 use std::io::Write as _;
 use std::path::Path;
