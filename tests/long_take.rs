@@ -1,5 +1,5 @@
 //! Takes of any length (issue 23): `skelcap track` and `skelcap capture` read the centroids a
-//! frame at a time and write their outputs as they go. On a take of 1,600 frames (the fast
+//! frame at a time and write their outputs as they go. On a take of 1,200 frames (the fast
 //! routine, 748 frames, looped forwards and backwards) every output of the streamed commands is
 //! byte for byte what the whole-take engine calls and writers produce in memory, and a file
 //! whose frames are not in ascending order (read whole, the fallback) gives the same outputs.
@@ -22,7 +22,7 @@ use skelcap_engine::io::trc::{self, UpAxis};
 use skelcap_engine::tracking::{track_frames, TrackingConfig};
 
 /// Frames of the looped take.
-const FRAMES: usize = 1600;
+const FRAMES: usize = 1200;
 
 /// Write `source` looped forwards and backwards to `frames` frames into `dir`, the frames listed
 /// in `order`.

@@ -83,13 +83,13 @@ pub fn run_prepared(args: &CaptureArgs, prepared: Option<PreparedTake>) -> anyho
         report.frames_per_second,
         1e3 * p99,
         observed,
-        baseline.map(|b| format!("; the skeleton-free baseline keeps {:.1}%", b.identified_percent_overall)).unwrap_or_default()
+        baseline.map(|b| format!("; the skeleton-free baseline keeps {b:.1}%")).unwrap_or_default()
     );
     Ok(())
 }
 
 /// A capture's report (without its per-frame arrays), its latency p99 (s) and the baseline.
-type Captured = (Report, f64, Option<Baseline>);
+type Captured = (Report, f64, Option<f64>);
 
 /// What capturing a take folder needs before the subject: the take opened (its centroids checked,
 /// to be read a frame at a time), its frame range and labels checked, and the skeleton-free
@@ -118,9 +118,8 @@ pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
     let baseline = if args.no_baseline {
         None
     } else {
-        // The baseline keeps its per-frame percentages only (8 bytes a frame).
         let markers = take.labels.len().max(1);
-        let mut identified_percent = Vec::with_capacity(range.len());
+        let mut baseline = Baseline::new()?;
         let frames = PushedFrames {
             cameras: &take.cameras,
             labels: &take.labels,
@@ -128,12 +127,9 @@ pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
             frame_count: range.len(),
         };
         track_stream(frames, TrackingConfig::default(), &mut progress.stage("tracking (the baseline)"), &mut |_, result| {
-            identified_percent.push(100.0 * result.stats.identified as f64 / markers as f64);
-            Ok(())
+            baseline.push(100.0 * result.stats.identified as f64 / markers as f64)
         })?;
-        let frames = identified_percent.len();
-        let overall = if frames == 0 { 0.0 } else { identified_percent.iter().sum::<f64>() / frames as f64 };
-        Some(Baseline { identified_percent, identified_percent_overall: overall })
+        Some(baseline)
     };
     Ok(PreparedTake { take, range, baseline })
 }
@@ -141,6 +137,7 @@ pub fn prepare_take(args: &CaptureArgs) -> anyhow::Result<PreparedTake> {
 /// Capture a take folder frame by frame, each frame's outputs written as it is captured.
 fn capture_take(args: &CaptureArgs, prepared: PreparedTake, subject: &Subject, config: &CaptureConfig) -> anyhow::Result<Captured> {
     let PreparedTake { take, range, baseline } = prepared;
+    let baseline_overall = baseline.as_ref().map(Baseline::identified_percent_overall);
     let labels_path = args.take.join("labels.csv");
     let (frame_rate, units) = (take.manifest.frame_rate, take.manifest.units);
     PlannedOutputs { out_dir: &args.out_dir, marker_names: &subject.marker_names(), range, frame_rate, units, trc: true }.check()?;
@@ -178,11 +175,11 @@ fn capture_take(args: &CaptureArgs, prepared: PreparedTake, subject: &Subject, c
         seconds: end.seconds,
         warnings: take.warnings.clone(),
         config: serde_json::to_value(config).unwrap_or_default(),
-        baseline: baseline.as_ref(),
+        baseline,
     };
     let (report, p99) = outputs.finish(&mut out, summary)?;
     out.commit()?;
-    Ok((report, p99, baseline))
+    Ok((report, p99, baseline_overall))
 }
 
 /// Capture from a C3D or TRC file of 3-D points (read whole; the outputs written through the

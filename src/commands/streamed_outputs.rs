@@ -229,11 +229,145 @@ impl SurvivalParts {
     }
 }
 
+/// A run's decisions, the report's review queue, ranked by doubt (then frame, then marker) over
+/// the whole take as [`Report::new`] ranks them, in memory that grows by 32 bytes a decision: each
+/// decision is appended to a staged scratch file as it comes, only its rank key and place are
+/// kept, and at the end they are read back in rank order into the report's `decisions` array.
+pub struct DecisionQueue {
+    file: Part,
+    written: u64,
+    keys: Vec<DecisionKey>,
+    /// The marker names seen, and each one's id (the keys hold ids).
+    names: Vec<String>,
+    ids: std::collections::HashMap<String, u32>,
+}
+
+/// Where a queued decision is, and what ranks it.
+#[derive(Debug, Clone, Copy)]
+struct DecisionKey {
+    doubt: f64,
+    frame: usize,
+    marker: u32,
+    offset: u64,
+    len: u32,
+}
+
+impl DecisionQueue {
+    pub fn new(stage: &StagedOutput) -> anyhow::Result<Self> {
+        Ok(Self { file: stage.part("decisions")?, written: 0, keys: Vec::new(), names: Vec::new(), ids: Default::default() })
+    }
+
+    pub fn push(&mut self, decision: &Decision) -> anyhow::Result<()> {
+        let line = serde_json::to_vec(decision)?;
+        self.file.write_all(&line)?;
+        let marker = match self.ids.get(&decision.marker) {
+            Some(&id) => id,
+            None => {
+                let id = self.names.len() as u32;
+                self.names.push(decision.marker.clone());
+                self.ids.insert(decision.marker.clone(), id);
+                id
+            }
+        };
+        self.keys.push(DecisionKey { doubt: decision.doubt, frame: decision.frame, marker, offset: self.written, len: line.len() as u32 });
+        self.written += line.len() as u64;
+        Ok(())
+    }
+
+    /// The decisions in rank order, written into a `decisions` array part (as `Value`s, keys
+    /// sorted, when `sorted_keys`).
+    fn into_part(self, stage: &StagedOutput, sorted_keys: bool) -> anyhow::Result<JsonArrayPart<Part>> {
+        use std::io::{Read, Seek};
+        let Self { file, keys, names, .. } = self;
+        let mut file = file.into_inner().map_err(|e| e.into_error())?;
+        // Ids ranked as their names compare.
+        let mut by_name: Vec<u32> = (0..names.len() as u32).collect();
+        by_name.sort_by(|&a, &b| names[a as usize].cmp(&names[b as usize]));
+        let mut rank = vec![0u32; names.len()];
+        for (r, &id) in by_name.iter().enumerate() {
+            rank[id as usize] = r as u32;
+        }
+        let mut keys = keys;
+        keys.sort_by(|a, b| {
+            b.doubt.total_cmp(&a.doubt).then(a.frame.cmp(&b.frame)).then(rank[a.marker as usize].cmp(&rank[b.marker as usize]))
+        });
+        let mut part = JsonArrayPart::new(stage.part("decisions_ranked")?, 1);
+        let mut line = Vec::new();
+        for key in keys {
+            line.resize(key.len as usize, 0);
+            file.seek(std::io::SeekFrom::Start(key.offset))?;
+            file.read_exact(&mut line)?;
+            let decision: Decision = serde_json::from_slice(&line)?;
+            if sorted_keys {
+                part.push(&serde_json::to_value(&decision)?)?;
+            } else {
+                part.push(&decision)?;
+            }
+        }
+        Ok(part)
+    }
+}
+
+/// The per-frame processing times of a capture, for the report's latency quantiles, in a fixed
+/// number of buckets each [`LATENCY_BUCKET_RATIO`] wide (so a quantile is an upper bound within
+/// 1% of the exact one), the largest exact.
+pub struct Latencies {
+    counts: Vec<u32>,
+    frames: usize,
+    max: f64,
+}
+
+/// The first bucket's upper end, s, and the ratio of each bucket's ends.
+const LATENCY_FLOOR_S: f64 = 1e-7;
+const LATENCY_BUCKET_RATIO: f64 = 1.01;
+/// Buckets: from 0.1 µs to past 100 s.
+const LATENCY_BUCKETS: usize = 2100;
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Self { counts: vec![0; LATENCY_BUCKETS], frames: 0, max: 0.0 }
+    }
+}
+
+impl Latencies {
+    pub fn push(&mut self, seconds: f64) {
+        let bucket =
+            if seconds > LATENCY_FLOOR_S { ((seconds / LATENCY_FLOOR_S).ln() / LATENCY_BUCKET_RATIO.ln()).ceil() as usize } else { 0 };
+        self.counts[bucket.min(LATENCY_BUCKETS - 1)] += 1;
+        self.frames += 1;
+        self.max = self.max.max(seconds);
+    }
+
+    /// The `q`-quantile (0..1), s: the upper end of the bucket of the frame of rank
+    /// round((n − 1) q), as [`skelcap_engine::capture::CaptureRun::latency_quantile`] ranks them;
+    /// the largest time itself for q = 1.
+    pub fn quantile(&self, q: f64) -> f64 {
+        if self.frames == 0 {
+            return 0.0;
+        }
+        let rank = ((self.frames - 1) as f64 * q).round() as usize;
+        let mut seen = 0;
+        for (b, &count) in self.counts.iter().enumerate() {
+            seen += count as usize;
+            if seen > rank {
+                return (LATENCY_FLOOR_S * LATENCY_BUCKET_RATIO.powi(b as i32)).min(self.max);
+            }
+        }
+        self.max
+    }
+}
+
 /// Write `report.json` of `track`: `report` made with no per-frame counts, completed by `survival`.
-pub fn write_track_report(stage: &mut StagedOutput, mut report: Report, survival: SurvivalParts) -> anyhow::Result<Report> {
+pub fn write_track_report(
+    stage: &mut StagedOutput,
+    mut report: Report,
+    survival: SurvivalParts,
+    decisions: DecisionQueue,
+) -> anyhow::Result<Report> {
     survival.complete(&mut report);
     let pretty = report.to_json();
-    let mut parts = survival.into_parts();
+    let [per_frame, identified] = survival.into_parts();
+    let mut parts = [per_frame, identified, ("decisions", decisions.into_part(stage, false)?)];
     let mut out = stage.create("report.json")?;
     splice(&pretty, &mut parts, &mut out)?;
     out.flush()?;
@@ -258,15 +392,40 @@ pub struct CaptureSummary<'a> {
     pub seconds: f64,
     pub warnings: Vec<String>,
     pub config: serde_json::Value,
-    /// The skeleton-free baseline's per-frame % identified and overall %, for a take folder.
-    pub baseline: Option<&'a Baseline>,
+    /// The skeleton-free baseline, for a take folder.
+    pub baseline: Option<Baseline>,
 }
 
-/// The `track` baseline a capture of a take folder compares with (report.json's `baseline`).
-#[derive(Debug, Clone, PartialEq)]
+/// The `track` baseline a capture of a take folder compares with (report.json's `baseline`): its
+/// per-frame percentages in an anonymous temporary file (it is made before the capture's staging
+/// folder exists), and the overall percentage.
 pub struct Baseline {
-    pub identified_percent: Vec<f64>,
-    pub identified_percent_overall: f64,
+    identified_percent: JsonArrayPart<Part>,
+    identified_sum: f64,
+    frames: usize,
+}
+
+impl Baseline {
+    pub fn new() -> anyhow::Result<Self> {
+        let file = tempfile::tempfile().context("a temporary file for the baseline's per-frame percentages")?;
+        Ok(Self { identified_percent: JsonArrayPart::new(BufWriter::new(file), 2), identified_sum: 0.0, frames: 0 })
+    }
+
+    /// The next frame's percentage of markers identified.
+    pub fn push(&mut self, percent: f64) -> anyhow::Result<()> {
+        self.identified_percent.push(&percent)?;
+        self.identified_sum += percent;
+        self.frames += 1;
+        Ok(())
+    }
+
+    pub fn identified_percent_overall(&self) -> f64 {
+        if self.frames == 0 {
+            0.0
+        } else {
+            self.identified_sum / self.frames as f64
+        }
+    }
 }
 
 /// Every output of `capture`, frame by frame.
@@ -284,8 +443,8 @@ pub struct CaptureOutputs<'s> {
     inventory: JsonArrayPart<Part>,
     inventory_totals: [usize; 5],
     fit_rms_mm: JsonArrayPart<Part>,
-    frame_seconds: Vec<f64>,
-    decisions: Vec<Decision>,
+    latencies: Latencies,
+    decisions: DecisionQueue,
     frames: usize,
     text: String,
 }
@@ -326,8 +485,8 @@ impl<'s> CaptureOutputs<'s> {
             inventory: JsonArrayPart::new(stage.part("inventory")?, 1),
             inventory_totals: [0; 5],
             fit_rms_mm: JsonArrayPart::new(stage.part("fit_rms_mm")?, 1),
-            frame_seconds: Vec::with_capacity(frame_count.min(1 << 20)),
-            decisions: Vec::new(),
+            latencies: Latencies::default(),
+            decisions: DecisionQueue::new(stage)?,
             frames: 0,
             text: String::new(),
         })
@@ -352,8 +511,10 @@ impl<'s> CaptureOutputs<'s> {
         self.inventory.push(&serde_json::to_value(c)?)?;
         let rms = frame.fit_rms_mm;
         self.fit_rms_mm.push(&if rms.is_finite() { rms } else { -1.0 })?;
-        self.frame_seconds.push(frame.seconds);
-        self.decisions.extend(decisions);
+        self.latencies.push(frame.seconds);
+        for decision in decisions {
+            self.decisions.push(&decision)?;
+        }
         self.frames += 1;
         Ok(())
     }
@@ -380,7 +541,7 @@ impl<'s> CaptureOutputs<'s> {
                 seconds: summary.seconds,
             },
             Vec::new(),
-            std::mem::take(&mut self.decisions),
+            Vec::new(),
             summary.warnings,
             summary.config,
         );
@@ -398,45 +559,31 @@ impl<'s> CaptureOutputs<'s> {
         });
         value["fit_rms_mm"] = serde_json::json!([]);
         value["latency_ms"] = serde_json::json!({
-            "p50": 1e3 * latency_quantile(&self.frame_seconds, 0.5),
-            "p99": 1e3 * latency_quantile(&self.frame_seconds, 0.99),
-            "max": 1e3 * latency_quantile(&self.frame_seconds, 1.0),
+            "p50": 1e3 * self.latencies.quantile(0.5),
+            "p99": 1e3 * self.latencies.quantile(0.99),
+            "max": 1e3 * self.latencies.quantile(1.0),
         });
         value["subject"] = serde_json::json!(self.subject.name);
-        let mut baseline_part = JsonArrayPart::new(stage.part("baseline_identified_percent")?, 2);
-        if let Some(baseline) = summary.baseline {
+        if let Some(baseline) = &summary.baseline {
             value["baseline"] = serde_json::json!({
                 "command": "track",
                 "identified_percent": [],
-                "identified_percent_overall": baseline.identified_percent_overall,
+                "identified_percent_overall": baseline.identified_percent_overall(),
             });
-            for v in &baseline.identified_percent {
-                baseline_part.push(v)?;
-            }
         }
         let pretty = serde_json::to_string_pretty(&value)?;
-        let p99 = latency_quantile(&self.frame_seconds, 0.99);
+        let p99 = self.latencies.quantile(0.99);
         let [per_frame, identified] = self.survival.into_parts();
-        let mut parts = vec![per_frame, identified, ("inventory", self.inventory), ("fit_rms_mm", self.fit_rms_mm)];
-        if summary.baseline.is_some() {
-            parts.push(("identified_percent", baseline_part));
+        let decisions = ("decisions", self.decisions.into_part(stage, true)?);
+        let mut parts = vec![per_frame, identified, decisions, ("inventory", self.inventory), ("fit_rms_mm", self.fit_rms_mm)];
+        if let Some(baseline) = summary.baseline {
+            parts.push(("identified_percent", baseline.identified_percent));
         }
         let mut out = stage.create("report.json")?;
         splice(&pretty, &mut parts, &mut out)?;
         out.flush()?;
         Ok((report, p99))
     }
-}
-
-/// The `q`-quantile (0..1) of the per-frame latencies `seconds` (as
-/// [`skelcap_engine::capture::CaptureRun::latency_quantile`] counts it).
-fn latency_quantile(seconds: &[f64], q: f64) -> f64 {
-    let mut t = seconds.to_vec();
-    if t.is_empty() {
-        return 0.0;
-    }
-    t.sort_by(|a, b| a.total_cmp(b));
-    t[((t.len() - 1) as f64 * q).round() as usize]
 }
 
 /// The body solids of `subject` as `motion.glb` draws them (those of

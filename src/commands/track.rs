@@ -12,7 +12,7 @@ use skelcap_engine::tracking::{track_stream, TrackingConfig};
 
 use super::output_limits::PlannedOutputs;
 use super::progress::Progress;
-use super::streamed_outputs::{write_track_report, MarkerFiles, SurvivalParts};
+use super::streamed_outputs::{write_track_report, DecisionQueue, MarkerFiles, SurvivalParts};
 
 #[derive(Debug, clap::Args)]
 pub struct TrackArgs {
@@ -48,7 +48,7 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let mut out = StagedOutput::new(&args.out_dir)?;
     let mut markers = MarkerFiles::new(&mut out, marker_names.clone(), (range.start, range.len()), frame_rate, units, false)?;
     let mut survival = SurvivalParts::new(&out, marker_names.len(), false)?;
-    let mut decisions = Vec::new();
+    let mut decisions = DecisionQueue::new(&out)?;
     let progress = Progress::on_stderr();
     let frames = PushedFrames {
         cameras: &take.cameras,
@@ -59,7 +59,9 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let (_, seconds) = track_stream(frames, config, &mut progress.stage("tracking"), &mut |_, result| {
         markers.push(result.samples.iter().map(Option::as_ref))?;
         survival.push(&result.stats)?;
-        decisions.extend(result.decisions);
+        for decision in &result.decisions {
+            decisions.push(decision)?;
+        }
         Ok(())
     })?;
     drop(progress);
@@ -67,12 +69,12 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let report = Report::new(
         ReportHeader { command: "track", take: &take.manifest.name, first_frame: range.start, frame_rate, marker_names, seconds },
         Vec::new(),
-        decisions,
+        Vec::new(),
         take.warnings.clone(),
         serde_json::to_value(config).unwrap_or_default(),
     );
     let last = survival.last_percent().unwrap_or(0.0);
-    let report = write_track_report(&mut out, report, survival)?;
+    let report = write_track_report(&mut out, report, survival, decisions)?;
     out.commit()?;
     say!(
         "tracked {} markers over {} frames in {:.2} s ({:.0} frames/s); {:.1}% of marker-frames identified, {:.1}% still identified at the last frame",
