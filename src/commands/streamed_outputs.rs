@@ -309,7 +309,7 @@ impl DecisionQueue {
 }
 
 /// The per-frame processing times of a capture, for the report's latency quantiles, in a fixed
-/// number of buckets each [`LATENCY_BUCKET_RATIO`] wide (so a quantile is an upper bound within
+/// number of buckets each `LATENCY_BUCKET_RATIO` wide (so a quantile is an upper bound within
 /// 1% of the exact one), the largest exact.
 pub struct Latencies {
     counts: Vec<u32>,

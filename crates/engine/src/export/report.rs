@@ -143,7 +143,7 @@ pub fn splice<B: PartBuffer>(pretty: &str, parts: &mut [(&str, JsonArrayPart<B>)
     places.sort_unstable();
     let mut written = 0;
     for (at, k) in places {
-        out.write_all(pretty[written..at].as_bytes())?;
+        out.write_all(&pretty.as_bytes()[written..at])?;
         let part = &mut parts[k].1;
         if part.count == 0 {
             out.write_all(b"[]")?;
@@ -154,5 +154,5 @@ pub fn splice<B: PartBuffer>(pretty: &str, parts: &mut [(&str, JsonArrayPart<B>)
         }
         written = at + 2;
     }
-    out.write_all(pretty[written..].as_bytes())
+    out.write_all(&pretty.as_bytes()[written..])
 }

@@ -59,17 +59,18 @@ impl Lines {
     }
 }
 
-/// Read up to the header (the first line that is not blank) and parse it.
-fn header(lines: &mut Lines, path: &Path) -> Result<Columns, TakeError> {
+/// Read up to the header (the first line that is not blank) and parse it: the outer error is a
+/// line that is not UTF-8 (or the file cannot be read), the inner one a header that is no header.
+fn header(lines: &mut Lines, path: &Path) -> Result<Result<Columns, TakeError>, TakeError> {
     loop {
         let Some((index, line)) = lines.next_line()? else {
-            return Err(TakeError::syntax(path, None, "empty file (expected a header frame,camera,x,y)"));
+            return Ok(Err(TakeError::syntax(path, None, "empty file (expected a header frame,camera,x,y)")));
         };
         let text = std::str::from_utf8(line).map_err(|_| TakeError::syntax(path, Some(index + 1), "not UTF-8 text"))?;
         if text.trim().is_empty() {
             continue;
         }
-        return Columns::of_header(path, text.trim_end_matches('\r'));
+        return Ok(Columns::of_header(path, text.trim_end_matches('\r')));
     }
 }
 
@@ -79,16 +80,18 @@ impl CentroidFile {
     /// frames; `camera_count` bounds the camera column.
     pub fn scan(path: &Path, camera_count: usize) -> Result<Self, TakeError> {
         let mut lines = Lines::open(path)?;
-        let columns = header(&mut lines, path)?;
         let (mut frame_count, mut last, mut ascending) = (0usize, 0u32, true);
-        let mut first_error = None;
+        // The first error past UTF-8 (the header's or a row's) is reported only when the whole
+        // file is UTF-8, as the whole-file reader checks that first.
+        let (columns, mut first_error) = match header(&mut lines, path)? {
+            Ok(columns) => (Some(columns), None),
+            Err(e) => (None, Some(e)),
+        };
         while let Some((index, line)) = lines.next_line()? {
             if std::str::from_utf8(line).is_err() {
                 return Err(TakeError::syntax(path, Some(index + 1), "not UTF-8 text"));
             }
-            if first_error.is_some() {
-                continue;
-            }
+            let Some(columns) = columns.as_ref().filter(|_| first_error.is_none()) else { continue };
             match columns.row(path, index + 1, line, camera_count) {
                 Ok(Some(row)) => {
                     ascending &= row.frame >= last;
@@ -130,7 +133,7 @@ impl CentroidFile {
         let end = range.end.min(self.frame_count);
         let source = if self.ascending {
             let mut lines = Lines::open(&self.path)?;
-            let columns = header(&mut lines, &self.path)?;
+            let columns = header(&mut lines, &self.path)??;
             Source::Ascending { lines, columns, pending: None, done: false }
         } else {
             Source::Whole(Centroids::read_csv(&self.path, self.camera_count)?)
@@ -249,8 +252,9 @@ mod tests {
     #[test]
     fn the_scan_refuses_what_the_whole_file_reader_refuses_with_its_message() {
         let dir = tempfile::tempdir().unwrap();
-        let cases: [&[u8]; 5] = [
+        let cases: [&[u8]; 6] = [
             b"frame,camera,x\n0,0,1\n",
+            b"frame,camera,x\n0,0,\xfe\n",
             b"frame,camera,x,y\n0,0,1,2\n-1,0,1,2\n",
             b"frame,camera,x,y\n0,5,1,2\n0,0,NaN,2\n",
             b"frame,camera,x,y\n0,0,NaN,2\n1,0,\xff,2\n",
