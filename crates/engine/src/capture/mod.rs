@@ -863,7 +863,7 @@ pub fn capture_points(
 pub struct StreamEnd {
     /// Frames captured (the range's, unless `progress` cancelled).
     pub frames: usize,
-    /// Processing time, seconds (reading the frames included).
+    /// Processing time, seconds: the frames' capture, without reading them or what `sink` does.
     pub seconds: f64,
 }
 
@@ -880,12 +880,13 @@ pub fn capture_stream<E: From<CaptureError>>(
     sink: &mut dyn FnMut(CaptureFrame, f64) -> Result<(), E>,
 ) -> Result<StreamEnd, E> {
     let PushedFrames { cameras, labels, frames, frame_count } = input;
-    let clock = std::time::Instant::now();
     let mut frames = frames;
     let Some(first) = frames.next() else { return Ok(StreamEnd { frames: 0, seconds: 0.0 }) };
     let (start, raw) = first?;
+    let clock = std::time::Instant::now();
     let (mut capture, result) = Capture::start_stored(subject, cameras, labels, &raw, 0, start, config)?;
-    sink(result, clock.elapsed().as_secs_f64())?;
+    let mut busy = clock.elapsed().as_secs_f64();
+    sink(result, busy)?;
     let mut done = 1;
     for next in frames {
         let (frame, raw) = next?;
@@ -894,11 +895,13 @@ pub fn capture_stream<E: From<CaptureError>>(
         }
         let t = std::time::Instant::now();
         let result = capture.push_stored(&raw, 0, frame);
-        sink(result, t.elapsed().as_secs_f64())?;
+        let seconds = t.elapsed().as_secs_f64();
+        busy += seconds;
+        sink(result, seconds)?;
         done += 1;
     }
     progress(frame_count, frame_count);
-    Ok(StreamEnd { frames: done, seconds: clock.elapsed().as_secs_f64() })
+    Ok(StreamEnd { frames: done, seconds: busy })
 }
 
 /// Start a capture and push frames `frames` through it one at a time, timing each.

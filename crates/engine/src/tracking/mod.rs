@@ -1113,7 +1113,8 @@ pub fn track_frames_with(
 /// `sink` (with the frame's offset from the first) as soon as it is made. The tracker looks one
 /// frame ahead (the f+1 confirmation), so this holds two frames' centroids, whatever the take's
 /// length. The results are those of [`track_frames`] on the same frames. Returns the frames
-/// tracked and the processing time, s (reading included). `progress(done, total)` may return false
+/// tracked and the processing time, s (undistortion and tracking, as [`TrackRun::seconds`]; not
+/// reading the frames or what `sink` does). `progress(done, total)` may return false
 /// to cancel.
 pub fn track_stream<E>(
     input: PushedFrames<'_, impl Iterator<Item = Result<(usize, Centroids), E>>>,
@@ -1122,14 +1123,21 @@ pub fn track_stream<E>(
     sink: &mut dyn FnMut(usize, FrameResult) -> Result<(), E>,
 ) -> Result<(usize, f64), E> {
     let PushedFrames { cameras, labels, frames, frame_count } = input;
-    let clock = std::time::Instant::now();
     let plain = cameras.iter().all(|c| !c.has_distortion());
-    let undistort =
-        |raw: Centroids| std::rc::Rc::new(if plain { raw } else { raw.map_points(|camera, p| cameras[camera].undistort_pixel(p)) });
+    // Processing time: undistortion and tracking, not reading the frames or what `sink` does.
+    let mut busy = 0.0;
+    let mut undistort = |raw: Centroids| {
+        let clock = std::time::Instant::now();
+        let undistorted = std::rc::Rc::new(if plain { raw } else { raw.map_points(|camera, p| cameras[camera].undistort_pixel(p)) });
+        busy += clock.elapsed().as_secs_f64();
+        undistorted
+    };
     let mut frames = frames.map(|item| item.map(|(frame, raw)| (frame, undistort(raw))));
     let Some(first) = frames.next() else { return Ok((0, 0.0)) };
     let (start, undistorted) = first?;
+    let clock = std::time::Instant::now();
     let (mut tracker, result) = Tracker::start_pushed(cameras, undistorted, labels, start, config);
+    let mut tracking = clock.elapsed().as_secs_f64();
     sink(0, result)?;
     let mut done = 1;
     let mut current = frames.next().transpose()?;
@@ -1138,13 +1146,16 @@ pub fn track_stream<E>(
             break;
         }
         let next = frames.next().transpose()?;
+        let clock = std::time::Instant::now();
         let result = tracker.step_pushed(frame, undistorted, next.as_ref().map(|(_, n)| n.clone()));
+        tracking += clock.elapsed().as_secs_f64();
         sink(frame - start, result)?;
         done += 1;
         current = next;
     }
     progress(frame_count, frame_count);
-    Ok((done, clock.elapsed().as_secs_f64()))
+    drop(frames);
+    Ok((done, busy + tracking))
 }
 
 #[cfg(test)]
