@@ -10,8 +10,8 @@
 //! one table row per run: frames, peak resident set size (MiB) and wall time (s).
 //!
 //! `cargo build --release --offline && cargo run --release --offline --example long_take_memory --
-//! TAKE SUBJECT WORK [N ...]`; the `skelcap` binary is the one beside the example's folder
-//! (`target/release/skelcap`), or `$SKELCAP_BIN` (to measure another build). Not a test: it takes minutes and its figures are the machine's.
+//! TAKE SUBJECT WORK [N ...]` (or the same without `--release`); the `skelcap` binary is the one
+//! beside the example's folder (`target/release/skelcap`), or `$SKELCAP_BIN` (to measure another build). Not a test: it takes minutes and its figures are the machine's.
 
 use std::io::Write as _;
 use std::path::Path;
