@@ -20,11 +20,13 @@ use crate::gui::confirm_binocular_dialog::{confirm_binocular_dialog, is_binocula
 use crate::gui::files::{ChooserAnswer, ChooserKind, FileDialogs, InAppChooser};
 use crate::gui::jobs::{CalibrateJob, CaptureJob, CapturePointsJob, JobOutcome, RunningJob, TrackJob};
 use crate::gui::label_markers_dialog::{label_choices, label_markers_dialog, LabelAction, LabelChoice, LabelMarkersDialog};
+use crate::gui::marker_list::MarkerPanels;
 use crate::gui::project::{
     default_project_path, recovery_path, Decisions, History, LabelDecision, ProjectFile, Verdict, PROJECT_FORMAT_VERSION,
 };
 use crate::gui::session::{FrameStatus, RunResult, Session};
 use crate::gui::timeline::{next_review_frame, review_queue_ui, timeline_ui, Playback};
+use crate::gui::transport::{FrameRange, Transport};
 use crate::gui::viewport::eye::Eye;
 use crate::gui::viewport::renderer::ViewportRenderer;
 use crate::gui::viewport::scene::{bounds, performer_bounds, MarkerDraw, SceneInput, SceneStyle};
@@ -43,6 +45,8 @@ const RESULT_UNDO_DEPTH: usize = 8;
 const AUTOSAVE_SECS: f64 = 30.0;
 /// Drawn marker radius, mm (a 14 mm marker, a little enlarged to be seen from afar).
 const MARKER_RADIUS_MM: f32 = 12.0;
+
+mod panels;
 
 /// How the application starts.
 pub struct StartOptions {
@@ -152,6 +156,12 @@ pub struct SkelcapApp {
     /// they changed).
     labels_at_dialog_open: Vec<LabelDecision>,
     playback: Playback,
+    /// Zoom, in/out, loop and speed of the timeline.
+    transport: Transport,
+    /// The frames the graphs' drag selected: what range edits act on.
+    selected_range: Option<FrameRange>,
+    /// The marker list and trajectory graphs.
+    marker_panels: MarkerPanels,
     eye: Eye,
     style: SceneStyle,
     colour_by: ColourBy,
@@ -204,6 +214,9 @@ impl SkelcapApp {
             history: History::default(),
             labels_at_dialog_open: Vec::new(),
             playback: Playback::default(),
+            transport: Transport::default(),
+            selected_range: None,
+            marker_panels: MarkerPanels::default(),
             eye: Eye::default(),
             style: SceneStyle::default(),
             colour_by: ColourBy::Source,
@@ -295,6 +308,7 @@ impl SkelcapApp {
         self.decisions = decisions;
         self.history = History::default();
         self.playback = Playback::default();
+        (self.transport, self.selected_range) = (Transport::default(), None);
         self.selection = None;
         self.label_dialog = None;
         self.binocular_dialog = None;
@@ -341,6 +355,7 @@ impl SkelcapApp {
         self.decisions = Decisions { labels, verdicts: Vec::new() };
         self.history = History::default();
         self.playback = Playback::default();
+        (self.transport, self.selected_range) = (Transport::default(), None);
         self.selection = None;
         self.label_dialog = None;
         self.binocular_dialog = None;
@@ -858,11 +873,19 @@ impl SkelcapApp {
             Command::Undo => self.undo_or_redo(false),
             Command::Redo => self.undo_or_redo(true),
             Command::PlayPause => {
-                if self.playback.frame + 1 >= count {
-                    self.playback.set_frame(0, count);
+                // Play starts over from the in frame when the frame is outside in/out or at its end.
+                let range = self.transport.play_range(count);
+                if !self.playback.playing && (!range.contains(self.playback.frame) || self.playback.frame >= range.end) {
+                    self.playback.set_frame(range.start, count);
                 }
                 self.playback.playing = !self.playback.playing && count > 0;
             }
+            Command::ZoomIn | Command::ZoomOut => self.transport.zoom_step(command == Command::ZoomIn, self.playback.frame, count),
+            Command::MarkIn => self.transport.mark_in(self.playback.frame, count),
+            Command::MarkOut => self.transport.mark_out(self.playback.frame, count),
+            Command::ClearInOut => self.transport.in_out = None,
+            Command::ToggleLoop => self.transport.looping = !self.transport.looping,
+            Command::SpeedUp | Command::SpeedDown => self.transport.change_speed(command == Command::SpeedUp),
             Command::StepForward => self.playback.set_frame(self.playback.frame + 1, count),
             Command::StepBackward => self.playback.set_frame(self.playback.frame.saturating_sub(1), count),
             Command::FirstFrame => self.playback.set_frame(0, count),
@@ -1503,6 +1526,8 @@ impl SkelcapApp {
                 ui.checkbox(&mut self.style.show_body, "Body cylinders");
                 ui.checkbox(&mut self.style.show_skeleton, "Skeleton");
                 ui.checkbox(&mut self.style.show_rays, "Rays to the selection");
+                ui.checkbox(&mut self.marker_panels.show_list, "Marker list");
+                ui.checkbox(&mut self.marker_panels.show_graphs, "Trajectory graphs");
                 ui.radio_value(&mut self.colour_by, ColourBy::Source, "Colour by source");
                 ui.radio_value(&mut self.colour_by, ColourBy::Ident, "Colour by ident");
             });
@@ -1579,8 +1604,10 @@ impl SkelcapApp {
                 self.pending.push(Command::NextReview);
             }
             let curves = self.session.as_ref().map_or(&[][..], |s| s.curves.as_slice());
-            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves));
+            let frame = self.playback.frame;
+            egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves, frame));
         }
+        egui::CollapsingHeader::new("Legend").default_open(true).show(ui, |ui| crate::gui::legend::legend_ui(ui, self.colour_by));
         ui.separator();
         egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
             for m in self.messages.iter().rev().take(30).rev() {
@@ -1625,7 +1652,9 @@ impl SkelcapApp {
         let dt = self.last_time.map_or(0.0, |t| now - t);
         self.last_time = Some(now);
         let (rate, count) = self.session.as_ref().map_or((0.0, 0), |s| (s.take.manifest.frame_rate, s.frame_count()));
-        self.playback.tick(dt, rate, count);
+        let frame_before = self.playback.frame;
+        let range = self.transport.play_range(count);
+        self.playback.tick_within(dt, rate * self.transport.speed(), range, self.transport.looping, count);
         if self.playback.playing || self.job.is_some() {
             ctx.request_repaint();
         }
@@ -1639,9 +1668,10 @@ impl SkelcapApp {
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::bottom("timeline").show(ui, |ui| {
             let status: &[FrameStatus] = self.session.as_ref().and_then(|s| s.run.as_ref()).map_or(&[], |r| r.status.as_slice());
-            timeline_ui(ui, &mut self.playback, count, status, &mut self.pending);
+            timeline_ui(ui, &mut self.playback, &mut self.transport, count, status, &mut self.pending);
         });
-        egui::Panel::right("side").default_size(360.0).size_range(260.0..=560.0).resizable(true).show(ui, |ui| self.side_ui(ui));
+        egui::Panel::right("side").default_size(360.0).size_range(220.0..=900.0).resizable(true).show(ui, |ui| self.side_ui(ui));
+        self.marker_list_panel_ui(ui);
         egui::Panel::bottom("camera views").default_size(230.0).resizable(true).show(ui, |ui| match &self.session {
             Some(s) if !s.take.cameras.is_empty() => camera_views_ui(ui, &s.take.cameras, &self.overlays(&frame_view)),
             Some(_) => {
@@ -1651,6 +1681,7 @@ impl SkelcapApp {
                 ui.label("Open a take (File > Open take…) or start skelcap with a take folder: skelcap open TAKE_DIR");
             }
         });
+        self.graphs_panel_ui(ui);
 
         // The 3-D view last: it takes what the panels left.
         let mut pose = BodyPose::default();
@@ -1701,6 +1732,9 @@ impl SkelcapApp {
         self.chooser_ui(&ctx);
         for command in std::mem::take(&mut self.pending) {
             self.apply(command, &ctx);
+        }
+        if self.playback.frame != frame_before {
+            self.transport.follow(self.playback.frame, count);
         }
         self.autosave(now);
     }

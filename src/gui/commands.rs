@@ -32,10 +32,18 @@ pub enum Command {
     RunCalibration,
     RunCapture,
     CancelJob,
+    ZoomIn,
+    ZoomOut,
+    MarkIn,
+    MarkOut,
+    ClearInOut,
+    ToggleLoop,
+    SpeedUp,
+    SpeedDown,
 }
 
 impl Command {
-    pub const ALL: [Command; 25] = [
+    pub const ALL: [Command; 33] = [
         Command::OpenTake,
         Command::OpenC3d,
         Command::OpenProject,
@@ -61,6 +69,14 @@ impl Command {
         Command::RunCalibration,
         Command::RunCapture,
         Command::CancelJob,
+        Command::ZoomIn,
+        Command::ZoomOut,
+        Command::MarkIn,
+        Command::MarkOut,
+        Command::ClearInOut,
+        Command::ToggleLoop,
+        Command::SpeedUp,
+        Command::SpeedDown,
     ];
 
     /// The text of its menu entry or button (tests click by these).
@@ -91,6 +107,14 @@ impl Command {
             Command::RunCalibration => "Calibrate subject",
             Command::RunCapture => "Run capture",
             Command::CancelJob => "Cancel job",
+            Command::ZoomIn => "Zoom in",
+            Command::ZoomOut => "Zoom out",
+            Command::MarkIn => "Set in",
+            Command::MarkOut => "Set out",
+            Command::ClearInOut => "Clear in/out",
+            Command::ToggleLoop => "Loop",
+            Command::SpeedUp => "Faster",
+            Command::SpeedDown => "Slower",
         }
     }
 
@@ -115,6 +139,14 @@ impl Command {
             Command::CancelJob => plain(Key::Escape),
             Command::RunCapture => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::SHIFT, Key::R)),
             Command::RunCalibration => Some(KeyboardShortcut::new(Modifiers::COMMAND | Modifiers::ALT, Key::R)),
+            Command::ZoomIn => plain(Key::Equals),
+            Command::ZoomOut => plain(Key::Minus),
+            Command::MarkIn => plain(Key::I),
+            Command::MarkOut => plain(Key::O),
+            Command::ClearInOut => Some(KeyboardShortcut::new(Modifiers::ALT, Key::X)),
+            Command::ToggleLoop => Some(KeyboardShortcut::new(Modifiers::SHIFT, Key::L)),
+            Command::SpeedUp => plain(Key::CloseBracket),
+            Command::SpeedDown => plain(Key::OpenBracket),
             Command::LoadSubject
             | Command::SaveSubject
             | Command::OpenC3d
@@ -129,7 +161,7 @@ impl Command {
     /// Whether holding the key down repeats the command (stepping and scrubbing do; a run, an
     /// undo or a dialog does not fire again from a key held a little long).
     pub fn repeats(self) -> bool {
-        matches!(self, Command::StepForward | Command::StepBackward | Command::Undo | Command::Redo)
+        matches!(self, Command::StepForward | Command::StepBackward | Command::Undo | Command::Redo | Command::ZoomIn | Command::ZoomOut)
     }
 
     /// The command a key press is the shortcut of: the key, and the modifiers exactly (Ctrl+Shift+Z
@@ -202,5 +234,18 @@ mod tests {
         assert_eq!(Command::of_key(Key::R, Modifiers::COMMAND), Some(Command::RunTracking));
         assert_eq!(Command::of_key(Key::ArrowRight, Modifiers::SHIFT), None);
         assert_eq!(Command::of_key(Key::Z, Modifiers::ALT), None);
+        // The timeline's keys: I/O mark in and out (Ctrl+O still opens a take), Shift+L loops
+        // (L alone still labels), = and - zoom, [ and ] change speed, Alt+X clears in/out.
+        assert_eq!(Command::of_key(Key::I, Modifiers::NONE), Some(Command::MarkIn));
+        assert_eq!(Command::of_key(Key::O, Modifiers::NONE), Some(Command::MarkOut));
+        assert_eq!(Command::of_key(Key::O, Modifiers::COMMAND), Some(Command::OpenTake));
+        assert_eq!(Command::of_key(Key::L, Modifiers::SHIFT), Some(Command::ToggleLoop));
+        assert_eq!(Command::of_key(Key::L, Modifiers::NONE), Some(Command::LabelMarkers));
+        assert_eq!(Command::of_key(Key::Equals, Modifiers::NONE), Some(Command::ZoomIn));
+        assert_eq!(Command::of_key(Key::Minus, Modifiers::NONE), Some(Command::ZoomOut));
+        assert_eq!(Command::of_key(Key::CloseBracket, Modifiers::NONE), Some(Command::SpeedUp));
+        assert_eq!(Command::of_key(Key::OpenBracket, Modifiers::NONE), Some(Command::SpeedDown));
+        assert_eq!(Command::of_key(Key::X, Modifiers::ALT), Some(Command::ClearInOut));
+        assert_eq!(Command::of_key(Key::I, Modifiers::SHIFT), None);
     }
 }

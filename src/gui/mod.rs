@@ -1,7 +1,9 @@
 //! The desktop application (eframe with the wgpu renderer) around the engine.
 //!
 //! [`app::SkelcapApp`] holds one take ([`session`]), the user's decisions ([`project`]) and the
-//! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue, and
+//! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue and
+//! [`transport`] (zoom, in/out, loop, speed), the [`marker_list`], the [`trajectory_graphs`], the
+//! [`legend`] of the view's colours, and
 //! the two dialogs the method needs ([`label_markers_dialog`], [`confirm_binocular_dialog`]).
 //! Engine commands run as background [`jobs`]. UI code emits [`commands::Command`]s that the app
 //! applies after the frame. The engine crate (`crates/engine`) cannot depend on this module.
@@ -16,10 +18,14 @@ pub mod export;
 pub mod files;
 pub mod jobs;
 pub mod label_markers_dialog;
+pub mod legend;
+pub mod marker_list;
 pub mod plots;
 pub mod project;
 pub mod session;
 pub mod timeline;
+pub mod trajectory_graphs;
+pub mod transport;
 pub mod viewport;
 
 use std::path::PathBuf;

@@ -5,7 +5,8 @@
 //! In: the shown run and the session's curves. Out: the series, as plain data the tests read
 //! ([`step_series`], [`survival_series`]), and their drawing ([`plots_ui`]). For a capture run the
 //! steps are the report's marker inventory (§3.2.2 steps 1-5, the paper's Figure 6); for a
-//! tracking run, the tracker's counts by source and by identification.
+//! tracking run, the tracker's counts by source and by identification. Both carry the current
+//! frame as a cursor line.
 
 use crate::gui::session::RunResult;
 
@@ -64,19 +65,25 @@ fn line(series: &Series) -> egui_plot::Line<'static> {
     egui_plot::Line::new(series.name.clone(), points)
 }
 
-/// Both plots, one above the other.
-pub fn plots_ui(ui: &mut egui::Ui, run: &RunResult, curves: &[(String, Vec<f64>)]) {
+fn cursor(frame: usize) -> egui_plot::VLine {
+    egui_plot::VLine::new("frame", frame as f64).color(crate::gui::trajectory_graphs::CURSOR_COLOUR).width(1.0)
+}
+
+/// Both plots, one above the other, with the current stored frame `frame` as a cursor line.
+pub fn plots_ui(ui: &mut egui::Ui, run: &RunResult, curves: &[(String, Vec<f64>)], frame: usize) {
     use egui_plot::{Legend, Plot};
     ui.label(step_title(run));
     Plot::new("steps").height(140.0).legend(Legend::default()).show(ui, |plot| {
         for s in step_series(run) {
             plot.line(line(&s));
         }
+        plot.vline(cursor(frame));
     });
     ui.label("Markers identified, % (baseline vs skeleton)");
     Plot::new("survival").height(140.0).legend(Legend::default()).include_y(0.0).include_y(100.0).show(ui, |plot| {
         for s in survival_series(curves) {
             plot.line(line(&s));
         }
+        plot.vline(cursor(frame));
     });
 }

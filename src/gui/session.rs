@@ -227,6 +227,16 @@ pub struct Session {
     /// The file of 3-D points this session is (a C3D opened alone; None: a take of cameras and
     /// centroids). Capture runs on it as `skelcap capture FILE.c3d` does.
     pub points_input: Option<Arc<skelcap_engine::io::c3d::C3dPoints>>,
+    /// Changes whenever `run` does (a new session, a job's result, a verdict, an undo): views
+    /// that derive tables from the run once (the marker list) recompute when it differs from
+    /// the one they derived them at. Unique across sessions.
+    pub revision: u64,
+}
+
+/// A revision number no session has had yet.
+fn next_revision() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl Session {
@@ -253,6 +263,7 @@ impl Session {
             curves: Vec::new(),
             tracking,
             points_input: None,
+            revision: next_revision(),
         }
     }
 
@@ -293,6 +304,7 @@ impl Session {
             None => self.curves.push((command, curve)),
         }
         self.run = Some(run);
+        self.revision = next_revision();
     }
 
     /// The first-frame point nearest `position` within `gate_mm`.

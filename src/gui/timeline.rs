@@ -3,12 +3,15 @@
 //!
 //! Playback advances by wall time (frames = elapsed seconds x frame rate), so it plays at the
 //! take's rate however fast the screen repaints. The strip colours each frame by its worst
-//! identification outcome ([`FrameStatus`]); clicking it scrubs.
+//! identification outcome ([`FrameStatus`]); clicking it scrubs. The strip and the slider show the
+//! [`Transport`]'s visible window (zoom), with its in/out range; playback keeps to in/out, loops
+//! and plays at its speed ([`Playback::tick_within`]).
 
 use egui::{Color32, Sense};
 
 use crate::gui::commands::Command;
 use crate::gui::session::FrameStatus;
+use crate::gui::transport::{FrameRange, Transport, SPEEDS};
 use skelcap_engine::tracking::Decision;
 
 /// Where playback is.
@@ -23,15 +26,30 @@ pub struct Playback {
 impl Playback {
     /// Advance by `dt_secs` of wall time at `frame_rate`; stops at the last frame.
     pub fn tick(&mut self, dt_secs: f64, frame_rate: f64, frame_count: usize) {
+        self.tick_within(dt_secs, frame_rate, FrameRange::whole(frame_count), false, frame_count);
+    }
+
+    /// Advance by `dt_secs` of wall time at `frame_rate` inside `range` (the in/out range): a
+    /// frame before it jumps to its start; at its end playback stops, or wraps to its start when
+    /// `looping`.
+    pub fn tick_within(&mut self, dt_secs: f64, frame_rate: f64, range: FrameRange, looping: bool, frame_count: usize) {
         if !self.playing || frame_count == 0 {
             self.carry = 0.0;
             return;
         }
+        let range = range.clamped(frame_count);
         self.carry += dt_secs.max(0.0) * frame_rate;
-        let whole = self.carry.floor();
-        self.carry -= whole;
-        self.frame = (self.frame + whole as usize).min(frame_count - 1);
-        if self.frame + 1 >= frame_count {
+        let whole = self.carry.floor() as usize;
+        self.carry -= whole as f64;
+        let frame = self.frame.max(range.start) + if self.frame < range.start { 0 } else { whole };
+        if frame <= range.end {
+            self.frame = frame;
+        } else if looping {
+            self.frame = range.start + (frame - range.end - 1) % range.len();
+        } else {
+            self.frame = range.end;
+        }
+        if !looping && self.frame >= range.end {
             self.playing = false;
         }
     }
@@ -52,8 +70,18 @@ pub fn status_colour(status: FrameStatus) -> Color32 {
     }
 }
 
-/// The transport row, frame slider and status strip. Emits commands; scrubbing sets the frame.
-pub fn timeline_ui(ui: &mut egui::Ui, playback: &mut Playback, frame_count: usize, status: &[FrameStatus], commands: &mut Vec<Command>) {
+/// The transport row (step, play, zoom, in/out, loop, speed), the frame slider and the status
+/// strip over the visible window (in/out range shaded, the frame as a white line). Emits commands;
+/// scrubbing sets the frame, scrolling over the strip zooms about the frame under the pointer.
+pub fn timeline_ui(
+    ui: &mut egui::Ui,
+    playback: &mut Playback,
+    transport: &mut Transport,
+    frame_count: usize,
+    status: &[FrameStatus],
+    commands: &mut Vec<Command>,
+) {
+    let visible = transport.visible(frame_count);
     ui.horizontal(|ui| {
         for command in [Command::FirstFrame, Command::StepBackward, Command::PlayPause, Command::StepForward, Command::LastFrame] {
             let text = match command {
@@ -65,41 +93,96 @@ pub fn timeline_ui(ui: &mut egui::Ui, playback: &mut Playback, frame_count: usiz
                 commands.push(command);
             }
         }
-        let last = frame_count.saturating_sub(1);
-        let mut frame = playback.frame;
+        ui.separator();
+        for command in [Command::ZoomIn, Command::ZoomOut, Command::MarkIn, Command::MarkOut, Command::ClearInOut] {
+            if ui.button(command.label()).on_hover_text(shortcut_hint(ui, command)).clicked() {
+                commands.push(command);
+            }
+        }
+        if ui
+            .selectable_label(transport.looping, Command::ToggleLoop.label())
+            .on_hover_text(shortcut_hint(ui, Command::ToggleLoop))
+            .clicked()
+        {
+            commands.push(Command::ToggleLoop);
+        }
+        let mut speed = transport.speed();
+        egui::ComboBox::from_id_salt("speed").width(64.0).selected_text(format!("{speed}x")).show_ui(ui, |ui| {
+            for s in SPEEDS {
+                ui.selectable_value(&mut speed, s, format!("{s}x"));
+            }
+        });
+        if speed != transport.speed() {
+            transport.set_speed(speed);
+        }
+    });
+    ui.horizontal(|ui| {
+        let mut frame = playback.frame.clamp(visible.start, visible.end);
         // The slider takes the row's remaining width (its default 100 points gave a 600-frame
-        // take six frames a pixel).
-        ui.spacing_mut().slider_width = (ui.available_width() - 120.0).max(100.0);
-        let slider = egui::Slider::new(&mut frame, 0..=last).text("Frame").integer();
+        // take six frames a pixel) and spans the visible window.
+        ui.spacing_mut().slider_width = (ui.available_width() - 260.0).max(100.0);
+        let slider = egui::Slider::new(&mut frame, visible.start..=visible.end).text("Frame").integer();
         if ui.add_enabled(frame_count > 0, slider).changed() {
             playback.set_frame(frame, frame_count);
         }
+        let mut text = format!("view {}–{}", visible.start, visible.end);
+        if let Some(range) = transport.in_out {
+            text += &format!(" · in/out {}–{}", range.start, range.end);
+        }
+        ui.weak(text);
     });
-    // Status strip: one column per frame (binned when frames outnumber pixels).
+    // Status strip: one column per frame of the window (binned when frames outnumber pixels).
     let (rect, response) = ui.allocate_exact_size(egui::vec2(ui.available_width(), 14.0), Sense::click_and_drag());
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 2.0, Color32::from_gray(40));
-    if !status.is_empty() {
+    let shown = if status.is_empty() { &[][..] } else { &status[visible.start.min(status.len())..(visible.end + 1).min(status.len())] };
+    if !shown.is_empty() {
         let columns = (rect.width().floor() as usize).max(1);
         for c in 0..columns {
-            let a = c * status.len() / columns;
-            let b = ((c + 1) * status.len() / columns).max(a + 1).min(status.len());
-            if let Some(worst) = status[a..b].iter().max() {
+            let a = c * shown.len() / columns;
+            let b = ((c + 1) * shown.len() / columns).max(a + 1).min(shown.len());
+            if let Some(worst) = shown[a..b].iter().max() {
                 let x = rect.left() + c as f32;
                 painter.rect_filled(egui::Rect::from_x_y_ranges(x..=x + 1.0, rect.y_range()), 0.0, status_colour(*worst));
             }
         }
     }
     if frame_count > 0 {
-        let x = rect.left() + rect.width() * (playback.frame as f32 + 0.5) / frame_count as f32;
-        painter.vline(x, rect.y_range(), egui::Stroke::new(2.0, Color32::WHITE));
+        let x_of = |f: f32| rect.left() + rect.width() * (f - visible.start as f32) / visible.len() as f32;
+        if let Some(range) = transport.in_out {
+            let (a, b) = (x_of(range.start as f32).max(rect.left()), x_of(range.end as f32 + 1.0).min(rect.right()));
+            if a < b {
+                let band = egui::Rect::from_x_y_ranges(a..=b, rect.y_range());
+                painter.rect_stroke(band, 0.0, egui::Stroke::new(2.0, IN_OUT_COLOUR), egui::StrokeKind::Inside);
+            }
+        }
+        if visible.contains(playback.frame) {
+            painter.vline(x_of(playback.frame as f32 + 0.5), rect.y_range(), egui::Stroke::new(2.0, Color32::WHITE));
+        }
         if let Some(pos) = response.interact_pointer_pos() {
             if response.clicked() || response.dragged() {
                 let t = ((pos.x - rect.left()) / rect.width()).clamp(0.0, 1.0);
-                playback.set_frame((t * frame_count as f32) as usize, frame_count);
+                playback.set_frame(visible.start + (t * visible.len() as f32) as usize, frame_count);
+            }
+        }
+        if let Some(pos) = response.hover_pos() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                let t = ((pos.x - rect.left()) / rect.width()).clamp(0.0, 1.0);
+                let centre = visible.start + (t * visible.len() as f32) as usize;
+                transport.zoom((scroll as f64 / SCROLL_POINTS_PER_ZOOM_STEP).exp2(), centre, frame_count);
             }
         }
     }
+}
+
+/// The outline of the in/out range on the strip.
+pub const IN_OUT_COLOUR: Color32 = Color32::from_rgb(255, 255, 255);
+/// Scroll distance (points) that zooms by a factor of 2: a mouse wheel's notch is about 50.
+const SCROLL_POINTS_PER_ZOOM_STEP: f64 = 100.0;
+
+fn shortcut_hint(ui: &egui::Ui, command: Command) -> String {
+    command.shortcut().map_or_else(String::new, |s| ui.ctx().format_shortcut(&s))
 }
 
 /// A decision waiting for the user, with its place in the ranked queue.
@@ -146,6 +229,25 @@ mod tests {
         assert_eq!(p.frame, 120);
         p.tick(100.0, 120.0, 1000);
         assert_eq!((p.frame, p.playing), (999, false));
+    }
+
+    #[test]
+    fn playback_keeps_to_in_out_and_loops() {
+        let range = FrameRange { start: 100, end: 109 };
+        let mut p = Playback { frame: 5, playing: true, ..Default::default() };
+        // A frame before the range starts at its in frame.
+        p.tick_within(0.0, 120.0, range, true, 1000);
+        assert_eq!(p.frame, 100);
+        // 25 frames from 100 in a 10-frame loop: 100 + 25 mod 10.
+        p.tick_within(25.0 / 120.0, 120.0, range, true, 1000);
+        assert_eq!((p.frame, p.playing), (105, true));
+        // Without loop it stops at the out frame.
+        p.tick_within(1.0, 120.0, range, false, 1000);
+        assert_eq!((p.frame, p.playing), (109, false));
+        // Half speed: 120 Hz x 0.5 for 1 s is 60 frames.
+        let mut p = Playback { frame: 0, playing: true, ..Default::default() };
+        p.tick_within(1.0, 120.0 * 0.5, FrameRange::whole(1000), false, 1000);
+        assert_eq!(p.frame, 60);
     }
 
     #[test]
