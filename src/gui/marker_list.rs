@@ -308,8 +308,8 @@ pub fn marker_list_ui(ui: &mut egui::Ui, state: &mut MarkerListState, table: &Ma
         for column in Column::ALL {
             let arrow = match (state.sort == column, state.descending) {
                 (false, _) => "",
-                (true, false) => " ⏶",
-                (true, true) => " ⏷",
+                (true, false) => " ^",
+                (true, true) => " v",
             };
             let header = egui::Button::new(RichText::new(format!("{}{arrow}", column.title())).strong()).frame(false);
             if ui.add_sized([column.width(), 18.0], header).clicked() {

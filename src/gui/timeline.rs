@@ -107,7 +107,7 @@ pub fn timeline_ui(
             commands.push(Command::ToggleLoop);
         }
         let mut speed = transport.speed();
-        egui::ComboBox::from_id_salt("speed").width(64.0).selected_text(format!("{speed}x")).show_ui(ui, |ui| {
+        egui::ComboBox::from_label("Speed").width(64.0).selected_text(format!("{speed}x")).show_ui(ui, |ui| {
             for s in SPEEDS {
                 ui.selectable_value(&mut speed, s, format!("{s}x"));
             }

@@ -224,7 +224,8 @@ pub fn trajectory_graphs_ui(ui: &mut egui::Ui, input: &GraphInput<'_>) -> Vec<Gr
             x.clamp(view.start, view.end)
         };
         if r.drag_started() {
-            if let Some(pos) = r.interact_pointer_pos() {
+            // From where the button went down, not where the drag was recognised.
+            if let Some(pos) = ui.input(|i| i.pointer.press_origin()).or(r.interact_pointer_pos()) {
                 ui.data_mut(|d| d.insert_temp(drag_id, frame_at(pos)));
             }
         }

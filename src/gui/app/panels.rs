@@ -23,6 +23,11 @@ impl SkelcapApp {
         self.selected_range = range.map(|r| r.clamped(count));
     }
 
+    /// Whether playback is running.
+    pub fn is_playing(&self) -> bool {
+        self.playback.playing
+    }
+
     /// The timeline's zoom, in/out, loop and speed.
     pub fn transport(&self) -> &Transport {
         &self.transport
