@@ -47,6 +47,7 @@ const AUTOSAVE_SECS: f64 = 30.0;
 const MARKER_RADIUS_MM: f32 = 12.0;
 
 mod panels;
+pub use panels::GRAPHS_HEIGHT;
 
 /// How the application starts.
 pub struct StartOptions {

@@ -157,8 +157,11 @@ pub struct GraphInput<'a> {
     pub selected_range: Option<FrameRange>,
 }
 
-/// Gap shading: the predicted colour, faint.
-const GAP_FILL: Color32 = Color32::from_rgba_premultiplied(60, 20, 20, 60);
+/// Gap shading: a red tint (the timeline's "markers missing" red), faint enough to read the
+/// predicted curve through it.
+const GAP_FILL: Color32 = Color32::from_rgba_premultiplied(70, 18, 18, 70);
+/// Height of one axis' plot, at least, points.
+const MIN_PLOT_HEIGHT: f32 = 70.0;
 /// The selected range: a faint white band with edges.
 const RANGE_FILL: Color32 = Color32::from_rgba_premultiplied(40, 40, 60, 40);
 pub const CURSOR_COLOUR: Color32 = Color32::WHITE;
@@ -174,7 +177,8 @@ pub fn trajectory_graphs_ui(ui: &mut egui::Ui, input: &GraphInput<'_>) -> Vec<Gr
     };
     let names: Vec<&str> = input.markers.iter().filter_map(|&m| input.run.trajectories.marker_names.get(m).map(String::as_str)).collect();
     ui.label(format!("Trajectory of {} (mm; drag to select frames, click to set the frame, scroll to zoom)", names.join(", ")));
-    let height = ((ui.available_height() - 8.0) / 3.0).max(50.0);
+    // A third of the panel each, never so low that the y axis loses its tick labels.
+    let height = ((ui.available_height() - 12.0) / 3.0).max(MIN_PLOT_HEIGHT);
     let drag_id = ui.scope_id().with("graph drag anchor");
     let view = input.view;
     for (axis, axis_name) in AXES.iter().enumerate() {

@@ -11,6 +11,9 @@ use crate::gui::marker_list::{ListAction, MarkerPanels};
 use crate::gui::trajectory_graphs::{trajectory_graphs_ui, GraphAction, GraphInput};
 use crate::gui::transport::{FrameRange, Transport};
 
+/// The graphs panel's height at start, points: three plots of about 80 points and their title.
+pub const GRAPHS_HEIGHT: f32 = 270.0;
+
 impl SkelcapApp {
     /// The frames selected in the graphs (a drag), which range edits act on; None: no range.
     pub fn selected_range(&self) -> Option<FrameRange> {
@@ -115,7 +118,7 @@ impl SkelcapApp {
             selected_range: self.selected_range,
         };
         let actions = egui::Panel::bottom("trajectory graphs")
-            .default_size(250.0)
+            .default_size(GRAPHS_HEIGHT)
             .size_range(120.0..=600.0)
             .resizable(true)
             .show(ui, |ui| trajectory_graphs_ui(ui, &input))

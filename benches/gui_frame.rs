@@ -1,0 +1,83 @@
+//! CPU cost of one whole GUI frame of the application on CMU's 5,202-frame karate take
+//! (`../shared/data/c3d/cmu/135_02.c3d`, 41 markers) with the marker list and the trajectory
+//! graphs of a selected marker shown, while scrubbing (each iteration shows another frame): egui's
+//! layout of every panel (menu, timeline with its status strip, side panel, marker list, three
+//! trajectory plots, camera views) and the tessellation of what it drew into meshes — everything
+//! but the GPU's work. The 3-D view's own per-frame CPU work is `benches/viewport.rs`. Prints a
+//! line and measures nothing when ../shared/data is absent.
+
+use std::path::{Path, PathBuf};
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use skelcap::gui::app::Item;
+use skelcap::gui::files::FileDialogs;
+use skelcap::gui::{SkelcapApp, StartOptions};
+
+struct NoDialogs;
+
+impl FileDialogs for NoDialogs {
+    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
+        None
+    }
+    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        None
+    }
+}
+
+fn input(time: f64) -> egui::RawInput {
+    egui::RawInput {
+        screen_rect: Some(egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1500.0, 950.0))),
+        time: Some(time),
+        ..Default::default()
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
+    if !path.exists() {
+        eprintln!("skipping the GUI frame bench: {} not found (../shared/data is absent)", path.display());
+        return;
+    }
+    let ctx = egui::Context::default();
+    let cc = eframe::CreationContext::_new_kittest(ctx.clone());
+    let mut app = SkelcapApp::new(
+        &cc,
+        StartOptions {
+            take_dir: None,
+            body_segments: Vec::new(),
+            model_markers: Vec::new(),
+            dialogs: Box::new(NoDialogs),
+            autostart_tracking: false,
+        },
+    );
+    app.open_c3d(&path);
+    app.select(Some(Item::Marker(0)));
+    let frames = app.session().map_or(0, |s| s.frame_count());
+    assert_eq!(frames, 5202);
+    let mut time = 0.0;
+    // Warm up: fonts, the marker table (computed once), the panels' sizes.
+    for _ in 0..10 {
+        time += 1.0 / 60.0;
+        let output = ctx.run_ui(input(time), |ui| app.ui_frame(ui));
+        ctx.tessellate(output.shapes, output.pixels_per_point);
+    }
+    let computed = app.marker_panels().computations();
+    let mut frame = 0;
+    c.bench_function("GUI frame: karate take (5,202 frames, 41 markers), marker list and graphs shown, scrubbing", |b| {
+        b.iter(|| {
+            frame = (frame + 37) % frames;
+            app.set_frame(frame);
+            time += 1.0 / 60.0;
+            let output = ctx.run_ui(input(time), |ui| app.ui_frame(ui));
+            let meshes = ctx.tessellate(output.shapes, output.pixels_per_point);
+            std::hint::black_box(meshes.len())
+        })
+    });
+    assert_eq!(app.marker_panels().computations(), computed, "scrubbing recomputed the marker table");
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
