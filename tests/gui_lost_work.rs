@@ -136,7 +136,8 @@ fn every_shortcut_of_the_table_triggers_exactly_its_command() {
         assert_eq!(h.state(), &vec![command], "{} ({:?})", command.label(), shortcut);
         checked += 1;
     }
-    assert_eq!(checked, 17, "shortcuts in the table");
+    // 17, and the timeline's 8 (zoom in/out, in, out, clear in/out, loop, faster, slower).
+    assert_eq!(checked, 25, "shortcuts in the table");
 }
 
 #[test]
