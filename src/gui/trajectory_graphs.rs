@@ -104,7 +104,8 @@ pub fn axis_runs(run: &RunResult, marker: usize, axis: usize, view: FrameRange, 
     for c in 0..columns {
         let a = view.start + c * n / columns;
         let b = view.start + ((c + 1) * n / columns).max(c * n / columns + 1);
-        let (mut lo, mut hi): (Option<(usize, f64)>, Option<(usize, f64)>) = (None, None);
+        // (frame, value) of the bin's lowest and highest sample.
+        let (mut lo, mut hi) = (None::<(usize, f64)>, None::<(usize, f64)>);
         let mut worst: Option<SampleClass> = None;
         for f in a..b.min(view.end + 1) {
             let Some(s) = t.get(f, marker) else { continue };
