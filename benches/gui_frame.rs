@@ -3,8 +3,9 @@
 //! graphs of a selected marker shown, while scrubbing (each iteration shows another frame): egui's
 //! layout of every panel (menu, timeline with its status strip, side panel, marker list, three
 //! trajectory plots, camera views) and the tessellation of what it drew into meshes — everything
-//! but the GPU's work. The 3-D view's own per-frame CPU work is `benches/viewport.rs`. Prints a
-//! line and measures nothing when ../shared/data is absent.
+//! but the GPU's work. The 3-D view's own per-frame CPU work is `benches/viewport.rs`. After
+//! criterion's wall-time figure it prints the thread's CPU time per frame over 2,000 more frames.
+//! Prints a line and measures nothing when ../shared/data is absent.
 
 use std::path::{Path, PathBuf};
 
@@ -35,6 +36,14 @@ fn input(time: f64) -> egui::RawInput {
     }
 }
 
+/// One GUI frame at `time`: layout and tessellation; returns the number of meshes.
+fn gui_frame(ctx: &egui::Context, app: &mut SkelcapApp, time: f64) -> usize {
+    let mut output = ctx.run_ui(input(time), |ui| app.ui_frame(ui));
+    // No renderer takes the font atlas' updates here.
+    output.textures_delta.clear();
+    ctx.tessellate(output.shapes, output.pixels_per_point).len()
+}
+
 fn bench(c: &mut Criterion) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/cmu/135_02.c3d");
     if !path.exists() {
@@ -61,8 +70,7 @@ fn bench(c: &mut Criterion) {
     // Warm up: fonts, the marker table (computed once), the panels' sizes.
     for _ in 0..10 {
         time += 1.0 / 60.0;
-        let output = ctx.run_ui(input(time), |ui| app.ui_frame(ui));
-        ctx.tessellate(output.shapes, output.pixels_per_point);
+        gui_frame(&ctx, &mut app, time);
     }
     let computed = app.marker_panels().computations();
     let mut frame = 0;
@@ -71,12 +79,35 @@ fn bench(c: &mut Criterion) {
             frame = (frame + 37) % frames;
             app.set_frame(frame);
             time += 1.0 / 60.0;
-            let output = ctx.run_ui(input(time), |ui| app.ui_frame(ui));
-            let meshes = ctx.tessellate(output.shapes, output.pixels_per_point);
-            std::hint::black_box(meshes.len())
+            std::hint::black_box(gui_frame(&ctx, &mut app, time))
         })
     });
     assert_eq!(app.marker_panels().computations(), computed, "scrubbing recomputed the marker table");
+
+    // The same frames timed by this thread's CPU time (the kernel's schedstat, ns), which other
+    // builders sharing the machine's two cores do not inflate as they do the wall time above:
+    // with both panels, and without each (what they cost).
+    for (list, graphs, what) in
+        [(true, true, "list and graphs shown"), (true, false, "list only"), (false, true, "graphs only"), (false, false, "neither")]
+    {
+        app.show_marker_panels(list, graphs);
+        gui_frame(&ctx, &mut app, time);
+        let Some(cpu_before) = thread_cpu_ns() else { return };
+        let n = 2000;
+        for _ in 0..n {
+            frame = (frame + 37) % frames;
+            app.set_frame(frame);
+            time += 1.0 / 60.0;
+            std::hint::black_box(gui_frame(&ctx, &mut app, time));
+        }
+        let cpu_ms = (thread_cpu_ns().unwrap_or(cpu_before) - cpu_before) as f64 / 1e6 / n as f64;
+        println!("GUI frame, karate take, {what}, scrubbing: {cpu_ms:.3} ms of CPU per frame ({n} frames)");
+    }
+}
+
+/// This thread's CPU time so far, ns (Linux: the first field of /proc/thread-self/schedstat).
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
 }
 
 criterion_group!(benches, bench);

@@ -21,7 +21,8 @@ pub fn legend_entries(by: ColourBy) -> Vec<(Color32, String)> {
     entries.push((UNLABELED_COLOUR, "unlabeled point".into()));
     entries.push((IMPORTED_COLOUR, "imported point (C3D)".into()));
     entries.push((JOINT_COLOUR, "skeleton joint".into()));
-    entries.push((SELECTION_COLOUR, "selection".into()));
+    // Close to the bound yellow; the selection is told apart by its size.
+    entries.push((SELECTION_COLOUR, "selection (drawn larger)".into()));
     entries
 }
 

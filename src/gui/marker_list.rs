@@ -301,9 +301,6 @@ pub fn marker_list_ui(ui: &mut egui::Ui, state: &mut MarkerListState, table: &Ma
     });
     let rows = state.visible_rows(table);
     ui.weak(format!("{} of {} markers", rows.len(), table.rows.len()));
-    let cell = |ui: &mut egui::Ui, column: Column, text: RichText| {
-        ui.add_sized([column.width(), 18.0], egui::Label::new(text).sense(Sense::click()).truncate())
-    };
     ui.horizontal(|ui| {
         for column in Column::ALL {
             let arrow = match (state.sort == column, state.descending) {
@@ -318,26 +315,41 @@ pub fn marker_list_ui(ui: &mut egui::Ui, state: &mut MarkerListState, table: &Ma
         }
     });
     ui.separator();
+    // Each row is one widget (its accessible name the marker's) with its cells painted: a list of
+    // a few dozen rows of six widgets each cost more than the rest of the frame.
     let row_height = ui.spacing().interact_size.y;
+    let gap = ui.spacing().item_spacing.x;
+    let width: f32 = Column::ALL.iter().map(|c| c.width() + gap).sum();
+    let font = egui::TextStyle::Body.resolve(ui.style());
     egui::ScrollArea::vertical().id_salt("marker list").auto_shrink([false, false]).show_rows(ui, row_height, rows.len(), |ui, range| {
         for &i in &rows[range] {
             let row = &table.rows[i];
             let is_selected = selected.contains(&row.marker);
-            let inner = ui.horizontal(|ui| {
-                let name = ui.add_sized([Column::Name.width(), 18.0], egui::Button::selectable(is_selected, row.name.as_str()));
-                let mut clicked = name.clicked();
-                clicked |= cell(ui, Column::Segment, RichText::new(&row.segment)).clicked();
-                let mut observed = RichText::new(format!("{:.1}", row.observed_percent));
-                if let Some(c) = observed_colour(row.observed_percent) {
-                    observed = observed.color(c);
+            let (rect, response) = ui.allocate_exact_size(egui::vec2(width, row_height), Sense::click());
+            response.widget_info(|| egui::WidgetInfo::selected(egui::Role::Button, true, is_selected, &row.name));
+            if ui.is_rect_visible(rect) {
+                let visuals = ui.style().interact_selectable(&response, is_selected);
+                if is_selected || response.hovered() {
+                    ui.painter().rect_filled(rect, 2.0, visuals.weak_bg_fill);
                 }
-                clicked |= cell(ui, Column::Observed, observed).clicked();
-                for (column, n) in [(Column::Gaps, row.gaps), (Column::Doubts, row.doubts), (Column::Swaps, row.swaps)] {
-                    clicked |= cell(ui, column, RichText::new(n.to_string())).clicked();
+                let mut x = rect.left();
+                for column in Column::ALL {
+                    let (text, colour) = match column {
+                        Column::Name => (row.name.clone(), visuals.text_color()),
+                        Column::Segment => (row.segment.clone(), visuals.text_color()),
+                        Column::Observed => {
+                            (format!("{:.1}", row.observed_percent), observed_colour(row.observed_percent).unwrap_or(visuals.text_color()))
+                        }
+                        Column::Gaps => (row.gaps.to_string(), visuals.text_color()),
+                        Column::Doubts => (row.doubts.to_string(), visuals.text_color()),
+                        Column::Swaps => (row.swaps.to_string(), visuals.text_color()),
+                    };
+                    let centre = egui::pos2(x + column.width() / 2.0, rect.center().y);
+                    ui.painter().with_clip_rect(rect).text(centre, egui::Align2::CENTER_CENTER, text, font.clone(), colour);
+                    x += column.width() + gap;
                 }
-                clicked
-            });
-            if inner.inner {
+            }
+            if response.clicked() {
                 let toggle = ui.input(|i| i.modifiers.command);
                 action = Some(if toggle { ListAction::Toggle(row.marker) } else { ListAction::Select(row.marker) });
             }

@@ -137,14 +137,29 @@ pub fn timeline_ui(
     painter.rect_filled(rect, 2.0, Color32::from_gray(40));
     let shown = if status.is_empty() { &[][..] } else { &status[visible.start.min(status.len())..(visible.end + 1).min(status.len())] };
     if !shown.is_empty() {
+        // One rectangle per run of columns of one colour (a take mostly trinocular is a few
+        // rectangles, not one per pixel column).
         let columns = (rect.width().floor() as usize).max(1);
+        let mut run: Option<(usize, FrameStatus)> = None;
+        let fill = |from: usize, to: usize, status: FrameStatus| {
+            let (a, b) = (rect.left() + from as f32, rect.left() + to as f32);
+            painter.rect_filled(egui::Rect::from_x_y_ranges(a..=b, rect.y_range()), 0.0, status_colour(status));
+        };
         for c in 0..columns {
             let a = c * shown.len() / columns;
             let b = ((c + 1) * shown.len() / columns).max(a + 1).min(shown.len());
-            if let Some(worst) = shown[a..b].iter().max() {
-                let x = rect.left() + c as f32;
-                painter.rect_filled(egui::Rect::from_x_y_ranges(x..=x + 1.0, rect.y_range()), 0.0, status_colour(*worst));
+            let Some(&worst) = shown.get(a..b).and_then(|s| s.iter().max()) else { continue };
+            match run {
+                Some((_, status)) if status == worst => {}
+                Some((start, status)) => {
+                    fill(start, c, status);
+                    run = Some((c, worst));
+                }
+                None => run = Some((c, worst)),
             }
+        }
+        if let Some((start, status)) = run {
+            fill(start, columns, status);
         }
     }
     if frame_count > 0 {

@@ -9,8 +9,8 @@
 //! Each line is cut into runs of one colour: a sample's source (trinocular, binocular, bound,
 //! predicted; imported points have none), in the 3-D view's colours. Frames without a sample break
 //! the line; the primary marker's gaps (frames without an observed sample) are shaded. When the
-//! window holds more frames than the plot has pixel columns the samples are binned per column,
-//! each bin drawn by its lowest and highest value (so a spike never disappears) in the colour of
+//! window holds more frames than the plot has pairs of pixel columns the samples are binned per
+//! pair, each bin drawn by its lowest and highest value (so a spike never disappears) in the colour of
 //! its worst source: the cost per GUI frame is bounded by the plot's width, not the take's length.
 
 use egui::{Color32, Stroke};
@@ -161,6 +161,9 @@ pub struct GraphInput<'a> {
 /// Gap shading: a red tint (the timeline's "markers missing" red), faint enough to read the
 /// predicted curve through it.
 const GAP_FILL: Color32 = Color32::from_rgba_premultiplied(70, 18, 18, 70);
+/// Width of a bin of a long window, points: two, so a bin's low and high sample are a pixel apart
+/// (a one-point bin doubles the line's vertices for no visible detail).
+const POINTS_PER_BIN: f32 = 2.0;
 /// Height of one axis' plot, at least, points.
 const MIN_PLOT_HEIGHT: f32 = 70.0;
 /// The selected range: a faint white band with edges.
@@ -183,7 +186,7 @@ pub fn trajectory_graphs_ui(ui: &mut egui::Ui, input: &GraphInput<'_>) -> Vec<Gr
     let drag_id = ui.scope_id().with("graph drag anchor");
     let view = input.view;
     for (axis, axis_name) in AXES.iter().enumerate() {
-        let columns = ui.available_width().max(1.0) as usize;
+        let columns = (ui.available_width() / POINTS_PER_BIN).max(1.0) as usize;
         let plot = egui_plot::Plot::new(("trajectory", axis))
             .height(height)
             .allow_drag(false)

@@ -41,6 +41,11 @@ impl SkelcapApp {
         &self.marker_panels
     }
 
+    /// Show or hide the marker list and the graphs (View ▸ Marker list / Trajectory graphs).
+    pub fn show_marker_panels(&mut self, list: bool, graphs: bool) {
+        (self.marker_panels.show_list, self.marker_panels.show_graphs) = (list, graphs);
+    }
+
     /// The markers the graphs show: the selected marker first, then those Ctrl+clicked in the list.
     pub fn graphed_markers(&self) -> Vec<usize> {
         let mut markers: Vec<usize> = match self.selection {
