@@ -113,7 +113,7 @@ fn marker_list_and_trajectory_graphs_screenshots() {
     // The list's right edge is the graphs' left; the side panel's first button is past their right.
     let side = h.get_by_label(skelcap::gui::commands::Command::LabelMarkers.label()).rect().left();
     // The graphs panel's default height.
-    let bottom = title.top() + skelcap::gui::app::GRAPHS_HEIGHT;
+    let bottom = title.top() + skelcap::gui::trajectory_graphs::GRAPHS_PANEL_HEIGHT;
     let crop = |v: f32| (v * ppp).round().max(0.0) as u32;
     let graphs = image::imageops::crop_imm(&image, crop(x0), crop(y0), crop(side - 8.0 - x0), crop(bottom - y0)).to_image();
     graphs.save(dir.join("gui-trajectory-graphs.png")).unwrap();

@@ -47,7 +47,6 @@ const AUTOSAVE_SECS: f64 = 30.0;
 const MARKER_RADIUS_MM: f32 = 12.0;
 
 mod panels;
-pub use panels::GRAPHS_HEIGHT;
 
 /// How the application starts.
 pub struct StartOptions {
@@ -1608,7 +1607,7 @@ impl SkelcapApp {
             let frame = self.playback.frame;
             egui::CollapsingHeader::new("Plots").default_open(false).show(ui, |ui| crate::gui::plots::plots_ui(ui, run, curves, frame));
         }
-        egui::CollapsingHeader::new("Legend").default_open(true).show(ui, |ui| crate::gui::legend::legend_ui(ui, self.colour_by));
+        self.legend_panel_ui(ui);
         ui.separator();
         egui::ScrollArea::vertical().id_salt("messages").stick_to_bottom(true).show(ui, |ui| {
             for m in self.messages.iter().rev().take(30).rev() {

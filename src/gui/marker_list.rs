@@ -36,14 +36,19 @@ pub fn is_observed(sample: &MarkerSample) -> bool {
 pub struct MarkerRow {
     /// Index of the marker in the run's trajectories.
     pub marker: usize,
+    /// The marker's name.
     pub name: String,
     /// The body segment carrying it (the marker set's; empty when no set names it).
     pub segment: String,
+    /// Frames with an observed sample.
     pub observed_frames: usize,
     /// `observed_frames` over the run's frames, %.
     pub observed_percent: f64,
+    /// Runs of frames without an observed sample.
     pub gaps: usize,
+    /// Its decisions still in doubt.
     pub doubts: usize,
+    /// Its `swapped_by_partners` decisions.
     pub swaps: usize,
 }
 
@@ -122,6 +127,7 @@ impl MarkerTable {
 /// to the graphs by Ctrl+click, and whether the panels are shown.
 #[derive(Debug, Clone)]
 pub struct MarkerPanels {
+    /// The list's filter and sort.
     pub list: MarkerListState,
     table: MarkerTable,
     /// The run revision `table` was computed at (None: never).
@@ -130,7 +136,9 @@ pub struct MarkerPanels {
     computations: usize,
     /// Markers graphed beside the selected one (Ctrl+click in the list).
     pub extra: Vec<usize>,
+    /// The list's panel is shown (View ▸ Marker list).
     pub show_list: bool,
+    /// The graphs' panel is shown (View ▸ Trajectory graphs).
     pub show_graphs: bool,
 }
 
@@ -231,7 +239,9 @@ impl Column {
 pub struct MarkerListState {
     /// Rows whose marker or segment name contains this (case-insensitive) are shown.
     pub filter: String,
+    /// The column sorted by.
     pub sort: Column,
+    /// Largest (or last by name) first.
     pub descending: bool,
 }
 
@@ -280,12 +290,19 @@ pub enum ListAction {
     Toggle(usize),
 }
 
-/// Text colour of a row's % observed: red below 90 %, yellow below 99 % (the identification rates
-/// the project's tests hold a capture to), else the default.
+/// Below this % observed a row's figure is red: a marker the cameras miss in more than a tenth
+/// of the frames needs filling before export.
+const OBSERVED_POOR_PERCENT: f64 = 90.0;
+/// Below this % observed a row's figure is yellow: the identification rate the project's capture
+/// tests hold a take to (99 %) is not met for the marker.
+const OBSERVED_FAIR_PERCENT: f64 = 99.0;
+
+/// Text colour of a row's % observed: red below [`OBSERVED_POOR_PERCENT`], yellow below
+/// [`OBSERVED_FAIR_PERCENT`], else the default.
 fn observed_colour(percent: f64) -> Option<Color32> {
-    if percent < 90.0 {
+    if percent < OBSERVED_POOR_PERCENT {
         Some(Color32::from_rgb(255, 110, 100))
-    } else if percent < 99.0 {
+    } else if percent < OBSERVED_FAIR_PERCENT {
         Some(Color32::from_rgb(240, 210, 90))
     } else {
         None

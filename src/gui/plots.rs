@@ -65,8 +65,11 @@ fn line(series: &Series) -> egui_plot::Line<'static> {
     egui_plot::Line::new(series.name.clone(), points)
 }
 
+/// The current frame's line, in these plots and the trajectory graphs.
+pub const CURSOR_COLOUR: egui::Color32 = egui::Color32::WHITE;
+
 fn cursor(frame: usize) -> egui_plot::VLine {
-    egui_plot::VLine::new("frame", frame as f64).color(crate::gui::trajectory_graphs::CURSOR_COLOUR).width(1.0)
+    egui_plot::VLine::new("frame", frame as f64).color(CURSOR_COLOUR).width(1.0)
 }
 
 /// Both plots, one above the other, with the current stored frame `frame` as a cursor line.

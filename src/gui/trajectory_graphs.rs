@@ -17,6 +17,7 @@ use egui::{Color32, Stroke};
 use skelcap_engine::io::trajectories::Source;
 
 use crate::gui::app::{source_colour, IMPORTED_COLOUR};
+use crate::gui::plots::CURSOR_COLOUR;
 use crate::gui::session::RunResult;
 use crate::gui::transport::FrameRange;
 
@@ -30,6 +31,7 @@ pub enum SampleClass {
 }
 
 impl SampleClass {
+    /// Its colour, the 3-D view's for the source.
     pub fn colour(self) -> Color32 {
         match self {
             SampleClass::Source(s) => source_colour(s),
@@ -51,7 +53,9 @@ impl SampleClass {
 /// A stretch of one axis' curve drawn in one colour: (frame, mm) points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColourRun {
+    /// What colours the run.
     pub class: SampleClass,
+    /// (stored frame, mm) points in frame order.
     pub points: Vec<[f64; 2]>,
 }
 
@@ -148,13 +152,17 @@ pub enum GraphAction {
 
 /// What the graphs show.
 pub struct GraphInput<'a> {
+    /// The shown run.
     pub run: &'a RunResult,
     /// The markers drawn, the primary one first (its gaps are shaded).
     pub markers: &'a [usize],
     /// Per marker of the run, its gaps.
     pub gaps: &'a [Vec<FrameRange>],
+    /// The current stored frame (the cursor).
     pub frame: usize,
+    /// The timeline's visible window: the graphs' frame axis.
     pub view: FrameRange,
+    /// The selected frame range, shaded.
     pub selected_range: Option<FrameRange>,
 }
 
@@ -164,11 +172,12 @@ const GAP_FILL: Color32 = Color32::from_rgba_premultiplied(70, 18, 18, 70);
 /// Width of a bin of a long window, points: two, so a bin's low and high sample are a pixel apart
 /// (a one-point bin doubles the line's vertices for no visible detail).
 const POINTS_PER_BIN: f32 = 2.0;
+/// The graphs panel's height at start, points: three plots of about 80 points and their title.
+pub const GRAPHS_PANEL_HEIGHT: f32 = 270.0;
 /// Height of one axis' plot, at least, points.
 const MIN_PLOT_HEIGHT: f32 = 70.0;
 /// The selected range: a faint white band with edges.
 const RANGE_FILL: Color32 = Color32::from_rgba_premultiplied(40, 40, 60, 40);
-pub const CURSOR_COLOUR: Color32 = Color32::WHITE;
 /// Scroll distance (points) that zooms the window by a factor of 2.
 const SCROLL_POINTS_PER_ZOOM_STEP: f64 = 100.0;
 

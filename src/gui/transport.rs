@@ -12,7 +12,9 @@
 /// A range of stored frames, `start..=end` (`start <= end`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct FrameRange {
+    /// First frame of the range.
     pub start: usize,
+    /// Last frame of the range (inclusive).
     pub end: usize,
 }
 
@@ -37,6 +39,7 @@ impl FrameRange {
         false
     }
 
+    /// Whether `frame` is in the range.
     pub fn contains(&self, frame: usize) -> bool {
         (self.start..=self.end).contains(&frame)
     }
@@ -83,6 +86,7 @@ pub struct Transport {
     pub looping: bool,
     /// Index into [`SPEEDS`].
     speed_index: usize,
+    /// Zoom step and shortest window.
     pub config: TransportConfig,
 }
 

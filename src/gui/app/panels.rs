@@ -1,5 +1,5 @@
-//! The application's marker list (left panel) and trajectory graphs (a bottom panel above the
-//! camera views), and what their clicks do to the app: a row selects its marker in the 3-D view
+//! The application's marker list (left panel), trajectory graphs (a bottom panel above the
+//! camera views) and the side panel's legend, and what their clicks do to the app: a row selects its marker in the 3-D view
 //! and the graphs; a click in a graph sets the frame, a drag sets the selected frame range, a
 //! scroll zooms the timeline's window.
 //!
@@ -8,11 +8,8 @@
 
 use super::{Item, SkelcapApp};
 use crate::gui::marker_list::{ListAction, MarkerPanels};
-use crate::gui::trajectory_graphs::{trajectory_graphs_ui, GraphAction, GraphInput};
+use crate::gui::trajectory_graphs::{trajectory_graphs_ui, GraphAction, GraphInput, GRAPHS_PANEL_HEIGHT};
 use crate::gui::transport::{FrameRange, Transport};
-
-/// The graphs panel's height at start, points: three plots of about 80 points and their title.
-pub const GRAPHS_HEIGHT: f32 = 270.0;
 
 impl SkelcapApp {
     /// The frames selected in the graphs (a drag), which range edits act on; None: no range.
@@ -81,6 +78,11 @@ impl SkelcapApp {
         }
     }
 
+    /// The side panel's legend of the view's colours, open at start.
+    pub(super) fn legend_panel_ui(&self, ui: &mut egui::Ui) {
+        egui::CollapsingHeader::new("Legend").default_open(true).show(ui, |ui| crate::gui::legend::legend_ui(ui, self.colour_by));
+    }
+
     /// The left panel with the marker list (when shown and a run exists).
     pub(super) fn marker_list_panel_ui(&mut self, ui: &mut egui::Ui) {
         if !self.marker_panels.show_list {
@@ -123,7 +125,7 @@ impl SkelcapApp {
             selected_range: self.selected_range,
         };
         let actions = egui::Panel::bottom("trajectory graphs")
-            .default_size(GRAPHS_HEIGHT)
+            .default_size(GRAPHS_PANEL_HEIGHT)
             .size_range(120.0..=600.0)
             .resizable(true)
             .show(ui, |ui| trajectory_graphs_ui(ui, &input))
