@@ -5,13 +5,16 @@
 //! into an [`Edit`] ([`build_edit`]), records through the undo history with the other
 //! decisions, and re-derives the shown run from (so a re-run gets it again).
 //!
-//! The range is an in and an out frame, both included, in the take's frame numbers ("Set in" and
-//! "Set out" take the current frame). Relabel, swap and the pattern fill name a second marker.
+//! The range is an in and an out frame, both included, in the take's frame numbers. It follows
+//! the frames the user marks elsewhere, a drag over the trajectory graphs or the timeline's in
+//! and out (`I`, `O`), each time these change, and can be typed. Relabel, swap and the pattern fill name a second marker.
 //! The rigid-body fill takes the marker's segment mates: the subject's markers on the same
 //! segment when the run fitted a skeleton, else the markers of the same segment in the marker
 //! set the run's names are recognised as.
 
 use anyhow::{anyhow, bail};
+
+use crate::gui::transport::FrameRange;
 use skelcap_engine::edit::{Edit, FillMethod, FrameSpan};
 use skelcap_engine::skeleton::markerset::MarkerSet;
 
@@ -74,6 +77,8 @@ pub struct EditPanel {
     pub out_frame: usize,
     /// The 3-D selection last seen: a new selection becomes the panel's marker.
     last_selected: Option<usize>,
+    /// The marked range last seen (stored frames): a new one becomes the panel's range.
+    last_marked: Option<FrameRange>,
     request: Option<EditRequest>,
 }
 
@@ -90,12 +95,17 @@ impl EditPanel {
 }
 
 /// Draw the panel. `selected` is the 3-D view's selected marker, `frame` the current take frame.
-pub fn edit_markers_ui(ui: &mut egui::Ui, panel: &mut EditPanel, run: &RunResult, selected: Option<usize>, frame: usize) {
+pub fn edit_markers_ui(ui: &mut egui::Ui, panel: &mut EditPanel, run: &RunResult, selected: Option<usize>, marked: Option<FrameRange>) {
     let names = &run.trajectories.marker_names;
     if selected.is_some() && selected != panel.last_selected {
         panel.marker = selected;
     }
     panel.last_selected = selected;
+    if let Some(range) = marked.filter(|&r| Some(r) != panel.last_marked) {
+        let first = run.trajectories.first_frame;
+        (panel.in_frame, panel.out_frame) = (first + range.start, first + range.end);
+    }
+    panel.last_marked = marked;
     let marker_combo = |ui: &mut egui::Ui, id: &str, label: &str, value: &mut Option<usize>| {
         let shown = value.and_then(|m| names.get(m)).map_or("(none)", String::as_str);
         egui::ComboBox::new(id, label).selected_text(shown).show_ui(ui, |ui| {
@@ -110,15 +120,11 @@ pub fn edit_markers_ui(ui: &mut egui::Ui, panel: &mut EditPanel, run: &RunResult
     ui.horizontal(|ui| {
         let label = ui.label("Frames");
         ui.add(egui::DragValue::new(&mut panel.in_frame).range(run.trajectories.first_frame..=last)).labelled_by(label.id);
-        if ui.button("Set in").clicked() {
-            panel.in_frame = frame;
-        }
         let label = ui.label("to");
         ui.add(egui::DragValue::new(&mut panel.out_frame).range(run.trajectories.first_frame..=last)).labelled_by(label.id);
-        if ui.button("Set out").clicked() {
-            panel.out_frame = frame;
-        }
-    });
+    })
+    .response
+    .on_hover_text("A drag over the graphs, or the timeline's in and out (I, O), sets the range");
     let has_skeleton = run.skeleton.is_some();
     for row in EditRequest::ALL.chunks(4) {
         ui.horizontal(|ui| {
