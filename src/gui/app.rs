@@ -717,6 +717,45 @@ impl SkelcapApp {
         &self.decisions
     }
 
+    /// A take and a subject are open and no job is running.
+    fn can_auto_label(&self) -> bool {
+        self.session.is_some() && self.subject.is_some() && self.job.is_none()
+    }
+
+    /// Label the first frame from the loaded subject (issue 21), as one undoable edit: the labels
+    /// found replace those of the same markers or points, the user's others stay, and the
+    /// labelling dialog then lists what is left.
+    pub fn auto_label(&mut self) {
+        let (Some(session), Some((_, subject))) = (&self.session, &self.subject) else {
+            self.error("Auto-label needs an open take and a loaded subject (Process menu, Subject…)");
+            return;
+        };
+        match crate::gui::auto_label::auto_label_first_frame(session, subject) {
+            Ok((found, summary)) => {
+                let same_point = |a: &LabelDecision, b: &LabelDecision| {
+                    glam::DVec3::from_array(a.position).distance(glam::DVec3::from_array(b.position)) < 1.0
+                };
+                let mut labels = found.clone();
+                for own in &self.decisions.labels {
+                    if !found.iter().any(|f| f.marker == own.marker || same_point(f, own)) {
+                        labels.push(own.clone());
+                    }
+                }
+                let left = summary.markers - summary.labelled;
+                self.set_labels(labels);
+                self.info(format!(
+                    "Auto-label: {} of {} markers labelled in the first frame in {:.2} s (normalised residual {:.2}); {}",
+                    summary.labelled,
+                    summary.markers,
+                    summary.seconds,
+                    summary.normalised_rms,
+                    if left == 0 { "nothing left to label".to_string() } else { format!("Label markers… lists the {left} left") }
+                ));
+            }
+            Err(e) => self.error(format!("Auto-label: {e}")),
+        }
+    }
+
     /// Replace the first-frame labels (an undoable edit, as the labelling dialog's are).
     pub fn set_labels(&mut self, labels: Vec<LabelDecision>) {
         let before = self.decisions.clone();
@@ -973,6 +1012,7 @@ impl SkelcapApp {
             }
             Command::FrameAll => self.frame_all_pending = true,
             Command::LabelMarkers => self.open_label_dialog(),
+            Command::AutoLabel => self.auto_label(),
             Command::ConfirmBinocular => self.binocular_dialog = Some(0),
             Command::RunTracking => self.start_tracking(),
             Command::RunCapture => self.start_capture(),
@@ -1585,7 +1625,7 @@ impl SkelcapApp {
         let has_take = self.session.is_some();
         let has_run = self.session.as_ref().is_some_and(|s| s.run.is_some());
         let (can_undo, can_redo, running) = (self.history.can_undo(), self.history.can_redo(), self.job.is_some());
-        let can_capture = self.can_capture();
+        let (can_capture, can_auto_label) = (self.can_capture(), self.can_auto_label());
         let (can_calibrate, has_subject) = (self.can_calibrate(), self.subject.is_some());
         let pending = &mut self.pending;
         egui::MenuBar::new().ui(ui, |ui| {
@@ -1606,6 +1646,7 @@ impl SkelcapApp {
             });
             ui.menu_button("Process", |ui| {
                 button(ui, pending, Command::LabelMarkers, has_take);
+                button(ui, pending, Command::AutoLabel, can_auto_label);
                 button(ui, pending, Command::ConfirmBinocular, has_run);
                 button(ui, pending, Command::RunTracking, has_take && !running);
                 button(ui, pending, Command::RunCalibration, can_calibrate);
@@ -1639,6 +1680,11 @@ impl SkelcapApp {
                 if ui.button(command.label()).clicked() {
                     self.pending.push(command);
                 }
+            }
+            let can_auto_label = self.can_auto_label();
+            let auto = ui.add_enabled(can_auto_label, egui::Button::new(Command::AutoLabel.label()));
+            if auto.on_disabled_hover_text("needs an open take and a loaded subject").clicked() {
+                self.pending.push(Command::AutoLabel);
             }
         });
         ui.horizontal(|ui| {

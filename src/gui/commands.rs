@@ -25,6 +25,7 @@ pub enum Command {
     NextReview,
     FrameAll,
     LabelMarkers,
+    AutoLabel,
     ConfirmBinocular,
     RunTracking,
     LoadSubject,
@@ -43,7 +44,7 @@ pub enum Command {
 }
 
 impl Command {
-    pub const ALL: [Command; 33] = [
+    pub const ALL: [Command; 34] = [
         Command::OpenTake,
         Command::OpenC3d,
         Command::OpenProject,
@@ -62,6 +63,7 @@ impl Command {
         Command::NextReview,
         Command::FrameAll,
         Command::LabelMarkers,
+        Command::AutoLabel,
         Command::ConfirmBinocular,
         Command::RunTracking,
         Command::LoadSubject,
@@ -100,6 +102,7 @@ impl Command {
             Command::NextReview => "Next review",
             Command::FrameAll => "Frame the performer",
             Command::LabelMarkers => "Label markers…",
+            Command::AutoLabel => "Auto-label",
             Command::ConfirmBinocular => "Confirm matches…",
             Command::RunTracking => "Run tracking",
             Command::LoadSubject => "Subject…",
@@ -147,7 +150,8 @@ impl Command {
             Command::ToggleLoop => Some(KeyboardShortcut::new(Modifiers::SHIFT, Key::L)),
             Command::SpeedUp => plain(Key::CloseBracket),
             Command::SpeedDown => plain(Key::OpenBracket),
-            Command::LoadSubject
+            Command::AutoLabel
+            | Command::LoadSubject
             | Command::SaveSubject
             | Command::OpenC3d
             | Command::OpenProject

@@ -4,11 +4,12 @@
 //! views: the 3-D [`viewport`], the [`camera_views`], the [`timeline`] with its review queue and
 //! [`transport`] (zoom, in/out, loop, speed), the [`marker_list`], the [`trajectory_graphs`], the
 //! [`legend`] of the view's colours, the two dialogs the method needs ([`label_markers_dialog`],
-//! [`confirm_binocular_dialog`]), and the [`edit_panel`] of edits on a frame range.
+//! [`confirm_binocular_dialog`]) with the first frame's [`auto_label`], and the [`edit_panel`] of edits on a frame range.
 //! Engine commands run as background [`jobs`]. UI code emits [`commands::Command`]s that the app
 //! applies after the frame. The engine crate (`crates/engine`) cannot depend on this module.
 
 pub mod app;
+pub mod auto_label;
 pub mod body;
 pub mod camera_views;
 pub mod commands;
