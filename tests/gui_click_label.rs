@@ -5,6 +5,10 @@
 //! - the dialog lists what is still unlabelled, in any order the user likes;
 //! - the labels written are what calibration reads back from the take (`Take::load`), marker,
 //!   joint and position, and they agree with the take's own labels.csv.
+//!
+//! And the whole job on the demo take, as an animator does it (issue 24's walk-through): label by
+//! click and name, calibrate, capture, settle the review queue with "Accept all recommended", two
+//! edits and a gap fill, export C3D and BVH, and read both back.
 
 use std::path::{Path, PathBuf};
 
@@ -16,17 +20,20 @@ use skelcap::gui::files::FileDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::labels::Label;
 
-struct NoDialogs;
+/// Opens nothing; answers every save dialog with the suggested name in `exports`.
+struct Dialogs {
+    exports: PathBuf,
+}
 
-impl FileDialogs for NoDialogs {
+impl FileDialogs for Dialogs {
     fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
         None
     }
     fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
         None
     }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
+    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        Some(self.exports.join(default_name))
     }
 }
 
@@ -41,6 +48,8 @@ fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<Label>, Harness<'static, Skelca
     let set = skelcap_engine::skeleton::markerset::MarkerSet::cmu41().unwrap();
     let model_markers = skelcap::gui::label_markers_dialog::marker_set_choices(&set);
     let dir = take.clone();
+    let exports = root.join("exports");
+    std::fs::create_dir_all(&exports).unwrap();
     let h = Harness::builder().with_size(egui::vec2(1500.0, 950.0)).build_eframe(move |cc| {
         SkelcapApp::new(
             cc,
@@ -48,7 +57,7 @@ fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<Label>, Harness<'static, Skelca
                 take_dir: Some(dir),
                 body_segments: segments,
                 model_markers,
-                dialogs: Box::new(NoDialogs),
+                dialogs: Box::new(Dialogs { exports }),
                 autostart_tracking: false,
             },
         )
@@ -165,4 +174,148 @@ fn clicking_a_point_and_a_name_in_either_order_labels_that_point_and_calibration
             (truth.position - l.position).length()
         );
     }
+}
+
+/// Label every first-frame point: the first two by a click on the point and its name, the rest
+/// by their names in the dialog's order (the reference labels.csv says which is which).
+fn label_by_click(h: &mut Harness<'static, SkelcapApp>, reference: &[Label]) {
+    h.get_by_label("Label markers…").click();
+    h.run();
+    for _ in 0..2 {
+        let (_, position, at) = unlabelled_on_screen(h).into_iter().find(|(_, p, _)| Some(*p) != h.state().labelling_position()).unwrap();
+        click_at(h, at);
+        type_and_enter(h, &nearest_label(reference, position).0.marker.to_lowercase());
+    }
+    let mut typed = 2;
+    while let Some(p) = h.state().labelling_position() {
+        type_and_enter(h, &nearest_label(reference, p).0.marker.to_lowercase());
+        typed += 1;
+        assert!(typed <= 45, "the dialog does not advance");
+    }
+    h.state_mut().wait_for_job();
+    h.run();
+    assert_eq!(h.state().decisions().labels.len(), 41);
+}
+
+/// File menu → `item` (the save dialog answers into the exports folder).
+fn export(h: &mut Harness<'static, SkelcapApp>, item: &str) {
+    h.get_by_label("File").click();
+    h.run();
+    h.get_by_label(item).click();
+    h.run();
+}
+
+/// The shown run's marker `m` over `frames`: (position, predicted) where it has a sample.
+fn samples(h: &Harness<'static, SkelcapApp>, m: usize, frames: std::ops::Range<usize>) -> Vec<Option<(glam::DVec3, bool)>> {
+    let run = h.state().session().unwrap().run.as_ref().unwrap();
+    frames
+        .map(|f| run.trajectories.get(f, m).map(|s| (s.position, s.source == skelcap_engine::io::trajectories::Source::Predicted)))
+        .collect()
+}
+
+/// Select marker `m` and set in/out to `frames` (both included), as `I` and `O` do.
+fn select_range(h: &mut Harness<'static, SkelcapApp>, m: usize, first: usize, last: usize) {
+    h.state_mut().select(Some(skelcap::gui::app::Item::Marker(m)));
+    h.state_mut().set_frame(first);
+    h.run();
+    h.get_by_label("Set in").click();
+    h.run();
+    h.state_mut().set_frame(last);
+    h.run();
+    h.get_by_label("Set out").click();
+    h.run();
+}
+
+#[test]
+fn the_whole_job_label_calibrate_capture_review_edit_export() {
+    let root = tempfile::tempdir().unwrap();
+    let (_take, reference, mut h) = unlabelled_demo(root.path());
+    let exports = root.path().join("exports");
+    h.run();
+    label_by_click(&mut h, &reference);
+
+    // Calibrate on the take, then capture with the subject it made.
+    h.get_by_label("Calibrate subject").click();
+    h.run_steps(1);
+    h.state_mut().wait_for_job();
+    h.run();
+    assert!(h.state().subject().is_some(), "calibration made no subject");
+    h.get_by_label("Run capture").click();
+    h.run_steps(1);
+    h.state_mut().wait_for_job();
+    h.run();
+    h.get_by_label_contains("Capture finished: ");
+    let run = h.state().session().unwrap().run.as_ref().unwrap();
+    assert_eq!(run.report.command, "capture");
+    let frames = run.trajectories.frame_count();
+    let pending = run.decisions.iter().filter(|d| d.doubt > 0.0).count();
+    eprintln!("walk-through capture: {frames} frames, {pending} decisions to review");
+
+    // Settle the review queue: the plan, then all of it in one step.
+    h.get_by_label("Accept all recommended…").click();
+    h.run();
+    h.get_by_label("Apply all").click();
+    h.run();
+    h.get_by_label("Review queue: 0 episodes to look at (0 decisions)");
+
+    // A gap fill: the longest run of frames where some marker is only predicted.
+    let run = h.state().session().unwrap().run.as_ref().unwrap();
+    let names = run.trajectories.marker_names.clone();
+    let (gap_marker, gap) = (0..names.len())
+        .flat_map(|m| {
+            let predicted: Vec<bool> = (0..frames)
+                .map(|f| run.trajectories.get(f, m).is_some_and(|s| s.source == skelcap_engine::io::trajectories::Source::Predicted))
+                .collect();
+            let mut runs = Vec::new();
+            let mut start = None;
+            for (f, &p) in predicted.iter().chain([&false]).enumerate() {
+                match (p, start) {
+                    (true, None) => start = Some(f),
+                    (false, Some(s)) if s > 0 => {
+                        runs.push((m, s..f));
+                        start = None;
+                    }
+                    (false, Some(_)) => start = None,
+                    _ => {}
+                }
+            }
+            runs.into_iter().filter(|(_, r)| r.end < frames)
+        })
+        .max_by_key(|(_, r)| r.len())
+        .expect("a captured marker with a gap");
+    eprintln!("gap fill: {} over frames {gap:?}", names[gap_marker]);
+    select_range(&mut h, gap_marker, gap.start, gap.end - 1);
+    h.get_by_label("Fill: spline").click();
+    h.run();
+    let filled = samples(&h, gap_marker, gap.clone());
+    assert!(filled.iter().all(Option::is_some), "the spline fill left frames of {}'s gap empty", names[gap_marker]);
+
+    // Two edits: delete a marker over ten frames, unlabel another at one frame.
+    let (deleted, unlabelled) = ((gap_marker + 1) % names.len(), (gap_marker + 2) % names.len());
+    select_range(&mut h, deleted, 300, 309);
+    h.get_by_label("Delete").click();
+    h.run();
+    select_range(&mut h, unlabelled, 400, 400);
+    h.get_by_label("Unlabel").click();
+    h.run();
+    assert_eq!(h.state().decisions().edits.len(), 3);
+    assert!(samples(&h, deleted, 300..310).iter().all(Option::is_none));
+    assert!(samples(&h, unlabelled, 400..401)[0].is_none());
+
+    // Export C3D and BVH and read them back: the C3D has the edits.
+    export(&mut h, "Export C3D…");
+    let c3d = skelcap_engine::io::c3d::C3dPoints::read(&exports.join("markers.c3d")).unwrap();
+    assert_eq!(c3d.frame_count, frames);
+    let p = |name: &str| c3d.point_index(name).unwrap();
+    for (f, row) in gap.clone().zip(&filled) {
+        let back = c3d.position(f, p(&names[gap_marker])).unwrap_or_else(|| panic!("frame {f}: no filled sample exported"));
+        assert!(back.distance(row.unwrap().0) < 0.01, "frame {f}: exported {back}, filled {:?}", row.unwrap().0);
+    }
+    assert!((300..310).all(|f| c3d.position(f, p(&names[deleted])).is_none()), "the deleted samples were exported");
+    assert!(c3d.position(400, p(&names[unlabelled])).is_none(), "the unlabelled sample was exported under its label");
+    export(&mut h, "Export BVH…");
+    let bvh = std::fs::read_to_string(exports.join("motion.bvh")).unwrap();
+    let header_frames: usize = bvh.lines().find_map(|l| l.strip_prefix("Frames:")).unwrap().trim().parse().unwrap();
+    let motion_lines = bvh.lines().skip_while(|l| !l.starts_with("Frame Time")).skip(1).count();
+    assert_eq!((header_frames, motion_lines), (frames, frames), "the BVH's frames");
 }
