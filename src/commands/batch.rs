@@ -63,11 +63,11 @@ pub struct BatchArgs {
 /// Folder of the takes' lock files, inside the output folder.
 const LOCKS: &str = ".locks";
 
-/// Captures a worker may hold prepared (their take in memory, with its baseline) while their
-/// subject is being calibrated. On the karate shoot of docs/batch.md the calibration takes 3.4 s
-/// of CPU and a 4,000-frame take's preparation about 1 s, so with 2 workers the second one
-/// prepares 3 captures meanwhile; the bound keeps a shoot of many short takes from reading them
-/// all into memory.
+/// Captures a worker may hold prepared (their take opened to be streamed, with the baseline's
+/// per-frame figures in a temporary file) while their subject is being calibrated. On the karate
+/// shoot of docs/batch.md the calibration takes 3.4 s of CPU and a 4,000-frame take's preparation
+/// about 1 s, so with 2 workers the second one prepares 3 captures meanwhile; the bound keeps a
+/// shoot of many short takes from holding open files and temporary files for all of them.
 const PREPARED_PER_JOB: usize = 2;
 
 /// The work queue of [`Batch::run_all`].
