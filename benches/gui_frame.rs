@@ -7,26 +7,12 @@
 //! criterion's wall-time figure it prints the thread's CPU time per frame over 2,000 more frames.
 //! Prints a line and measures nothing when ../shared/data is absent.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use skelcap::gui::app::Item;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
-
-struct NoDialogs;
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 fn input(time: f64) -> egui::RawInput {
     egui::RawInput {
@@ -58,7 +44,7 @@ fn bench(c: &mut Criterion) {
             take_dir: None,
             body_segments: Vec::new(),
             model_markers: Vec::new(),
-            dialogs: Box::new(NoDialogs),
+            dialogs: Box::new(ScriptedDialogs::default()),
             autostart_tracking: false,
         },
     );

@@ -5,29 +5,12 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
-
-/// Answers every save dialog with a file of the suggested name in `dir`.
-struct FolderDialogs {
-    dir: PathBuf,
-}
-
-impl FileDialogs for FolderDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        Some(self.dir.join(default_name))
-    }
-}
 
 fn harness(take: &Path, exports: &Path) -> Harness<'static, SkelcapApp> {
     let (take, exports) = (take.to_path_buf(), exports.to_path_buf());
@@ -38,7 +21,7 @@ fn harness(take: &Path, exports: &Path) -> Harness<'static, SkelcapApp> {
                 take_dir: Some(take),
                 body_segments: common::segments(),
                 model_markers: Vec::new(),
-                dialogs: Box::new(FolderDialogs { dir: exports }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(exports), ..Default::default() }),
                 autostart_tracking: true,
             },
         )
@@ -171,7 +154,7 @@ fn the_demo_opens_tracked_with_markers_skeleton_and_body() {
                 take_dir: Some(take_dir),
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(FolderDialogs { dir }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(dir), ..Default::default() }),
                 autostart_tracking: true,
             },
         )
@@ -204,7 +187,7 @@ fn verdicts_survive_a_rerun_a_save_and_a_reopen_and_are_autosaved() {
                     take_dir: Some(dir),
                     body_segments: common::segments(),
                     model_markers: Vec::new(),
-                    dialogs: Box::new(FolderDialogs { dir: out }),
+                    dialogs: Box::new(ScriptedDialogs { save_dir: Some(out), ..Default::default() }),
                     autostart_tracking: true,
                 },
             )

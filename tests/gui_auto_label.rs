@@ -4,26 +4,10 @@
 //! reference labels.csv), the labelling dialog then lists only what it left, and one Undo takes
 //! the labels back. Without a subject the command is refused with a message, not a silent no-op.
 
-use std::path::PathBuf;
-
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
-
-struct NoDialogs;
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 #[test]
 fn auto_label_labels_the_first_frame_as_the_takes_own_labels_and_undo_takes_them_back() {
@@ -43,7 +27,7 @@ fn auto_label_labels_the_first_frame_as_the_takes_own_labels_and_undo_takes_them
                 take_dir: Some(dir),
                 body_segments: segments,
                 model_markers,
-                dialogs: Box::new(NoDialogs),
+                dialogs: Box::new(ScriptedDialogs::default()),
                 autostart_tracking: false,
             },
         )

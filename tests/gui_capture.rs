@@ -11,29 +11,10 @@ use std::sync::Arc;
 use egui_kittest::kittest::{NodeT, Queryable};
 use egui_kittest::Harness;
 use skelcap::gui::app::Item;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::trajectories::{Ident, Source};
 use skelcap_engine::tracking::DecisionKind;
-
-/// Answers every open-file dialog with one file (None: cancel) and every save dialog with the
-/// suggested name in a folder.
-struct Dialogs {
-    open: Option<PathBuf>,
-    save_dir: PathBuf,
-}
-
-impl FileDialogs for Dialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        self.open.clone()
-    }
-    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        Some(self.save_dir.join(default_name))
-    }
-}
 
 fn demo_harness(root: &Path, open: Option<PathBuf>, save_dir: &Path) -> Harness<'static, SkelcapApp> {
     let (take, segments) = skelcap::gui::demo::demo_take(root).unwrap();
@@ -45,7 +26,7 @@ fn demo_harness(root: &Path, open: Option<PathBuf>, save_dir: &Path) -> Harness<
                 take_dir: Some(take),
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(Dialogs { open, save_dir }),
+                dialogs: Box::new(ScriptedDialogs { open, save_dir: Some(save_dir), unavailable: None }),
                 autostart_tracking: false,
             },
         )

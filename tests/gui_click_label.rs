@@ -16,26 +16,9 @@ use egui::{Key, Modifiers};
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
 use glam::Vec3;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::labels::Label;
-
-/// Opens nothing; answers every save dialog with the suggested name in `exports`.
-struct Dialogs {
-    exports: PathBuf,
-}
-
-impl FileDialogs for Dialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        Some(self.exports.join(default_name))
-    }
-}
 
 /// The demo take without labels (its labels.csv kept aside as the reference), with the CMU set's
 /// markers as the dialog's choices.
@@ -57,7 +40,7 @@ fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<Label>, Harness<'static, Skelca
                 take_dir: Some(dir),
                 body_segments: segments,
                 model_markers,
-                dialogs: Box::new(Dialogs { exports }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(exports), ..Default::default() }),
                 autostart_tracking: false,
             },
         )

@@ -7,33 +7,16 @@
 //! - a capture re-run on the file gets both edits again (the project's decisions, not the run's),
 //!   and its markers.csv has them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use egui::{Key, Modifiers};
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
 use skelcap::gui::app::Item;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::c3d::C3dPoints;
 use skelcap_engine::io::trajectories::Source;
-
-/// Answers every save dialog with the suggested name in `dir`.
-struct Dialogs {
-    dir: PathBuf,
-}
-
-impl FileDialogs for Dialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        Some(self.dir.join(default_name))
-    }
-}
 
 const GAP: std::ops::Range<usize> = 100..130;
 const DELETED: std::ops::Range<usize> = 200..210;
@@ -95,7 +78,7 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
                 take_dir: None,
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(Dialogs { dir: exports }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(exports), ..Default::default() }),
                 autostart_tracking: false,
             },
         )

@@ -17,26 +17,8 @@ use egui::{Key, Modifiers};
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
 use skelcap::gui::commands::Command;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
-
-/// Answers every save dialog with the suggested name in `dir`, every open dialog with `open`.
-struct Dialogs {
-    dir: PathBuf,
-    open: Option<PathBuf>,
-}
-
-impl FileDialogs for Dialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        self.open.clone()
-    }
-    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        Some(self.dir.join(default_name))
-    }
-}
 
 fn harness(
     take: &Path,
@@ -53,7 +35,7 @@ fn harness(
                 take_dir: Some(take),
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(Dialogs { dir, open }),
+                dialogs: Box::new(ScriptedDialogs { open, save_dir: Some(dir), unavailable: None }),
                 autostart_tracking: autostart,
             },
         )
@@ -246,7 +228,7 @@ fn unlabelled_demo(root: &Path) -> (PathBuf, Vec<skelcap_engine::io::labels::Lab
                 take_dir: Some(dir.clone()),
                 body_segments: segments,
                 model_markers,
-                dialogs: Box::new(Dialogs { dir, open: None }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(dir), ..Default::default() }),
                 autostart_tracking: false,
             },
         )
@@ -322,25 +304,6 @@ fn calibrating_swapped_labels_asks_first() {
     assert!(h.state().is_idle());
 }
 
-/// No native file dialog can be shown (no desktop portal, no zenity): rfd would answer "cancel"
-/// at once, as if the user had.
-struct NoNativeDialogs;
-
-impl FileDialogs for NoNativeDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn unavailable(&self) -> Option<String> {
-        Some("no desktop portal and no zenity".into())
-    }
-}
-
 /// Export C3D and Open C3D with no native dialog: the in-app chooser opens in the take folder
 /// with the suggested name; Save writes the file, which reads back with the run's markers; Open
 /// of that file in the chooser opens it. A write that fails says so in the messages.
@@ -356,7 +319,7 @@ fn export_and_open_without_a_native_dialog_use_the_in_app_chooser() {
                 take_dir: Some(take),
                 body_segments: common::segments(),
                 model_markers: Vec::new(),
-                dialogs: Box::new(NoNativeDialogs),
+                dialogs: Box::new(ScriptedDialogs { unavailable: Some("no desktop portal and no zenity".into()), ..Default::default() }),
                 autostart_tracking: true,
             },
         )
@@ -531,7 +494,7 @@ fn a_take_of_another_marker_set_offers_its_own_markers_to_label() {
                 take_dir: Some(dir_for_app.clone()),
                 body_segments: Vec::new(),
                 model_markers,
-                dialogs: Box::new(Dialogs { dir: dir_for_app, open: None }),
+                dialogs: Box::new(ScriptedDialogs { save_dir: Some(dir_for_app), ..Default::default() }),
                 autostart_tracking: false,
             },
         )

@@ -9,30 +9,14 @@
 mod cli;
 use cli::shared_c3d;
 
-use std::path::PathBuf;
-
 use egui::{Event, Key, Modifiers, PointerButton, Pos2};
 use egui_kittest::kittest::{NodeT, Queryable};
 use egui_kittest::Harness;
 use skelcap::gui::app::Item;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::transport::FrameRange;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::c3d::C3dPoints;
-
-struct NoDialogs;
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 /// The app with the karate take open (None: the data is absent), stepping 1/60 s per frame.
 fn karate() -> Option<(Harness<'static, SkelcapApp>, C3dPoints)> {
@@ -74,7 +58,7 @@ fn open_path(path: &std::path::Path) -> (Harness<'static, SkelcapApp>, C3dPoints
                 take_dir: None,
                 body_segments: Vec::new(),
                 model_markers: Vec::new(),
-                dialogs: Box::new(NoDialogs),
+                dialogs: Box::new(ScriptedDialogs::default()),
                 autostart_tracking: false,
             },
         )

@@ -12,25 +12,9 @@ use std::path::{Path, PathBuf};
 
 use egui_kittest::kittest::{NodeT, Queryable};
 use egui_kittest::Harness;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::tracking::review::{episodes, EpisodeConfig};
-
-struct NoDialogs {
-    open: Option<PathBuf>,
-}
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        self.open.clone()
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 /// The demo take captured with the demo subject.
 fn captured_demo(root: &Path) -> Harness<'static, SkelcapApp> {
@@ -48,7 +32,7 @@ fn captured(root: &Path, take: PathBuf, segments: Vec<skelcap::gui::body::Segmen
                 take_dir: Some(take),
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(NoDialogs { open: None }),
+                dialogs: Box::new(ScriptedDialogs::default()),
                 autostart_tracking: false,
             },
         )

@@ -11,23 +11,9 @@ use std::path::{Path, PathBuf};
 
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::transport::FrameRange;
 use skelcap::gui::{SkelcapApp, StartOptions};
-
-struct NoDialogs;
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 fn out_dir() -> PathBuf {
     if std::env::var("SKELCAP_UPDATE_SCREENSHOTS").as_deref() == Ok("1") {
@@ -52,7 +38,7 @@ fn marker_list_and_trajectory_graphs_screenshots() {
                 take_dir: Some(take),
                 body_segments: segments,
                 model_markers: Vec::new(),
-                dialogs: Box::new(NoDialogs),
+                dialogs: Box::new(ScriptedDialogs::default()),
                 autostart_tracking: false,
             },
         )

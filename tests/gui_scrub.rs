@@ -6,27 +6,11 @@
 mod cli;
 use cli::shared_c3d;
 
-use std::path::PathBuf;
-
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
-use skelcap::gui::files::FileDialogs;
+use skelcap::gui::files::ScriptedDialogs;
 use skelcap::gui::{SkelcapApp, StartOptions};
 use skelcap_engine::io::c3d::C3dPoints;
-
-struct NoDialogs;
-
-impl FileDialogs for NoDialogs {
-    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
-        None
-    }
-    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-    fn save_file(&mut self, _title: &str, _default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
-        None
-    }
-}
 
 #[test]
 fn scrubbing_a_5000_frame_take_reads_stored_frames_and_recomputes_nothing() {
@@ -40,7 +24,7 @@ fn scrubbing_a_5000_frame_take_reads_stored_frames_and_recomputes_nothing() {
                 take_dir: None,
                 body_segments: Vec::new(),
                 model_markers: Vec::new(),
-                dialogs: Box::new(NoDialogs),
+                dialogs: Box::new(ScriptedDialogs::default()),
                 autostart_tracking: false,
             },
         )

@@ -33,6 +33,31 @@ pub trait FileDialogs {
     }
 }
 
+/// Dialogs answered in advance, for a headless run of the application (the GUI tests, the GUI
+/// bench): every "open file" answers `open`, every "save" the suggested name in `save_dir`, no
+/// folder is picked, and `unavailable` says why no native dialog can be shown (None: they can).
+#[derive(Debug, Clone, Default)]
+pub struct ScriptedDialogs {
+    pub open: Option<PathBuf>,
+    pub save_dir: Option<PathBuf>,
+    pub unavailable: Option<String>,
+}
+
+impl FileDialogs for ScriptedDialogs {
+    fn pick_folder(&mut self, _title: &str) -> Option<PathBuf> {
+        None
+    }
+    fn pick_file(&mut self, _title: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        self.open.clone()
+    }
+    fn save_file(&mut self, _title: &str, default_name: &str, _extensions: &[&str]) -> Option<PathBuf> {
+        self.save_dir.as_ref().map(|dir| dir.join(default_name))
+    }
+    fn unavailable(&self) -> Option<String> {
+        self.unavailable.clone()
+    }
+}
+
 /// The desktop's dialogs through rfd (xdg-portal on Linux, else zenity).
 #[derive(Debug, Default)]
 pub struct RfdDialogs {
