@@ -121,6 +121,16 @@ impl Gap {
             _ => 0.0,
         }
     }
+
+    /// At frame `f`, the value measured at the edges (`at_before`, `at_after`) interpolated
+    /// linearly, the one edge's value when only one was measured, None when neither was.
+    fn between(&self, at_before: Option<DVec3>, at_after: Option<DVec3>, f: usize) -> Option<DVec3> {
+        match (at_before, at_after) {
+            (Some(a), Some(b)) => Some(a.lerp(b, self.fraction(f))),
+            (Some(o), None) | (None, Some(o)) => Some(o),
+            (None, None) => None,
+        }
+    }
 }
 
 /// Marker `m`'s observed position in stored frame `f` (None: no sample, or a predicted one).
@@ -221,11 +231,7 @@ pub fn fill(
                 };
                 let (a, b) = (local(gap.before), local(gap.after));
                 for f in gap.start..gap.end {
-                    let offset = match (a, b) {
-                        (Some(a), Some(b)) => a.lerp(b, gap.fraction(f)),
-                        (Some(o), None) | (None, Some(o)) => o,
-                        (None, None) => calibrated,
-                    };
+                    let offset = gap.between(a, b, f).unwrap_or(calibrated);
                     match joint_frames(f) {
                         Some(frames) => placed.push((f, frames.point(joint, offset))),
                         None => unfilled += 1,
@@ -284,16 +290,7 @@ fn pattern(t: &Trajectories, m: usize, d: usize, gap: &Gap) -> Vec<(usize, DVec3
         Some(observed(t, f, m)? - t.get(f, d)?.position)
     };
     let (a, b) = (offset(gap.before), offset(gap.after));
-    (gap.start..gap.end)
-        .filter_map(|f| {
-            let o = match (a, b) {
-                (Some(a), Some(b)) => a.lerp(b, gap.fraction(f)),
-                (Some(o), None) | (None, Some(o)) => o,
-                (None, None) => return None,
-            };
-            Some((f, t.get(f, d)?.position + o))
-        })
-        .collect()
+    (gap.start..gap.end).filter_map(|f| Some((f, t.get(f, d)?.position + gap.between(a, b, f)?))).collect()
 }
 
 /// The cluster's rigid motion from reference frame `r` to frame `f` (`position_f = q * position_r
@@ -326,11 +323,7 @@ fn rigid_body(t: &Trajectories, m: usize, members: &[usize], gap: &Gap) -> Vec<(
     let (a, b) = (local(gap.before), local(gap.after));
     (gap.start..gap.end)
         .filter_map(|f| {
-            let o = match (a, b) {
-                (Some(a), Some(b)) => a.lerp(b, gap.fraction(f)),
-                (Some(o), None) | (None, Some(o)) => o,
-                (None, None) => return None,
-            };
+            let o = gap.between(a, b, f)?;
             let (q, shift) = cluster_motion(t, members, reference, f)?;
             Some((f, q * o + shift))
         })
