@@ -10,6 +10,9 @@
 //! click and name, calibrate, capture, settle the review queue with "Accept all recommended", two
 //! edits and a gap fill, export C3D and BVH, and read both back.
 
+mod gui_steps;
+use gui_steps::{export, set_in_out};
+
 use std::path::{Path, PathBuf};
 
 use egui::{Key, Modifiers};
@@ -180,14 +183,6 @@ fn label_by_click(h: &mut Harness<'static, SkelcapApp>, reference: &[Label]) {
     assert_eq!(h.state().decisions().labels.len(), 41);
 }
 
-/// File menu → `item` (the save dialog answers into the exports folder).
-fn export(h: &mut Harness<'static, SkelcapApp>, item: &str) {
-    h.get_by_label("File").click();
-    h.run();
-    h.get_by_label(item).click();
-    h.run();
-}
-
 /// The shown run's marker `m` over `frames`: (position, predicted) where it has a sample.
 fn samples(h: &Harness<'static, SkelcapApp>, m: usize, frames: std::ops::Range<usize>) -> Vec<Option<(glam::DVec3, bool)>> {
     let run = h.state().session().unwrap().run.as_ref().unwrap();
@@ -196,17 +191,10 @@ fn samples(h: &Harness<'static, SkelcapApp>, m: usize, frames: std::ops::Range<u
         .collect()
 }
 
-/// Select marker `m` and set in/out to `frames` (both included), as `I` and `O` do.
+/// Select marker `m` and set in/out to `first..=last`, as `I` and `O` do.
 fn select_range(h: &mut Harness<'static, SkelcapApp>, m: usize, first: usize, last: usize) {
     h.state_mut().select(Some(skelcap::gui::app::Item::Marker(m)));
-    h.state_mut().set_frame(first);
-    h.run();
-    h.get_by_label("Set in").click();
-    h.run();
-    h.state_mut().set_frame(last);
-    h.run();
-    h.get_by_label("Set out").click();
-    h.run();
+    set_in_out(h, first, last);
 }
 
 #[test]

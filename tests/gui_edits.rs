@@ -7,6 +7,9 @@
 //! - a capture re-run on the file gets both edits again (the project's decisions, not the run's),
 //!   and its markers.csv has them.
 
+mod gui_steps;
+use gui_steps::{export, set_in_out};
+
 use std::path::Path;
 
 use egui::{Key, Modifiers};
@@ -36,24 +39,6 @@ fn worst_error(h: &Harness<'static, SkelcapApp>, clip: &C3dPoints, marker: &str,
         .zip(frames)
         .map(|(row, f)| row.unwrap().0.distance(clip.position(f, p).unwrap()))
         .fold(0.0, f64::max)
-}
-
-fn export(h: &mut Harness<'static, SkelcapApp>, item: &str) {
-    h.get_by_label("File").click();
-    h.run();
-    h.get_by_label(item).click();
-    h.run();
-}
-
-fn set_range(h: &mut Harness<'static, SkelcapApp>, first: usize, last: usize) {
-    h.state_mut().set_frame(first);
-    h.run();
-    h.get_by_label("Set in").click();
-    h.run();
-    h.state_mut().set_frame(last);
-    h.run();
-    h.get_by_label("Set out").click();
-    h.run();
 }
 
 #[test]
@@ -91,7 +76,7 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     assert!(rows(&h, "LFHD", GAP).iter().all(Option::is_none));
 
     // Fill the gap from the headband: every frame, within a millimetre or two of the real samples.
-    set_range(&mut h, GAP.start, GAP.end - 1);
+    set_in_out(&mut h, GAP.start, GAP.end - 1);
     h.get_by_label("Fill: rigid body").click();
     h.run();
     h.get_by_label("Edit: fill LFHD over frames 100..130 by rigid body of LBHD, RBHD, RFHD: 30 frames filled, 0 left unfilled");
@@ -112,7 +97,7 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     assert_eq!(rows(&h, "LFHD", GAP), filled, "Redo did not restore the fill");
 
     // Delete LFHD over frames 200..209.
-    set_range(&mut h, DELETED.start, DELETED.end - 1);
+    set_in_out(&mut h, DELETED.start, DELETED.end - 1);
     h.get_by_label("Delete").click();
     h.run();
     h.get_by_label("Edit: delete LFHD over frames 200..210: 10 samples changed, 0 unlabelled");
@@ -120,7 +105,7 @@ fn fill_a_gap_undo_redo_delete_export_and_rerun() {
     assert_eq!(h.state().decisions().edits.len(), 2);
 
     // Unlabel at frame 300: LFHD goes, its sample stays in view as an unlabelled point.
-    set_range(&mut h, 300, 300);
+    set_in_out(&mut h, 300, 300);
     let sample = rows(&h, "LFHD", 300..301)[0].unwrap().0.as_vec3();
     h.get_by_label("Unlabel").click();
     h.run();
